@@ -1,0 +1,37 @@
+# flma_ros defaults: the single source of the paper's settings.
+#
+# "Robust Multi-Performances Control for Four-Link Manipulator Arm",
+# Section 2 (arm), Sections 3-4 (controller). Usable as
+#   ros2 run flma_ros <exe> --ros-args --params-file config/flma.yaml
+# The "/**" block applies to every node; per-node blocks follow.
+/**:
+  ros__parameters:
+    arm:
+      # Section 2: l_i = 1 m, r_i = 0.25 m, m_i = 1 kg, I_i = 1 kg m^2, g = 9.8.
+      # I_i is the link's moment of inertia about its centre of mass, the
+      # same about every axis (isotropic), as the paper's scalar I_i implies.
+      link_lengths: [1.0, 1.0, 1.0, 1.0]
+      com_distances: [0.25, 0.25, 0.25, 0.25]
+      masses: [1.0, 1.0, 1.0, 1.0]
+      inertias: [1.0, 1.0, 1.0, 1.0]
+      gravity: 9.8
+    joint_names: [joint1, joint2, joint3, joint4]
+
+plant:
+  ros__parameters:
+    # eq. (160): x(0) = [1 0 1 0 1 0 1 0], in joint order (theta_i, theta_dot_i).
+    initial_position: [1.0, 1.0, 1.0, 1.0]
+    initial_velocity: [0.0, 0.0, 0.0, 0.0]
+
+controller:
+  ros__parameters:
+    method: feedback_linearization
+    # eqs. (161)-(165): u_v = y_dot - (alpha / eps) (sigma - y).
+    eps: 0.01
+    alpha: 50.0
+    # k(eps) = 2000 sqrt(eps) as in Section 4 (eq. 203 prints 20000 sqrt(eps)).
+    k_gain: 2000.0
+    reference:
+      type: constant
+      # Section 3: y_track^i = pi / 6 for every joint.
+      value: [0.5235987755982988, 0.5235987755982988, 0.5235987755982988, 0.5235987755982988]

@@ -1,0 +1,9 @@
+"""Executables of flma_ros: name -> ``module:function``.
+
+Pure data, read by setup.py (console scripts, ``ros2 run flma_ros <exe>``)
+and by ``python -m flma_ros <exe>``.
+"""
+
+EXECUTABLES = {
+    'model_demo': 'flma_ros.demo:main',
+}

@@ -1,0 +1,415 @@
+"""Rigid-body model of the four-link manipulator arm (FLMA), Section 2.
+
+Joint 1 turns the arm about the vertical axis; joints 2-4 are parallel
+horizontal pitch joints, with theta_2 the elevation of link 2 above the
+horizontal and theta_3, theta_4 relative angles (eq. 26). The closed forms
+below are derived from the kinematics (eq. 26) and the Jacobians (eqs. 25-34);
+``docs/model.md`` lists where they differ from the printed equations and why.
+
+Every method accepts one state, shape (4,), or a batch, shape (N, 4), and
+returns the matching shape. A single state is evaluated with Python floats,
+a batch with numpy arrays, through the same formulas.
+"""
+
+from dataclasses import dataclass, fields
+import math
+from pathlib import Path
+from typing import Mapping, NamedTuple, Optional, Sequence, Union
+
+import numpy as np
+
+from flma_ros.config import load_section
+
+N_JOINTS = 4
+ArrayLike = Union[Sequence[float], np.ndarray]
+
+
+def _four_values(name: str, value, positive: bool) -> tuple:
+    try:
+        values = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a list of 4 numbers, got {value!r}') from None
+    if len(values) != N_JOINTS:
+        raise ValueError(f'{name} must have 4 entries, got {len(values)}')
+    for i, v in enumerate(values):
+        if not math.isfinite(v):
+            raise ValueError(f'{name}[{i}] must be finite, got {v}')
+        if positive and v <= 0.0:
+            raise ValueError(f'{name}[{i}] must be positive, got {v}')
+        if v < 0.0:
+            raise ValueError(f'{name}[{i}] must not be negative, got {v}')
+    return values
+
+
+@dataclass(frozen=True)
+class ArmParameters:
+    """Physical parameters of the FLMA (Section 2).
+
+    Parameters
+    ----------
+    link_lengths : sequence of 4 float
+        l_i [m]; l_1 is the height of joint 2 above joint 1.
+    com_distances : sequence of 4 float
+        r_i [m], distance of link i's centre of mass from its proximal joint.
+    masses : sequence of 4 float
+        m_i [kg].
+    inertias : sequence of 4 float
+        I_i [kg m^2], moment of inertia of link i about its centre of mass,
+        equal about every axis (the paper's scalar I_i).
+    gravity : float
+        g [m/s^2], 9.8 in the paper (eq. 58).
+    """
+
+    link_lengths: tuple = (1.0, 1.0, 1.0, 1.0)
+    com_distances: tuple = (0.25, 0.25, 0.25, 0.25)
+    masses: tuple = (1.0, 1.0, 1.0, 1.0)
+    inertias: tuple = (1.0, 1.0, 1.0, 1.0)
+    gravity: float = 9.8
+
+    def __post_init__(self):
+        """Validate and normalise every field to floats."""
+        for name, positive in (('link_lengths', True), ('com_distances', False),
+                               ('masses', True), ('inertias', True)):
+            object.__setattr__(self, name, _four_values(name, getattr(self, name), positive))
+        try:
+            gravity = float(self.gravity)
+        except (TypeError, ValueError):
+            raise ValueError(f'gravity must be a number, got {self.gravity!r}') from None
+        if not math.isfinite(gravity):
+            raise ValueError(f'gravity must be finite, got {gravity}')
+        object.__setattr__(self, 'gravity', gravity)
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping) -> 'ArmParameters':
+        """Build from a mapping with the field names as keys (missing keys keep defaults)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise ValueError(f'unknown arm parameter(s): {", ".join(unknown)}')
+        return cls(**dict(mapping))
+
+    @classmethod
+    def from_yaml(cls, path: Optional[Union[str, Path]] = None) -> 'ArmParameters':
+        """Load the ``arm`` block of a flma_ros parameter file (default: config/flma.yaml)."""
+        return cls.from_mapping(load_section('arm', path))
+
+    def scaled(self, fraction: float) -> 'ArmParameters':
+        """Return parameters with masses and inertias multiplied by ``1 + fraction``."""
+        factor = 1.0 + float(fraction)
+        return ArmParameters(self.link_lengths, self.com_distances,
+                             tuple(m * factor for m in self.masses),
+                             tuple(i * factor for i in self.inertias), self.gravity)
+
+
+class _Terms(NamedTuple):
+    """Entries of D, dD/dq and g shared by every model function."""
+
+    d11: object   # D11 (eq. 36, corrected)
+    d22: object
+    d23: object
+    d24: object
+    d33: object
+    d34: object
+    d44: object
+    dd11: tuple   # dD11/dq2, dD11/dq3, dD11/dq4
+    a_s3: object  # a sin(q3), with a = m3 l2 r3 + m4 l2 l3
+    b_s34: object  # b sin(q3 + q4), with b = m4 l2 r4
+    c_s4: object  # c sin(q4), with c = m4 l3 r4
+    g2: object    # eqs. (60)-(62)
+    g3: object
+    g4: object
+
+
+class ArmModel:
+    """Dynamics D(q) q'' + C(q, q') q' + g(q) = tau of the FLMA (eq. 20).
+
+    Parameters
+    ----------
+    params : ArmParameters, optional
+        Physical parameters; the paper's Section 2 values by default.
+    """
+
+    n_joints = N_JOINTS
+
+    def __init__(self, params: Optional[ArmParameters] = None):
+        self.params = ArmParameters() if params is None else params
+        if not isinstance(self.params, ArmParameters):
+            raise ValueError(f'params must be ArmParameters, got {type(self.params).__name__}')
+        p = self.params
+        l1, l2, l3, l4 = p.link_lengths
+        r1, r2, r3, r4 = p.com_distances
+        m1, m2, m3, m4 = p.masses
+        i1, i2, i3, i4 = p.inertias
+        # Constant parts of the pitch block of D and the coefficients of its
+        # configuration-dependent parts (a cos q3, b cos(q3+q4), c cos q4).
+        self._a = m3 * l2 * r3 + m4 * l2 * l3
+        self._b = m4 * l2 * r4
+        self._c = m4 * l3 * r4
+        self._k22 = i2 + i3 + i4 + m2 * r2**2 + m3 * (l2**2 + r3**2) + m4 * (l2**2 + l3**2 + r4**2)
+        self._k23 = i3 + i4 + m3 * r3**2 + m4 * (l3**2 + r4**2)
+        self._k24 = i4 + m4 * r4**2
+        self._k33 = self._k23
+        self._k34 = self._k24
+        self._k44 = self._k24
+        self._i_sum = i1 + i2 + i3 + i4
+
+    @classmethod
+    def paper(cls) -> 'ArmModel':
+        """Return the model with the paper's Section 2 parameters."""
+        return cls(ArmParameters())
+
+    # -- input handling -------------------------------------------------
+
+    @staticmethod
+    def _joints(name: str, value: ArrayLike, width: int = N_JOINTS):
+        """Validate one (width,) or batch (N, width) argument; return columns and batch flag."""
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f'{name} must be numeric, got {type(value).__name__}') from None
+        if arr.ndim == 1 and arr.shape[0] == width:
+            cols = arr.tolist()
+            if not all(map(math.isfinite, cols)):
+                raise ValueError(f'{name} contains non-finite values: {cols}')
+            return cols, None
+        if arr.ndim == 2 and arr.shape[1] == width:
+            if not np.isfinite(arr).all():
+                raise ValueError(f'{name} contains non-finite values')
+            return [arr[:, i] for i in range(width)], arr.shape[0]
+        raise ValueError(f'{name} must have shape ({width},) or (N, {width}), got {arr.shape}')
+
+    @classmethod
+    def _pair(cls, name_a, a, name_b, b):
+        cols_a, n_a = cls._joints(name_a, a)
+        cols_b, n_b = cls._joints(name_b, b)
+        if n_a != n_b:
+            raise ValueError(f'{name_a} and {name_b} must have the same shape, '
+                             f'got {np.shape(a)} and {np.shape(b)}')
+        return cols_a, cols_b, n_a
+
+    @staticmethod
+    def _zeros(batch, *shape):
+        return np.zeros(shape if batch is None else (batch,) + shape)
+
+    # -- closed forms ---------------------------------------------------
+
+    def _terms(self, q, batch) -> _Terms:
+        """Evaluate the configuration-dependent entries (eqs. 35-42, 59-62, corrected)."""
+        xp = math if batch is None else np
+        p = self.params
+        _, l2, l3, _ = p.link_lengths
+        _, r2, r3, r4 = p.com_distances
+        _, m2, m3, m4 = p.masses
+        _, q2, q3, q4 = q
+        q23 = q2 + q3
+        q234 = q23 + q4
+        c2, s2 = xp.cos(q2), xp.sin(q2)
+        c23, s23 = xp.cos(q23), xp.sin(q23)
+        c234, s234 = xp.cos(q234), xp.sin(q234)
+        c3, c4, c34 = xp.cos(q3), xp.cos(q4), xp.cos(q3 + q4)
+        # Horizontal distance rho_i of each centre of mass from the vertical
+        # axis (eq. 26) and its derivatives; the heights follow from them.
+        rho2 = r2 * c2
+        rho3 = l2 * c2 + r3 * c23
+        rho4 = l2 * c2 + l3 * c23 + r4 * c234
+        h2 = r2 * s2
+        h3 = l2 * s2 + r3 * s23
+        h4 = l2 * s2 + l3 * s23 + r4 * s234
+        a, b, c = self._a, self._b, self._c
+        g = p.gravity
+        return _Terms(
+            d11=self._i_sum + m2 * rho2 * rho2 + m3 * rho3 * rho3 + m4 * rho4 * rho4,
+            d22=self._k22 + 2.0 * (a * c3 + b * c34 + c * c4),
+            d23=self._k23 + a * c3 + b * c34 + 2.0 * c * c4,
+            d24=self._k24 + b * c34 + c * c4,
+            d33=self._k33 + 2.0 * c * c4,
+            d34=self._k34 + c * c4,
+            d44=self._k44,
+            dd11=(-2.0 * (m2 * rho2 * h2 + m3 * rho3 * h3 + m4 * rho4 * h4),
+                  -2.0 * (m3 * rho3 * r3 * s23 + m4 * rho4 * (l3 * s23 + r4 * s234)),
+                  -2.0 * m4 * rho4 * r4 * s234),
+            a_s3=a * xp.sin(q3),
+            b_s34=b * xp.sin(q3 + q4),
+            c_s4=c * xp.sin(q4),
+            g2=g * (m2 * rho2 + m3 * rho3 + m4 * rho4),
+            g3=g * (m3 * r3 * c23 + m4 * (l3 * c23 + r4 * c234)),
+            g4=g * m4 * r4 * c234,
+        )
+
+    @staticmethod
+    def _fill_inertia(out, t: _Terms):
+        out[..., 0, 0] = t.d11
+        out[..., 1, 1] = t.d22
+        out[..., 1, 2] = out[..., 2, 1] = t.d23
+        out[..., 1, 3] = out[..., 3, 1] = t.d24
+        out[..., 2, 2] = t.d33
+        out[..., 2, 3] = out[..., 3, 2] = t.d34
+        out[..., 3, 3] = t.d44
+        return out
+
+    @staticmethod
+    def _coriolis_entries(t: _Terms, qd):
+        """Rows of C from the Christoffel symbols of D (replaces eqs. 43-57)."""
+        w1, w2, w3, w4 = qd
+        e2, e3, e4 = t.dd11
+        w234 = w2 + w3 + w4
+        w23 = w2 + w3
+        half_w1 = 0.5 * w1
+        return (
+            (0.5 * (e2 * w2 + e3 * w3 + e4 * w4), half_w1 * e2, half_w1 * e3, half_w1 * e4),
+            (-half_w1 * e2,
+             -(t.a_s3 * w3 + t.b_s34 * (w3 + w4) + t.c_s4 * w4),
+             -(t.a_s3 * w23 + t.b_s34 * w234 + t.c_s4 * w4),
+             -(t.b_s34 + t.c_s4) * w234),
+            (-half_w1 * e3, (t.a_s3 + t.b_s34) * w2 - t.c_s4 * w4, -t.c_s4 * w4, -t.c_s4 * w234),
+            (-half_w1 * e4, t.b_s34 * w2 + t.c_s4 * w23, t.c_s4 * w23, 0.0),
+        )
+
+    def _bias_entries(self, t: _Terms, qd):
+        """C(q, q') q' + g(q), entry by entry."""
+        rows = self._coriolis_entries(t, qd)
+        grav = (0.0, t.g2, t.g3, t.g4)
+        return [sum(c * w for c, w in zip(row, qd)) + g for row, g in zip(rows, grav)]
+
+    def _solve(self, t: _Terms, rhs):
+        """Solve D x = rhs with the block structure of D (eqs. 63-71, I11 corrected)."""
+        b2, b3, b4 = rhs[1], rhs[2], rhs[3]
+        # Adjugate of the 3x3 pitch block, eqs. (64)-(71).
+        i22 = t.d33 * t.d44 - t.d34 * t.d34
+        i23 = t.d24 * t.d34 - t.d23 * t.d44
+        i24 = t.d23 * t.d34 - t.d24 * t.d33
+        i33 = t.d22 * t.d44 - t.d24 * t.d24
+        i34 = t.d23 * t.d24 - t.d22 * t.d34
+        i44 = t.d22 * t.d33 - t.d23 * t.d23
+        det = t.d22 * i22 + t.d23 * i23 + t.d24 * i24
+        return (rhs[0] / t.d11,
+                (i22 * b2 + i23 * b3 + i24 * b4) / det,
+                (i23 * b2 + i33 * b3 + i34 * b4) / det,
+                (i24 * b2 + i34 * b3 + i44 * b4) / det)
+
+    @staticmethod
+    def _stack(entries, batch):
+        if batch is None:
+            return np.array(entries, dtype=float)
+        return np.stack(np.broadcast_arrays(*entries), axis=-1)
+
+    # -- public API -----------------------------------------------------
+
+    def inertia(self, q: ArrayLike) -> np.ndarray:
+        """Return the inertia matrix D(q) (eq. 35), shape (4, 4) or (N, 4, 4)."""
+        cols, batch = self._joints('q', q)
+        return self._fill_inertia(self._zeros(batch, 4, 4), self._terms(cols, batch))
+
+    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
+        """Return C(q, q') with C q' the Coriolis and centrifugal torque (eq. 20).
+
+        C is built from the Christoffel symbols of D, so that D' - 2C is
+        skew-symmetric.
+        """
+        cols, vel, batch = self._pair('q', q, 'qd', qd)
+        rows = self._coriolis_entries(self._terms(cols, batch), vel)
+        out = self._zeros(batch, 4, 4)
+        for i, row in enumerate(rows):
+            for j, entry in enumerate(row):
+                out[..., i, j] = entry
+        return out
+
+    def gravity(self, q: ArrayLike) -> np.ndarray:
+        """Return the gravity torque g(q) (eqs. 59-62), shape (4,) or (N, 4)."""
+        cols, batch = self._joints('q', q)
+        t = self._terms(cols, batch)
+        return self._stack((0.0, t.g2, t.g3, t.g4), batch)
+
+    def bias(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
+        """Return C(q, q') q' + g(q), the torque that holds q'' = 0."""
+        cols, vel, batch = self._pair('q', q, 'qd', qd)
+        return self._stack(self._bias_entries(self._terms(cols, batch), vel), batch)
+
+    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> np.ndarray:
+        """Return q'' = D^-1 (tau - C q' - g) (eq. 92)."""
+        cols, vel, batch = self._pair('q', q, 'qd', qd)
+        torque, n_tau = self._joints('tau', tau)
+        if n_tau != batch:
+            raise ValueError(f'tau must have the shape of q, got {np.shape(tau)} and {np.shape(q)}')
+        t = self._terms(cols, batch)
+        bias = self._bias_entries(t, vel)
+        return self._stack(self._solve(t, [u - h for u, h in zip(torque, bias)]), batch)
+
+    def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> np.ndarray:
+        """Return tau = D q'' + C q' + g (eq. 20)."""
+        cols, vel, batch = self._pair('q', q, 'qd', qd)
+        acc, n_acc = self._joints('qdd', qdd)
+        if n_acc != batch:
+            raise ValueError(f'qdd must have the shape of q, got {np.shape(qdd)} and {np.shape(q)}')
+        t = self._terms(cols, batch)
+        bias = self._bias_entries(t, vel)
+        return self._stack((t.d11 * acc[0] + bias[0],
+                            t.d22 * acc[1] + t.d23 * acc[2] + t.d24 * acc[3] + bias[1],
+                            t.d23 * acc[1] + t.d33 * acc[2] + t.d34 * acc[3] + bias[2],
+                            t.d24 * acc[1] + t.d34 * acc[2] + t.d44 * acc[3] + bias[3]), batch)
+
+    def com_positions(self, q: ArrayLike) -> np.ndarray:
+        """Return the centre-of-mass positions P_ci (eq. 26), shape (4, 3) or (N, 4, 3).
+
+        Link 1's centre of mass is at height r_1 on the vertical axis.
+        """
+        cols, batch = self._joints('q', q)
+        xp = math if batch is None else np
+        p = self.params
+        l1, l2, l3, _ = p.link_lengths
+        r1, r2, r3, r4 = p.com_distances
+        q1, q2, q3, q4 = cols
+        angles = (q2, q2 + q3, q2 + q3 + q4)
+        c = [xp.cos(a) for a in angles]
+        s = [xp.sin(a) for a in angles]
+        rho = (0.0, r2 * c[0], l2 * c[0] + r3 * c[1], l2 * c[0] + l3 * c[1] + r4 * c[2])
+        height = (r1, l1 + r2 * s[0], l1 + l2 * s[0] + r3 * s[1],
+                  l1 + l2 * s[0] + l3 * s[1] + r4 * s[2])
+        c1, s1 = xp.cos(q1), xp.sin(q1)
+        out = self._zeros(batch, 4, 3)
+        for i in range(4):
+            out[..., i, 0] = rho[i] * c1
+            out[..., i, 1] = rho[i] * s1
+            out[..., i, 2] = height[i]
+        return out
+
+    def kinetic_energy(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
+        """Return E_K = q'^T D q' / 2 (eq. 13)."""
+        cols, vel, batch = self._pair('q', q, 'qd', qd)
+        d = self._fill_inertia(self._zeros(batch, 4, 4), self._terms(cols, batch))
+        v = self._stack(vel, batch)
+        return 0.5 * np.einsum('...i,...ij,...j->...', v, d, v)
+
+    def potential_energy(self, q: ArrayLike) -> np.ndarray:
+        """Return E_P = g sum_i m_i z_ci (eq. 58, link 1 at height r_1)."""
+        heights = self.com_positions(q)[..., 2]
+        return self.params.gravity * heights @ np.asarray(self.params.masses)
+
+    def energy(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
+        """Return the total mechanical energy E_K + E_P."""
+        return self.kinetic_energy(q, qd) + self.potential_energy(q)
+
+    def state_space(self, x: ArrayLike):
+        """Return f(x) and g_fb(x) of x' = f(x) + g_fb(x) u (eqs. 97-110).
+
+        Parameters
+        ----------
+        x : array_like, shape (8,) or (N, 8)
+            The paper's state order [th1, th1', th2, th2', th3, th3', th4, th4'].
+
+        Returns
+        -------
+        f : ndarray, shape (8,) or (N, 8)
+        g_fb : ndarray, shape (8, 4) or (N, 8, 4)
+        """
+        arr = np.asarray(x, dtype=float)
+        if arr.ndim not in (1, 2) or arr.shape[-1] != 2 * N_JOINTS:
+            raise ValueError(f'x must have shape (8,) or (N, 8), got {arr.shape}')
+        q, qd = arr[..., 0::2], arr[..., 1::2]
+        qdd_free = self.forward_dynamics(q, qd, np.zeros_like(q))
+        f = np.empty_like(arr)
+        f[..., 0::2] = qd
+        f[..., 1::2] = qdd_free
+        g_fb = np.zeros(arr.shape + (N_JOINTS,))
+        g_fb[..., 1::2, :] = np.linalg.inv(self.inertia(q))
+        return f, g_fb
