@@ -1,4 +1,5 @@
-"""flma_ros: robust feedback-linearization tracking control of a four-link arm.
+"""
+flma_ros: robust feedback-linearization tracking control of a four-link arm.
 
 The core (``model``, ``config`` and, later, ``control``, ``simulation``,
 ``theory``, ``metrics``) imports no rclpy; the ROS nodes wrap it.

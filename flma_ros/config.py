@@ -1,4 +1,5 @@
-"""Locate and read flma_ros parameter files (``config/flma.yaml``).
+"""
+Locate and read flma_ros parameter files (``config/flma.yaml``).
 
 The file is in ROS 2 ``--params-file`` form: ``node_name: ros__parameters:``
 blocks, with ``/**`` holding what every node shares.
@@ -17,7 +18,8 @@ SHARED_NODE = '/**'
 
 
 def share_directory() -> Path:
-    """Return the package's share directory.
+    """
+    Return the package's share directory.
 
     Looks, in order, in the ament index (a colcon install), in
     ``sys.prefix/share/flma_ros`` (a pip install) and in the source tree.
@@ -44,12 +46,14 @@ def default_config_path() -> Path:
 
 
 def load_parameters(path: Optional[Union[str, Path]] = None) -> dict:
-    """Read a parameter file and return ``{node_name: parameters}``.
+    """
+    Read a parameter file and return ``{node_name: parameters}``.
 
     Raises
     ------
     ValueError
         If the file is missing, is not YAML, or is not in ``ros__parameters`` form.
+
     """
     path = Path(path) if path is not None else default_config_path()
     try:
@@ -65,7 +69,8 @@ def load_parameters(path: Optional[Union[str, Path]] = None) -> dict:
     nodes = {}
     for node, block in document.items():
         if not isinstance(block, dict) or not isinstance(block.get('ros__parameters'), dict):
-            raise ValueError(f'parameter file {path}: node {node!r} has no ros__parameters mapping')
+            raise ValueError(f'parameter file {path}: node {node!r} '
+                             'has no ros__parameters mapping')
         nodes[str(node)] = block['ros__parameters']
     return nodes
 

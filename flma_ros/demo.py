@@ -1,4 +1,5 @@
-"""``model_demo``: evaluate the FLMA model at the paper's initial state and swing it freely.
+"""
+``model_demo``: evaluate the FLMA model at the paper's initial state and swing it freely.
 
 Prints D, C q' and g at x(0) (eq. 160), then integrates the unactuated arm
 (tau = 0) and reports how well total energy is conserved: a quick check that
@@ -8,11 +9,10 @@ the model on this machine is the verified one.
 import argparse
 import sys
 
-import numpy as np
-from scipy.integrate import solve_ivp
-
 from flma_ros.config import default_config_path
 from flma_ros.model import ArmModel, ArmParameters
+import numpy as np
+from scipy.integrate import solve_ivp
 
 
 def free_swing(model: ArmModel, q0, qd0, duration: float, rtol: float = 1e-12):
@@ -43,7 +43,8 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         if not (args.duration > 0.0 and np.isfinite(args.duration)):
-            raise ValueError(f'--duration must be a positive number of seconds, got {args.duration}')
+            raise ValueError(f'--duration must be a positive number of seconds, '
+                             f'got {args.duration}')
         model = ArmModel(ArmParameters.from_yaml(args.params_file))
     except ValueError as exc:
         print(f'model_demo: {exc}', file=sys.stderr)

@@ -1,4 +1,5 @@
-"""Executables of flma_ros: name -> ``module:function``.
+"""
+Executables of flma_ros: name -> ``module:function``.
 
 Pure data, read by setup.py (console scripts, ``ros2 run flma_ros <exe>``)
 and by ``python -m flma_ros <exe>``.

@@ -1,4 +1,5 @@
-"""Rigid-body model of the four-link manipulator arm (FLMA), Section 2.
+"""
+Rigid-body model of the four-link manipulator arm (FLMA), Section 2.
 
 Joint 1 turns the arm about the vertical axis; joints 2-4 are parallel
 horizontal pitch joints, with theta_2 the elevation of link 2 above the
@@ -16,9 +17,8 @@ import math
 from pathlib import Path
 from typing import Mapping, NamedTuple, Optional, Sequence, Union
 
-import numpy as np
-
 from flma_ros.config import load_section
+import numpy as np
 
 N_JOINTS = 4
 ArrayLike = Union[Sequence[float], np.ndarray]
@@ -43,7 +43,8 @@ def _four_values(name: str, value, positive: bool) -> tuple:
 
 @dataclass(frozen=True)
 class ArmParameters:
-    """Physical parameters of the FLMA (Section 2).
+    """
+    Physical parameters of the FLMA (Section 2).
 
     Parameters
     ----------
@@ -58,6 +59,7 @@ class ArmParameters:
         equal about every axis (the paper's scalar I_i).
     gravity : float
         g [m/s^2], 9.8 in the paper (eq. 58).
+
     """
 
     link_lengths: tuple = (1.0, 1.0, 1.0, 1.0)
@@ -121,12 +123,14 @@ class _Terms(NamedTuple):
 
 
 class ArmModel:
-    """Dynamics D(q) q'' + C(q, q') q' + g(q) = tau of the FLMA (eq. 20).
+    """
+    Dynamics D(q) q'' + C(q, q') q' + g(q) = tau of the FLMA (eq. 20).
 
     Parameters
     ----------
     params : ArmParameters, optional
         Physical parameters; the paper's Section 2 values by default.
+
     """
 
     n_joints = N_JOINTS
@@ -301,7 +305,8 @@ class ArmModel:
         return self._fill_inertia(self._zeros(batch, 4, 4), self._terms(cols, batch))
 
     def coriolis(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
-        """Return C(q, q') with C q' the Coriolis and centrifugal torque (eq. 20).
+        """
+        Return C(q, q') with C q' the Coriolis and centrifugal torque (eq. 20).
 
         C is built from the Christoffel symbols of D, so that D' - 2C is
         skew-symmetric.
@@ -330,7 +335,8 @@ class ArmModel:
         cols, vel, batch = self._pair('q', q, 'qd', qd)
         torque, n_tau = self._joints('tau', tau)
         if n_tau != batch:
-            raise ValueError(f'tau must have the shape of q, got {np.shape(tau)} and {np.shape(q)}')
+            raise ValueError(f'tau must have the shape of q, '
+                             f'got {np.shape(tau)} and {np.shape(q)}')
         t = self._terms(cols, batch)
         bias = self._bias_entries(t, vel)
         return self._stack(self._solve(t, [u - h for u, h in zip(torque, bias)]), batch)
@@ -340,7 +346,8 @@ class ArmModel:
         cols, vel, batch = self._pair('q', q, 'qd', qd)
         acc, n_acc = self._joints('qdd', qdd)
         if n_acc != batch:
-            raise ValueError(f'qdd must have the shape of q, got {np.shape(qdd)} and {np.shape(q)}')
+            raise ValueError(f'qdd must have the shape of q, '
+                             f'got {np.shape(qdd)} and {np.shape(q)}')
         t = self._terms(cols, batch)
         bias = self._bias_entries(t, vel)
         return self._stack((t.d11 * acc[0] + bias[0],
@@ -349,7 +356,8 @@ class ArmModel:
                             t.d24 * acc[1] + t.d34 * acc[2] + t.d44 * acc[3] + bias[3]), batch)
 
     def com_positions(self, q: ArrayLike) -> np.ndarray:
-        """Return the centre-of-mass positions P_ci (eq. 26), shape (4, 3) or (N, 4, 3).
+        """
+        Return the centre-of-mass positions P_ci (eq. 26), shape (4, 3) or (N, 4, 3).
 
         Link 1's centre of mass is at height r_1 on the vertical axis.
         """
@@ -390,7 +398,8 @@ class ArmModel:
         return self.kinetic_energy(q, qd) + self.potential_energy(q)
 
     def state_space(self, x: ArrayLike):
-        """Return f(x) and g_fb(x) of x' = f(x) + g_fb(x) u (eqs. 97-110).
+        """
+        Return f(x) and g_fb(x) of x' = f(x) + g_fb(x) u (eqs. 97-110).
 
         Parameters
         ----------
@@ -401,6 +410,7 @@ class ArmModel:
         -------
         f : ndarray, shape (8,) or (N, 8)
         g_fb : ndarray, shape (8, 4) or (N, 8, 4)
+
         """
         arr = np.asarray(x, dtype=float)
         if arr.ndim not in (1, 2) or arr.shape[-1] != 2 * N_JOINTS:

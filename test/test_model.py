@@ -2,12 +2,11 @@
 
 from pathlib import Path
 
+from flma_ros.config import share_directory
+from flma_ros.model import ArmModel, ArmParameters
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-
-from flma_ros.config import share_directory
-from flma_ros.model import ArmModel, ArmParameters
 
 pin = pytest.importorskip('pinocchio')
 

@@ -1,0 +1,109 @@
+"""Both install routes work: colcon (``ros2 run flma_ros <exe>``) and pip (the README's .venv)."""
+
+from importlib import metadata
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+
+from flma_ros.executables import EXECUTABLES
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+
+
+def _run(cmd, **kwargs):
+    env = dict(os.environ, PATH=f'{BIN}{os.pathsep}{os.environ.get("PATH", "")}')
+    env.update(kwargs.pop('env', {}))
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, **kwargs)
+
+
+@pytest.fixture(scope='module')
+def colcon_workspace(tmp_path_factory):
+    if shutil.which('colcon', path=str(BIN)) is None:
+        pytest.fail('colcon is not installed in this environment (requirements-test.txt)')
+    ws = tmp_path_factory.mktemp('colcon_ws')
+    build = _run([str(BIN / 'colcon'), 'build', '--base-paths', str(REPO),
+                  '--build-base', str(ws / 'build'), '--install-base', str(ws / 'install'),
+                  '--packages-select', 'flma_ros'], cwd=ws)
+    assert build.returncode == 0, build.stdout + build.stderr
+    return ws
+
+
+def _in_workspace(ws: Path, script: str):
+    """Run a bash script after sourcing the workspace's setup.bash, as a ROS user would."""
+    return _run(['bash', '-c', f'source {ws}/install/setup.bash && {script}'], cwd=ws)
+
+
+def test_colcon_sees_an_ament_python_package():
+    listing = _run([str(BIN / 'colcon'), 'list', '--base-paths', str(REPO)])
+    assert listing.returncode == 0, listing.stderr
+    assert listing.stdout.split()[:3] == ['flma_ros', str(REPO), '(ros.ament_python)']
+
+
+def test_ros2_run_finds_every_executable(colcon_workspace):
+    # ros2 run resolves <prefix>/lib/<package>/<exe> with get_package_prefix.
+    probe = (
+        'import os, sys\n'
+        'from ament_index_python.packages import get_package_prefix, get_package_share_directory\n'
+        'prefix = get_package_prefix("flma_ros")\n'
+        f'for exe in {sorted(EXECUTABLES)!r}:\n'
+        '    path = os.path.join(prefix, "lib", "flma_ros", exe)\n'
+        '    assert os.path.isfile(path) and os.access(path, os.X_OK), path\n'
+        'share = get_package_share_directory("flma_ros")\n'
+        'for rel in ("package.xml", "config/flma.yaml", "urdf/flma.urdf"):\n'
+        '    assert os.path.isfile(os.path.join(share, rel)), rel\n'
+        'print(prefix)\n'
+    )
+    script = colcon_workspace / 'probe.py'
+    script.write_text(probe)
+    result = _in_workspace(colcon_workspace, f'{sys.executable} {script}')
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert Path(result.stdout.strip()) == colcon_workspace / 'install' / 'flma_ros'
+
+
+def test_installed_executable_runs_from_the_install(colcon_workspace):
+    prefix = colcon_workspace / 'install' / 'flma_ros'
+    where = _in_workspace(colcon_workspace, f'{sys.executable} -c "import flma_ros.config as c; '
+                                            'print(c.__file__); print(c.default_config_path())"')
+    assert where.returncode == 0, where.stderr
+    module_file, config_file = where.stdout.split()
+    assert Path(module_file).is_relative_to(prefix), module_file
+    assert Path(config_file) == prefix / 'share' / 'flma_ros' / 'config' / 'flma.yaml'
+    run = _in_workspace(colcon_workspace, f'{prefix}/lib/flma_ros/model_demo --duration 0.2')
+    assert run.returncode == 0, run.stderr
+    assert 'max relative energy drift' in run.stdout
+
+
+def test_declared_entry_points_match_the_executables():
+    entry_points = metadata.distribution('flma_ros').entry_points
+    declared = {ep.name: ep.value for ep in entry_points if ep.group == 'console_scripts'}
+    assert declared == EXECUTABLES
+
+
+@pytest.mark.parametrize('exe', sorted(EXECUTABLES))
+def test_every_executable_is_reachable_with_python_m(exe):
+    result = _run([sys.executable, '-m', 'flma_ros', exe, '--help'])
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith('usage:')
+
+
+def test_console_script_in_the_environment():
+    result = _run([str(BIN / 'model_demo'), '--duration', '0.2'])
+    assert result.returncode == 0, result.stderr
+    assert 'max relative energy drift' in result.stdout
+
+
+@pytest.mark.parametrize('args, message', [
+    (['no_such_exe'], "unknown executable 'no_such_exe'"),
+    (['model_demo', '--duration', '-1'], '--duration must be a positive number'),
+    (['model_demo', '--duration', 'soon'], "invalid float value: 'soon'"),
+    (['model_demo', '--params-file', '/nonexistent.yaml'], 'cannot read parameter file'),
+])
+def test_bad_arguments_get_one_clear_line(args, message):
+    result = _run([sys.executable, '-m', 'flma_ros', *args])
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert 'Traceback' not in result.stderr
