@@ -104,22 +104,32 @@ class ArmParameters:
 
 
 class _Terms(NamedTuple):
-    """Entries of D, dD/dq and g shared by every model function."""
+    """Configuration-dependent entries shared by every model function."""
 
     d11: object   # D11 (eq. 36, corrected)
-    d22: object
+    d22: object   # pitch block of D (eqs. 37-42, D22 corrected)
     d23: object
     d24: object
     d33: object
     d34: object
     d44: object
-    dd11: tuple   # dD11/dq2, dD11/dq3, dD11/dq4
+    e2: object    # dD11/dq2, dD11/dq3, dD11/dq4
+    e3: object
+    e4: object
     a_s3: object  # a sin(q3), with a = m3 l2 r3 + m4 l2 l3
     b_s34: object  # b sin(q3 + q4), with b = m4 l2 r4
     c_s4: object  # c sin(q4), with c = m4 l3 r4
     g2: object    # eqs. (60)-(62)
     g3: object
     g4: object
+
+
+class DynamicsTerms(NamedTuple):
+    """D(q), C(q, q') q' and g(q), evaluated together."""
+
+    inertia: np.ndarray
+    coriolis_torque: np.ndarray
+    gravity: np.ndarray
 
 
 class ArmModel:
@@ -140,22 +150,22 @@ class ArmModel:
         if not isinstance(self.params, ArmParameters):
             raise ValueError(f'params must be ArmParameters, got {type(self.params).__name__}')
         p = self.params
-        l1, l2, l3, l4 = p.link_lengths
-        r1, r2, r3, r4 = p.com_distances
-        m1, m2, m3, m4 = p.masses
+        _, l2, l3, _ = p.link_lengths
+        _, r2, r3, r4 = p.com_distances
+        _, m2, m3, m4 = p.masses
         i1, i2, i3, i4 = p.inertias
-        # Constant parts of the pitch block of D and the coefficients of its
-        # configuration-dependent parts (a cos q3, b cos(q3+q4), c cos q4).
-        self._a = m3 * l2 * r3 + m4 * l2 * l3
-        self._b = m4 * l2 * r4
-        self._c = m4 * l3 * r4
-        self._k22 = i2 + i3 + i4 + m2 * r2**2 + m3 * (l2**2 + r3**2) + m4 * (l2**2 + l3**2 + r4**2)
-        self._k23 = i3 + i4 + m3 * r3**2 + m4 * (l3**2 + r4**2)
-        self._k24 = i4 + m4 * r4**2
-        self._k33 = self._k23
-        self._k34 = self._k24
-        self._k44 = self._k24
-        self._i_sum = i1 + i2 + i3 + i4
+        g = p.gravity
+        # The pitch block of D is k + a cos q3 + b cos(q3+q4) + c cos q4 terms.
+        a = m3 * l2 * r3 + m4 * l2 * l3
+        b = m4 * l2 * r4
+        c = m4 * l3 * r4
+        k22 = i2 + i3 + i4 + m2 * r2**2 + m3 * (l2**2 + r3**2) + m4 * (l2**2 + l3**2 + r4**2)
+        k23 = i3 + i4 + m3 * r3**2 + m4 * (l3**2 + r4**2)
+        k44 = i4 + m4 * r4**2
+        self._constants = (a, b, c, k22, k23, k44, i1 + i2 + i3 + i4,
+                           l2, l3, r2, r3, r4, m2 * r2 * r2, m3, m4,
+                           g * m2 * r2, g * (m3 * l2 + m4 * l2), g * m3 * r3, g * m4 * l3,
+                           g * m4 * r4)
 
     @classmethod
     def paper(cls) -> 'ArmModel':
@@ -166,7 +176,7 @@ class ArmModel:
 
     @staticmethod
     def _joints(name: str, value: ArrayLike, width: int = N_JOINTS):
-        """Validate one (width,) or batch (N, width) argument; return columns and batch flag."""
+        """Validate one (width,) or batch (N, width) argument; return columns and batch size."""
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError):
@@ -179,130 +189,143 @@ class ArmModel:
         if arr.ndim == 2 and arr.shape[1] == width:
             if not np.isfinite(arr).all():
                 raise ValueError(f'{name} contains non-finite values')
-            return [arr[:, i] for i in range(width)], arr.shape[0]
+            return list(np.ascontiguousarray(arr.T)), arr.shape[0]
         raise ValueError(f'{name} must have shape ({width},) or (N, {width}), got {arr.shape}')
 
     @classmethod
-    def _pair(cls, name_a, a, name_b, b):
-        cols_a, n_a = cls._joints(name_a, a)
-        cols_b, n_b = cls._joints(name_b, b)
-        if n_a != n_b:
-            raise ValueError(f'{name_a} and {name_b} must have the same shape, '
-                             f'got {np.shape(a)} and {np.shape(b)}')
-        return cols_a, cols_b, n_a
+    def _matching(cls, reference: str, ref_batch, name: str, value: ArrayLike):
+        cols, batch = cls._joints(name, value)
+        if batch != ref_batch:
+            raise ValueError(f'{name} must have the shape of {reference}, '
+                             f'got {np.shape(value)}')
+        return cols
 
     @staticmethod
     def _zeros(batch, *shape):
         return np.zeros(shape if batch is None else (batch,) + shape)
 
-    # -- closed forms ---------------------------------------------------
-
-    def _terms(self, q, batch) -> _Terms:
-        """Evaluate the configuration-dependent entries (eqs. 35-42, 59-62, corrected)."""
-        xp = math if batch is None else np
-        p = self.params
-        _, l2, l3, _ = p.link_lengths
-        _, r2, r3, r4 = p.com_distances
-        _, m2, m3, m4 = p.masses
-        _, q2, q3, q4 = q
-        q23 = q2 + q3
-        q234 = q23 + q4
-        c2, s2 = xp.cos(q2), xp.sin(q2)
-        c23, s23 = xp.cos(q23), xp.sin(q23)
-        c234, s234 = xp.cos(q234), xp.sin(q234)
-        c3, c4, c34 = xp.cos(q3), xp.cos(q4), xp.cos(q3 + q4)
-        # Horizontal distance rho_i of each centre of mass from the vertical
-        # axis (eq. 26) and its derivatives; the heights follow from them.
-        rho2 = r2 * c2
-        rho3 = l2 * c2 + r3 * c23
-        rho4 = l2 * c2 + l3 * c23 + r4 * c234
-        h2 = r2 * s2
-        h3 = l2 * s2 + r3 * s23
-        h4 = l2 * s2 + l3 * s23 + r4 * s234
-        a, b, c = self._a, self._b, self._c
-        g = p.gravity
-        return _Terms(
-            d11=self._i_sum + m2 * rho2 * rho2 + m3 * rho3 * rho3 + m4 * rho4 * rho4,
-            d22=self._k22 + 2.0 * (a * c3 + b * c34 + c * c4),
-            d23=self._k23 + a * c3 + b * c34 + 2.0 * c * c4,
-            d24=self._k24 + b * c34 + c * c4,
-            d33=self._k33 + 2.0 * c * c4,
-            d34=self._k34 + c * c4,
-            d44=self._k44,
-            dd11=(-2.0 * (m2 * rho2 * h2 + m3 * rho3 * h3 + m4 * rho4 * h4),
-                  -2.0 * (m3 * rho3 * r3 * s23 + m4 * rho4 * (l3 * s23 + r4 * s234)),
-                  -2.0 * m4 * rho4 * r4 * s234),
-            a_s3=a * xp.sin(q3),
-            b_s34=b * xp.sin(q3 + q4),
-            c_s4=c * xp.sin(q4),
-            g2=g * (m2 * rho2 + m3 * rho3 + m4 * rho4),
-            g3=g * (m3 * r3 * c23 + m4 * (l3 * c23 + r4 * c234)),
-            g4=g * m4 * r4 * c234,
-        )
-
-    @staticmethod
-    def _fill_inertia(out, t: _Terms):
-        out[..., 0, 0] = t.d11
-        out[..., 1, 1] = t.d22
-        out[..., 1, 2] = out[..., 2, 1] = t.d23
-        out[..., 1, 3] = out[..., 3, 1] = t.d24
-        out[..., 2, 2] = t.d33
-        out[..., 2, 3] = out[..., 3, 2] = t.d34
-        out[..., 3, 3] = t.d44
-        return out
-
-    @staticmethod
-    def _coriolis_entries(t: _Terms, qd):
-        """Rows of C from the Christoffel symbols of D (replaces eqs. 43-57)."""
-        w1, w2, w3, w4 = qd
-        e2, e3, e4 = t.dd11
-        w234 = w2 + w3 + w4
-        w23 = w2 + w3
-        half_w1 = 0.5 * w1
-        return (
-            (0.5 * (e2 * w2 + e3 * w3 + e4 * w4), half_w1 * e2, half_w1 * e3, half_w1 * e4),
-            (-half_w1 * e2,
-             -(t.a_s3 * w3 + t.b_s34 * (w3 + w4) + t.c_s4 * w4),
-             -(t.a_s3 * w23 + t.b_s34 * w234 + t.c_s4 * w4),
-             -(t.b_s34 + t.c_s4) * w234),
-            (-half_w1 * e3, (t.a_s3 + t.b_s34) * w2 - t.c_s4 * w4, -t.c_s4 * w4, -t.c_s4 * w234),
-            (-half_w1 * e4, t.b_s34 * w2 + t.c_s4 * w23, t.c_s4 * w23, 0.0),
-        )
-
-    def _bias_entries(self, t: _Terms, qd):
-        """C(q, q') q' + g(q), entry by entry."""
-        rows = self._coriolis_entries(t, qd)
-        grav = (0.0, t.g2, t.g3, t.g4)
-        return [sum(c * w for c, w in zip(row, qd)) + g for row, g in zip(rows, grav)]
-
-    def _solve(self, t: _Terms, rhs):
-        """Solve D x = rhs with the block structure of D (eqs. 63-71, I11 corrected)."""
-        b2, b3, b4 = rhs[1], rhs[2], rhs[3]
-        # Adjugate of the 3x3 pitch block, eqs. (64)-(71).
-        i22 = t.d33 * t.d44 - t.d34 * t.d34
-        i23 = t.d24 * t.d34 - t.d23 * t.d44
-        i24 = t.d23 * t.d34 - t.d24 * t.d33
-        i33 = t.d22 * t.d44 - t.d24 * t.d24
-        i34 = t.d23 * t.d24 - t.d22 * t.d34
-        i44 = t.d22 * t.d33 - t.d23 * t.d23
-        det = t.d22 * i22 + t.d23 * i23 + t.d24 * i24
-        return (rhs[0] / t.d11,
-                (i22 * b2 + i23 * b3 + i24 * b4) / det,
-                (i23 * b2 + i33 * b3 + i34 * b4) / det,
-                (i24 * b2 + i34 * b3 + i44 * b4) / det)
-
     @staticmethod
     def _stack(entries, batch):
         if batch is None:
             return np.array(entries, dtype=float)
-        return np.stack(np.broadcast_arrays(*entries), axis=-1)
+        out = np.empty((batch, len(entries)))
+        for i, entry in enumerate(entries):
+            out[:, i] = entry
+        return out
+
+    # -- closed forms ---------------------------------------------------
+
+    def _terms(self, q, batch) -> _Terms:
+        """Evaluate the entries of D, dD11/dq and g (eqs. 35-42, 59-62, corrected)."""
+        xp = math if batch is None else np
+        (a, b, c, k22, k23, k44, i_sum, l2, l3, r2, r3, r4, m2r2r2, m3, m4,
+         gm2r2, gm34l2, gm3r3, gm4l3, gm4r4) = self._constants
+        q2, q3, q4 = q[1], q[2], q[3]
+        c2, s2 = xp.cos(q2), xp.sin(q2)
+        c3, s3 = xp.cos(q3), xp.sin(q3)
+        c4, s4 = xp.cos(q4), xp.sin(q4)
+        c23, s23 = c2 * c3 - s2 * s3, s2 * c3 + c2 * s3
+        c34, s34 = c3 * c4 - s3 * s4, s3 * c4 + c3 * s4
+        c234, s234 = c23 * c4 - s23 * s4, s23 * c4 + c23 * s4
+        # Horizontal distance rho_i of centre of mass i from the vertical axis
+        # (eq. 26); d rho_i / d q_k is minus the matching height increment.
+        l2c2, l2s2, r3s23 = l2 * c2, l2 * s2, r3 * s23
+        rho3 = l2c2 + r3 * c23
+        rho4 = l2c2 + l3 * c23 + r4 * c234
+        w3, w4 = m3 * rho3, m4 * rho4
+        up4 = r4 * s234
+        up3 = l3 * s23 + up4
+        cc4 = c * c4
+        bc34 = b * c34
+        gc234 = gm4r4 * c234
+        g3 = gm3r3 * c23 + gm4l3 * c23 + gc234
+        return _Terms(
+            i_sum + m2r2r2 * c2 * c2 + w3 * rho3 + w4 * rho4,
+            k22 + 2.0 * (a * c3 + bc34 + cc4),
+            k23 + a * c3 + bc34 + 2.0 * cc4,
+            k44 + bc34 + cc4,
+            k23 + 2.0 * cc4,
+            k44 + cc4,
+            k44,
+            -2.0 * (m2r2r2 * c2 * s2 + w3 * (l2s2 + r3s23) + w4 * (l2s2 + up3)),
+            -2.0 * (w3 * r3s23 + w4 * up3),
+            -2.0 * w4 * up4,
+            a * s3, b * s34, c * s4,
+            gm2r2 * c2 + gm34l2 * c2 + g3, g3, gc234,
+        )
+
+    @staticmethod
+    def _inertia_array(t: _Terms, batch):
+        d11, d22, d23, d24, d33, d34, d44 = t[:7]
+        if batch is None:
+            return np.array((d11, 0.0, 0.0, 0.0, 0.0, d22, d23, d24,
+                             0.0, d23, d33, d34, 0.0, d24, d34, d44)).reshape(4, 4)
+        out = np.zeros((batch, 4, 4))
+        out[:, 0, 0] = d11
+        out[:, 1, 1] = d22
+        out[:, 1, 2] = out[:, 2, 1] = d23
+        out[:, 1, 3] = out[:, 3, 1] = d24
+        out[:, 2, 2] = d33
+        out[:, 2, 3] = out[:, 3, 2] = d34
+        out[:, 3, 3] = d44
+        return out
+
+    @staticmethod
+    def _coriolis_rows(t: _Terms, qd):
+        """Rows of C from the Christoffel symbols of D (replaces eqs. 43-57)."""
+        w1, w2, w3, w4 = qd
+        e2, e3, e4, a_s3, b_s34, c_s4 = t[7:13]
+        w23 = w2 + w3
+        w234 = w23 + w4
+        half_w1 = 0.5 * w1
+        return (
+            (0.5 * (e2 * w2 + e3 * w3 + e4 * w4), half_w1 * e2, half_w1 * e3, half_w1 * e4),
+            (-half_w1 * e2, -(a_s3 * w3 + b_s34 * (w3 + w4) + c_s4 * w4),
+             -(a_s3 * w23 + b_s34 * w234 + c_s4 * w4), -(b_s34 + c_s4) * w234),
+            (-half_w1 * e3, (a_s3 + b_s34) * w2 - c_s4 * w4, -c_s4 * w4, -c_s4 * w234),
+            (-half_w1 * e4, b_s34 * w2 + c_s4 * w23, c_s4 * w23, 0.0),
+        )
+
+    @staticmethod
+    def _coriolis_torque(t: _Terms, qd):
+        """C(q, q') q', the rows of ``_coriolis_rows`` contracted with q'."""
+        w1, w2, w3, w4 = qd
+        e2, e3, e4, a_s3, b_s34, c_s4 = t[7:13]
+        w34 = w3 + w4
+        w23 = w2 + w3
+        two_w2 = w2 + w2
+        half_w1_sq = 0.5 * w1 * w1
+        c_s4_w4 = c_s4 * w4 * (two_w2 + w3 + w34)
+        return (
+            w1 * (e2 * w2 + e3 * w3 + e4 * w4),
+            -half_w1_sq * e2 - a_s3 * w3 * (two_w2 + w3) - b_s34 * w34 * (two_w2 + w34) - c_s4_w4,
+            -half_w1_sq * e3 + (a_s3 + b_s34) * w2 * w2 - c_s4_w4,
+            -half_w1_sq * e4 + b_s34 * w2 * w2 + c_s4 * w23 * w23,
+        )
+
+    @staticmethod
+    def _solve(t: _Terms, r1, r2, r3, r4):
+        """Solve D x = r with the block structure of D (eqs. 63-71, I11 corrected)."""
+        d11, d22, d23, d24, d33, d34, d44 = t[:7]
+        # Adjugate of the 3x3 pitch block and its determinant, eqs. (64)-(71).
+        i22 = d33 * d44 - d34 * d34
+        i23 = d24 * d34 - d23 * d44
+        i24 = d23 * d34 - d24 * d33
+        i33 = d22 * d44 - d24 * d24
+        i34 = d23 * d24 - d22 * d34
+        i44 = d22 * d33 - d23 * d23
+        det = d22 * i22 + d23 * i23 + d24 * i24
+        return (r1 / d11,
+                (i22 * r2 + i23 * r3 + i24 * r4) / det,
+                (i23 * r2 + i33 * r3 + i34 * r4) / det,
+                (i24 * r2 + i34 * r3 + i44 * r4) / det)
 
     # -- public API -----------------------------------------------------
 
     def inertia(self, q: ArrayLike) -> np.ndarray:
         """Return the inertia matrix D(q) (eq. 35), shape (4, 4) or (N, 4, 4)."""
         cols, batch = self._joints('q', q)
-        return self._fill_inertia(self._zeros(batch, 4, 4), self._terms(cols, batch))
+        return self._inertia_array(self._terms(cols, batch), batch)
 
     def coriolis(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """
@@ -311,8 +334,8 @@ class ArmModel:
         C is built from the Christoffel symbols of D, so that D' - 2C is
         skew-symmetric.
         """
-        cols, vel, batch = self._pair('q', q, 'qd', qd)
-        rows = self._coriolis_entries(self._terms(cols, batch), vel)
+        cols, batch = self._joints('q', q)
+        rows = self._coriolis_rows(self._terms(cols, batch), self._matching('q', batch, 'qd', qd))
         out = self._zeros(batch, 4, 4)
         for i, row in enumerate(rows):
             for j, entry in enumerate(row):
@@ -327,33 +350,40 @@ class ArmModel:
 
     def bias(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """Return C(q, q') q' + g(q), the torque that holds q'' = 0."""
-        cols, vel, batch = self._pair('q', q, 'qd', qd)
-        return self._stack(self._bias_entries(self._terms(cols, batch), vel), batch)
+        cols, batch = self._joints('q', q)
+        t = self._terms(cols, batch)
+        h1, h2, h3, h4 = self._coriolis_torque(t, self._matching('q', batch, 'qd', qd))
+        return self._stack((h1, h2 + t.g2, h3 + t.g3, h4 + t.g4), batch)
+
+    def dynamics_terms(self, q: ArrayLike, qd: ArrayLike) -> DynamicsTerms:
+        """Return D(q), C(q, q') q' and g(q) from one evaluation of the closed forms."""
+        cols, batch = self._joints('q', q)
+        t = self._terms(cols, batch)
+        coriolis = self._coriolis_torque(t, self._matching('q', batch, 'qd', qd))
+        return DynamicsTerms(self._inertia_array(t, batch),
+                             self._stack(coriolis, batch),
+                             self._stack((0.0, t.g2, t.g3, t.g4), batch))
 
     def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> np.ndarray:
         """Return q'' = D^-1 (tau - C q' - g) (eq. 92)."""
-        cols, vel, batch = self._pair('q', q, 'qd', qd)
-        torque, n_tau = self._joints('tau', tau)
-        if n_tau != batch:
-            raise ValueError(f'tau must have the shape of q, '
-                             f'got {np.shape(tau)} and {np.shape(q)}')
+        cols, batch = self._joints('q', q)
         t = self._terms(cols, batch)
-        bias = self._bias_entries(t, vel)
-        return self._stack(self._solve(t, [u - h for u, h in zip(torque, bias)]), batch)
+        h1, h2, h3, h4 = self._coriolis_torque(t, self._matching('q', batch, 'qd', qd))
+        u1, u2, u3, u4 = self._matching('q', batch, 'tau', tau)
+        return self._stack(self._solve(t, u1 - h1, u2 - h2 - t.g2, u3 - h3 - t.g3,
+                                       u4 - h4 - t.g4), batch)
 
     def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> np.ndarray:
         """Return tau = D q'' + C q' + g (eq. 20)."""
-        cols, vel, batch = self._pair('q', q, 'qd', qd)
-        acc, n_acc = self._joints('qdd', qdd)
-        if n_acc != batch:
-            raise ValueError(f'qdd must have the shape of q, '
-                             f'got {np.shape(qdd)} and {np.shape(q)}')
+        cols, batch = self._joints('q', q)
         t = self._terms(cols, batch)
-        bias = self._bias_entries(t, vel)
-        return self._stack((t.d11 * acc[0] + bias[0],
-                            t.d22 * acc[1] + t.d23 * acc[2] + t.d24 * acc[3] + bias[1],
-                            t.d23 * acc[1] + t.d33 * acc[2] + t.d34 * acc[3] + bias[2],
-                            t.d24 * acc[1] + t.d34 * acc[2] + t.d44 * acc[3] + bias[3]), batch)
+        h1, h2, h3, h4 = self._coriolis_torque(t, self._matching('q', batch, 'qd', qd))
+        a1, a2, a3, a4 = self._matching('q', batch, 'qdd', qdd)
+        d11, d22, d23, d24, d33, d34, d44 = t[:7]
+        return self._stack((d11 * a1 + h1,
+                            d22 * a2 + d23 * a3 + d24 * a4 + h2 + t.g2,
+                            d23 * a2 + d33 * a3 + d34 * a4 + h3 + t.g3,
+                            d24 * a2 + d34 * a3 + d44 * a4 + h4 + t.g4), batch)
 
     def com_positions(self, q: ArrayLike) -> np.ndarray:
         """
@@ -383,9 +413,9 @@ class ArmModel:
 
     def kinetic_energy(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """Return E_K = q'^T D q' / 2 (eq. 13)."""
-        cols, vel, batch = self._pair('q', q, 'qd', qd)
-        d = self._fill_inertia(self._zeros(batch, 4, 4), self._terms(cols, batch))
-        v = self._stack(vel, batch)
+        cols, batch = self._joints('q', q)
+        d = self._inertia_array(self._terms(cols, batch), batch)
+        v = self._stack(self._matching('q', batch, 'qd', qd), batch)
         return 0.5 * np.einsum('...i,...ij,...j->...', v, d, v)
 
     def potential_energy(self, q: ArrayLike) -> np.ndarray:

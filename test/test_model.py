@@ -127,17 +127,20 @@ def test_inverse_dynamics_inverts_forward_dynamics(model, states):
 
 @pytest.mark.parametrize('method, args', [
     ('inertia', 1), ('gravity', 1), ('com_positions', 1), ('potential_energy', 1),
-    ('coriolis', 2), ('bias', 2), ('kinetic_energy', 2), ('forward_dynamics', 3),
+    ('coriolis', 2), ('bias', 2), ('kinetic_energy', 2), ('dynamics_terms', 2), ('forward_dynamics', 3),
     ('inverse_dynamics', 3),
 ])
 def test_batch_equals_single_state(model, states, method, args):
     batch_args = states[:args]
     batch = getattr(model, method)(*(a[:50] for a in batch_args))
+    batch = batch if isinstance(batch, tuple) else (batch,)
     for n in range(50):
         single = getattr(model, method)(*(a[n] for a in batch_args))
-        assert single.shape == batch[n].shape
-        # The single state is evaluated with math, the batch with numpy: equal to rounding.
-        np.testing.assert_allclose(single, batch[n], rtol=1e-13, atol=1e-12)
+        single = single if isinstance(single, tuple) else (single,)
+        for one, many in zip(single, batch, strict=True):
+            assert one.shape == many[n].shape
+            # A single state is evaluated with math, a batch with numpy: equal to rounding.
+            np.testing.assert_allclose(one, many[n], rtol=1e-13, atol=1e-12)
 
 
 def test_state_space_form(model, states):
@@ -165,7 +168,7 @@ def test_parameters_load_from_the_config():
     (lambda m: m.inertia([0.0, np.nan, 0.0, 0.0]), 'q contains non-finite'),
     (lambda m: m.inertia(np.full((3, 4), np.inf)), 'q contains non-finite'),
     (lambda m: m.inertia('abcd'), 'q must be numeric'),
-    (lambda m: m.coriolis(np.zeros(4), np.zeros((2, 4))), 'q and qd must have the same shape'),
+    (lambda m: m.coriolis(np.zeros(4), np.zeros((2, 4))), 'qd must have the shape of q'),
     (lambda m: m.bias(np.zeros(4), [0.0, 0.0, np.inf, 0.0]), 'qd contains non-finite'),
     (lambda m: m.forward_dynamics(np.zeros(4), np.zeros(4), np.zeros(5)), 'tau must have shape'),
     (lambda m: m.forward_dynamics(np.zeros(4), np.zeros(4), np.zeros((1, 4))),
@@ -209,3 +212,12 @@ def test_bad_parameter_file_is_named(tmp_path: Path):
     unknown.write_text('/**:\n  ros__parameters:\n    arm:\n      mass: [1, 1, 1, 1]\n')
     with pytest.raises(ValueError, match='unknown arm parameter'):
         ArmParameters.from_yaml(unknown)
+
+
+def test_dynamics_terms_equal_the_separate_calls(model, states):
+    q, qd, _ = states
+    terms = model.dynamics_terms(q, qd)
+    np.testing.assert_array_equal(terms.inertia, model.inertia(q))
+    np.testing.assert_array_equal(terms.gravity, model.gravity(q))
+    np.testing.assert_allclose(terms.coriolis_torque + terms.gravity, model.bias(q, qd),
+                               rtol=1e-14, atol=1e-12)
