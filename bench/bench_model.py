@@ -68,14 +68,14 @@ def main(argv=None) -> int:
 
     single_n = 2000
     rows = [
-        ('D, C q\', g: one state (dynamics_terms)', _best(ours_terms, single_n, args.repeat),
+        ("D, C q', g: one state (dynamics_terms)", _best(ours_terms, single_n, args.repeat),
          _best(pin_terms, single_n, args.repeat), 1),
-        ('D, C q\' + g, g: one state (inertia, bias, gravity)',
+        ("D, C q' + g, g: one state (inertia, bias, gravity)",
          _best(ours_separate, single_n, args.repeat), _best(pin_terms, single_n, args.repeat), 1),
         ('forward dynamics: one state',
          _best(lambda: model.forward_dynamics(q1, qd1, tau1), single_n, args.repeat),
          _best(lambda: pin.aba(pm, data, q1, qd1, tau1), single_n, args.repeat), 1),
-        (f'D, C q\', g: batch of {args.batch}', _best(ours_batch_terms, 3, args.repeat),
+        (f"D, C q', g: batch of {args.batch}", _best(ours_batch_terms, 3, args.repeat),
          _best(pin_batch_terms, 1, args.repeat), args.batch),
         (f'forward dynamics: batch of {args.batch}',
          _best(lambda: model.forward_dynamics(q, qd, tau), 3, args.repeat),
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
               f'| {ours / theirs:.2f} |')
     print()
     print('Targets: one state within 3x of Pinocchio (ratio <= 3); batch throughput at '
-          'least 10x Pinocchio\'s (ratio <= 0.1).')
+          "least 10x Pinocchio's (ratio <= 0.1).")
     return 0
 
 

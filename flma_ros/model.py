@@ -164,7 +164,7 @@ class ArmModel:
         k44 = i4 + m4 * r4**2
         self._constants = (a, b, c, k22, k23, k44, i1 + i2 + i3 + i4,
                            l2, l3, r2, r3, r4, m2 * r2 * r2, m3, m4,
-                           g * m2 * r2, g * (m3 * l2 + m4 * l2), g * m3 * r3, g * m4 * l3,
+                           g * (m2 * r2 + m3 * l2 + m4 * l2), g * (m3 * r3 + m4 * l3),
                            g * m4 * r4)
 
     @classmethod
@@ -219,7 +219,7 @@ class ArmModel:
         """Evaluate the entries of D, dD11/dq and g (eqs. 35-42, 59-62, corrected)."""
         xp = math if batch is None else np
         (a, b, c, k22, k23, k44, i_sum, l2, l3, r2, r3, r4, m2r2r2, m3, m4,
-         gm2r2, gm34l2, gm3r3, gm4l3, gm4r4) = self._constants
+         g_c2, g_c23, g_c234) = self._constants
         q2, q3, q4 = q[1], q[2], q[3]
         c2, s2 = xp.cos(q2), xp.sin(q2)
         c3, s3 = xp.cos(q3), xp.sin(q3)
@@ -235,14 +235,13 @@ class ArmModel:
         w3, w4 = m3 * rho3, m4 * rho4
         up4 = r4 * s234
         up3 = l3 * s23 + up4
-        cc4 = c * c4
-        bc34 = b * c34
-        gc234 = gm4r4 * c234
-        g3 = gm3r3 * c23 + gm4l3 * c23 + gc234
+        ac3, bc34, cc4 = a * c3, b * c34, c * c4
+        g4 = g_c234 * c234
+        g3 = g_c23 * c23 + g4
         return _Terms(
             i_sum + m2r2r2 * c2 * c2 + w3 * rho3 + w4 * rho4,
-            k22 + 2.0 * (a * c3 + bc34 + cc4),
-            k23 + a * c3 + bc34 + 2.0 * cc4,
+            k22 + 2.0 * (ac3 + bc34 + cc4),
+            k23 + ac3 + bc34 + 2.0 * cc4,
             k44 + bc34 + cc4,
             k23 + 2.0 * cc4,
             k44 + cc4,
@@ -251,7 +250,7 @@ class ArmModel:
             -2.0 * (w3 * r3s23 + w4 * up3),
             -2.0 * w4 * up4,
             a * s3, b * s34, c * s4,
-            gm2r2 * c2 + gm34l2 * c2 + g3, g3, gc234,
+            g_c2 * c2 + g3, g3, g4,
         )
 
     @staticmethod

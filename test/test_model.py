@@ -127,8 +127,8 @@ def test_inverse_dynamics_inverts_forward_dynamics(model, states):
 
 @pytest.mark.parametrize('method, args', [
     ('inertia', 1), ('gravity', 1), ('com_positions', 1), ('potential_energy', 1),
-    ('coriolis', 2), ('bias', 2), ('kinetic_energy', 2), ('dynamics_terms', 2), ('forward_dynamics', 3),
-    ('inverse_dynamics', 3),
+    ('coriolis', 2), ('bias', 2), ('kinetic_energy', 2), ('dynamics_terms', 2),
+    ('forward_dynamics', 3), ('inverse_dynamics', 3),
 ])
 def test_batch_equals_single_state(model, states, method, args):
     batch_args = states[:args]
