@@ -1,0 +1,20 @@
+"""
+Controllers: the paper's feedback linearization and its baselines.
+
+Every controller maps (t, q, q', reference sample) to joint torques with
+``torque(t, q, qd, reference)`` and keeps no state between calls.
+"""
+
+from flma_ros.control.base import Controller
+from flma_ros.control.feedback_linearization import FeedbackLinearization
+from flma_ros.control.fuzzy import Fuzzy
+from flma_ros.control.lqr import LQR
+from flma_ros.control.pd import ComputedTorquePD
+from flma_ros.control.reference import (ConstantReference, reference_from_mapping,
+                                        ReferenceSample, SampledReference, SinusoidReference)
+
+METHODS = ('feedback_linearization', 'fuzzy', 'lqr', 'pd')
+
+__all__ = ['Controller', 'FeedbackLinearization', 'Fuzzy', 'LQR', 'ComputedTorquePD',
+           'ConstantReference', 'SinusoidReference', 'SampledReference', 'ReferenceSample',
+           'reference_from_mapping', 'METHODS']

@@ -1,0 +1,32 @@
+"""The interface shared by every controller."""
+
+from abc import ABC, abstractmethod
+
+from flma_ros.control.reference import ReferenceSample
+import numpy as np
+
+
+class Controller(ABC):
+    """
+    Maps (t, q, q', reference) to joint torques tau; keeps no state between calls.
+
+    ``q`` and ``qd`` are shape (4,) or a batch (N, 4); the reference sample
+    broadcasts against them.
+    """
+
+    #: short name used in parameters, bags and reports
+    method = ''
+
+    @abstractmethod
+    def torque(self, t: float, q: np.ndarray, qd: np.ndarray,
+               reference: ReferenceSample) -> np.ndarray:
+        """Return tau, the same shape as q."""
+
+    @abstractmethod
+    def describe(self) -> dict:
+        """Return the controller's settings as plain data (for bags and reports)."""
+
+
+def matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    """Return matrix @ vector for one (4, 4) matrix or a batch (N, 4, 4)."""
+    return np.einsum('...ij,...j->...i', matrix, vector)

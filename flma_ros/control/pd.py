@@ -1,0 +1,38 @@
+"""Computed-torque PD, a model-based baseline."""
+
+from flma_ros.control.base import Controller, matvec
+from flma_ros.control.reference import ReferenceSample
+from flma_ros.model import ArmModel
+from flma_ros.validation import per_joint
+import numpy as np
+
+
+class ComputedTorquePD(Controller):
+    """
+    tau = D (y'' - Kp (theta - y) - Kd (theta' - y')) + C theta' + g.
+
+    Parameters
+    ----------
+    model : ArmModel
+    kp, kd : float or sequence of 4 float
+        Gains [1/s^2], [1/s]; the defaults (100, 20) place both poles at -10.
+
+    """
+
+    method = 'pd'
+
+    def __init__(self, model: ArmModel, kp=100.0, kd=20.0):
+        self.model = model
+        self.kp = per_joint('kp', kp, require_positive=True)
+        self.kd = per_joint('kd', kd, require_positive=True)
+
+    def torque(self, t, q, qd, reference: ReferenceSample) -> np.ndarray:
+        """Return the computed torque."""
+        inertia, coriolis, gravity = self.model.dynamics_terms(q, qd)
+        acc = (reference.acceleration - self.kp * (np.asarray(q) - reference.position)
+               - self.kd * (np.asarray(qd) - reference.velocity))
+        return matvec(inertia, acc) + coriolis + gravity
+
+    def describe(self) -> dict:
+        """Return the settings as plain data."""
+        return {'method': self.method, 'kp': self.kp.tolist(), 'kd': self.kd.tolist()}

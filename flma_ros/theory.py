@@ -1,0 +1,201 @@
+"""
+Theorem 1 (eqs. 212-262), evaluated from its formulas.
+
+``theorem1`` takes the ingredients of the theorem for a general system:
+relative degrees and Hurwitz coefficients per output (eq. 162), the
+gradients of the normal-form coordinates along the disturbance channels
+(phi_xi, eq. 194; phi_eta, eq. 195), the constants of the chosen J_non
+(eqs. 198-200, Assumption 1), eps, k(eps) and the disturbance bound.
+``flma_theorem`` builds them for the FLMA (Sections 3-4). Nothing is copied
+from the numbers printed in Section 4; where the paper's claims do not follow
+from its own formulas, ``conditions_met`` is False and the report says so.
+"""
+
+from dataclasses import asdict, dataclass
+import math
+from typing import Optional, Sequence
+
+from flma_ros.simulation import Disturbance
+from flma_ros.validation import positive
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+#: Section 4 uses k(eps) = 2000 sqrt(eps); eq. (203) prints 20000 sqrt(eps).
+K_GAIN_SECTION_4 = 2000.0
+K_GAIN_EQ_203 = 20000.0
+
+
+@dataclass(frozen=True)
+class LyapunovConstants:
+    """
+    Constants of J_non: eqs. (198)-(200) and Assumption 1 (eq. 184).
+
+    The FLMA's J_non = sum eta_k^2 with rho_non(eta, 0) = -eta (eqs. 205-210)
+    gives omega_1 = omega_2 = 1, omega_3 = 2, 16 alpha_x = 2 and M_non = 1.
+    """
+
+    omega1: float = 1.0
+    omega2: float = 1.0
+    omega3: float = 2.0
+    alpha_x: float = 0.125
+    m_non: float = 1.0
+
+
+@dataclass(frozen=True)
+class TheoremResult:
+    """Every quantity of Theorem 1 for one configuration."""
+
+    eps: float
+    k: float
+    H11: float
+    H12: float
+    H22: float
+    H_min_eigenvalue: float
+    alpha_s: float
+    T: float
+    T1: float
+    T2: float
+    delta_max: float
+    delta_min: float
+    rate: float
+    radius: float
+    gamma_max: float
+    gamma_min: float
+    phi_eta_norm: float
+    phi_xi_norms: tuple
+    H_positive_definite: bool
+    conditions_met: bool
+    verdict: str
+
+    def as_dict(self) -> dict:
+        """Return the result as plain data (JSON-ready)."""
+        data = asdict(self)
+        data['phi_xi_norms'] = list(self.phi_xi_norms)
+        return {key: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for key, v in data.items()}
+
+
+def companion(coefficients: Sequence[float]) -> np.ndarray:
+    """Return A_c of eq. (162) for [alpha_1, ..., alpha_d] (last row -alpha)."""
+    alphas = np.asarray(coefficients, dtype=float)
+    d = alphas.size
+    a = np.zeros((d, d))
+    a[:-1, 1:] = np.eye(d - 1)
+    a[-1, :] = -alphas
+    return a
+
+
+def lyapunov_matrix(coefficients: Sequence[float]) -> np.ndarray:
+    """Solve (A_c)^T P + P A_c = -I (eq. 178); raise ValueError if A_c is not Hurwitz."""
+    a = companion(coefficients)
+    if np.max(np.linalg.eigvals(a).real) >= 0.0:
+        raise ValueError(f'A_c for alpha = {list(coefficients)} is not Hurwitz')
+    p = solve_continuous_lyapunov(a.T, -np.eye(a.shape[0]))
+    return 0.5 * (p + p.T)
+
+
+def theorem1(eps: float, k: float, hurwitz: Sequence[Sequence[float]],
+             phi_xi: Sequence[np.ndarray], phi_eta: Optional[np.ndarray],
+             disturbance_bound: float, constants: LyapunovConstants = LyapunovConstants()
+             ) -> TheoremResult:
+    """
+    Evaluate Theorem 1.
+
+    Parameters
+    ----------
+    eps : float
+        epsilon of eq. (248).
+    k : float
+        k(eps) of eq. (239).
+    hurwitz : sequence of sequences
+        Per output i, the coefficients [alpha_1^i, ..., alpha_d^i] of A_c^i (eq. 162).
+    phi_xi : sequence of arrays
+        Per output i, the d_oi x p matrix of eq. (194)/(257), eps powers included.
+    phi_eta : array or None
+        The (n - d_o) x p matrix of eq. (195)/(258); None when d_o = n.
+    disturbance_bound : float
+        sup_t ||theta_un + theta_noise||, for T1 (eq. 255).
+    constants : LyapunovConstants
+        omega_1..3, alpha_x, M_non of the chosen J_non.
+
+    """
+    eps, k = positive('eps', eps), positive('k', k)
+    bound = float(disturbance_bound)
+    if not (math.isfinite(bound) and bound >= 0.0):
+        raise ValueError(f'disturbance bound must be >= 0, got {disturbance_bound}')
+    if len(hurwitz) != len(phi_xi):
+        raise ValueError('hurwitz and phi_xi need one entry per output')
+    c = constants
+    m = len(hurwitz)
+    lyapunov = [lyapunov_matrix(a) for a in hurwitz]
+    eig = [np.linalg.eigvalsh(p) for p in lyapunov]
+    gamma_max = max(float(e[-1]) for e in eig)                      # eq. (181)
+    gamma_min = min(float(e[0]) for e in eig)                       # eq. (182)
+    phi_xi_norms = tuple(float(np.linalg.norm(np.atleast_2d(f), 2)) for f in phi_xi)
+    phi_eta_norm = 0.0 if phi_eta is None else float(np.linalg.norm(np.atleast_2d(phi_eta), 2))
+    h11 = 16.0 * c.alpha_x - (121.0 / 22.0) * c.omega3**2 / c.omega1 * phi_eta_norm**2  # (213)
+    h12 = -c.omega3 * c.m_non / math.sqrt(2.0 * k * c.omega1 * gamma_min)             # (214)
+    h22 = 1.0 / (eps * gamma_max) - float(sum(                                       # (215)
+        (121.0 / 22.0) * k * f**2 * np.linalg.norm(p, 2)**2 / (0.5 * eps**2 * e[0])
+        for f, p, e in zip(phi_xi_norms, lyapunov, eig)))
+    h_matrix = np.array([[h11, h12], [h12, h22]])
+    h_min = float(np.linalg.eigvalsh(h_matrix)[0])
+    alpha_s = (h11 + h22 - math.sqrt((h11 - h22)**2 + 4.0 * h12**2)) / 4.0         # (217)
+    big_t = 2.0 * alpha_s                                                             # (218)
+    t1 = (m + 1) / 22.0 * bound**2                                                    # (255)
+    t2 = min(c.omega1, 0.5 * k * gamma_min)                                           # (220)
+    delta_max = max(c.omega2, 0.5 * k * gamma_max)                                    # (261)
+    delta_min = min(c.omega1, 0.5 * k * gamma_min)
+    positive_definite = bool(h11 > 0.0 and h_min > 0.0)
+    rate_product = big_t * t2
+    met = bool(positive_definite and rate_product > 1.0)
+    rate = rate_product / delta_max                                                   # (260)
+    radius = math.sqrt(t1 / rate_product) if rate_product > 0.0 else math.nan       # (262)
+    if met:
+        verdict = (f'conditions hold: H is positive definite and T*T2 = {rate_product:.4g} > 1; '
+                   f'rate {rate:.4g}, radius {radius:.4g}')
+    else:
+        reasons = []
+        if not positive_definite:
+            reasons.append(f'H is not positive definite (H11 = {h11:.4g}, '
+                           f'min eigenvalue {h_min:.4g})')
+        if not rate_product > 1.0:
+            reasons.append(f'T*T2 = {rate_product:.4g} is not > 1')
+        verdict = 'conditions fail: ' + '; '.join(reasons) + \
+            '. The theorem then guarantees neither the rate nor the radius.'
+    return TheoremResult(eps, k, h11, h12, h22, h_min, alpha_s, big_t, t1, t2, delta_max,
+                         delta_min, rate, radius, gamma_max, gamma_min, phi_eta_norm,
+                         phi_xi_norms, positive_definite, met, verdict)
+
+
+def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_SECTION_4,
+                 disturbance: Optional[Disturbance] = None,
+                 uncertainty_bound: float = 0.0) -> TheoremResult:
+    """
+    Theorem 1 for the FLMA with outputs sigma_i = x_(2i-1) + x_(2i) (d_oi = 1).
+
+    phi_xi^i = eps (d sigma_i / dX) q_j* and phi_eta = (d eta_k / dX) q_j* with
+    eta_k = x_(2k-1) - y_k (eqs. 135-138), built from the disturbance channels;
+    k = k_gain sqrt(eps) (Section 4: k_gain = 2000).
+    """
+    eps = positive('eps', eps)
+    alpha = positive('alpha', alpha)
+    k = positive('k_gain', k_gain) * math.sqrt(eps)
+    sigma_gradient = np.zeros((4, 8))
+    eta_gradient = np.zeros((4, 8))
+    for i in range(4):
+        sigma_gradient[i, 2 * i:2 * i + 2] = 1.0
+        eta_gradient[i, 2 * i] = 1.0
+    if disturbance is None:
+        q_star, bound = np.zeros((8, 1)), 0.0
+    else:
+        q_star, bound = disturbance.q_star, disturbance.sup_norm()
+    bound += float(uncertainty_bound)
+    phi_xi = [eps * sigma_gradient[i:i + 1] @ q_star for i in range(4)]     # eq. (194)
+    phi_eta = eta_gradient @ q_star                                         # eq. (195)
+    return theorem1(eps, k, [[alpha]] * 4, phi_xi, phi_eta, bound)
+
+
+#: The constants Section 4 prints for eps = 0.01, to compare with the formulas.
+PAPER_SECTION_4 = {'eps': 0.01, 'k': 2000.0 * math.sqrt(0.01), 'alpha_s': 1.0, 'H11': 2.0,
+                   'T': 2.0, 'T2': 1.0, 'H22': 100.0 / 0.01, 'H12': -0.1 * 0.01**-0.25}

@@ -1,0 +1,35 @@
+"""Argument checks shared by the core: each raises ValueError naming the argument."""
+
+import math
+
+import numpy as np
+
+N_JOINTS = 4
+
+
+def positive(name: str, value) -> float:
+    """Return value as a positive finite float."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a positive number, got {value!r}') from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f'{name} must be a positive number, got {value}')
+    return value
+
+
+def per_joint(name: str, value, require_positive: bool = False) -> np.ndarray:
+    """Broadcast one number or 4 numbers to a finite (4,) array."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number or a list of 4 numbers, got {value!r}') from None
+    if arr.ndim == 0:
+        arr = np.full(N_JOINTS, float(arr))
+    if arr.shape != (N_JOINTS,):
+        raise ValueError(f'{name} must be a number or a list of 4 numbers, got shape {arr.shape}')
+    if not np.isfinite(arr).all():
+        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
+    if require_positive and np.any(arr <= 0.0):
+        raise ValueError(f'{name} must be positive, got {arr.tolist()}')
+    return arr
