@@ -7,4 +7,5 @@ and by ``python -m flma_ros <exe>``.
 
 EXECUTABLES = {
     'model_demo': 'flma_ros.demo:main',
+    'reproduce': 'flma_ros.reproduce:main',
 }

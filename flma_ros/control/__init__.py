@@ -6,6 +6,7 @@ Every controller maps (t, q, q', reference sample) to joint torques with
 """
 
 from flma_ros.control.base import Controller
+from flma_ros.control.factory import make_controller, METHODS
 from flma_ros.control.feedback_linearization import FeedbackLinearization
 from flma_ros.control.fuzzy import Fuzzy
 from flma_ros.control.lqr import LQR
@@ -13,8 +14,6 @@ from flma_ros.control.pd import ComputedTorquePD
 from flma_ros.control.reference import (ConstantReference, reference_from_mapping,
                                         ReferenceSample, SampledReference, SinusoidReference)
 
-METHODS = ('feedback_linearization', 'fuzzy', 'lqr', 'pd')
-
 __all__ = ['Controller', 'FeedbackLinearization', 'Fuzzy', 'LQR', 'ComputedTorquePD',
            'ConstantReference', 'SinusoidReference', 'SampledReference', 'ReferenceSample',
-           'reference_from_mapping', 'METHODS']
+           'reference_from_mapping', 'make_controller', 'METHODS']

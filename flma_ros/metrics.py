@@ -1,0 +1,132 @@
+"""
+Tracking metrics, shared by the monitor node, the bag analysis and ``reproduce``.
+
+Arrays have time first: ``t`` shape (K,), per-joint signals (K, 4).
+"""
+
+import math
+
+import numpy as np
+
+# numpy >= 2 names it trapezoid; Ubuntu 24.04's numpy 1.26 only has trapz.
+_trapezoid = getattr(np, 'trapezoid', None) or np.trapz
+
+
+def output_error(q, qd, y) -> np.ndarray:
+    """Return e = sigma - y with sigma = theta + theta' (eqs. 113-116, 171)."""
+    return np.asarray(q) + np.asarray(qd) - np.asarray(y)
+
+
+def position_error(q, y) -> np.ndarray:
+    """Return eta = theta - y (eqs. 135-138)."""
+    return np.asarray(q) - np.asarray(y)
+
+
+def error_norm(e, eta) -> np.ndarray:
+    """Return ||[e; eta]||, the distance to the attractor's centre (eq. A.23)."""
+    return np.sqrt(np.sum(np.square(e), axis=-1) + np.sum(np.square(eta), axis=-1))
+
+
+def inside(norm, radius: float) -> np.ndarray:
+    """Return whether ||[e; eta]|| <= radius (attractor membership, eq. A.23)."""
+    return np.asarray(norm) <= radius
+
+
+def _check_time(t, signal):
+    t = np.asarray(t, dtype=float)
+    signal = np.asarray(signal, dtype=float)
+    if t.ndim != 1 or signal.shape[0] != t.size:
+        raise ValueError(f'time {t.shape} and signal {signal.shape} do not match')
+    return t, signal
+
+
+def integral_abs_error(t, error) -> np.ndarray:
+    """Return IAE = int |e| dt per joint (trapezoidal)."""
+    t, error = _check_time(t, error)
+    return _trapezoid(np.abs(error), t, axis=0)
+
+
+def integral_square_error(t, error) -> np.ndarray:
+    """Return ISE = int e^2 dt per joint (trapezoidal)."""
+    t, error = _check_time(t, error)
+    return _trapezoid(np.square(error), t, axis=0)
+
+
+def peak_after(t, error, start: float) -> float:
+    """Return max |e| over joints and over t >= start (nan if no sample)."""
+    t, error = _check_time(t, error)
+    window = np.abs(error[t >= start])
+    return float(window.max()) if window.size else math.nan
+
+
+def settling_time(t, error, band: float = 0.02) -> np.ndarray:
+    """
+    Return, per joint, the time after which |e| stays within band * |e(t0)|.
+
+    A joint whose error starts at 0 has settling time t0; one that never
+    settles within the record gets nan.
+    """
+    t, error = _check_time(t, error)
+    error = error.reshape(t.size, -1)
+    limit = band * np.abs(error[0])
+    result = np.empty(error.shape[1])
+    for j in range(error.shape[1]):
+        outside = np.nonzero(np.abs(error[:, j]) > limit[j])[0]
+        if outside.size == 0:
+            result[j] = t[0]
+        elif outside[-1] == t.size - 1:
+            result[j] = math.nan
+        else:
+            result[j] = t[outside[-1] + 1]
+    return result
+
+
+def total_variation(signal) -> float:
+    """Return sum_k sum_j |u[k+1] - u[k]|, the chattering measure of a torque record."""
+    signal = np.asarray(signal, dtype=float)
+    return float(np.sum(np.abs(np.diff(signal, axis=0))))
+
+
+def entry_time(t, norm, radius: float) -> float:
+    """Return the first time with ||[e; eta]|| <= radius (nan if never)."""
+    t, norm = _check_time(t, norm)
+    hits = np.nonzero(norm <= radius)[0]
+    return float(t[hits[0]]) if hits.size else math.nan
+
+
+def inside_fraction(t, norm, radius: float, start: float = 0.0) -> float:
+    """Return the fraction of samples with t >= start inside the ball of ``radius``."""
+    t, norm = _check_time(t, norm)
+    window = norm[t >= start]
+    return float(np.mean(window <= radius)) if window.size else math.nan
+
+
+def ultimate_bound(t, norm, start: float) -> float:
+    """Return max ||[e; eta]|| over t >= start, the bound the trajectory actually reaches."""
+    return peak_after(t, norm[:, None] if np.ndim(norm) == 1 else norm, start)
+
+
+def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
+    """
+    Return, per joint, the exponential rate lambda of a least-squares fit |e| ~ c exp(-lambda t).
+
+    Fitted over the samples between the first time |e| falls below half its
+    initial value and the last time it is above ``max(floor, 100 * final |e|)``;
+    nan where fewer than 3 samples qualify.
+    """
+    t, error = _check_time(t, error)
+    error = np.abs(error.reshape(t.size, -1))
+    rates = np.full(error.shape[1], math.nan)
+    for j in range(error.shape[1]):
+        e = error[:, j]
+        if e[0] <= floor:
+            continue
+        start = np.argmax(e <= 0.5 * e[0])
+        level = max(floor, 100.0 * e[-1])
+        above = np.nonzero(e > level)[0]
+        stop = above[-1] + 1 if above.size else 0
+        if e[start] > 0.5 * e[0] or stop - start < 3:
+            continue
+        slope = np.polyfit(t[start:stop], np.log(e[start:stop]), 1)[0]
+        rates[j] = -slope
+    return rates
