@@ -8,7 +8,8 @@ STAMP := $(VENV)/.flma_ros-installed
 
 .PHONY: demo test bench clean
 
-$(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py setup.cfg
+$(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py setup.cfg \
+		flma_ros/executables.py
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check \
 		-r requirements.txt -r requirements-test.txt -c constraints.txt

@@ -111,7 +111,7 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
     Return, per joint, the exponential rate lambda of a least-squares fit |e| ~ c exp(-lambda t).
 
     Fitted over the samples between the first time |e| falls below half its
-    initial value and the last time it is above ``max(floor, 100 * final |e|)``;
+    initial value and the last time it is above ``max(floor, 10 * final |e|)``;
     nan where fewer than 3 samples qualify.
     """
     t, error = _check_time(t, error)
@@ -122,7 +122,7 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
         if e[0] <= floor:
             continue
         start = np.argmax(e <= 0.5 * e[0])
-        level = max(floor, 100.0 * e[-1])
+        level = max(floor, 10.0 * e[-1])
         above = np.nonzero(e > level)[0]
         stop = above[-1] + 1 if above.size else 0
         if e[start] > 0.5 * e[0] or stop - start < 3:

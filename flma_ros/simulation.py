@@ -121,13 +121,15 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
              period: float = 1e-3, plant: Optional[ArmModel] = None,
              disturbance: Optional[Disturbance] = None, delay: int = 0, substeps: int = 1,
              integrator: str = 'rk4', effort_limit: Optional[float] = None,
-             record_every: int = 1, max_speed: float = 1e3, rtol: float = 1e-10) -> SimulationResult:
+             record_every: int = 1, max_speed: float = 1e3,
+             rtol: float = 1e-10) -> SimulationResult:
     """
     Simulate the sampled closed loop from (q0, qd0) for ``duration`` seconds.
 
     Parameters
     ----------
     controller : Controller
+        Computes the torque from the sampled state.
     reference : object with ``sample(t)``
         The reference (see ``flma_ros.control.reference``).
     q0, qd0 : array_like, shape (4,) or (N, 4)
@@ -137,6 +139,7 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
     plant : ArmModel, optional
         The simulated arm; the controller's model (or the paper's) by default.
     disturbance : Disturbance, optional
+        theta_noise added to the state rates.
     delay : int
         Periods between sampling the state and applying the torque computed from it.
     substeps : int
@@ -149,6 +152,8 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
         Keep every n-th sample (the last sample is always kept).
     max_speed : float
         A run whose joint speed exceeds this [rad/s] is stopped as diverged.
+    rtol : float
+        Tolerance of ``solve_ivp``.
 
     """
     duration, period = positive('duration', duration), positive('period', period)

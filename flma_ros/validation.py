@@ -23,7 +23,8 @@ def per_joint(name: str, value, require_positive: bool = False) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number or a list of 4 numbers, got {value!r}') from None
+        raise ValueError(f'{name} must be a number or a list of 4 numbers, '
+                         f'got {value!r}') from None
     if arr.ndim == 0:
         arr = np.full(N_JOINTS, float(arr))
     if arr.shape != (N_JOINTS,):

@@ -88,7 +88,9 @@ class FuzzyInference:
 
 class Fuzzy(Controller):
     """
-    Fuzzy PD torque per joint: tau_i = torque_scale_i * fuzzy(e_i / e_scale_i, e'_i / rate_scale_i).
+    Fuzzy PD torque per joint.
+
+    tau_i = torque_scale_i * fuzzy(e_i / error_scale_i, e'_i / rate_scale_i).
 
     Parameters
     ----------
@@ -115,7 +117,7 @@ class Fuzzy(Controller):
         self.inference = FuzzyInference(resolution)
 
     def torque(self, t, q, qd, reference: ReferenceSample) -> np.ndarray:
-        """Return the fuzzy torque (plus gravity compensation when configured)."""
+        """Return the scaled fuzzy output, plus g(q) when gravity compensation is on."""
         error = (np.asarray(q) - reference.position) / self.error_scale
         rate = (np.asarray(qd) - reference.velocity) / self.rate_scale
         tau = self.torque_scale * self.inference(error, rate)

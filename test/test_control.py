@@ -1,0 +1,284 @@
+"""Controllers: the paper's law, its sampled-data forms, and the baselines."""
+
+import math
+
+from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinearization, Fuzzy,
+                              LQR, make_controller, reference_from_mapping, SampledReference,
+                              SinusoidReference)
+from flma_ros.control.fuzzy import CENTRES, FuzzyInference, LABELS, RULES
+from flma_ros.control.lqr import linearize
+from flma_ros.control.sampling import max_stable_loop_gain, sigma_gain, stability_margin
+from flma_ros.model import ArmModel
+from flma_ros.simulation import initial_state, simulate
+import numpy as np
+import pytest
+
+MODEL = ArmModel.paper()
+PI_6 = math.pi / 6
+
+
+def _errors(result):
+    e = result.output - result.reference_position
+    eta = result.q - result.reference_position
+    return e, eta
+
+
+def test_feedback_linearization_is_eq_163():
+    # tau = A^-1 (-u_b + u_v) with A = D^-1 (eq. 164), u_b = f_odd + f_even (eq. 166).
+    rng = np.random.default_rng(1)
+    controller = FeedbackLinearization(MODEL, eps=0.01, alpha=50.0)
+    ref = ConstantReference().sample(0.0)
+    for _ in range(20):
+        q, qd = rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4)
+        x = np.empty(8)
+        x[0::2], x[1::2] = q, qd
+        f, g_fb = MODEL.state_space(x)
+        a = g_fb[1::2, :] + g_fb[0::2, :]          # L_g sigma_i: rows d(x_odd + x_even)
+        u_b = f[0::2] + f[1::2]
+        u_v = -(50.0 / 0.01) * (q + qd - PI_6)
+        np.testing.assert_allclose(controller.torque(0.0, q, qd, ref),
+                                   np.linalg.solve(a, -u_b + u_v), rtol=1e-9, atol=1e-6)
+
+
+def test_closed_loop_drives_sigma_to_the_reference_and_theta_at_rate_one():
+    controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
+    q0, qd0 = initial_state()
+    result = simulate(controller, ConstantReference(), q0, qd0, 6.0, 1e-3)
+    e, eta = _errors(result)
+    after = result.t >= 0.1
+    # sampled: a residual of order T times the change of the needed torque per period
+    assert np.abs(e[after]).max() < 1e-5
+    assert np.abs(e[-1]).max() < 1e-7
+    # With sigma = y: eta' = -eta, so eta(t) = eta(t0) exp(-(t - t0)).
+    k1, k5 = np.searchsorted(result.t, [1.0, 5.0])
+    np.testing.assert_allclose(eta[k5] / eta[k1], math.exp(-4.0), rtol=1e-3)
+    assert np.abs(eta[-1]).max() < 0.01
+
+
+def test_continuous_sigma_error_decays_at_alpha_over_eps():
+    # Finely sampled, the continuous law shows the designed rate alpha / eps = 50:
+    # e[k] = (1 - K T)^k e[0] under zero-order hold, close to exp(-K t).
+    controller = FeedbackLinearization(MODEL, eps=1.0, alpha=50.0, period=1e-4)
+    q0, qd0 = initial_state()
+    result = simulate(controller, ConstantReference(), q0, qd0, 0.2, 1e-4)
+    e, _ = _errors(result)
+    k = np.searchsorted(result.t, 0.1)
+    np.testing.assert_allclose(e[k] / e[0], (1.0 - 50.0 * 1e-4) ** k, rtol=2e-3)
+    np.testing.assert_allclose(e[k] / e[0], math.exp(-5.0), rtol=0.02)
+
+
+def test_exact_discretization_converges_at_1khz_where_continuous_is_refused():
+    with pytest.raises(ValueError, match=r'unstable at T = 0.001 s.*use discretization exact, '
+                                         r'or T < 0.0004 s, or eps > 0.025'):
+        FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous', period=1e-3)
+    exact = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
+    q0, qd0 = initial_state()
+    result = simulate(exact, ConstantReference(), q0, qd0, 1.0, 1e-3)
+    e, _ = _errors(result)
+    assert not result.diverged
+    assert np.abs(e[-1]).max() < 1e-5
+    # the held torque contracts the sigma error by about exp(-alpha T / eps) per period
+    np.testing.assert_allclose(np.abs(e[1] / e[0]), math.exp(-5.0), rtol=0.2)
+
+
+def test_printed_continuous_gain_diverges_within_a_few_periods_at_1khz():
+    naive = FeedbackLinearization(MODEL, 0.01, 50.0)        # no period: not checked
+    q0, qd0 = initial_state()
+    result = simulate(naive, ConstantReference(), q0, qd0, 0.05, 1e-3)
+    e, _ = _errors(result)
+    grows = np.nonzero(np.abs(e).max(axis=1) > 100 * np.abs(e[0]).max())[0]
+    assert grows.size and result.t[grows[0]] <= 0.006
+
+
+@pytest.mark.parametrize('delay', [0, 1, 2, 3])
+def test_stability_limit_of_the_sampled_loop(delay):
+    limit = max_stable_loop_gain(delay)
+    eps, period = 1.0, 1e-3
+    for factor, stable in ((0.99, True), (1.01, False)):
+        alpha = factor * limit * eps / period
+        margin = stability_margin(alpha, eps, period, delay)
+        assert margin.stable is stable
+        assert margin.loop_gain == pytest.approx(factor * limit)
+
+
+def test_stability_margin_values():
+    assert max_stable_loop_gain(0) == pytest.approx(2.0)
+    assert max_stable_loop_gain(1) == pytest.approx(1.0)
+    margin = stability_margin(50.0, 0.01, 1e-3, 0, 'exact')
+    assert margin.spectral_radius == pytest.approx(math.exp(-5.0))
+    assert sigma_gain(50.0, 0.01, 1e-3, 'exact') == pytest.approx((1 - math.exp(-5.0)) / 1e-3)
+    margin = stability_margin(50.0, 0.01, 1e-3)
+    assert margin.spectral_radius == pytest.approx(4.0) and not margin.stable
+
+
+def test_exact_gain_with_delay_is_checked():
+    margin = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3, delay=1).margin()
+    # K T = 1 - e^-5 < 1: stable with one period of delay too
+    assert all(m.stable for m in margin)
+    with pytest.raises(ValueError, match='delay of 1 period'):
+        FeedbackLinearization(MODEL, 0.4, 50.0, 'continuous', period=1e-2, delay=1)
+
+
+def test_position_target_tracks_a_sinusoid_in_theta():
+    reference = SinusoidReference(amplitude=0.3, frequency=1.0, offset=0.5)
+    controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3, target='position')
+    q0, qd0 = initial_state()
+    result = simulate(controller, reference, q0, qd0, 8.0, 1e-3)
+    _, eta = _errors(result)
+    assert np.abs(eta[result.t >= 7.0]).max() < 2e-3
+
+
+def _skfuzzy_reference(universe, error, rate):
+    fuzz = pytest.importorskip('skfuzzy')
+    sets = {label: fuzz.trimf(universe, [c - 1 / 3, c, c + 1 / 3])
+            for label, c in zip(LABELS, CENTRES)}
+    error, rate = np.clip(error, -1, 1), np.clip(rate, -1, 1)
+    mu_e = {label: fuzz.interp_membership(universe, sets[label], error) for label in LABELS}
+    mu_r = {label: fuzz.interp_membership(universe, sets[label], rate) for label in LABELS}
+    aggregated = np.zeros_like(universe)
+    for i, rate_label in enumerate(LABELS):
+        for j, error_label in enumerate(LABELS):
+            firing = np.fmin(mu_r[rate_label], mu_e[error_label])
+            aggregated = np.fmax(aggregated, np.fmin(firing, sets[RULES[i][j]]))
+    return fuzz.defuzz(universe, aggregated, 'centroid')
+
+
+@pytest.mark.parametrize('resolution', [241, 61])
+def test_fuzzy_inference_matches_scikit_fuzzy(resolution):
+    inference = FuzzyInference(resolution)
+    grid = np.linspace(-1.25, 1.25, 37)
+    error, rate = np.meshgrid(grid, grid)
+    ours = inference(error, rate)
+    expected = np.vectorize(lambda a, b: _skfuzzy_reference(inference.universe, a, b))(error,
+                                                                                       rate)
+    np.testing.assert_allclose(ours, expected, atol=1e-6)
+    # Mac Vicar-Whelan: odd symmetry and negative feedback
+    np.testing.assert_allclose(inference(-error, -rate), -ours, atol=1e-12)
+    assert inference(np.array(0.5), np.array(0.0)) < 0.0
+
+
+def test_fuzzy_rejects_a_universe_that_misses_the_peaks():
+    with pytest.raises(ValueError, match='resolution must be 6 k \\+ 1'):
+        FuzzyInference(200)
+
+
+@pytest.mark.parametrize('controller', [
+    Fuzzy(gravity_model=MODEL),
+    LQR(MODEL, [PI_6] * 4),
+    ComputedTorquePD(MODEL),
+], ids=['fuzzy', 'lqr', 'pd'])
+def test_baselines_reach_the_set_point(controller):
+    q0, qd0 = initial_state()
+    result = simulate(controller, ConstantReference(), q0, qd0, 10.0, 1e-3)
+    _, eta = _errors(result)
+    assert not result.diverged
+    assert np.abs(eta[-1]).max() < 1e-3
+
+
+def test_fuzzy_without_gravity_compensation_keeps_a_steady_error():
+    q0, qd0 = initial_state()
+    result = simulate(Fuzzy(), ConstantReference(), q0, qd0, 10.0, 1e-3)
+    _, eta = _errors(result)
+    assert np.abs(eta[-1]).max() > 0.05
+
+
+def test_lqr_linearization_matches_the_full_model():
+    q0 = np.array([PI_6] * 4)
+    a, b = linearize(MODEL, q0)
+    tau0 = MODEL.gravity(q0)
+    h = 1e-6
+    for k in range(4):
+        dq = np.zeros(4)
+        dq[k] = h
+        column = (MODEL.forward_dynamics(q0 + dq, np.zeros(4), tau0)
+                  - MODEL.forward_dynamics(q0 - dq, np.zeros(4), tau0)) / (2 * h)
+        np.testing.assert_allclose(a[4:, k], column, atol=1e-6)
+        np.testing.assert_allclose(a[4:, 4 + k],
+                                   (MODEL.forward_dynamics(q0, dq, tau0)
+                                    - MODEL.forward_dynamics(q0, -dq, tau0)) / (2 * h), atol=1e-6)
+    np.testing.assert_allclose(b[4:], np.linalg.inv(MODEL.inertia(q0)))
+    assert np.max(LQR(MODEL, q0).closed_loop_poles.real) < 0.0
+
+
+def test_computed_torque_tracks_a_sinusoid_with_the_designed_poles():
+    reference = SinusoidReference(amplitude=0.4, frequency=2.0, offset=0.3)
+    q0, _ = initial_state()
+    ref0 = reference.sample(0.0)
+    result = simulate(ComputedTorquePD(MODEL), reference, q0, ref0.velocity, 3.0, 1e-4)
+    _, eta = _errors(result)
+    # poles at -10 (double): e(t) = e0 (1 + 10 t) exp(-10 t) from zero initial rate error
+    k = np.searchsorted(result.t, 1.0)
+    np.testing.assert_allclose(eta[k], eta[0] * 11.0 * math.exp(-10.0), rtol=0.05, atol=1e-6)
+
+
+def test_controllers_accept_batches():
+    rng = np.random.default_rng(3)
+    q, qd = rng.uniform(-2, 2, (5, 4)), rng.uniform(-2, 2, (5, 4))
+    ref = ConstantReference().sample(0.0)
+    for controller in (FeedbackLinearization(MODEL), Fuzzy(gravity_model=MODEL),
+                       LQR(MODEL, [PI_6] * 4), ComputedTorquePD(MODEL)):
+        batch = controller.torque(0.0, q, qd, ref)
+        assert batch.shape == (5, 4)
+        for n in range(5):
+            np.testing.assert_allclose(controller.torque(0.0, q[n], qd[n], ref), batch[n],
+                                       rtol=1e-12, atol=1e-9)
+
+
+def test_sinusoid_reference_derivatives():
+    reference = SinusoidReference(amplitude=[0.1, 0.2, 0.3, 0.4], frequency=[1, 2, 3, 4],
+                                  phase=0.3, offset=0.5)
+    t, h = 0.7, 1e-5
+    plus, minus, mid = reference.sample(t + h), reference.sample(t - h), reference.sample(t)
+    np.testing.assert_allclose((plus.position - minus.position) / (2 * h), mid.velocity,
+                               rtol=1e-8)
+    np.testing.assert_allclose((plus.velocity - minus.velocity) / (2 * h), mid.acceleration,
+                               rtol=1e-7)
+    assert reference.sample(np.zeros(3)).position.shape == (3, 4)
+
+
+def test_sampled_reference_interpolates_and_holds():
+    times = [0.0, 1.0, 2.0, 3.0]
+    positions = np.outer([0.0, 1.0, 0.5, 0.2], [1, 2, 3, 4])
+    reference = SampledReference(times, positions)
+    np.testing.assert_allclose(reference.sample(2.0).position, positions[2])
+    after = reference.sample(5.0)
+    np.testing.assert_allclose(after.position, positions[-1])
+    np.testing.assert_array_equal(after.velocity, 0.0)
+
+
+@pytest.mark.parametrize('settings, message', [
+    ({'type': 'ramp'}, "unknown reference type 'ramp'"),
+    ({'type': 'constant', 'value': [1, 2]}, 'a list of 4 numbers'),
+    ({'type': 'constant', 'value': [0, 0, float('nan'), 0]}, 'must be finite'),
+    ({'type': 'sinusoid', 'amplitud': 1}, 'bad settings for a sinusoid reference'),
+    ({'type': 'sampled', 'times': [0, 0], 'positions': [[0] * 4] * 2}, 'strictly increasing'),
+    ('pi/6', 'must be a mapping'),
+])
+def test_bad_reference_settings_are_named(settings, message):
+    with pytest.raises(ValueError, match=message):
+        reference_from_mapping(settings)
+
+
+@pytest.mark.parametrize('settings, message', [
+    ({'method': 'mpc'}, "unknown controller method 'mpc'"),
+    ({'eps': 0.0}, 'eps must be a positive number'),
+    ({'eps': -1}, 'eps must be a positive number'),
+    ({'alpha': [1, 2]}, 'alpha must be a number or a list of 4 numbers'),
+    ({'alpha': -50}, 'alpha must be positive'),
+    ({'discretization': 'tustin'}, "unknown discretization 'tustin'"),
+    ({'target': 'velocity'}, "unknown target 'velocity'"),
+    ({'method': 'fuzzy', 'fuzzy': {'gain': 1}}, 'unknown fuzzy setting'),
+    ({'method': 'pd', 'pd': {'kp': 0}}, 'kp must be positive'),
+])
+def test_bad_controller_settings_are_named(settings, message):
+    with pytest.raises(ValueError, match=message):
+        make_controller(settings, MODEL, period=1e-3)
+
+
+def test_factory_builds_every_method_from_the_config():
+    from flma_ros.config import load_parameters
+    settings = load_parameters()['controller']
+    for method in ('feedback_linearization', 'fuzzy', 'lqr', 'pd'):
+        controller = make_controller(dict(settings, method=method), MODEL, period=1e-3)
+        assert controller.method == method
+        assert controller.describe()['method'] == method

@@ -1,0 +1,49 @@
+"""Metrics on signals whose values are known in closed form."""
+
+import math
+
+from flma_ros import metrics
+import numpy as np
+import pytest
+
+T = np.linspace(0.0, 10.0, 10001)
+
+
+def test_exponential_error():
+    error = np.stack([0.5 * np.exp(-2.0 * T), -0.2 * np.exp(-0.5 * T)], axis=1)
+    np.testing.assert_allclose(metrics.integral_abs_error(T, error),
+                               [0.25 * (1 - math.exp(-20)), 0.4 * (1 - math.exp(-5))], rtol=1e-6)
+    np.testing.assert_allclose(metrics.integral_square_error(T, error),
+                               [0.0625 * (1 - math.exp(-40)), 0.04 * (1 - math.exp(-10))],
+                               rtol=1e-5)  # trapezoid error (4 dt)^2 / 12
+    np.testing.assert_allclose(metrics.settling_time(T, error),
+                               [math.log(50) / 2.0, math.log(50) / 0.5], atol=1e-3)
+    np.testing.assert_allclose(metrics.fitted_rate(T, error), [2.0, 0.5], rtol=1e-6)
+    assert metrics.peak_after(T, error, 5.0) == pytest.approx(0.2 * math.exp(-2.5), rel=1e-9)
+
+
+def test_attractor_membership():
+    norm = 2.0 * np.exp(-T)
+    assert metrics.entry_time(T, norm, 0.5) == pytest.approx(math.log(4), abs=1e-3)
+    assert metrics.inside_fraction(T, norm, 0.5, 0.0) == pytest.approx(1 - math.log(4) / 10,
+                                                                       abs=1e-3)
+    assert math.isnan(metrics.entry_time(T, norm, 1e-9))
+    e, eta = np.array([[3.0, 0, 0, 0]]), np.array([[0, 4.0, 0, 0]])
+    assert metrics.error_norm(e, eta)[0] == pytest.approx(5.0)
+
+
+def test_total_variation_and_errors():
+    tau = np.array([[0.0, 1.0], [1.0, -1.0], [0.0, 0.0]])
+    assert metrics.total_variation(tau) == pytest.approx(1 + 2 + 1 + 1)
+    np.testing.assert_allclose(metrics.output_error([1.0], [0.5], [1.2]), [0.3])
+    np.testing.assert_allclose(metrics.position_error([1.0], [1.2]), [-0.2])
+
+
+def test_never_settling_is_nan():
+    error = np.sin(T)[:, None] + 1.0
+    assert math.isnan(metrics.settling_time(T, error)[0])
+
+
+def test_mismatched_time_is_named():
+    with pytest.raises(ValueError, match='do not match'):
+        metrics.integral_abs_error(T[:10], np.zeros((11, 4)))
