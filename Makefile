@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.flma_ros-installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench reproduce clean
 
 $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py setup.cfg \
 		flma_ros/executables.py
@@ -24,6 +24,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_model.py
+	$(BIN)/python bench/bench_simulation.py
+
+reproduce: $(STAMP)
+	$(BIN)/python -m flma_ros reproduce --out docs/results
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache
