@@ -21,7 +21,7 @@ from flma_ros.control import make_controller, reference_from_mapping
 from flma_ros.control.sampling import stability_margin
 from flma_ros.model import ArmModel, ArmParameters
 from flma_ros.simulation import Disturbance, initial_state, simulate
-from flma_ros.theory import flma_theorem, PAPER_SECTION_4
+from flma_ros.theory import attractor_radius, flma_theorem, PAPER_SECTION_4
 import numpy as np
 
 DURATION = 10.0
@@ -46,8 +46,8 @@ class Setup:
         shared = nodes.get('/**', {})
         self.model = ArmModel(ArmParameters.from_mapping(shared.get('arm', {})))
         plant = nodes.get('plant', {})
-        self.controller = dict(nodes.get('controller', {}))
-        rate = float(plant.get('rate', 1000.0))
+        self.controller = dict(shared.get('controller', {}))
+        rate = float(shared.get('rate', 1000.0))
         if not (math.isfinite(rate) and rate > 0.0):
             raise ValueError(f'plant rate must be a positive number of Hz, got {rate}')
         self.period = 1.0 / rate
@@ -66,17 +66,6 @@ class Setup:
         return make_controller(settings, self.model, self.period)
 
 
-def attractor_radius(setup: Setup, eps: float, disturbed: bool):
-    """Return the attractor radius to test membership against, and where it comes from."""
-    theorem = flma_theorem(eps, setup.alpha, setup.k_gain,
-                           Disturbance.paper() if disturbed else None)
-    if theorem.conditions_met:
-        return theorem.radius, 'theorem'
-    # The conditions fail: use the radius the paper's printed constants imply.
-    return math.sqrt(theorem.T1 / (PAPER_SECTION_4['T'] * PAPER_SECTION_4['T2'])), \
-        'paper constants T = 2, T2 = 1 (conditions fail)'
-
-
 def scenario_metrics(result, eps_for_radius: float, disturbed: bool, setup: Setup) -> dict:
     """Return the per-scenario numbers of the JSON document."""
     t = result.t
@@ -84,7 +73,8 @@ def scenario_metrics(result, eps_for_radius: float, disturbed: bool, setup: Setu
     e = metrics.output_error(result.q, result.qd, y)
     eta = metrics.position_error(result.q, y)
     norm = metrics.error_norm(e, eta)
-    radius, source = attractor_radius(setup, eps_for_radius, disturbed)
+    radius, source = attractor_radius(eps_for_radius, setup.alpha, setup.k_gain,
+                                      Disturbance.paper() if disturbed else None)
     settling = metrics.settling_time(t, e)
     return {
         'output_error_final': float(np.max(np.abs(e[-1]))),

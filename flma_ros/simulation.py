@@ -56,6 +56,25 @@ class Disturbance:
         """Return the paper's theta_noise: sin t on x1' and x3' (eqs. 111-112)."""
         return cls()
 
+    @classmethod
+    def from_mapping(cls, settings) -> Optional['Disturbance']:
+        """
+        Build from parameter-file settings; ``type: none`` gives None.
+
+        ``{'type': 'paper', 'amplitude': 1.0, 'frequency': 1.0}`` is the paper's
+        theta_noise; ``channels`` (state indices) may be given too.
+        """
+        options = dict(settings or {})
+        kind = options.pop('type', 'none')
+        if kind == 'none':
+            return None
+        if kind != 'paper':
+            raise ValueError(f"unknown disturbance type {kind!r}; use 'none' or 'paper'")
+        unknown = sorted(set(options) - {'amplitude', 'frequency', 'phase', 'channels'})
+        if unknown:
+            raise ValueError(f'unknown disturbance setting(s): {", ".join(unknown)}')
+        return cls(**options)
+
     @property
     def q_star(self) -> np.ndarray:
         """Return the noise-adjoint vectors q_j* as columns, shape (8, p)."""
@@ -106,6 +125,7 @@ class SimulationResult:
 
 
 def _rk4(rhs, t, q, qd, h, steps):
+    """Advance q, qd by ``steps`` RK4 steps of length h."""
     for i in range(steps):
         ti = t + i * h
         k1q, k1v = rhs(ti, q, qd)
@@ -115,6 +135,30 @@ def _rk4(rhs, t, q, qd, h, steps):
         q = q + h / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
         qd = qd + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
     return q, qd
+
+
+def integrate_period(plant: ArmModel, t: float, q, qd, tau, period: float, substeps: int = 1,
+                     disturbance: Optional[Disturbance] = None, integrator: str = 'rk4',
+                     rtol: float = 1e-10):
+    """
+    Advance the arm over one control period with the torque held at ``tau``.
+
+    Returns the new (q, qd). The plant node and ``simulate`` both step with this.
+    """
+    def rhs(s, q_, qd_):
+        q_dot = qd_
+        qd_dot = plant.forward_dynamics(q_, qd_, tau)
+        if disturbance is not None:
+            w = disturbance.state_rate(s)
+            q_dot = q_dot + w[0::2]
+            qd_dot = qd_dot + w[1::2]
+        return q_dot, qd_dot
+
+    if integrator == 'solve_ivp':
+        sol = solve_ivp(lambda s, x: np.concatenate(rhs(s, x[:4], x[4:])), (t, t + period),
+                        np.concatenate([q, qd]), method='DOP853', rtol=rtol, atol=rtol)
+        return sol.y[:4, -1], sol.y[4:, -1]
+    return _rk4(rhs, t, q, qd, period / substeps, int(substeps))
 
 
 def simulate(controller: Controller, reference, q0, qd0, duration: float,
@@ -177,16 +221,6 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
     if batch and integrator == 'solve_ivp':
         raise ValueError('integrator solve_ivp simulates one run at a time')
     n_steps = int(round(duration / period))
-    h = period / substeps
-
-    def rhs(t, q_, qd_, tau_):
-        q_dot = qd_
-        qd_dot = plant.forward_dynamics(q_, qd_, tau_)
-        if disturbance is not None:
-            w = disturbance.state_rate(t)
-            q_dot = q_dot + w[0::2]
-            qd_dot = qd_dot + w[1::2]
-        return q_dot, qd_dot
 
     keep = sorted(set(range(0, n_steps + 1, int(record_every))) | {n_steps})
     out_shape = (len(keep),) + q.shape
@@ -215,17 +249,11 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
             if not alive.any():
                 break
             continue
-        if integrator == 'solve_ivp':
-            sol = solve_ivp(lambda s, x: np.concatenate(rhs(s, x[:4], x[4:], applied)),
-                            (t, t + period), np.concatenate([q, qd]), method='DOP853',
-                            rtol=rtol, atol=rtol)
-            q_new, qd_new = sol.y[:4, -1], sol.y[4:, -1]
-        else:
-            index = alive if batch else Ellipsis
-            q_new, qd_new = q.copy(), qd.copy()
-            q_new[index], qd_new[index] = _rk4(
-                lambda s, a, b: rhs(s, a, b, applied[index]), t, q[index], qd[index], h,
-                int(substeps))
+        index = alive if batch else Ellipsis
+        q_new, qd_new = q.copy(), qd.copy()
+        q_new[index], qd_new[index] = integrate_period(plant, t, q[index], qd[index],
+                                                       applied[index], period, substeps,
+                                                       disturbance, integrator, rtol)
         bad = ~(np.isfinite(q_new).all(axis=-1) & np.isfinite(qd_new).all(axis=-1)
                 & (np.nan_to_num(np.abs(qd_new), nan=np.inf).max(axis=-1) <= max_speed))
         bad &= alive

@@ -196,6 +196,22 @@ def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_
     return theorem1(eps, k, [[alpha]] * 4, phi_xi, phi_eta, bound)
 
 
+def attractor_radius(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_SECTION_4,
+                     disturbance: Optional[Disturbance] = None):
+    """
+    Return (radius, source) of the attractor to test membership against.
+
+    The theorem's radius (eq. 262) when its conditions hold; otherwise the
+    radius sqrt(T1 / (T T2)) with the constants Section 4 prints (T = 2,
+    T2 = 1), the ball the paper claims.
+    """
+    theorem = flma_theorem(eps, alpha, k_gain, disturbance)
+    if theorem.conditions_met:
+        return theorem.radius, 'theorem'
+    return (math.sqrt(theorem.T1 / (PAPER_SECTION_4['T'] * PAPER_SECTION_4['T2'])),
+            'paper constants T = 2, T2 = 1 (conditions fail)')
+
+
 #: The constants Section 4 prints for eps = 0.01, to compare with the formulas.
 PAPER_SECTION_4 = {'eps': 0.01, 'k': 2000.0 * math.sqrt(0.01), 'alpha_s': 1.0, 'H11': 2.0,
                    'T': 2.0, 'T2': 1.0, 'H22': 100.0 / 0.01, 'H12': -0.1 * 0.01**-0.25}

@@ -250,7 +250,8 @@ def test_sampled_reference_interpolates_and_holds():
     ({'type': 'ramp'}, "unknown reference type 'ramp'"),
     ({'type': 'constant', 'value': [1, 2]}, 'a list of 4 numbers'),
     ({'type': 'constant', 'value': [0, 0, float('nan'), 0]}, 'must be finite'),
-    ({'type': 'sinusoid', 'amplitud': 1}, 'bad settings for a sinusoid reference'),
+    ({'type': 'sinusoid', 'amplitud': 1}, "unknown reference setting\\(s\\): amplitud"),
+    ({'type': 'sampled', 'times': [0, 1]}, 'bad settings for a sampled reference'),
     ({'type': 'sampled', 'times': [0, 0], 'positions': [[0] * 4] * 2}, 'strictly increasing'),
     ('pi/6', 'must be a mapping'),
 ])
@@ -277,7 +278,7 @@ def test_bad_controller_settings_are_named(settings, message):
 
 def test_factory_builds_every_method_from_the_config():
     from flma_ros.config import load_parameters
-    settings = load_parameters()['controller']
+    settings = load_parameters()['/**']['controller']
     for method in ('feedback_linearization', 'fuzzy', 'lqr', 'pd'):
         controller = make_controller(dict(settings, method=method), MODEL, period=1e-3)
         assert controller.method == method

@@ -140,11 +140,20 @@ def reference_from_mapping(settings: Mapping):
         raise ValueError(f'reference must be a mapping with a type, got {settings!r}')
     options = dict(settings)
     kind = options.pop('type', 'constant')
-    builders = {'constant': ConstantReference, 'sinusoid': SinusoidReference,
-                'sampled': SampledReference}
-    if kind not in builders:
-        raise ValueError(f'unknown reference type {kind!r}; use one of {", ".join(builders)}')
+    if kind not in _SETTINGS:
+        raise ValueError(f'unknown reference type {kind!r}; use one of {", ".join(_SETTINGS)}')
+    known = set().union(*_SETTINGS.values())
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ValueError(f'unknown reference setting(s): {", ".join(unknown)}')
+    # Settings of the other types (e.g. a default ``value`` beside a sinusoid) are ignored.
+    builder = {'constant': ConstantReference, 'sinusoid': SinusoidReference,
+               'sampled': SampledReference}[kind]
     try:
-        return builders[kind](**options)
+        return builder(**{k: v for k, v in options.items() if k in _SETTINGS[kind]})
     except TypeError as exc:
         raise ValueError(f'bad settings for a {kind} reference: {exc}') from None
+
+
+_SETTINGS = {'constant': {'value'}, 'sinusoid': {'amplitude', 'frequency', 'phase', 'offset'},
+             'sampled': {'times', 'positions'}}

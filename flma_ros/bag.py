@@ -1,0 +1,77 @@
+"""
+Record rosbag2 bags with rosbags (no rosbag2 needed), as ``ros2 bag record`` writes them.
+
+Messages are written as the serialized CDR bytes received, with their
+receive timestamps; ``close`` writes ``metadata.yaml``.
+"""
+
+from pathlib import Path
+from typing import Dict, Optional, Union
+
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def unused_path(path: Union[str, Path]) -> Path:
+    """Return ``path``, or ``path_1``, ``path_2``, ... if it exists: a bag is never overwritten."""
+    path = Path(path)
+    candidate, n = path, 0
+    while candidate.exists():
+        n += 1
+        candidate = path.with_name(f'{path.name}_{n}')
+    return candidate
+
+
+class BagRecorder:
+    """
+    A rosbag2 bag being written.
+
+    Parameters
+    ----------
+    path : path
+        Bag folder to create (a suffix is added if it exists).
+    storage : {'mcap', 'sqlite3'}
+    custom_data : dict of str, optional
+        Stored in metadata.yaml (rosbag2's custom_data).
+
+    """
+
+    def __init__(self, path: Union[str, Path], storage: str = 'mcap',
+                 custom_data: Optional[Dict[str, str]] = None):
+        if storage not in STORAGES:
+            raise ValueError(f'unknown bag storage {storage!r}; use mcap or sqlite3')
+        self.path = unused_path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.storage = storage
+        self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
+                              storage_plugin=STORAGES[storage])
+        self._writer.open()
+        for key, value in (custom_data or {}).items():
+            self._writer.set_custom_data(str(key), str(value))
+        self._connections = {}
+        self.counts: Dict[str, int] = {}
+        self.closed = False
+
+    def add_topic(self, topic: str, msgtype: str):
+        """Register a topic of a ROS 2 message type such as ``sensor_msgs/msg/JointState``."""
+        if msgtype not in TYPESTORE.types:
+            raise ValueError(f'unknown message type {msgtype!r}')
+        self._connections[topic] = self._writer.add_connection(topic, msgtype,
+                                                               typestore=TYPESTORE)
+        self.counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes):
+        """Write one serialized message."""
+        if self.closed:
+            return
+        self._writer.write(self._connections[topic], int(timestamp_ns), data)
+        self.counts[topic] += 1
+
+    def close(self):
+        """Finish the bag: flush the storage and write metadata.yaml (idempotent)."""
+        if not self.closed:
+            self.closed = True
+            self._writer.close()

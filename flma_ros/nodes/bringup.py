@@ -1,0 +1,39 @@
+"""
+``bringup``: the plant, the controller and the monitor in one process on one executor.
+
+Takes the same --ros-args as the three nodes (one parameter file serves all).
+Ends when the plant's ``duration`` is over (or on Ctrl-C / SIGTERM), closes
+the bag and prints a summary: final errors, time of entry into the
+attractor, message counts and the bag's path.
+"""
+
+import json
+
+from flma_ros.nodes.common import run
+from flma_ros.nodes.controller import ControllerNode
+from flma_ros.nodes.monitor import MonitorNode
+from flma_ros.nodes.plant import PlantNode
+
+
+def print_summary(nodes) -> None:
+    """Print the plant's and the monitor's summary as one JSON object."""
+    plant = next((n for n in nodes if isinstance(n, PlantNode)), None)
+    monitor = next((n for n in nodes if isinstance(n, MonitorNode)), None)
+    summary = {}
+    if monitor is not None:
+        monitor.recorder.close()
+        summary.update(monitor.summary())
+    if plant is not None:
+        summary['plant'] = plant.statistics()
+    print(json.dumps(summary, indent=2), flush=True)
+
+
+def main() -> int:
+    """Run the closed loop in one process."""
+    return run('bringup', [lambda: PlantNode(default_wait_for=2), ControllerNode, MonitorNode],
+               until=lambda nodes: nodes[0].finished, linger=0.5, after=print_summary,
+               description=__doc__)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,98 @@
+"""Conversions between the standard ROS 2 messages and numpy arrays, with validation."""
+
+import math
+from typing import Sequence
+
+from builtin_interfaces.msg import Time
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+#: /flma/tracking_error entries, in order (the message's layout label).
+TRACKING_ERROR_LABELS = ('e1', 'e2', 'e3', 'e4', 'eta1', 'eta2', 'eta3', 'eta4', 'norm',
+                         'radius')
+
+
+def stamp_ns(stamp) -> int:
+    """Return a builtin_interfaces/Time as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def to_stamp(nanoseconds: int) -> Time:
+    """Return integer nanoseconds as builtin_interfaces/Time."""
+    sec, nanosec = divmod(int(nanoseconds), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def joint_arrays(msg: JointState, joint_names: Sequence[str], need_velocity: bool = True):
+    """
+    Return (stamp_ns, position, velocity) in ``joint_names`` order, mapping joints by name.
+
+    Raises
+    ------
+    ValueError
+        Naming the problem: repeated, missing or unknown joint names, arrays
+        of the wrong length, a missing velocity, or non-finite values.
+
+    """
+    names = list(msg.name)
+    if len(set(names)) != len(names):
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f'repeated joint name(s): {", ".join(repeated)}')
+    missing = [n for n in joint_names if n not in names]
+    if missing:
+        raise ValueError(f'missing joint(s): {", ".join(missing)}')
+    unknown = [n for n in names if n not in joint_names]
+    if unknown:
+        raise ValueError(f'unknown joint(s): {", ".join(unknown)}')
+    if len(msg.position) != len(names):
+        raise ValueError(f'position has {len(msg.position)} entries for {len(names)} names')
+    if need_velocity and len(msg.velocity) != len(names):
+        raise ValueError(f'velocity has {len(msg.velocity)} entries for {len(names)} names'
+                         if len(msg.velocity) else 'velocity is missing')
+    order = [names.index(n) for n in joint_names]
+    position = np.asarray(msg.position, dtype=float)[order]
+    velocity = np.asarray(msg.velocity, dtype=float)[order] if len(msg.velocity) \
+        else np.full(len(order), np.nan)
+    if not np.isfinite(position).all():
+        raise ValueError('position contains non-finite values')
+    if need_velocity and not np.isfinite(velocity).all():
+        raise ValueError('velocity contains non-finite values')
+    return stamp_ns(msg.header.stamp), position, velocity
+
+
+def joint_state(stamp: int, joint_names: Sequence[str], position, velocity=(),
+                effort=()) -> JointState:
+    """Return a sensor_msgs/JointState stamped with integer nanoseconds."""
+    msg = JointState()
+    msg.header.stamp = to_stamp(stamp)
+    msg.name = list(joint_names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def command_array(msg: Float64MultiArray, n_joints: int = 4) -> np.ndarray:
+    """Return the torques of an effort command, or raise ValueError naming the problem."""
+    values = np.asarray(msg.data, dtype=float)
+    if values.shape != (n_joints,):
+        raise ValueError(f'command has {values.size} values, expected {n_joints}')
+    if not np.isfinite(values).all():
+        raise ValueError('command contains non-finite values')
+    return values
+
+
+def float_array(values, labels: Sequence[str] = ()) -> Float64MultiArray:
+    """Return a Float64MultiArray; ``labels`` name its entries in the layout."""
+    msg = Float64MultiArray()
+    msg.data = [float(v) for v in values]
+    if labels:
+        msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(labels),
+                                              stride=len(labels))]
+    return msg
+
+
+def finite(values) -> bool:
+    """Return whether every value is finite."""
+    return all(math.isfinite(float(v)) for v in values)
