@@ -250,7 +250,7 @@ def test_sampled_reference_interpolates_and_holds():
     ({'type': 'ramp'}, "unknown reference type 'ramp'"),
     ({'type': 'constant', 'value': [1, 2]}, 'a list of 4 numbers'),
     ({'type': 'constant', 'value': [0, 0, float('nan'), 0]}, 'must be finite'),
-    ({'type': 'sinusoid', 'amplitud': 1}, "unknown reference setting\\(s\\): amplitud"),
+    ({'type': 'sinusoid', 'amplitud': 1}, r'unknown reference setting\(s\): amplitud'),
     ({'type': 'sampled', 'times': [0, 1]}, 'bad settings for a sampled reference'),
     ({'type': 'sampled', 'times': [0, 0], 'positions': [[0] * 4] * 2}, 'strictly increasing'),
     ('pi/6', 'must be a mapping'),

@@ -30,7 +30,7 @@ class ConfigurationError(ValueError):
 
 def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
                linger: float = 0.0) -> None:
-    """Spin ``nodes`` on one executor until shutdown or ``until()``; then spin ``linger`` s more."""
+    """Spin ``nodes`` on one executor until shutdown or ``until()``, then ``linger`` s more."""
     executor = SingleThreadedExecutor()
     for node in nodes:
         executor.add_node(node)
@@ -48,7 +48,7 @@ def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
 def run(name: str, factories: List[Callable[[], object]], until=None, linger: float = 0.0,
         after: Callable[[List], None] = None, description: str = '') -> int:
     """
-    The nodes' ``main``: init, build each node, spin, always destroy and shut down.
+    Run nodes as a ``main``: init, build each node, spin, always destroy and shut down.
 
     ``until(nodes)`` ends the spin; ``after(nodes)`` runs before the nodes are
     destroyed, also after Ctrl-C. A ConfigurationError (a bad parameter) ends

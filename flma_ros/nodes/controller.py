@@ -10,6 +10,8 @@ A malformed or non-finite state is rejected with a throttled warning; no
 non-finite or over-limit torque is ever published.
 """
 
+import json
+
 from flma_ros.control import make_controller, reference_from_mapping
 from flma_ros.model import ArmModel, ArmParameters
 from flma_ros.nodes import params
@@ -74,10 +76,17 @@ class ControllerNode(Node):
         self.reference_pub.publish(joint_state(stamp, self.joint_names, reference.position,
                                                reference.velocity))
 
+    def statistics(self) -> dict:
+        """Return the message counts."""
+        return {'states_received': self.states_received, 'states_rejected': self.states_rejected,
+                'commands_published': self.commands_published}
+
 
 def main() -> int:
     """Run the controller until stopped."""
-    return run('controller', [ControllerNode], description=__doc__)
+    return run('controller', [ControllerNode], description=__doc__,
+               after=lambda nodes: print(json.dumps({'controller': nodes[0].statistics()}),
+                                         flush=True))
 
 
 if __name__ == '__main__':

@@ -25,7 +25,7 @@ from flma_ros.control import reference_from_mapping
 from flma_ros.nodes import params
 from flma_ros.nodes.common import (COMMANDS, ConfigurationError, DIAGNOSTICS, JOINT_STATES,
                                    LOOP_QOS, REFERENCE, run, STATUS_QOS, TRACKING_ERROR)
-from flma_ros.nodes.messages import (command_array, float_array, joint_arrays, stamp_ns,
+from flma_ros.nodes.messages import (command_array, float_array, joint_arrays,
                                      TRACKING_ERROR_LABELS)
 from flma_ros.simulation import Disturbance
 from flma_ros.theory import attractor_radius, flma_theorem
@@ -77,6 +77,7 @@ class MonitorNode(Node):
         self.create_timer(self.diagnostics_period, self.publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._states = {}               # stamp -> (q, qd), awaiting their reference
+        self._references = {}           # stamp -> y, awaiting their state
         self.received = dict.fromkeys(RECORDED_INPUTS, 0)
         self.invalid = 0
         self.last_problem = ''
@@ -121,11 +122,11 @@ class MonitorNode(Node):
         try:
             if topic == JOINT_STATES:
                 stamp, q, qd = joint_arrays(msg, self.joint_names)
-                self._states[stamp] = (q, qd)
                 self._last_input = time.monotonic()
+                self._pair(stamp, state=(q, qd))
             elif topic == REFERENCE:
                 stamp, y, _ = joint_arrays(msg, self.joint_names, need_velocity=False)
-                self._pair(stamp, y)
+                self._pair(stamp, reference=y)
             else:
                 command_array(msg)
         except ValueError as exc:
@@ -133,13 +134,21 @@ class MonitorNode(Node):
             self.last_problem = f'{topic}: {exc}'
             self.get_logger().warning(f'invalid {topic}: {exc}', throttle_duration_sec=1.0)
 
-    def _pair(self, stamp: int, y):
-        state = self._states.pop(stamp, None)
-        for old in [s for s in self._states if s < stamp]:
-            del self._states[old]
+    def _pair(self, stamp: int, state=None, reference=None):
+        """Match a state and the reference with the same stamp, whichever comes first."""
         if state is None:
+            state = self._states.pop(stamp, None)
+        else:
+            reference = self._references.pop(stamp, None)
+        if state is None or reference is None:
+            (self._states if state is not None else self._references)[stamp] = \
+                state if state is not None else reference
             return
+        for pending in (self._states, self._references):
+            for old in [s for s in pending if s < stamp]:
+                del pending[old]
         q, qd = state
+        y = reference
         e = metrics.output_error(q, qd, y)
         eta = metrics.position_error(q, y)
         norm = float(metrics.error_norm(e, eta))
@@ -192,7 +201,7 @@ class MonitorNode(Node):
         self._publish(self.diagnostics_pub, DIAGNOSTICS, msg)
 
     def summary(self) -> dict:
-        """Return the run's summary (final errors, attractor entry, bag)."""
+        """Return final errors, attractor entry time, message counts and the bag path."""
         out = {'bag': str(self.recorder.path), 'messages': dict(self.recorder.counts),
                'radius': self.radius, 'invalid_inputs': self.invalid}
         if self.last_error:
@@ -212,7 +221,8 @@ class MonitorNode(Node):
 
 def main() -> int:
     """Run the monitor until stopped; the bag is closed on the way out."""
-    return run('monitor', [MonitorNode], description=__doc__)
+    return run('monitor', [MonitorNode], description=__doc__,
+               after=lambda nodes: print(json.dumps({'monitor': nodes[0].summary()}), flush=True))
 
 
 if __name__ == '__main__':

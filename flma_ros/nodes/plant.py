@@ -10,9 +10,11 @@ in joint order, as JointGroupEffortController takes them).
 (one period late: the command answering state k acts from t_(k+1)).
 ``mode: lockstep`` publishes state k, waits for the one command that answers
 it, then integrates one period with it: deterministic, and as fast as the
-loop allows; it starts once /joint_states has ``wait_for_subscribers`` readers.
+loop allows. Both modes start once /joint_states has ``wait_for_subscribers``
+readers and a command publisher exists, plus ``start_delay`` seconds.
 """
 
+import json
 import time
 
 from flma_ros.model import ArmModel, ArmParameters
@@ -56,12 +58,9 @@ class PlantNode(Node):
         self.missed_periods = 0
         self._published_at = None
         self._commands_since_tick = 0
-        if self.mode == 'lockstep':
-            self._awaiting = False
-            self._ready_since = None
-            self._start_timer = self.create_timer(0.01, self._try_start)
-        else:
-            self.create_timer(self.period, self.on_tick)
+        self._awaiting = False
+        self._ready_since = None
+        self._start_timer = self.create_timer(0.01, self._try_start)
 
     def _configure(self):
         get = lambda name: params.value(self, name)  # noqa: E731
@@ -140,13 +139,12 @@ class PlantNode(Node):
             self._start_timer.cancel()
             self._awaiting = True
             self.publish_state()
+            if self.mode == 'realtime':
+                self.create_timer(self.period, self.on_tick)
 
     def on_tick(self):
         """Realtime: integrate with the newest command, then publish the next state."""
         if self.finished:
-            return
-        if self._published_at is None:
-            self.publish_state()
             return
         if self._commands_since_tick == 0:
             self.missed_periods += 1
@@ -185,6 +183,8 @@ class PlantNode(Node):
 def main() -> int:
     """Run the plant until stopped or until ``duration`` of simulation time has passed."""
     return run('plant', [PlantNode], until=lambda nodes: nodes[0].finished, linger=0.5,
+               after=lambda nodes: print(json.dumps({'plant': nodes[0].statistics()}),
+                                         flush=True),
                description=__doc__)
 
 

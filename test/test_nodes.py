@@ -1,0 +1,182 @@
+"""The nodes as separate processes over real DDS, each test on its own ROS_DOMAIN_ID."""
+
+import ast
+import json
+from pathlib import Path
+import signal
+
+from flma_ros.control import ConstantReference, FeedbackLinearization
+from flma_ros.executables import EXECUTABLES
+from flma_ros.model import ArmModel
+from flma_ros.nodes.messages import TRACKING_ERROR_LABELS
+from flma_ros.simulation import initial_state, simulate
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import get_typestore, Stores
+import yaml
+
+REPO = Path(__file__).resolve().parent.parent
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def read_bag(path):
+    """Return {topic: [(receive_ns, message), ...]} and the bag's custom data."""
+    out = {}
+    with AnyReader([Path(path)], default_typestore=TYPESTORE) as reader:
+        for connection, timestamp, raw in reader.messages():
+            out.setdefault(connection.topic, []).append(
+                (timestamp, reader.deserialize(raw, connection.msgtype)))
+    info = yaml.safe_load((Path(path) / 'metadata.yaml').read_text())
+    return out, info['rosbag2_bagfile_information'].get('custom_data') or {}
+
+
+def stamp(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _last_json(text):
+    lines = [line for line in text.splitlines() if line.startswith('{')]
+    return json.loads(lines[-1])
+
+
+def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
+    bag = tmp_path / 'bag'
+    controller = processes.start('controller', 'controller.eps:=1.0')
+    monitor = processes.start('monitor', f'bag_path:={bag}', 'controller.eps:=1.0')
+    plant = processes.start('plant', 'duration:=6.0', 'wait_for_subscribers:=2')
+    plant_out, plant_err = plant.communicate(timeout=60)
+    assert plant.returncode == 0, plant_err
+    for proc in (controller, monitor):
+        code, _, err = processes.stop(proc)
+        assert code == 0, err
+    messages, custom = read_bag(bag)
+    states = {stamp(m): m for _, m in messages['/joint_states']}
+    references = {stamp(m): m for _, m in messages['/flma/reference']}
+    late = [s for s in states if s >= 5_000_000_000 and s in references]
+    assert len(late) > 500
+    for s in late:
+        q, qd = np.array(states[s].position), np.array(states[s].velocity)
+        y = np.array(references[s].position)
+        assert np.abs(q + qd - y).max() < 1e-3
+    assert json.loads(custom['flma_ros'])['eps'] == 1.0
+    stats = _last_json(plant_out)['plant']
+    assert stats['states_published'] == len(messages['/joint_states'])
+
+
+def test_lockstep_equals_the_offline_simulation(processes, tmp_path):
+    bag = tmp_path / 'bag'
+    duration = 2.0
+    controller = processes.start('controller')
+    monitor = processes.start('monitor', f'bag_path:={bag}', 'storage:=sqlite3')
+    plant = processes.start('plant', 'mode:=lockstep', f'duration:={duration}',
+                            'wait_for_subscribers:=2')
+    plant_out, plant_err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, plant_err
+    code, controller_out, err = processes.stop(controller)
+    assert code == 0, err
+    code, _, err = processes.stop(monitor, signal.SIGTERM)
+    assert code == 0, err
+
+    model = ArmModel.paper()
+    q0, qd0 = initial_state()
+    offline = simulate(FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3),
+                       ConstantReference(), q0, qd0, duration, 1e-3)
+    messages, custom = read_bag(bag)
+    states = [m for _, m in messages['/joint_states']]
+    n = int(round(duration / 1e-3)) + 1
+    assert [stamp(m) for m in states] == [k * 1_000_000 for k in range(n)]
+    q = np.array([m.position for m in states])
+    qd = np.array([m.velocity for m in states])
+    np.testing.assert_allclose(q, offline.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(qd, offline.qd, rtol=0, atol=1e-9)
+    # effort = the torque applied over the period that ended at the stamp
+    effort = np.array([m.effort for m in states])
+    np.testing.assert_allclose(effort[1:], offline.tau[:-1], rtol=1e-12, atol=1e-9)
+
+    # every message published is in the bag
+    plant_stats = _last_json(plant_out)['plant']
+    controller_stats = _last_json(controller_out)['controller']
+    assert plant_stats['states_published'] == n == len(states)
+    assert controller_stats['commands_published'] == n
+    assert len(messages['/effort_controller/commands']) == n
+    assert len(messages['/flma/reference']) == n
+    assert len(messages['/flma/tracking_error']) == n
+    assert messages['/diagnostics']
+
+    # the tracking error message is labelled and consistent with the states
+    error = messages['/flma/tracking_error'][-1][1]
+    assert error.layout.dim[0].label.split(',') == list(TRACKING_ERROR_LABELS)
+    y = np.pi / 6
+    e = q[-1] + qd[-1] - y
+    eta = q[-1] - y
+    np.testing.assert_allclose(error.data[:4], e, atol=1e-12)
+    np.testing.assert_allclose(error.data[8], np.sqrt(np.sum(e**2) + np.sum(eta**2)))
+    meta = json.loads(custom['flma_ros'])
+    assert meta['method'] == 'feedback_linearization' and meta['alpha'] == [50.0] * 4
+    assert meta['reference'] == {'type': 'constant', 'value': [y] * 4}
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_to_the_monitor_leaves_a_complete_bag(processes, tmp_path, sig):
+    bag = tmp_path / 'bag'
+    controller = processes.start('controller')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', 'mode:=lockstep', 'wait_for_subscribers:=2')
+    # let it run, stop the source, then signal the monitor
+    with pytest.raises(Exception):
+        plant.communicate(timeout=4)
+    code, plant_out, err = processes.stop(plant)
+    assert code == 0, err
+    published = _last_json(plant_out)['plant']['states_published']
+    assert published > 100
+    code, monitor_out, err = processes.stop(monitor, sig)
+    assert code == 0, err
+    assert (bag / 'metadata.yaml').is_file()
+    messages, _ = read_bag(bag)
+    assert len(messages['/joint_states']) == published
+    assert _last_json(monitor_out)['monitor']['messages']['/joint_states'] == published
+    processes.stop(controller)
+
+
+def test_bad_parameter_ends_the_node_with_one_line(processes):
+    proc = processes.start('controller', 'controller.eps:=-1.0')
+    code, _, err = processes.stop(proc, timeout=30) if proc.wait(timeout=30) is None else \
+        (proc.returncode, *proc.communicate())
+    assert code == 2
+    assert 'controller: eps must be a positive number, got -1.0' in err
+    assert 'Traceback' not in err
+
+
+def test_bringup_runs_the_demo(processes, tmp_path):
+    bag = tmp_path / 'bag'
+    proc = processes.start('bringup', f'bag_path:={bag}', 'mode:=lockstep', 'duration:=1.0')
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    summary = json.loads(out[out.index('{'):])
+    assert summary['bag'] == str(bag)
+    assert summary['messages']['/joint_states'] == 1001
+    assert summary['output_error_final'] < 1e-6
+    assert summary['t_final'] == pytest.approx(1.0)
+
+
+def test_launch_file_references_what_exists():
+    source = (REPO / 'launch' / 'flma.launch.py').read_text()
+    tree = ast.parse(source)
+    calls = [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+             and getattr(node.func, 'id', '') == 'Node']
+    executables = {kw.value.value for call in calls for kw in call.keywords
+                   if kw.arg == 'executable'}
+    packages = {kw.value.value for call in calls for kw in call.keywords if kw.arg == 'package'}
+    assert executables - {'robot_state_publisher'} == {'plant', 'controller', 'monitor'}
+    assert executables <= set(EXECUTABLES) | {'robot_state_publisher'}
+    assert packages == {'flma_ros', 'robot_state_publisher'}
+    for rel in ('config/flma.yaml', 'urdf/flma.urdf'):
+        assert f"'{rel.split('/')[0]}', '{rel.split('/')[1]}'" in source
+        assert (REPO / rel).is_file()
+    # every parameter name the launch file sets is one the nodes declare
+    from flma_ros.nodes.params import defaults
+    set_names = {key.value for node in ast.walk(tree) if isinstance(node, ast.Dict)
+                 for key in node.keys}
+    declared = set(defaults('plant')) | {'mode', 'bag_path', 'robot_description'}
+    assert set_names <= declared
