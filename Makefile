@@ -16,8 +16,12 @@ $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py setup.
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
 	touch $(STAMP)
 
+# The main job: the paper's Fig. 2 scenario, plant + controller + monitor in lockstep over
+# DDS (one process), 10 s of simulation time, recorded to runs/<UTC time>/bag.
 demo: $(STAMP)
-	$(BIN)/python -m flma_ros model_demo
+	ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST} \
+		$(BIN)/python -m flma_ros bringup --ros-args \
+		--params-file config/flma.yaml --params-file config/demo.yaml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -1,5 +1,6 @@
 """Topic names, QoS profiles and the ``main`` shared by the nodes."""
 
+import os
 import sys
 import time
 from typing import Callable, List
@@ -28,10 +29,26 @@ class ConfigurationError(ValueError):
     """A bad parameter value at start-up."""
 
 
+def make_executor():
+    """
+    Return rclpy's EventsExecutor where available, else a SingleThreadedExecutor.
+
+    The EventsExecutor (rclpy.experimental) more than doubles the lockstep
+    rate here; FLMA_EXECUTOR=single forces the classic executor.
+    """
+    if os.environ.get('FLMA_EXECUTOR', 'events') != 'single':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
+
+
 def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
                linger: float = 0.0) -> None:
     """Spin ``nodes`` on one executor until shutdown or ``until()``, then ``linger`` s more."""
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     for node in nodes:
         executor.add_node(node)
     try:

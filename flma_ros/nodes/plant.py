@@ -103,8 +103,11 @@ class PlantNode(Node):
         stamp = self.k * self.period_ns
         self.state_pub.publish(joint_state(stamp, self.joint_names, self.q, self.qd,
                                            self.applied))
-        self.clock_pub.publish(Clock(clock=to_stamp(stamp)))
+        if self.clock_pub.get_subscription_count():
+            self.clock_pub.publish(Clock(clock=to_stamp(stamp)))
         self._published_at = time.monotonic_ns()
+        if self.k == 0:
+            self._started_at = self._published_at
         if self.n_steps is not None and self.k >= self.n_steps:
             self.finished = True
 
@@ -172,7 +175,9 @@ class PlantNode(Node):
     def statistics(self) -> dict:
         """Return counts and latencies for the summary and the benchmark."""
         latencies = np.asarray(self.latencies_ns, dtype=float) / 1e6
+        wall = (self._published_at - self._started_at) * 1e-9 if self._published_at else 0.0
         return {'states_published': self.k + 1 if self._published_at is not None else 0,
+                'wall_time_s': wall, 'steps_per_s': self.k / wall if wall > 0 else None,
                 'commands_received': self.commands_received,
                 'commands_rejected': self.commands_rejected,
                 'missed_periods': self.missed_periods,
