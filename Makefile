@@ -18,10 +18,14 @@ $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py setup.
 
 # The main job: the paper's Fig. 2 scenario, plant + controller + monitor in lockstep over
 # DDS (one process), 10 s of simulation time, recorded to runs/<UTC time>/bag.
+# Then the analysis of that bag: the metrics table, and figures under the run's folder.
+RUN := runs/$(shell date -u +%Y%m%dT%H%M%SZ)
 demo: $(STAMP)
 	ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST} \
 		$(BIN)/python -m flma_ros bringup --ros-args \
-		--params-file config/flma.yaml --params-file config/demo.yaml
+		--params-file config/flma.yaml --params-file config/demo.yaml -p bag_path:=$(RUN)/bag
+	$(BIN)/python -m flma_ros analyze $(RUN)/bag --plots $(RUN)/plots --csv $(RUN)/csv
+	@echo "figures: $(RUN)/plots"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

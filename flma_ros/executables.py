@@ -12,4 +12,5 @@ EXECUTABLES = {
     'controller': 'flma_ros.nodes.controller:main',
     'monitor': 'flma_ros.nodes.monitor:main',
     'bringup': 'flma_ros.nodes.bringup:main',
+    'analyze': 'flma_ros.analysis:main',
 }

@@ -93,6 +93,11 @@ def run(name: str, factories: List[Callable[[], object]], until=None, linger: fl
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: B902
+        # A callback that was publishing when SIGINT/SIGTERM shut the context down
+        # fails with "context is invalid": that is the requested shutdown, not an error.
+        if rclpy.ok():
+            raise
     finally:
         if after is not None and code == 0 and nodes:
             after(nodes)

@@ -1,0 +1,297 @@
+"""
+Read rosbag2 bags (mcap or sqlite3) into arrays, fast.
+
+``read_run`` reads /joint_states (required), /flma/reference and
+/effort_controller/commands (optional) of any rosbag2 bag with rosbags'
+AnyReader. Messages whose CDR bytes share one layout (same joint names,
+frame id and array lengths: every message of a normal recording) are
+decoded together with numpy views; any other message falls back to
+rosbags' ``deserialize_cdr``.
+"""
+
+from dataclasses import dataclass, field
+import json
+from pathlib import Path
+import struct
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import get_typestore, Stores
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+FLOAT64_ARRAY = 'std_msgs/msg/Float64MultiArray'
+TOPICS = {'/joint_states': JOINT_STATE, '/flma/reference': JOINT_STATE,
+          '/effort_controller/commands': FLOAT64_ARRAY}
+
+
+class BagError(ValueError):
+    """A bag that cannot be analysed; the message says why."""
+
+
+# -- CDR layouts ---------------------------------------------------------------
+
+def _align(pos: int, n: int) -> int:
+    return 4 + ((pos - 4 + n - 1) // n) * n
+
+
+def _u32(raw: bytes, pos: int) -> int:
+    return struct.unpack_from('<I', raw, pos)[0]
+
+
+def joint_state_layout(raw: bytes):
+    """
+    Return (names, {field: (offset, count)}, numeric byte mask) of a little-endian JointState.
+
+    Raises ValueError for anything else.
+    """
+    if len(raw) < 16 or raw[1] != 1:
+        raise ValueError('not little-endian CDR')
+    pos = 12 + 4 + _u32(raw, 12)                     # stamp, frame_id
+    pos = _align(pos, 4)
+    count = _u32(raw, pos)
+    pos += 4
+    names = []
+    for _ in range(count):
+        pos = _align(pos, 4)
+        length = _u32(raw, pos)
+        names.append(raw[pos + 4:pos + 4 + length - 1].decode())
+        pos += 4 + length
+    fields = {}
+    for name in ('position', 'velocity', 'effort'):
+        pos = _align(pos, 4)
+        count = _u32(raw, pos)
+        pos += 4
+        if count:
+            pos = _align(pos, 8)
+        fields[name] = (pos, count)
+        pos += 8 * count
+    if pos > len(raw):
+        raise ValueError('truncated JointState')
+    mask = np.zeros(len(raw), dtype=bool)
+    mask[4:12] = True
+    for offset, count in fields.values():
+        mask[offset:offset + 8 * count] = True
+    return names, fields, mask
+
+
+def float_array_layout(raw: bytes):
+    """Return ({'data': (offset, count)}, numeric byte mask) of a little-endian array."""
+    if len(raw) < 12 or raw[1] != 1:
+        raise ValueError('not little-endian CDR')
+    pos = 4
+    dims = _u32(raw, pos)
+    pos += 4
+    for _ in range(dims):
+        pos = _align(pos, 4)
+        pos += 4 + _u32(raw, pos)                       # label
+        pos = _align(pos, 4) + 8                        # size, stride
+    pos = _align(pos, 4) + 4                            # data_offset
+    count = _u32(raw, pos)
+    pos += 4
+    if count:
+        pos = _align(pos, 8)
+    if pos + 8 * count > len(raw):
+        raise ValueError('truncated Float64MultiArray')
+    mask = np.zeros(len(raw), dtype=bool)
+    mask[pos:pos + 8 * count] = True
+    return {'data': (pos, count)}, mask
+
+
+def _batched(raws: List[bytes], layout: Callable, decode_one: Callable):
+    """
+    Decode messages sharing the first message's layout with numpy; others with ``slow``.
+
+    Returns (fields, template info, fallback indices, fallback values).
+    """
+    first = raws[0]
+    info = layout(first)
+    fields, mask = info[-2], info[-1]
+    lengths = np.array(list(map(len, raws)), dtype=np.int64)
+    index = np.nonzero(lengths == len(first))[0]
+    joined = b''.join(raws) if index.size == len(raws) else b''.join([raws[i] for i in index])
+    block = np.frombuffer(joined, dtype=np.uint8).reshape(index.size, len(first))
+    structure = ~mask
+    matches = np.all(block[:, structure] == np.frombuffer(first, np.uint8)[structure], axis=1)
+    fast = index[matches]
+    block = block[matches]
+    decoded = {name: np.ascontiguousarray(block[:, off:off + 8 * n]).view('<f8').reshape(-1, n)
+               for name, (off, n) in fields.items()}
+    slow = np.ones(len(raws), dtype=bool)
+    slow[fast] = False
+    slow_index = np.nonzero(slow)[0]
+    return fast, block, decoded, info, slow_index, [decode_one(raws[i]) for i in slow_index]
+
+
+def decode_joint_states(raws: Sequence[bytes]):
+    """Return (stamps_ns, names, {position, velocity, effort}) of JointState messages."""
+    raws = list(raws)
+
+    def slow(raw):
+        return TYPESTORE.deserialize_cdr(raw, JOINT_STATE)
+
+    try:
+        fast, block, decoded, info, slow_index, slow_msgs = _batched(raws, joint_state_layout,
+                                                                     slow)
+        names = info[0]
+    except ValueError:
+        fast, block, decoded, names = np.zeros(0, int), None, {}, None
+        slow_index = np.arange(len(raws))
+        slow_msgs = [slow(r) for r in raws]
+        names = list(slow_msgs[0].name) if slow_msgs else []
+    n = len(raws)
+    stamps = np.zeros(n, dtype=np.int64)
+    width = len(names)
+    arrays = {name: np.full((n, width), np.nan) for name in ('position', 'velocity', 'effort')}
+    if fast.size:
+        sec = np.ascontiguousarray(block[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
+        nsec = np.ascontiguousarray(block[:, 8:12]).view('<u4')[:, 0].astype(np.int64)
+        stamps[fast] = sec * 1_000_000_000 + nsec
+        for name, values in decoded.items():
+            if values.shape[1] == width:
+                arrays[name][fast] = values
+    for i, msg in zip(slow_index, slow_msgs):
+        stamps[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        order = _order(list(msg.name), names)
+        for name in arrays:
+            values = np.asarray(getattr(msg, name), dtype=float)
+            if order is not None and values.size == len(msg.name):
+                arrays[name][i] = values[order]
+    return stamps, names, arrays
+
+
+def _order(names: List[str], wanted: List[str]):
+    if sorted(names) != sorted(wanted) or len(set(names)) != len(names):
+        return None
+    return [names.index(n) for n in wanted]
+
+
+def decode_float_arrays(raws: Sequence[bytes]) -> np.ndarray:
+    """Return the data of Float64MultiArray messages, shape (n, width); nan where it differs."""
+    raws = list(raws)
+
+    def slow(raw):
+        return np.asarray(TYPESTORE.deserialize_cdr(raw, FLOAT64_ARRAY).data, dtype=float)
+
+    try:
+        fast, _, decoded, _, slow_index, slow_values = _batched(raws, float_array_layout, slow)
+        width = decoded['data'].shape[1]
+    except ValueError:
+        fast, decoded = np.zeros(0, int), {}
+        slow_index = np.arange(len(raws))
+        slow_values = [slow(r) for r in raws]
+        width = slow_values[0].size if slow_values else 0
+    out = np.full((len(raws), width), np.nan)
+    if fast.size:
+        out[fast] = decoded['data']
+    for i, values in zip(slow_index, slow_values):
+        if values.size == width:
+            out[i] = values
+    return out
+
+
+# -- reading a run -------------------------------------------------------------------
+
+@dataclass
+class RunData:
+    """The arrays of one recorded run; times in seconds, joints in ``joint_names`` order."""
+
+    path: Path
+    joint_names: List[str]
+    t: np.ndarray                      # state stamps
+    q: np.ndarray
+    qd: np.ndarray
+    effort: np.ndarray
+    reference_t: Optional[np.ndarray] = None
+    reference: Optional[np.ndarray] = None
+    reference_velocity: Optional[np.ndarray] = None
+    command_t: Optional[np.ndarray] = None      # receive times of the commands
+    command: Optional[np.ndarray] = None
+    messages: Dict[str, int] = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+    damage: List[str] = field(default_factory=list)
+
+
+def _custom_settings(path: Path) -> dict:
+    import yaml
+    try:
+        info = yaml.safe_load((path / 'metadata.yaml').read_text())
+        custom = info['rosbag2_bagfile_information'].get('custom_data') or {}
+        return json.loads(custom.get('flma_ros', '{}'))
+    except (OSError, KeyError, TypeError, ValueError):
+        return {}
+
+
+def _check_bag(path: Path):
+    if not path.exists():
+        raise BagError(f'no such bag: {path}')
+    if path.is_dir() and not (path / 'metadata.yaml').is_file():
+        raise BagError(f'{path} has no metadata.yaml: an unfinished bag (the recorder did not '
+                       'close it) or not a rosbag2 bag')
+
+
+def read_run(path, progress: Optional[Callable[[int, int], None]] = None) -> RunData:
+    """
+    Read one bag into a RunData.
+
+    Raises
+    ------
+    BagError
+        Missing path, not a bag, unreadable, or no /joint_states.
+
+    """
+    path = Path(path)
+    _check_bag(path)
+    raws: Dict[str, List[bytes]] = {topic: [] for topic in TOPICS}
+    receive: Dict[str, List[int]] = {topic: [] for topic in TOPICS}
+    counts: Dict[str, int] = {}
+    damage: List[str] = []
+    try:
+        with AnyReader([path], default_typestore=TYPESTORE) as reader:
+            for connection in reader.connections:
+                counts[connection.topic] = connection.msgcount
+            wanted = [c for c in reader.connections
+                      if c.topic in TOPICS and c.msgtype == TOPICS[c.topic]]
+            total = sum(c.msgcount for c in wanted)
+            done = 0
+            try:
+                for connection, timestamp, raw in reader.messages(connections=wanted):
+                    raws[connection.topic].append(raw if isinstance(raw, bytes) else bytes(raw))
+                    receive[connection.topic].append(timestamp)
+                    done += 1
+                    if progress is not None and done % 50_000 == 0:
+                        progress(done, total)
+            except Exception as exc:  # noqa: B902 - a damaged file: keep what was read
+                damage.append(f'reading stopped after {done} of {total} messages: {exc}')
+            if progress is not None:
+                progress(done, total)
+    except BagError:
+        raise
+    except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
+        raise BagError(f'cannot read bag {path}: {exc}') from None
+    if not raws['/joint_states']:
+        raise BagError(f'bag {path} has no /joint_states (sensor_msgs/msg/JointState) messages')
+    stamps, names, arrays = decode_joint_states(raws['/joint_states'])
+    run = RunData(path, names, stamps * 1e-9, arrays['position'], arrays['velocity'],
+                  arrays['effort'], messages=counts, settings=_custom_settings(path),
+                  damage=damage)
+    bad = ~np.isfinite(run.q).all(axis=1)
+    if bad.any():
+        run.damage.append(f'{int(bad.sum())} /joint_states messages with other joint names '
+                          'or non-finite positions were skipped')
+        keep = ~bad
+        run.t, run.q, run.qd, run.effort = run.t[keep], run.q[keep], run.qd[keep], run.effort[keep]
+    if raws['/flma/reference']:
+        ref_stamps, ref_names, ref = decode_joint_states(raws['/flma/reference'])
+        order = _order(ref_names, names)
+        if order is None:
+            raise BagError(f'bag {path}: /flma/reference names {ref_names} do not match '
+                           f'/joint_states names {names}')
+        run.reference_t = ref_stamps * 1e-9
+        run.reference = ref['position'][:, order]
+        run.reference_velocity = ref['velocity'][:, order]
+    if raws['/effort_controller/commands']:
+        run.command_t = np.asarray(receive['/effort_controller/commands']) * 1e-9
+        run.command = decode_float_arrays(raws['/effort_controller/commands'])
+    return run
