@@ -191,6 +191,109 @@ def decode_float_arrays(raws: Sequence[bytes]) -> np.ndarray:
     return out
 
 
+# -- salvaging an unfinished or damaged bag ------------------------------------------------
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def _string(data, pos):
+    length = struct.unpack_from('<I', data, pos)[0]
+    return data[pos + 4:pos + 4 + length].decode(), pos + 4 + length
+
+
+def _mcap_records(data, pos, end):
+    """Yield (opcode, start, stop) of the complete records in data[pos:end]."""
+    while pos + 9 <= end:
+        opcode = data[pos]
+        length = struct.unpack_from('<Q', data, pos + 1)[0]
+        start = pos + 9
+        if start + length > end:
+            return
+        yield opcode, start, start + length
+        pos = start + length
+
+
+def _scan_mcap(data: bytes, wanted, out, note):
+    """Collect the messages of every complete record of an MCAP file, in file order."""
+    if data[:8] != MCAP_MAGIC:
+        raise BagError('not an MCAP file')
+    schemas, channels = {}, {}
+    complete = False
+
+    def handle(buf, opcode, a, b):
+        if opcode == 0x03:                                        # Schema
+            schema_id = struct.unpack_from('<H', buf, a)[0]
+            schemas[schema_id], _ = _string(buf, a + 2)
+        elif opcode == 0x04:                                      # Channel
+            channel_id, schema_id = struct.unpack_from('<HH', buf, a)
+            topic, _ = _string(buf, a + 4)
+            channels[channel_id] = (topic, schemas.get(schema_id, ''))
+        elif opcode == 0x05:                                      # Message
+            channel_id = struct.unpack_from('<H', buf, a)[0]
+            topic, msgtype = channels.get(channel_id, ('', ''))
+            out['counts'][topic] = out['counts'].get(topic, 0) + 1
+            if wanted.get(topic) == msgtype:
+                log_time = struct.unpack_from('<Q', buf, a + 6)[0]
+                out['raws'][topic].append(bytes(buf[a + 22:b]))
+                out['times'][topic].append(log_time)
+
+    for opcode, a, b in _mcap_records(data, 8, len(data)):
+        if opcode == 0x06:                                        # Chunk
+            compression, pos = _string(data, a + 28)
+            size = struct.unpack_from('<Q', data, pos)[0]
+            inner = data[pos + 8:pos + 8 + size]
+            if compression == 'zstd':
+                import zstandard
+                inner = zstandard.ZstdDecompressor().decompress(inner)
+            elif compression:
+                raise BagError(f'unsupported MCAP compression {compression!r}')
+            for op, x, y in _mcap_records(inner, 0, len(inner)):
+                handle(inner, op, x, y)
+        elif opcode == 0x02:                                      # Footer
+            complete = True
+        else:
+            handle(data, opcode, a, b)
+    if not complete:
+        note.append('the MCAP file ends early (no footer): read up to its last complete chunk')
+
+
+def _scan_sqlite(path: Path, wanted, out, note):
+    import sqlite3
+    try:
+        conn = sqlite3.connect(f'file:{path}?mode=ro', uri=True)
+        topics = {tid: (name, msgtype) for tid, name, msgtype in
+                  conn.execute('SELECT id, name, type FROM topics')}
+        cursor = conn.execute('SELECT topic_id, timestamp, data FROM messages ORDER BY id')
+        while True:
+            rows = cursor.fetchmany(10_000)
+            if not rows:
+                break
+            for topic_id, timestamp, data in rows:
+                topic, msgtype = topics.get(topic_id, ('', ''))
+                out['counts'][topic] = out['counts'].get(topic, 0) + 1
+                if wanted.get(topic) == msgtype:
+                    out['raws'][topic].append(bytes(data))
+                    out['times'][topic].append(timestamp)
+        conn.close()
+    except sqlite3.DatabaseError as exc:
+        note.append(f'the sqlite3 file is damaged ({exc}): read what it gave')
+
+
+def salvage(path: Path, wanted=TOPICS):
+    """Read the storage files of a bag without (or despite) metadata.yaml."""
+    out = {'raws': {t: [] for t in wanted}, 'times': {t: [] for t in wanted}, 'counts': {}}
+    note: List[str] = []
+    files = sorted(path.glob('*.mcap')) + sorted(path.glob('*.db3'))
+    if not files:
+        raise BagError(f'{path} has no metadata.yaml and no .mcap or .db3 file: not a rosbag2 bag')
+    for file in files:
+        if file.suffix == '.mcap':
+            _scan_mcap(file.read_bytes(), wanted, out, note)
+        else:
+            _scan_sqlite(file, wanted, out, note)
+    return out, note
+
+
 # -- reading a run -------------------------------------------------------------------
 
 @dataclass
@@ -223,12 +326,39 @@ def _custom_settings(path: Path) -> dict:
         return {}
 
 
-def _check_bag(path: Path):
-    if not path.exists():
-        raise BagError(f'no such bag: {path}')
-    if path.is_dir() and not (path / 'metadata.yaml').is_file():
-        raise BagError(f'{path} has no metadata.yaml: an unfinished bag (the recorder did not '
-                       'close it) or not a rosbag2 bag')
+def _read_complete(path: Path, progress):
+    """Read with rosbags' AnyReader (a closed bag with metadata.yaml)."""
+    out = {'raws': {t: [] for t in TOPICS}, 'times': {t: [] for t in TOPICS}, 'counts': {}}
+    note: List[str] = []
+    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+        for connection in reader.connections:
+            out['counts'][connection.topic] = connection.msgcount
+        wanted = [c for c in reader.connections
+                  if c.topic in TOPICS and c.msgtype == TOPICS[c.topic]]
+        total = sum(c.msgcount for c in wanted)
+        done = 0
+        try:
+            for connection, timestamp, raw in reader.messages(connections=wanted):
+                out['raws'][connection.topic].append(raw if isinstance(raw, bytes) else bytes(raw))
+                out['times'][connection.topic].append(timestamp)
+                done += 1
+                if progress is not None and done % 50_000 == 0:
+                    progress(done, total)
+        except Exception as exc:  # noqa: B902 - a damaged file: keep what was read
+            note.append(f'reading stopped after {done} of {total} messages: {exc}')
+        if progress is not None:
+            progress(done, total)
+    return out, note
+
+
+def gaps(t: np.ndarray, factor: float = 5.0) -> List[str]:
+    """Describe gaps in a stamp sequence longer than ``factor`` median periods."""
+    if t.size < 3:
+        return []
+    dt = np.diff(t)
+    period = float(np.median(dt))
+    found = np.nonzero(dt > factor * period)[0] if period > 0 else []
+    return [f'gap of {dt[i]:.3f} s in /joint_states after t = {t[i]:.3f} s' for i in found[:10]]
 
 
 def read_run(path, progress: Optional[Callable[[int, int], None]] = None) -> RunData:
@@ -242,40 +372,30 @@ def read_run(path, progress: Optional[Callable[[int, int], None]] = None) -> Run
 
     """
     path = Path(path)
-    _check_bag(path)
-    raws: Dict[str, List[bytes]] = {topic: [] for topic in TOPICS}
-    receive: Dict[str, List[int]] = {topic: [] for topic in TOPICS}
-    counts: Dict[str, int] = {}
-    damage: List[str] = []
-    try:
-        with AnyReader([path], default_typestore=TYPESTORE) as reader:
-            for connection in reader.connections:
-                counts[connection.topic] = connection.msgcount
-            wanted = [c for c in reader.connections
-                      if c.topic in TOPICS and c.msgtype == TOPICS[c.topic]]
-            total = sum(c.msgcount for c in wanted)
-            done = 0
-            try:
-                for connection, timestamp, raw in reader.messages(connections=wanted):
-                    raws[connection.topic].append(raw if isinstance(raw, bytes) else bytes(raw))
-                    receive[connection.topic].append(timestamp)
-                    done += 1
-                    if progress is not None and done % 50_000 == 0:
-                        progress(done, total)
-            except Exception as exc:  # noqa: B902 - a damaged file: keep what was read
-                damage.append(f'reading stopped after {done} of {total} messages: {exc}')
-            if progress is not None:
-                progress(done, total)
-    except BagError:
-        raise
-    except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
-        raise BagError(f'cannot read bag {path}: {exc}') from None
+    if not path.exists():
+        raise BagError(f'no such bag: {path}')
+    if not path.is_dir():
+        raise BagError(f'{path} is not a bag folder (rosbag2 bags are folders)')
+    if (path / 'metadata.yaml').is_file():
+        try:
+            data, damage = _read_complete(path, progress)
+        except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
+            data, damage = salvage(path)
+            damage.insert(0, f'rosbags could not open the bag ({exc}); salvaged its files')
+    else:
+        data, damage = salvage(path)
+        damage.insert(0, 'no metadata.yaml (the recorder did not close the bag): '
+                         'salvaged its storage files')
+    raws, receive, counts = data['raws'], data['times'], data['counts']
     if not raws['/joint_states']:
-        raise BagError(f'bag {path} has no /joint_states (sensor_msgs/msg/JointState) messages')
+        why = f' ({"; ".join(damage)})' if damage else ''
+        raise BagError(f'bag {path} has no /joint_states (sensor_msgs/msg/JointState) '
+                       f'messages{why}')
     stamps, names, arrays = decode_joint_states(raws['/joint_states'])
     run = RunData(path, names, stamps * 1e-9, arrays['position'], arrays['velocity'],
                   arrays['effort'], messages=counts, settings=_custom_settings(path),
                   damage=damage)
+    run.damage.extend(gaps(run.t))
     bad = ~np.isfinite(run.q).all(axis=1)
     if bad.any():
         run.damage.append(f'{int(bad.sum())} /joint_states messages with other joint names '
