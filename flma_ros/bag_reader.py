@@ -112,12 +112,19 @@ def _batched(raws: List[bytes], layout: Callable, decode_one: Callable):
     index = np.nonzero(lengths == len(first))[0]
     joined = b''.join(raws) if index.size == len(raws) else b''.join([raws[i] for i in index])
     block = np.frombuffer(joined, dtype=np.uint8).reshape(index.size, len(first))
-    structure = ~mask
-    matches = np.all(block[:, structure] == np.frombuffer(first, np.uint8)[structure], axis=1)
+    template = np.frombuffer(first, np.uint8)
+    matches = np.ones(index.size, dtype=bool)
+    # compare the structure bytes (names, lengths, ...) run by run, without copying the block
+    edges = np.flatnonzero(np.diff(np.concatenate([[1], mask.view(np.int8), [1]])))
+    for start, stop in zip(edges[0::2], edges[1::2]):
+        kind = f'V{stop - start}'                  # compare each run as one raw-bytes item
+        matches &= (block[:, start:stop].view(kind)[:, 0]
+                    == template[start:stop].view(kind)[0])
     fast = index[matches]
-    block = block[matches]
-    decoded = {name: np.ascontiguousarray(block[:, off:off + 8 * n]).view('<f8').reshape(-1, n)
-               for name, (off, n) in fields.items()}
+    if not matches.all():
+        block = block[matches]
+    decoded = {name: block[:, off:off + 8 * n].view('<f8').copy() for name, (off, n) in
+               fields.items()}
     slow = np.ones(len(raws), dtype=bool)
     slow[fast] = False
     slow_index = np.nonzero(slow)[0]
@@ -141,12 +148,19 @@ def decode_joint_states(raws: Sequence[bytes]):
         slow_msgs = [slow(r) for r in raws]
         names = list(slow_msgs[0].name) if slow_msgs else []
     n = len(raws)
-    stamps = np.zeros(n, dtype=np.int64)
     width = len(names)
+    if fast.size == n:                              # the usual case: one layout throughout
+        sec = block[:, 4:8].view('<i4')[:, 0].astype(np.int64)
+        nsec = block[:, 8:12].view('<u4')[:, 0].astype(np.int64)
+        nan = np.full((n, width), np.nan)
+        return sec * 1_000_000_000 + nsec, names, {
+            name: decoded[name] if decoded[name].shape[1] == width else nan
+            for name in ('position', 'velocity', 'effort')}
+    stamps = np.zeros(n, dtype=np.int64)
     arrays = {name: np.full((n, width), np.nan) for name in ('position', 'velocity', 'effort')}
     if fast.size:
-        sec = np.ascontiguousarray(block[:, 4:8]).view('<i4')[:, 0].astype(np.int64)
-        nsec = np.ascontiguousarray(block[:, 8:12]).view('<u4')[:, 0].astype(np.int64)
+        sec = block[:, 4:8].view('<i4')[:, 0].astype(np.int64)
+        nsec = block[:, 8:12].view('<u4')[:, 0].astype(np.int64)
         stamps[fast] = sec * 1_000_000_000 + nsec
         for name, values in decoded.items():
             if values.shape[1] == width:
@@ -257,6 +271,59 @@ def _scan_mcap(data: bytes, wanted, out, note):
         note.append('the MCAP file ends early (no footer): read up to its last complete chunk')
 
 
+def _read_mcap_fast(path: Path, wanted):
+    """
+    Read a complete, uncompressed MCAP file in one pass (the common rosbag2 layout).
+
+    Returns the same structure as ``salvage``, or None when the file uses
+    anything else (compression, a missing footer), for rosbags to read instead.
+    """
+    data = path.read_bytes()
+    if data[:8] != MCAP_MAGIC or data[-8:] != MCAP_MAGIC:
+        return None
+    out = {'raws': {t: [] for t in wanted}, 'times': {t: [] for t in wanted}, 'counts': {}}
+    schemas, targets = {}, {}
+    unpack = struct.Struct('<BQH').unpack_from
+    for opcode, a, b in _mcap_records(data, 8, len(data) - 8):
+        if opcode == 0x03:
+            schemas[struct.unpack_from('<H', data, a)[0]] = _string(data, a + 2)[0]
+            continue
+        if opcode == 0x04:
+            channel_id, schema_id = struct.unpack_from('<HH', data, a)
+            topic = _string(data, a + 4)[0]
+            targets[channel_id] = topic if wanted.get(topic) == schemas.get(schema_id) else None
+            continue
+        if opcode != 0x06:
+            continue
+        compression, pos = _string(data, a + 28)
+        if compression:
+            return None
+        size = struct.unpack_from('<Q', data, pos)[0]
+        pos += 8
+        end = pos + size
+        while pos < end:                                  # the records of one chunk
+            op, length, channel_id = unpack(data, pos)
+            stop = pos + 9 + length
+            if op == 0x05:
+                topic = targets.get(channel_id)
+                if topic is not None:
+                    out['raws'][topic].append(data[pos + 31:stop])
+                    out['times'][topic].append(pos)      # file position, replaced below
+            elif op == 0x03:
+                schemas[channel_id] = _string(data, pos + 11)[0]
+            elif op == 0x04:
+                schema_id = struct.unpack_from('<H', data, pos + 11)[0]
+                topic = _string(data, pos + 13)[0]
+                targets[channel_id] = topic if wanted.get(topic) == schemas.get(schema_id) \
+                    else None
+            pos = stop
+    for topic, positions in out['times'].items():
+        log_time = struct.Struct('<Q').unpack_from
+        out['times'][topic] = [log_time(data, p + 15)[0] for p in positions] \
+            if topic == '/effort_controller/commands' else []
+    return out
+
+
 def _scan_sqlite(path: Path, wanted, out, note):
     import sqlite3
     try:
@@ -316,13 +383,24 @@ class RunData:
     damage: List[str] = field(default_factory=list)
 
 
-def _custom_settings(path: Path) -> dict:
+def _metadata(path: Path) -> dict:
     import yaml
     try:
-        info = yaml.safe_load((path / 'metadata.yaml').read_text())
-        custom = info['rosbag2_bagfile_information'].get('custom_data') or {}
-        return json.loads(custom.get('flma_ros', '{}'))
+        return yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     except (OSError, KeyError, TypeError, ValueError):
+        return {}
+
+
+def _metadata_counts(path: Path) -> Dict[str, int]:
+    return {t['topic_metadata']['name']: int(t['message_count'])
+            for t in _metadata(path).get('topics_with_message_count', [])}
+
+
+def _custom_settings(path: Path) -> dict:
+    custom = _metadata(path).get('custom_data') or {}
+    try:
+        return json.loads(custom.get('flma_ros', '{}'))
+    except (TypeError, ValueError):
         return {}
 
 
@@ -338,12 +416,14 @@ def _read_complete(path: Path, progress):
         total = sum(c.msgcount for c in wanted)
         done = 0
         try:
-            for connection, timestamp, raw in reader.messages(connections=wanted):
-                out['raws'][connection.topic].append(raw if isinstance(raw, bytes) else bytes(raw))
-                out['times'][connection.topic].append(timestamp)
-                done += 1
-                if progress is not None and done % 50_000 == 0:
-                    progress(done, total)
+            for connection in wanted:               # one topic at a time: a tight loop
+                raws, times = out['raws'][connection.topic], out['times'][connection.topic]
+                for _, timestamp, raw in reader.messages(connections=[connection]):
+                    raws.append(raw)
+                    times.append(timestamp)
+                    done += 1
+                    if progress is not None and not done % 100_000:
+                        progress(done, total)
         except Exception as exc:  # noqa: B902 - a damaged file: keep what was read
             note.append(f'reading stopped after {done} of {total} messages: {exc}')
         if progress is not None:
@@ -376,7 +456,13 @@ def read_run(path, progress: Optional[Callable[[int, int], None]] = None) -> Run
         raise BagError(f'no such bag: {path}')
     if not path.is_dir():
         raise BagError(f'{path} is not a bag folder (rosbag2 bags are folders)')
-    if (path / 'metadata.yaml').is_file():
+    mcaps = sorted(path.glob('*.mcap'))
+    fast = _read_mcap_fast(mcaps[0], TOPICS) if (path / 'metadata.yaml').is_file() \
+        and len(mcaps) == 1 and not list(path.glob('*.db3')) else None
+    if fast is not None:
+        data, damage = fast, []
+        data['counts'] = _metadata_counts(path)
+    elif (path / 'metadata.yaml').is_file():
         try:
             data, damage = _read_complete(path, progress)
         except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags

@@ -36,7 +36,7 @@ def _joint_state(ns, names, position, velocity=(), effort=()):
 
 def write_bag(path, storage='mcap', reference=True, commands=True, states=True, names=NAMES,
               reference_names=NAMES, custom=None, shuffle_names=False):
-    """theta = y + a exp(-2 t), theta' = -2 a exp(-2 t): sigma - y = -a exp(-2 t)."""
+    """Write theta = y + a exp(-2 t), its rate -2 a exp(-2 t): sigma - y = -a exp(-2 t)."""
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         for key, value in (custom or {}).items():
@@ -265,3 +265,27 @@ def test_monitor_bag_is_analysed(tmp_path):
     assert doc['settings']['method'] == 'feedback_linearization'
     assert max(j['output_error_final'] for j in doc['joints']) < 1e-5
     assert doc['theory']['conditions_met'] is True
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_reader_equals_rosbags_deserialization(tmp_path, storage):
+    from rosbags.highlevel import AnyReader
+    bag = write_bag(tmp_path / 'bag', storage)
+    run = read_run(bag)
+    expected = {}
+    with AnyReader([bag], default_typestore=TS) as reader:
+        for connection, timestamp, raw in reader.messages():
+            expected.setdefault(connection.topic, []).append(
+                (timestamp, reader.deserialize(raw, connection.msgtype)))
+    states = [m for _, m in expected['/joint_states']]
+    np.testing.assert_array_equal(run.q, [m.position for m in states])
+    np.testing.assert_array_equal(run.qd, [m.velocity for m in states])
+    np.testing.assert_array_equal(run.effort, [m.effort for m in states])
+    np.testing.assert_array_equal(np.round(run.t * 1e9),
+                                  [m.header.stamp.sec * 1e9 + m.header.stamp.nanosec
+                                   for m in states])
+    np.testing.assert_array_equal(run.reference,
+                                  [m.position for _, m in expected['/flma/reference']])
+    commands = expected['/effort_controller/commands']
+    np.testing.assert_array_equal(run.command, [m.data for _, m in commands])
+    np.testing.assert_array_equal(np.round(run.command_t * 1e9), [t for t, _ in commands])
