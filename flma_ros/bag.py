@@ -3,9 +3,16 @@ Record rosbag2 bags with rosbags (no rosbag2 needed), as ``ros2 bag record`` wri
 
 Messages are written as the serialized CDR bytes received, with their
 receive timestamps; ``close`` writes ``metadata.yaml``.
+
+What survives a SIGKILL: rosbags keeps an MCAP chunk (up to 1 MiB) in memory
+and commits sqlite3 only on close. ``flush`` (called every ``flush_period``
+seconds by ``write``) closes the MCAP chunk and flushes the file, or commits
+the sqlite3 transaction, so a killed recorder loses at most the last period;
+``flma_ros.bag_reader`` salvages the rest (the bag has no metadata.yaml then).
 """
 
 from pathlib import Path
+import time
 from typing import Dict, Optional, Union
 
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -40,7 +47,7 @@ class BagRecorder:
     """
 
     def __init__(self, path: Union[str, Path], storage: str = 'mcap',
-                 custom_data: Optional[Dict[str, str]] = None):
+                 custom_data: Optional[Dict[str, str]] = None, flush_period: float = 1.0):
         if storage not in STORAGES:
             raise ValueError(f'unknown bag storage {storage!r}; use mcap or sqlite3')
         self.path = unused_path(path)
@@ -54,6 +61,8 @@ class BagRecorder:
         self._connections = {}
         self.counts: Dict[str, int] = {}
         self.closed = False
+        self.flush_period = float(flush_period)
+        self._flushed_at = time.monotonic()
 
     def add_topic(self, topic: str, msgtype: str):
         """Register a topic of a ROS 2 message type such as ``sensor_msgs/msg/JointState``."""
@@ -69,6 +78,20 @@ class BagRecorder:
             return
         self._writer.write(self._connections[topic], int(timestamp_ns), data)
         self.counts[topic] += 1
+        if self.flush_period > 0.0 and time.monotonic() - self._flushed_at > self.flush_period:
+            self.flush()
+
+    def flush(self):
+        """Put what was written so far on disk (see the module's note on SIGKILL)."""
+        self._flushed_at = time.monotonic()
+        storage = self._writer.storage
+        if self.closed or storage is None:
+            return
+        if self.storage == 'sqlite3':
+            storage.conn.commit()
+        elif storage.chunk.msgs:
+            storage.close_chunk()
+            storage.bio.flush()
 
     def close(self):
         """Finish the bag: flush the storage and write metadata.yaml (idempotent)."""

@@ -17,10 +17,11 @@ from datetime import datetime, timezone
 import json
 import math
 import time
+from types import SimpleNamespace
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from flma_ros import metrics
-from flma_ros.bag import BagRecorder
+from flma_ros.bag import BagRecorder, STORAGES
 from flma_ros.control import reference_from_mapping
 from flma_ros.nodes import params
 from flma_ros.nodes.common import (COMMANDS, ConfigurationError, DIAGNOSTICS, JOINT_STATES,
@@ -52,6 +53,34 @@ def default_bag_path() -> str:
     return f'runs/{datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")}/bag'
 
 
+def build(values: dict) -> SimpleNamespace:
+    """Return the monitor's configuration from its parameters, or raise ValueError."""
+    settings = params.nested(values, 'controller')
+    disturbance = Disturbance.from_mapping(params.nested(values, 'disturbance'))
+    eps = positive('controller.eps', settings.get('eps', 0.01))
+    alpha = per_joint('controller.alpha', settings.get('alpha', 50.0), True)
+    k_gain = positive('controller.k_gain', settings.get('k_gain', 2000.0))
+    theorem = flma_theorem(eps, float(alpha.min()), k_gain, disturbance)
+    radius, radius_source = attractor_radius(eps, float(alpha.min()), k_gain, disturbance)
+    reference = reference_from_mapping(settings.get('reference', {}))
+    joint_names = list(values['joint_names'])
+    if values['storage'] not in STORAGES:
+        raise ValueError(f"unknown bag storage {values['storage']!r}; use mcap or sqlite3")
+    custom = {
+        'method': settings.get('method'), 'eps': eps, 'alpha': alpha.tolist(),
+        'k_gain': k_gain, 'discretization': settings.get('discretization'),
+        'target': settings.get('target'), 'reference': reference.describe(),
+        'rate': positive('rate', values['rate']), 'joint_names': joint_names,
+        'disturbance': None if disturbance is None else disturbance.describe(),
+        'radius': radius, 'radius_source': radius_source,
+        'theorem_rate': theorem.rate, 'conditions_met': theorem.conditions_met,
+    }
+    return SimpleNamespace(
+        joint_names=joint_names, theorem=theorem, radius=radius, custom=custom,
+        stale_timeout=positive('stale_timeout', values['stale_timeout']),
+        diagnostics_period=positive('diagnostics_period', values['diagnostics_period']))
+
+
 class MonitorNode(Node):
     """Computes and records."""
 
@@ -61,10 +90,16 @@ class MonitorNode(Node):
         params.declare_defaults(self, 'monitor', {
             'bag_path': '', 'storage': 'mcap', 'stale_timeout': 0.5,
             'diagnostics_period': 0.1})
+        values = params.snapshot(self)
         try:
-            self._configure()
-        except ValueError as exc:
+            config = build(values)
+            self._apply(config)
+            self.recorder = BagRecorder(values['bag_path'] or default_bag_path(),
+                                        values['storage'],
+                                        {'flma_ros': json.dumps(config.custom)})
+        except (ValueError, OSError) as exc:
             raise ConfigurationError(str(exc)) from None
+        params.guard(self, build, self._apply, ('bag_path', 'storage', 'diagnostics_period'))
         for topic, (msgtype, _) in TOPICS.items():
             self.recorder.add_topic(topic, msgtype)
         self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, STATUS_QOS)
@@ -85,32 +120,8 @@ class MonitorNode(Node):
         self.entry_stamp = None
         self._last_input = None          # monotonic time of the last state
 
-    def _configure(self):
-        get = lambda name: params.value(self, name)  # noqa: E731
-        self.joint_names = list(get('joint_names'))
-        settings = params.group(self, 'controller')
-        disturbance = Disturbance.from_mapping(params.group(self, 'disturbance'))
-        eps = positive('controller.eps', settings.get('eps', 0.01))
-        alpha = per_joint('controller.alpha', settings.get('alpha', 50.0), True)
-        k_gain = positive('controller.k_gain', settings.get('k_gain', 2000.0))
-        self.theorem = flma_theorem(eps, float(alpha.min()), k_gain, disturbance)
-        self.radius, radius_source = attractor_radius(eps, float(alpha.min()), k_gain,
-                                                      disturbance)
-        self.stale_timeout = positive('stale_timeout', get('stale_timeout'))
-        self.diagnostics_period = positive('diagnostics_period', get('diagnostics_period'))
-        storage = get('storage')
-        path = get('bag_path') or default_bag_path()
-        reference = reference_from_mapping(settings.get('reference', {}))
-        custom = {
-            'method': settings.get('method'), 'eps': eps, 'alpha': alpha.tolist(),
-            'k_gain': k_gain, 'discretization': settings.get('discretization'),
-            'target': settings.get('target'), 'reference': reference.describe(),
-            'rate': float(get('rate')), 'joint_names': self.joint_names,
-            'disturbance': None if disturbance is None else disturbance.describe(),
-            'radius': self.radius, 'radius_source': radius_source,
-            'theorem_rate': self.theorem.rate, 'conditions_met': self.theorem.conditions_met,
-        }
-        self.recorder = BagRecorder(path, storage, {'flma_ros': json.dumps(custom)})
+    def _apply(self, config: SimpleNamespace):
+        self.__dict__.update({k: v for k, v in vars(config).items() if k != 'custom'})
 
     # -- inputs -----------------------------------------------------------
 

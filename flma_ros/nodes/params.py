@@ -1,10 +1,10 @@
 """Declare node parameters with their defaults from config/flma.yaml, and read them back."""
 
 from array import array
-from typing import Any, Dict
+from typing import Any, Callable, Dict, Sequence
 
 from flma_ros.config import load_parameters, SHARED_NODE
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 
 
 def _flatten(mapping: Dict, prefix: str = '') -> Dict[str, Any]:
@@ -48,18 +48,48 @@ def _plain(value):
     return value
 
 
-def value(node, name: str):
-    """Return one parameter's value as plain Python data."""
-    return _plain(node.get_parameter(name).value)
+def snapshot(node, changes=()) -> Dict[str, Any]:
+    """Return every parameter as plain data, with ``changes`` (rclpy Parameters) applied."""
+    values = {name: _plain(p.value) for name, p in node.get_parameters_by_prefix('').items()}
+    values.update({p.name: _plain(p.value) for p in changes})
+    return values
 
 
-def group(node, prefix: str) -> Dict[str, Any]:
-    """Return the parameters under ``prefix.`` as a nested dict."""
+def nested(values: Dict[str, Any], prefix: str) -> Dict[str, Any]:
+    """Return the flat ``values`` under ``prefix.`` as a nested dict."""
     out: Dict[str, Any] = {}
-    for name, parameter in node.get_parameters_by_prefix(prefix).items():
-        keys = name.split('.')
+    start = prefix + '.'
+    for name, item in values.items():
+        if not name.startswith(start):
+            continue
+        keys = name[len(start):].split('.')
         target = out
         for key in keys[:-1]:
             target = target.setdefault(key, {})
-        target[keys[-1]] = _plain(parameter.value)
+        target[keys[-1]] = item
     return out
+
+
+def guard(node, build: Callable[[Dict[str, Any]], Any], apply: Callable[[Any], None],
+          frozen: Sequence[str] = ()) -> None:
+    """
+    Validate parameter changes at run time by rebuilding the node's configuration.
+
+    A change that ``build`` rejects (ValueError), or one to a ``frozen``
+    parameter, is refused with the reason in the result; the node keeps
+    running on its old values. An accepted change is applied.
+    """
+    def on_set(changes):
+        for change in changes:
+            if change.name in frozen:
+                return SetParametersResult(successful=False,
+                                           reason=f'{change.name} cannot change while the '
+                                                  'node runs')
+        try:
+            config = build(snapshot(node, changes))
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        apply(config)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)

@@ -16,21 +16,74 @@ readers and a command publisher exists, plus ``start_delay`` seconds.
 
 import json
 import time
+from types import SimpleNamespace
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from flma_ros.model import ArmModel, ArmParameters
 from flma_ros.nodes import params
 from flma_ros.nodes.common import (CLOCK, CLOCK_QOS, COMMANDS, ConfigurationError,
-                                   JOINT_STATES, LOOP_QOS, run)
+                                   DIAGNOSTICS, JOINT_STATES, LOOP_QOS, run, STATUS_QOS)
 from flma_ros.nodes.messages import command_array, joint_state, to_stamp
 from flma_ros.simulation import Disturbance, integrate_period
 from flma_ros.validation import per_joint, positive
 import numpy as np
+from rclpy.clock import Clock as SteadyClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 MODES = ('realtime', 'lockstep')
+
+
+FROZEN = ('joint_names', 'rate', 'mode', 'initial_position', 'initial_velocity',
+          'wait_for_subscribers', 'start_delay', 'diagnostics_period')
+TIMEOUT_ACTIONS = ('zero', 'hold')
+
+
+def _non_negative(name: str, value) -> float:
+    value = float(value)
+    if not (value >= 0.0 and np.isfinite(value)):
+        raise ValueError(f'{name} must be a number >= 0, got {value}')
+    return value
+
+
+def build(values: dict) -> SimpleNamespace:
+    """Return the plant's configuration from its parameters, or raise ValueError."""
+    joint_names = list(values['joint_names'])
+    if len(joint_names) != 4 or len(set(joint_names)) != 4:
+        raise ValueError(f'joint_names must be 4 distinct names, got {joint_names}')
+    period = 1.0 / positive('rate', values['rate'])
+    substeps = int(values['substeps'])
+    if substeps < 1:
+        raise ValueError(f'substeps must be >= 1, got {substeps}')
+    if values['mode'] not in MODES:
+        raise ValueError(f"unknown mode {values['mode']!r}; use realtime or lockstep")
+    duration = _non_negative('duration (0 runs until stopped)', values['duration'])
+    uncertainty = float(values['uncertainty'])
+    if not (-1.0 < uncertainty and np.isfinite(uncertainty)):
+        raise ValueError(f'uncertainty must be a fraction > -1, got {uncertainty}')
+    nominal = ArmParameters.from_mapping(params.nested(values, 'arm'))
+    limit = float(values['effort_limit'])
+    if values['timeout_action'] not in TIMEOUT_ACTIONS:
+        raise ValueError(f"unknown timeout_action {values['timeout_action']!r}; "
+                         "use 'zero' or 'hold'")
+    return SimpleNamespace(
+        joint_names=joint_names, period=period, period_ns=int(round(period * 1e9)),
+        substeps=substeps, mode=values['mode'],
+        n_steps=int(round(duration / period)) if duration > 0.0 else None,
+        model=ArmModel(nominal.scaled(uncertainty)),
+        disturbance=Disturbance.from_mapping(params.nested(values, 'disturbance')),
+        effort_limit=positive('effort_limit', limit) if limit != 0.0 else None,
+        max_speed=positive('max_speed', values['max_speed']),
+        wait_for=int(values['wait_for_subscribers']),
+        start_delay=_non_negative('start_delay', values['start_delay']),
+        command_timeout=_non_negative('command_timeout', values['command_timeout']),
+        timeout_action=values['timeout_action'],
+        initial_position=per_joint('initial_position', values['initial_position']),
+        initial_velocity=per_joint('initial_velocity', values['initial_velocity']),
+        diagnostics_period=positive('diagnostics_period', values['diagnostics_period']))
 
 
 class PlantNode(Node):
@@ -40,12 +93,22 @@ class PlantNode(Node):
         super().__init__('plant', automatically_declare_parameters_from_overrides=True, **kwargs)
         params.declare_defaults(self, 'plant', {
             'mode': 'realtime', 'duration': 0.0, 'uncertainty': 0.0, 'effort_limit': 0.0,
-            'wait_for_subscribers': default_wait_for, 'start_delay': 0.5, 'max_speed': 1000.0})
+            'wait_for_subscribers': default_wait_for, 'start_delay': 0.5, 'max_speed': 1000.0,
+            'command_timeout': 0.1, 'timeout_action': 'zero', 'diagnostics_period': 0.2})
         try:
-            self._configure()
+            self._apply(build(params.snapshot(self)))
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None
+        params.guard(self, build, self._apply, FROZEN)
+        self.q, self.qd = self.initial_position.copy(), self.initial_velocity.copy()
         self.finished = False
+        self.diverged = False
+        self.command_timeouts = 0
+        self._timed_out = False
+        self._command_at = None          # monotonic time of the newest valid command
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, STATUS_QOS)
+        self.create_timer(self.diagnostics_period, self.publish_diagnostics,
+                          clock=SteadyClock(clock_type=ClockType.STEADY_TIME))
         self.state_pub = self.create_publisher(JointState, JOINT_STATES, LOOP_QOS)
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
         self.create_subscription(Float64MultiArray, COMMANDS, self.on_command, LOOP_QOS)
@@ -62,39 +125,8 @@ class PlantNode(Node):
         self._ready_since = None
         self._start_timer = self.create_timer(0.01, self._try_start)
 
-    def _configure(self):
-        get = lambda name: params.value(self, name)  # noqa: E731
-        self.joint_names = list(get('joint_names'))
-        if len(self.joint_names) != 4 or len(set(self.joint_names)) != 4:
-            raise ValueError(f'joint_names must be 4 distinct names, got {self.joint_names}')
-        self.period = 1.0 / positive('rate', get('rate'))
-        self.period_ns = int(round(self.period * 1e9))
-        self.substeps = int(get('substeps'))
-        if self.substeps < 1:
-            raise ValueError(f'substeps must be >= 1, got {self.substeps}')
-        self.mode = get('mode')
-        if self.mode not in MODES:
-            raise ValueError(f'unknown mode {self.mode!r}; use realtime or lockstep')
-        duration = float(get('duration'))
-        if not (duration >= 0.0 and np.isfinite(duration)):
-            raise ValueError(f'duration must be >= 0 seconds (0 runs until stopped), '
-                             f'got {duration}')
-        self.n_steps = int(round(duration / self.period)) if duration > 0.0 else None
-        uncertainty = float(get('uncertainty'))
-        if not (-1.0 < uncertainty and np.isfinite(uncertainty)):
-            raise ValueError(f'uncertainty must be a fraction > -1, got {uncertainty}')
-        nominal = ArmParameters.from_mapping(params.group(self, 'arm'))
-        self.model = ArmModel(nominal.scaled(uncertainty))
-        self.disturbance = Disturbance.from_mapping(params.group(self, 'disturbance'))
-        limit = float(get('effort_limit'))
-        self.effort_limit = positive('effort_limit', limit) if limit != 0.0 else None
-        self.max_speed = positive('max_speed', get('max_speed'))
-        self.wait_for = int(get('wait_for_subscribers'))
-        self.start_delay = float(get('start_delay'))
-        if not (self.start_delay >= 0.0 and np.isfinite(self.start_delay)):
-            raise ValueError(f'start_delay must be >= 0 seconds, got {self.start_delay}')
-        self.q = per_joint('initial_position', get('initial_position'))
-        self.qd = per_joint('initial_velocity', get('initial_velocity'))
+    def _apply(self, config: SimpleNamespace):
+        self.__dict__.update(vars(config))
 
     # -- state output ---------------------------------------------------
 
@@ -122,6 +154,7 @@ class PlantNode(Node):
             self.get_logger().error(f'integration diverged at t = {self.k * self.period:.3f} s; '
                                     'stopping')
             self.finished = True
+            self.diverged = True
             return False
         self.q, self.qd, self.applied = q, qd, np.asarray(tau, dtype=float)
         self.k += 1
@@ -152,7 +185,21 @@ class PlantNode(Node):
         if self._commands_since_tick == 0:
             self.missed_periods += 1
         self._commands_since_tick = 0
-        if self.step(self.command):
+        tau = self.command
+        stale = self.command_timeout > 0.0 and (
+            self._command_at is None or time.monotonic() - self._command_at > self.command_timeout)
+        if stale:
+            if not self._timed_out:
+                self.command_timeouts += 1
+                action = 'zero torque' if self.timeout_action == 'zero' else 'the last command'
+                self.get_logger().warning(f'no valid command for {self.command_timeout:g} s: '
+                                          f'applying {action}')
+            self._timed_out = True
+            if self.timeout_action == 'zero':
+                tau = np.zeros(4)
+        else:
+            self._timed_out = False
+        if self.step(tau):
             self.publish_state()
 
     def on_command(self, msg: Float64MultiArray):
@@ -165,12 +212,32 @@ class PlantNode(Node):
             return
         self.commands_received += 1
         self._commands_since_tick += 1
+        self._command_at = time.monotonic()
         if self._published_at is not None:
             self.latencies_ns.append(time.monotonic_ns() - self._published_at)
         self.command = tau
         if self.mode == 'lockstep' and self._awaiting and not self.finished:
             if self.step(tau):
                 self.publish_state()
+
+    def publish_diagnostics(self):
+        """Publish the plant's status on /diagnostics."""
+        status = DiagnosticStatus(name='flma_ros/plant', hardware_id='flma')
+        if self.diverged:
+            status.level, status.message = DiagnosticStatus.ERROR, 'integration diverged: stopped'
+        elif self._timed_out:
+            status.level, status.message = DiagnosticStatus.WARN, 'command timeout'
+        elif self.commands_rejected:
+            status.level, status.message = DiagnosticStatus.WARN, 'commands rejected'
+        else:
+            status.level, status.message = DiagnosticStatus.OK, 'running'
+        values = dict(self.statistics(), t=self.k * self.period,
+                      command_timeouts=self.command_timeouts)
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()
+                         if not k.startswith('latency')]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(msg)
 
     def statistics(self) -> dict:
         """Return counts and latencies for the summary and the benchmark."""
