@@ -106,7 +106,10 @@ def _batched(raws: List[bytes], layout: Callable, decode_one: Callable):
     Returns (fields, template info, fallback indices, fallback values).
     """
     first = raws[0]
-    info = layout(first)
+    try:
+        info = layout(first)
+    except (struct.error, UnicodeDecodeError, IndexError) as exc:
+        raise ValueError(f'unreadable first message: {exc}') from None
     fields, mask = info[-2], info[-1]
     lengths = np.array(list(map(len, raws)), dtype=np.int64)
     index = np.nonzero(lengths == len(first))[0]
@@ -136,7 +139,10 @@ def decode_joint_states(raws: Sequence[bytes]):
     raws = list(raws)
 
     def slow(raw):
-        return TYPESTORE.deserialize_cdr(raw, JOINT_STATE)
+        try:
+            return TYPESTORE.deserialize_cdr(raw, JOINT_STATE)
+        except Exception:  # noqa: B902 - a corrupt message: unreadable, not fatal
+            return None
 
     try:
         fast, block, decoded, info, slow_index, slow_msgs = _batched(raws, joint_state_layout,
@@ -146,7 +152,8 @@ def decode_joint_states(raws: Sequence[bytes]):
         fast, block, decoded, names = np.zeros(0, int), None, {}, None
         slow_index = np.arange(len(raws))
         slow_msgs = [slow(r) for r in raws]
-        names = list(slow_msgs[0].name) if slow_msgs else []
+        readable = [m for m in slow_msgs if m is not None]
+        names = list(readable[0].name) if readable else []
     n = len(raws)
     width = len(names)
     if fast.size == n:                              # the usual case: one layout throughout
@@ -166,6 +173,8 @@ def decode_joint_states(raws: Sequence[bytes]):
             if values.shape[1] == width:
                 arrays[name][fast] = values
     for i, msg in zip(slow_index, slow_msgs):
+        if msg is None:
+            continue
         stamps[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         order = _order(list(msg.name), names)
         for name in arrays:
@@ -186,7 +195,10 @@ def decode_float_arrays(raws: Sequence[bytes]) -> np.ndarray:
     raws = list(raws)
 
     def slow(raw):
-        return np.asarray(TYPESTORE.deserialize_cdr(raw, FLOAT64_ARRAY).data, dtype=float)
+        try:
+            return np.asarray(TYPESTORE.deserialize_cdr(raw, FLOAT64_ARRAY).data, dtype=float)
+        except Exception:  # noqa: B902 - a corrupt message: unreadable, not fatal
+            return np.zeros(0)
 
     try:
         fast, _, decoded, _, slow_index, slow_values = _batched(raws, float_array_layout, slow)
@@ -195,7 +207,7 @@ def decode_float_arrays(raws: Sequence[bytes]) -> np.ndarray:
         fast, decoded = np.zeros(0, int), {}
         slow_index = np.arange(len(raws))
         slow_values = [slow(r) for r in raws]
-        width = slow_values[0].size if slow_values else 0
+        width = max((v.size for v in slow_values), default=0)
     out = np.full((len(raws), width), np.nan)
     if fast.size:
         out[fast] = decoded['data']

@@ -14,6 +14,8 @@ CONFIG = REPO / 'config' / 'flma.yaml'
 # Each test that talks DDS gets its own domain (1..100), offset by the process id so
 # that concurrent test runs on one machine are unlikely to share one.
 _DOMAINS = itertools.count(os.getpid() % 50)
+# rclpy used inside the test process itself stays on this machine too.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
 @pytest.fixture

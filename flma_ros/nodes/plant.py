@@ -244,6 +244,7 @@ class PlantNode(Node):
         latencies = np.asarray(self.latencies_ns, dtype=float) / 1e6
         wall = (self._published_at - self._started_at) * 1e-9 if self._published_at else 0.0
         return {'states_published': self.k + 1 if self._published_at is not None else 0,
+                'diverged': self.diverged,
                 'wall_time_s': wall, 'steps_per_s': self.k / wall if wall > 0 else None,
                 'commands_received': self.commands_received,
                 'commands_rejected': self.commands_rejected,
@@ -254,10 +255,15 @@ class PlantNode(Node):
 
 def main() -> int:
     """Run the plant until stopped or until ``duration`` of simulation time has passed."""
-    return run('plant', [PlantNode], until=lambda nodes: nodes[0].finished, linger=0.5,
-               after=lambda nodes: print(json.dumps({'plant': nodes[0].statistics()}),
-                                         flush=True),
-               description=__doc__)
+    nodes = []
+
+    def report(built):
+        nodes.extend(built)
+        print(json.dumps({'plant': built[0].statistics()}), flush=True)
+
+    code = run('plant', [PlantNode], until=lambda built: built[0].finished, linger=0.5,
+               after=report, description=__doc__)
+    return 1 if code == 0 and nodes and nodes[0].diverged else code
 
 
 if __name__ == '__main__':

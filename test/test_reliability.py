@@ -1,0 +1,306 @@
+"""Bad input, faults and interrupted recordings: nothing crashes, nothing is lost."""
+
+import json
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from flma_ros.bag_reader import decode_joint_states, read_run
+from flma_ros.nodes.messages import command_array, joint_arrays
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+from rcl_interfaces.srv import GetParameters, SetParameters
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+NAMES = ['joint1', 'joint2', 'joint3', 'joint4']
+#: (name, message fields) of malformed joint states; every one must be rejected.
+BAD_STATES = [
+    ('missing joint', {'name': NAMES[:3], 'position': [0.1] * 3, 'velocity': [0.0] * 3}),
+    ('unknown joint', {'name': NAMES[:3] + ['elbow'], 'position': [0.1] * 4,
+                       'velocity': [0.0] * 4}),
+    ('repeated joint', {'name': NAMES[:3] + ['joint1'], 'position': [0.1] * 4,
+                        'velocity': [0.0] * 4}),
+    ('short position', {'name': NAMES, 'position': [0.1] * 3, 'velocity': [0.0] * 4}),
+    ('missing velocity', {'name': NAMES, 'position': [0.1] * 4, 'velocity': []}),
+    ('nan position', {'name': NAMES, 'position': [0.1, math.nan, 0.1, 0.1],
+                      'velocity': [0.0] * 4}),
+    ('inf velocity', {'name': NAMES, 'position': [0.1] * 4,
+                      'velocity': [0.0, 0.0, math.inf, 0.0]}),
+]
+
+
+class Peer:
+    """An rclpy node in the test process, on the test's own domain and context."""
+
+    def __init__(self, env):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(env['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node('test_peer', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received = {}
+
+    def listen(self, topic, msg_type):
+        self.received[topic] = []
+        self.node.create_subscription(msg_type, topic, self.received[topic].append, 100)
+
+    def spin(self, seconds, until=lambda: False):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not until():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def call(self, service_type, name, request, timeout=10.0):
+        client = self.node.create_client(service_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), name
+        future = client.call_async(request)
+        self.spin(timeout, future.done)
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def peer(ros_env):
+    p = Peer(ros_env)
+    yield p
+    p.close()
+
+
+def _state(fields, stamp_ns=0):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+    for key, value in fields.items():
+        setattr(msg, key, value)
+    return msg
+
+
+def _diagnostic(peer, name):
+    for msg in reversed(peer.received.get('/diagnostics', [])):
+        for status in msg.status:
+            if status.name == name:
+                return status, {kv.key: kv.value for kv in status.values}
+    return None, {}
+
+
+def _level(peer, name):
+    status, _ = _diagnostic(peer, name)
+    return None if status is None else status.level
+
+
+def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes, peer):
+    controller = processes.start('controller', 'effort_limit:=50.0')
+    peer.listen('/effort_controller/commands', Float64MultiArray)
+    peer.listen('/diagnostics', DiagnosticArray)
+    pub = peer.node.create_publisher(JointState, '/joint_states', 100)
+    peer.spin(20, lambda: pub.get_subscription_count() > 0)
+    peer.spin(1.0)
+    good = {'name': NAMES, 'position': [1.0] * 4, 'velocity': [0.0] * 4}
+    shuffled = {'name': NAMES[::-1], 'position': [1.0] * 4, 'velocity': [0.0] * 4}
+    pub.publish(_state(good))
+    for _, fields in BAD_STATES:
+        pub.publish(_state(fields))
+    pub.publish(_state(shuffled, 1_000_000))
+    peer.spin(5, lambda: len(peer.received['/effort_controller/commands']) >= 2
+              and _diagnostic(peer, 'flma_ros/controller')[1].get('states_rejected')
+              == str(len(BAD_STATES)))
+    commands = peer.received['/effort_controller/commands']
+    assert len(commands) == 2
+    for cmd in commands:
+        values = np.array(cmd.data)
+        assert values.shape == (4,) and np.isfinite(values).all() and np.abs(values).max() <= 50
+    np.testing.assert_allclose(commands[0].data, commands[1].data, rtol=1e-12)
+    status, values = _diagnostic(peer, 'flma_ros/controller')
+    assert values['states_rejected'] == str(len(BAD_STATES))
+    assert status.level == status.WARN
+    code, _, err = processes.stop(controller)
+    assert code == 0
+    # the warning is throttled (one a second) and names the problem
+    assert 'rejected joint state: missing joint(s): joint4' in err
+
+
+def test_watchdog_stops_commanding_and_recovers(processes, peer):
+    controller = processes.start('controller', 'watchdog_timeout:=0.3')
+    peer.listen('/effort_controller/commands', Float64MultiArray)
+    peer.listen('/diagnostics', DiagnosticArray)
+    pub = peer.node.create_publisher(JointState, '/joint_states', 100)
+    peer.spin(20, lambda: pub.get_subscription_count() > 0)
+    peer.spin(1.0)
+    good = {'name': NAMES, 'position': [1.0] * 4, 'velocity': [0.0] * 4}
+    pub.publish(_state(good))
+    peer.spin(3, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.ERROR)
+    status, _ = _diagnostic(peer, 'flma_ros/controller')
+    assert status.level == status.ERROR and status.message == 'joint states stale'
+    before = len(peer.received['/effort_controller/commands'])
+    peer.spin(0.5)
+    assert len(peer.received['/effort_controller/commands']) == before   # stopped commanding
+    pub.publish(_state(good, 5_000_000))
+    peer.spin(3, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.OK)
+    status, _ = _diagnostic(peer, 'flma_ros/controller')
+    assert status.level == status.OK
+    assert len(peer.received['/effort_controller/commands']) == before + 1
+    processes.stop(controller)
+
+
+def test_plant_rejects_bad_commands_and_times_out_to_zero_torque(processes, peer):
+    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
+                            'command_timeout:=0.2')
+    peer.listen('/joint_states', JointState)
+    peer.listen('/diagnostics', DiagnosticArray)
+    pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 100)
+    peer.spin(20, lambda: len(peer.received['/joint_states']) > 10)
+    for bad in ([1.0, 2.0], [1.0, math.nan, 0.0, 0.0], [math.inf] * 4, [0.0] * 5):
+        pub.publish(Float64MultiArray(data=bad))
+    pub.publish(Float64MultiArray(data=[3.0, 2.0, 1.0, 0.5]))
+    peer.spin(0.1)
+    applied = [np.array(m.effort) for m in peer.received['/joint_states'][-20:]]
+    assert any(np.allclose(e, [3.0, 2.0, 1.0, 0.5]) for e in applied)    # the valid one held
+    peer.spin(1.0)                                                        # no more commands
+    assert np.allclose(peer.received['/joint_states'][-1].effort, 0.0)   # zero after timeout
+    peer.spin(1, lambda: _diagnostic(peer, 'flma_ros/plant')[1].get('commands_rejected') == '4')
+    status, values = _diagnostic(peer, 'flma_ros/plant')
+    assert values['commands_rejected'] == '4' and int(values['command_timeouts']) >= 1
+    assert status.message == 'command timeout'
+    for msg in peer.received['/joint_states']:
+        assert np.isfinite(msg.position).all() and np.isfinite(msg.velocity).all()
+    code, out, _ = processes.stop(plant)
+    assert code == 0
+
+
+def test_plant_divergence_stops_cleanly(processes, peer):
+    # no controller: the arm falls; past max_speed the plant stops and reports it
+    plant = processes.start('plant', 'wait_for_subscribers:=0', 'start_delay:=0.0',
+                            'max_speed:=2.0', 'command_timeout:=0.0')
+    peer.listen('/joint_states', JointState)
+    pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
+    assert pub is not None
+    out, err = plant.communicate(timeout=60)
+    assert plant.returncode == 1
+    assert 'integration diverged' in err and 'Traceback' not in err
+    assert json.loads(out.splitlines()[-1])['plant']['diverged'] is True
+
+
+@pytest.mark.parametrize('arg, message', [
+    ('controller.eps:=0.0', 'eps must be a positive number, got 0.0'),
+    ('controller.alpha:=-50.0', 'alpha must be positive'),
+    ('rate:=0.0', 'rate must be a positive number, got 0.0'),
+    ('controller.method:=mpc', "unknown controller method 'mpc'"),
+    ('controller.reference.type:=ramp', "unknown reference type 'ramp'"),
+    ('controller.discretization:=continuous', 'is unstable at T = 0.001 s'),
+])
+def test_bad_startup_parameter_exits_2_with_one_line(processes, arg, message):
+    proc = processes.start('controller', arg)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert message in err and 'Traceback' not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_run_time_parameter_change_is_validated(processes, peer):
+    controller = processes.start('controller')
+    request = SetParameters.Request(parameters=[
+        Parameter('controller.eps', value=-1.0).to_parameter_msg()])
+    result = peer.call(SetParameters, '/controller/set_parameters', request, timeout=20)
+    assert result.results[0].successful is False
+    assert 'eps must be a positive number' in result.results[0].reason
+    got = peer.call(GetParameters, '/controller/get_parameters',
+                    GetParameters.Request(names=['controller.eps']))
+    assert got.values[0].double_value == 0.01          # still running on the old value
+    request = SetParameters.Request(parameters=[
+        Parameter('controller.eps', value=1.0).to_parameter_msg()])
+    assert peer.call(SetParameters, '/controller/set_parameters',
+                     request).results[0].successful is True
+    assert controller.poll() is None
+    processes.stop(controller)
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_sigkill_keeps_the_bag_up_to_the_last_flush(processes, tmp_path, storage):
+    bag = tmp_path / 'bag'
+    controller = processes.start('controller')
+    monitor = processes.start('monitor', f'bag_path:={bag}', f'storage:={storage}')
+    plant = processes.start('plant', 'mode:=lockstep', 'wait_for_subscribers:=2')
+    time.sleep(6.0)
+    monitor.kill()
+    monitor.wait(timeout=10)
+    code, out, _ = processes.stop(plant)
+    published = json.loads(out.splitlines()[-1])['plant']['states_published']
+    processes.stop(controller)
+    assert not (bag / 'metadata.yaml').exists()
+    run = read_run(bag)
+    assert any('no metadata.yaml' in note for note in run.damage)
+    recovered = run.t.size
+    assert recovered > 1000 and recovered < published
+    # what was recovered is the start of the run, without holes
+    np.testing.assert_allclose(np.diff(run.t), 1e-3, atol=1e-9)
+
+
+def test_existing_bag_path_is_never_overwritten(processes, tmp_path):
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    (bag / 'keep.txt').write_text('mine')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    time.sleep(3.0)
+    code, out, err = processes.stop(monitor)
+    assert code == 0, err
+    assert json.loads(out.splitlines()[-1])['monitor']['bag'] == str(bag) + '_1'
+    assert (bag / 'keep.txt').read_text() == 'mine'
+    assert (tmp_path / 'bag_1' / 'metadata.yaml').is_file()
+
+
+names = st.lists(st.sampled_from(NAMES + ['elbow', '']), max_size=6)
+floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(names, st.lists(floats, max_size=6), st.lists(floats, max_size=6))
+def test_joint_state_handler_never_lets_bad_values_through(msg_names, position, velocity):
+    msg = JointState(name=msg_names, position=position, velocity=velocity)
+    try:
+        _, q, qd = joint_arrays(msg, NAMES)
+    except ValueError:
+        return
+    assert q.shape == qd.shape == (4,)
+    assert np.isfinite(q).all() and np.isfinite(qd).all()
+    assert sorted(msg_names) == sorted(NAMES)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(floats, max_size=6))
+def test_command_handler_never_lets_bad_values_through(data):
+    try:
+        values = command_array(Float64MultiArray(data=data))
+    except ValueError:
+        return
+    assert values.shape == (4,) and np.isfinite(values).all()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.data())
+def test_bag_decoder_survives_corrupted_bytes(data):
+    from rosbags.typesys import get_typestore, Stores
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    cls = ts.types['sensor_msgs/msg/JointState']
+    header = ts.types['std_msgs/msg/Header']
+    stamp = ts.types['builtin_interfaces/msg/Time']
+    raws = []
+    for k in range(5):
+        msg = cls(header=header(stamp=stamp(sec=k, nanosec=0), frame_id=''), name=NAMES,
+                  position=np.full(4, float(k)), velocity=np.zeros(4), effort=np.zeros(4))
+        raw = bytearray(ts.serialize_cdr(msg, cls.__msgtype__))
+        for _ in range(data.draw(st.integers(0, 4))):
+            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+        cut = data.draw(st.integers(1, len(raw)))
+        raws.append(bytes(raw[:cut]))
+    stamps, decoded_names, arrays = decode_joint_states(raws)
+    assert stamps.shape == (5,)
+    for values in arrays.values():
+        assert values.shape[0] == 5
