@@ -18,6 +18,7 @@ setup(
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
         (f'share/{PACKAGE}/urdf', glob('urdf/*')),
         (f'share/{PACKAGE}/launch', glob('launch/*.launch.py')),
+        (f'share/{PACKAGE}/examples', glob('examples/*')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -64,7 +64,7 @@ def _pingpong(role: str, seconds: float) -> int:
 
 
 def _env():
-    env = dict(os.environ, ROS_DOMAIN_ID=str(90 + os.getpid() % 10),
+    env = dict(os.environ, ROS_DOMAIN_ID=str(190 + os.getpid() % 10),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     return env
 

@@ -13,4 +13,5 @@ EXECUTABLES = {
     'monitor': 'flma_ros.nodes.monitor:main',
     'bringup': 'flma_ros.nodes.bringup:main',
     'analyze': 'flma_ros.analysis:main',
+    'design': 'flma_ros.design:main',
 }

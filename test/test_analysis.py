@@ -250,7 +250,7 @@ def test_bad_arguments(tmp_path, args, message):
 def test_monitor_bag_is_analysed(tmp_path):
     """A bag the monitor wrote (bringup, lockstep, 0.5 s) analyses with its own settings."""
     import os
-    env = dict(os.environ, ROS_DOMAIN_ID=str(60 + os.getpid() % 30),
+    env = dict(os.environ, ROS_DOMAIN_ID=str(101 + os.getpid() % 40),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     bag = tmp_path / 'bag'
     config = Path(__file__).resolve().parent.parent / 'config' / 'flma.yaml'

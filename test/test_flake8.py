@@ -6,7 +6,7 @@ from ament_flake8.main import main_with_errors
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-PATHS = [str(REPO / p) for p in ('flma_ros', 'test', 'bench', 'setup.py')]
+PATHS = [str(REPO / p) for p in ('flma_ros', 'test', 'bench', 'examples', 'launch', 'setup.py')]
 
 
 @pytest.mark.flake8

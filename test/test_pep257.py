@@ -11,5 +11,5 @@ REPO = Path(__file__).resolve().parent.parent
 @pytest.mark.linter
 @pytest.mark.pep257
 def test_pep257():
-    rc = main(argv=[str(REPO / p) for p in ('flma_ros', 'test', 'bench')])
+    rc = main(argv=[str(REPO / p) for p in ('flma_ros', 'test', 'bench', 'examples', 'launch')])
     assert rc == 0, 'Found code style errors / warnings'

@@ -42,6 +42,37 @@ FROZEN = ('joint_names', 'rate', 'mode', 'initial_position', 'initial_velocity',
 TIMEOUT_ACTIONS = ('zero', 'hold')
 
 
+class LatencyHistogram:
+    """Latencies in 10 us bins up to 50 ms, one histogram per minute of wall time."""
+
+    BIN_NS = 10_000
+    BINS = 5_000
+
+    def __init__(self, window_s: float = 60.0):
+        self.window_ns = int(window_s * 1e9)
+        self.windows = []
+        self._start = None
+
+    def add(self, latency_ns: int):
+        """Count one latency."""
+        now = time.monotonic_ns()
+        self._start = self._start or now
+        index = (now - self._start) // self.window_ns
+        while len(self.windows) <= index:
+            self.windows.append(np.zeros(self.BINS + 1, dtype=np.int64))
+        self.windows[index][min(latency_ns // self.BIN_NS, self.BINS)] += 1
+
+    def percentile(self, q: float, window=None):
+        """Return the q-th percentile in ms (upper bin edge), overall or of one window."""
+        if not self.windows:
+            return None
+        counts = self.windows[window] if window is not None else np.sum(self.windows, axis=0)
+        if counts.sum() == 0:
+            return None
+        rank = np.searchsorted(np.cumsum(counts), q / 100.0 * counts.sum())
+        return float((rank + 1) * self.BIN_NS / 1e6)
+
+
 def _non_negative(name: str, value) -> float:
     value = float(value)
     if not (value >= 0.0 and np.isfinite(value)):
@@ -117,7 +148,8 @@ class PlantNode(Node):
         self.k = 0                       # index of the last published state
         self.commands_received = 0
         self.commands_rejected = 0
-        self.latencies_ns = []           # state publish -> command arrival (realtime)
+        # state publish -> command arrival, as 10 us histograms per minute (fixed memory)
+        self.latency = LatencyHistogram()
         self.missed_periods = 0
         self._published_at = None
         self._commands_since_tick = 0
@@ -214,7 +246,7 @@ class PlantNode(Node):
         self._commands_since_tick += 1
         self._command_at = time.monotonic()
         if self._published_at is not None:
-            self.latencies_ns.append(time.monotonic_ns() - self._published_at)
+            self.latency.add(time.monotonic_ns() - self._published_at)
         self.command = tau
         if self.mode == 'lockstep' and self._awaiting and not self.finished:
             if self.step(tau):
@@ -241,7 +273,6 @@ class PlantNode(Node):
 
     def statistics(self) -> dict:
         """Return counts and latencies for the summary and the benchmark."""
-        latencies = np.asarray(self.latencies_ns, dtype=float) / 1e6
         wall = (self._published_at - self._started_at) * 1e-9 if self._published_at else 0.0
         return {'states_published': self.k + 1 if self._published_at is not None else 0,
                 'diverged': self.diverged,
@@ -249,8 +280,10 @@ class PlantNode(Node):
                 'commands_received': self.commands_received,
                 'commands_rejected': self.commands_rejected,
                 'missed_periods': self.missed_periods,
-                'latency_ms_p50': float(np.percentile(latencies, 50)) if latencies.size else None,
-                'latency_ms_p99': float(np.percentile(latencies, 99)) if latencies.size else None}
+                'latency_ms_p50': self.latency.percentile(50),
+                'latency_ms_p99': self.latency.percentile(99),
+                'latency_ms_p99_per_minute': [self.latency.percentile(99, w)
+                                              for w in range(len(self.latency.windows))]}
 
 
 def main() -> int:
