@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.flma_ros-installed
 
-.PHONY: demo test bench reproduce clean
+.PHONY: demo test bench soak reproduce clean
 
 $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py setup.cfg \
 		flma_ros/executables.py
@@ -33,6 +33,12 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_model.py
 	$(BIN)/python bench/bench_simulation.py
+	$(BIN)/python bench/bench_nodes.py
+	$(BIN)/python bench/bench_analysis.py
+	$(BIN)/python bench/bench_design.py
+
+soak: $(STAMP)
+	$(BIN)/python bench/soak.py --minutes 10
 
 reproduce: $(STAMP)
 	$(BIN)/python -m flma_ros reproduce --out docs/results
