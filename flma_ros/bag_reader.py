@@ -227,113 +227,68 @@ def _string(data, pos):
     return data[pos + 4:pos + 4 + length].decode(), pos + 4 + length
 
 
-def _mcap_records(data, pos, end):
-    """Yield (opcode, start, stop) of the complete records in data[pos:end]."""
-    while pos + 9 <= end:
-        opcode = data[pos]
-        length = struct.unpack_from('<Q', data, pos + 1)[0]
-        start = pos + 9
-        if start + length > end:
-            return
-        yield opcode, start, start + length
-        pos = start + length
+def _read_mcap(data: bytes, wanted, out, note, progress=None):
+    """
+    Collect the messages of every complete record of an MCAP file, in file order.
 
-
-def _scan_mcap(data: bytes, wanted, out, note):
-    """Collect the messages of every complete record of an MCAP file, in file order."""
+    Handles chunked and unchunked files, uncompressed or zstd chunks, and a
+    file that ends early (a killed recorder): its last incomplete record is
+    dropped and ``note`` says so.
+    """
     if data[:8] != MCAP_MAGIC:
         raise BagError('not an MCAP file')
-    schemas, channels = {}, {}
-    complete = False
+    schemas, channels, names, counts = {}, {}, {}, {}
+    raws, times = out['raws'], out['times']
+    timed = {'/effort_controller/commands'}
+    header = struct.Struct('<BQH').unpack_from
+    footer = []
 
-    def handle(buf, opcode, a, b):
-        if opcode == 0x03:                                        # Schema
-            schema_id = struct.unpack_from('<H', buf, a)[0]
-            schemas[schema_id], _ = _string(buf, a + 2)
-        elif opcode == 0x04:                                      # Channel
-            channel_id, schema_id = struct.unpack_from('<HH', buf, a)
-            topic, _ = _string(buf, a + 4)
-            channels[channel_id] = (topic, schemas.get(schema_id, ''))
-        elif opcode == 0x05:                                      # Message
-            channel_id = struct.unpack_from('<H', buf, a)[0]
-            topic, msgtype = channels.get(channel_id, ('', ''))
-            out['counts'][topic] = out['counts'].get(topic, 0) + 1
-            if wanted.get(topic) == msgtype:
-                log_time = struct.unpack_from('<Q', buf, a + 6)[0]
-                out['raws'][topic].append(bytes(buf[a + 22:b]))
-                out['times'][topic].append(log_time)
-
-    for opcode, a, b in _mcap_records(data, 8, len(data)):
-        if opcode == 0x06:                                        # Chunk
-            compression, pos = _string(data, a + 28)
-            size = struct.unpack_from('<Q', data, pos)[0]
-            inner = data[pos + 8:pos + 8 + size]
-            if compression == 'zstd':
-                import zstandard
-                inner = zstandard.ZstdDecompressor().decompress(inner)
-            elif compression:
-                raise BagError(f'unsupported MCAP compression {compression!r}')
-            for op, x, y in _mcap_records(inner, 0, len(inner)):
-                handle(inner, op, x, y)
-        elif opcode == 0x02:                                      # Footer
-            complete = True
-        else:
-            handle(data, opcode, a, b)
-    if not complete:
-        note.append('the MCAP file ends early (no footer): read up to its last complete chunk')
-
-
-def _read_mcap_fast(path: Path, wanted):
-    """
-    Read a complete, uncompressed MCAP file in one pass (the common rosbag2 layout).
-
-    Returns the same structure as ``salvage``, or None when the file uses
-    anything else (compression, a missing footer), for rosbags to read instead.
-    """
-    data = path.read_bytes()
-    if data[:8] != MCAP_MAGIC or data[-8:] != MCAP_MAGIC:
-        return None
-    out = {'raws': {t: [] for t in wanted}, 'times': {t: [] for t in wanted}, 'counts': {}}
-    schemas, targets = {}, {}
-    unpack = struct.Struct('<BQH').unpack_from
-    for opcode, a, b in _mcap_records(data, 8, len(data) - 8):
-        if opcode == 0x03:
-            schemas[struct.unpack_from('<H', data, a)[0]] = _string(data, a + 2)[0]
-            continue
-        if opcode == 0x04:
-            channel_id, schema_id = struct.unpack_from('<HH', data, a)
-            topic = _string(data, a + 4)[0]
-            targets[channel_id] = topic if wanted.get(topic) == schemas.get(schema_id) else None
-            continue
-        if opcode != 0x06:
-            continue
-        compression, pos = _string(data, a + 28)
-        if compression:
-            return None
-        size = struct.unpack_from('<Q', data, pos)[0]
-        pos += 8
-        end = pos + size
-        while pos < end:                                  # the records of one chunk
-            op, length, channel_id = unpack(data, pos)
+    def records(buf, pos, end):
+        while pos + 11 <= end:
+            opcode, length, channel_id = header(buf, pos)
             stop = pos + 9 + length
-            if op == 0x05:
-                topic = targets.get(channel_id)
+            if stop > end:
+                return
+            if opcode == 0x05:                                        # Message
+                counts[channel_id] = counts.get(channel_id, 0) + 1
+                topic = channels.get(channel_id)
                 if topic is not None:
-                    out['raws'][topic].append(data[pos + 31:stop])
-                    out['times'][topic].append(pos)      # file position, replaced below
-            elif op == 0x03:
-                schemas[channel_id] = _string(data, pos + 11)[0]
-            elif op == 0x04:
-                schema_id = struct.unpack_from('<H', data, pos + 11)[0]
-                topic = _string(data, pos + 13)[0]
-                targets[channel_id] = topic if wanted.get(topic) == schemas.get(schema_id) \
+                    raws[topic].append(buf[pos + 31:stop])
+                    if topic in timed:
+                        times[topic].append(struct.unpack_from('<Q', buf, pos + 15)[0])
+            elif opcode == 0x06:                                      # Chunk
+                compression, at = _string(buf, pos + 37)
+                size = struct.unpack_from('<Q', buf, at)[0]
+                if progress is not None and buf is data:
+                    progress(pos, len(data))              # bytes read so far
+                if compression == '':
+                    records(buf, at + 8, min(at + 8 + size, stop))
+                elif compression == 'zstd':
+                    import zstandard
+                    inner = zstandard.ZstdDecompressor().decompress(buf[at + 8:at + 8 + size])
+                    records(inner, 0, len(inner))
+                else:
+                    raise BagError(f'unsupported MCAP compression {compression!r}')
+            elif opcode == 0x03:                                      # Schema
+                schemas[channel_id] = _string(buf, pos + 11)[0]
+            elif opcode == 0x04:                                      # Channel
+                schema_id = struct.unpack_from('<H', buf, pos + 11)[0]
+                topic = _string(buf, pos + 13)[0]
+                names[channel_id] = topic
+                channels[channel_id] = topic if wanted.get(topic) == schemas.get(schema_id) \
                     else None
+            elif opcode == 0x02:                                      # Footer
+                footer.append(True)
             pos = stop
-    for topic, positions in out['times'].items():
-        log_time = struct.Struct('<Q').unpack_from
-        out['times'][topic] = [log_time(data, p + 15)[0] for p in positions] \
-            if topic == '/effort_controller/commands' else []
-    return out
+
+    records(data, 8, len(data))
+    if progress is not None:
+        progress(len(data), len(data))
+    for channel_id, count in counts.items():
+        topic = names.get(channel_id, '')
+        out['counts'][topic] = out['counts'].get(topic, 0) + count
+    if not footer:
+        note.append('the MCAP file ends early (no footer): read up to its last complete chunk')
 
 
 def _scan_sqlite(path: Path, wanted, out, note):
@@ -358,8 +313,8 @@ def _scan_sqlite(path: Path, wanted, out, note):
         note.append(f'the sqlite3 file is damaged ({exc}): read what it gave')
 
 
-def salvage(path: Path, wanted=TOPICS):
-    """Read the storage files of a bag without (or despite) metadata.yaml."""
+def read_storage(path: Path, wanted=TOPICS, progress=None):
+    """Read a bag's storage files directly: finished, unfinished or cut short."""
     out = {'raws': {t: [] for t in wanted}, 'times': {t: [] for t in wanted}, 'counts': {}}
     note: List[str] = []
     files = sorted(path.glob('*.mcap')) + sorted(path.glob('*.db3'))
@@ -367,7 +322,7 @@ def salvage(path: Path, wanted=TOPICS):
         raise BagError(f'{path} has no metadata.yaml and no .mcap or .db3 file: not a rosbag2 bag')
     for file in files:
         if file.suffix == '.mcap':
-            _scan_mcap(file.read_bytes(), wanted, out, note)
+            _read_mcap(file.read_bytes(), wanted, out, note, progress)
         else:
             _scan_sqlite(file, wanted, out, note)
     return out, note
@@ -401,11 +356,6 @@ def _metadata(path: Path) -> dict:
         return yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     except (OSError, KeyError, TypeError, ValueError):
         return {}
-
-
-def _metadata_counts(path: Path) -> Dict[str, int]:
-    return {t['topic_metadata']['name']: int(t['message_count'])
-            for t in _metadata(path).get('topics_with_message_count', [])}
 
 
 def _custom_settings(path: Path) -> dict:
@@ -468,22 +418,25 @@ def read_run(path, progress: Optional[Callable[[int, int], None]] = None) -> Run
         raise BagError(f'no such bag: {path}')
     if not path.is_dir():
         raise BagError(f'{path} is not a bag folder (rosbag2 bags are folders)')
-    mcaps = sorted(path.glob('*.mcap'))
-    fast = _read_mcap_fast(mcaps[0], TOPICS) if (path / 'metadata.yaml').is_file() \
-        and len(mcaps) == 1 and not list(path.glob('*.db3')) else None
-    if fast is not None:
-        data, damage = fast, []
-        data['counts'] = _metadata_counts(path)
-    elif (path / 'metadata.yaml').is_file():
-        try:
-            data, damage = _read_complete(path, progress)
-        except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
-            data, damage = salvage(path)
-            damage.insert(0, f'rosbags could not open the bag ({exc}); salvaged its files')
-    else:
-        data, damage = salvage(path)
+    if not (path / 'metadata.yaml').is_file():
+        data, damage = read_storage(path)
         damage.insert(0, 'no metadata.yaml (the recorder did not close the bag): '
                          'salvaged its storage files')
+    else:
+        data = None
+        if list(path.glob('*.mcap')) and not list(path.glob('*.db3')):
+            # a finished MCAP bag: one pass over the file (much faster than AnyReader);
+            # what that pass does not handle (e.g. lz4 chunks) goes to rosbags
+            try:
+                data, damage = read_storage(path, progress=progress)
+            except BagError:
+                data = None
+        if data is None:
+            try:
+                data, damage = _read_complete(path, progress)
+            except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
+                data, damage = read_storage(path)
+                damage.insert(0, f'rosbags could not open the bag ({exc}); salvaged its files')
     raws, receive, counts = data['raws'], data['times'], data['counts']
     if not raws['/joint_states']:
         why = f' ({"; ".join(damage)})' if damage else ''

@@ -96,16 +96,24 @@ def _level(peer, name):
     return None if status is None else status.level
 
 
-def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes, peer):
-    controller = processes.start('controller', 'effort_limit:=50.0')
+GOOD = {'name': NAMES, 'position': [1.0] * 4, 'velocity': [0.0] * 4}
+
+
+def _controller_and_states(processes, peer, *params):
+    """Start a controller; return it and a /joint_states publisher that it hears."""
+    controller = processes.start('controller', *params)
     peer.listen('/effort_controller/commands', Float64MultiArray)
     peer.listen('/diagnostics', DiagnosticArray)
     pub = peer.node.create_publisher(JointState, '/joint_states', 100)
     peer.spin(20, lambda: pub.get_subscription_count() > 0)
     peer.spin(1.0)
-    good = {'name': NAMES, 'position': [1.0] * 4, 'velocity': [0.0] * 4}
+    return controller, pub
+
+
+def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes, peer):
+    controller, pub = _controller_and_states(processes, peer, 'effort_limit:=50.0')
     shuffled = {'name': NAMES[::-1], 'position': [1.0] * 4, 'velocity': [0.0] * 4}
-    pub.publish(_state(good))
+    pub.publish(_state(GOOD))
     for _, fields in BAD_STATES:
         pub.publish(_state(fields))
     pub.publish(_state(shuffled, 1_000_000))
@@ -128,21 +136,15 @@ def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes,
 
 
 def test_watchdog_stops_commanding_and_recovers(processes, peer):
-    controller = processes.start('controller', 'watchdog_timeout:=0.3')
-    peer.listen('/effort_controller/commands', Float64MultiArray)
-    peer.listen('/diagnostics', DiagnosticArray)
-    pub = peer.node.create_publisher(JointState, '/joint_states', 100)
-    peer.spin(20, lambda: pub.get_subscription_count() > 0)
-    peer.spin(1.0)
-    good = {'name': NAMES, 'position': [1.0] * 4, 'velocity': [0.0] * 4}
-    pub.publish(_state(good))
+    controller, pub = _controller_and_states(processes, peer, 'watchdog_timeout:=0.3')
+    pub.publish(_state(GOOD))
     peer.spin(3, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.ERROR)
     status, _ = _diagnostic(peer, 'flma_ros/controller')
     assert status.level == status.ERROR and status.message == 'joint states stale'
     before = len(peer.received['/effort_controller/commands'])
     peer.spin(0.5)
     assert len(peer.received['/effort_controller/commands']) == before   # stopped commanding
-    pub.publish(_state(good, 5_000_000))
+    pub.publish(_state(GOOD, 5_000_000))
     peer.spin(3, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.OK)
     status, _ = _diagnostic(peer, 'flma_ros/controller')
     assert status.level == status.OK
