@@ -1,13 +1,16 @@
 """Topic names, QoS profiles and the ``main`` shared by the nodes."""
 
 import os
+import signal
 import sys
 import time
 from typing import Callable, List
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 JOINT_STATES = '/joint_states'
 COMMANDS = '/effort_controller/commands'
@@ -47,18 +50,37 @@ def make_executor():
 
 def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
                linger: float = 0.0) -> None:
-    """Spin ``nodes`` on one executor until shutdown or ``until()``, then ``linger`` s more."""
+    """
+    Spin ``nodes`` on one executor until SIGINT/SIGTERM or ``until()``, then wind down.
+
+    Winding down: every node's ``stop()`` (no new output), ``linger`` more
+    seconds of spinning so that what is already in flight is handled, and a
+    wait until every reliable publisher's messages are acknowledged. A signal
+    therefore loses nothing a publisher had sent.
+    """
+    stop = []
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     executor = make_executor()
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok() and not until():
+        while rclpy.ok() and not stop and not until():
             executor.spin_once(timeout_sec=0.1)
-        if linger > 0.0 and rclpy.ok():
-            end = time.monotonic() + linger
-            while rclpy.ok() and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.02)
+        for node in nodes:
+            getattr(node, 'stop', lambda: None)()
+        end = time.monotonic() + max(linger, 0.3)
+        while rclpy.ok() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+        for node in nodes:
+            for publisher in node.publishers:
+                try:
+                    publisher.wait_for_all_acked(Duration(seconds=1.0))
+                except Exception:  # noqa: B902 - best effort while shutting down
+                    pass
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         executor.shutdown(timeout_sec=0.5)
 
 
@@ -68,8 +90,8 @@ def run(name: str, factories: List[Callable[[], object]], until=None, linger: fl
     Run nodes as a ``main``: init, build each node, spin, always destroy and shut down.
 
     ``until(nodes)`` ends the spin; ``after(nodes)`` runs before the nodes are
-    destroyed, also after Ctrl-C. A ConfigurationError (a bad parameter) ends
-    the process with one line on stderr and exit code 2.
+    destroyed, also after SIGINT or SIGTERM. A ConfigurationError (a bad
+    parameter) ends the process with one line on stderr and exit code 2.
     """
     own_args = sys.argv[1:sys.argv.index('--ros-args')] if '--ros-args' in sys.argv \
         else sys.argv[1:]
@@ -81,7 +103,8 @@ def run(name: str, factories: List[Callable[[], object]], until=None, linger: fl
         print(f'{name}: unexpected argument(s) {" ".join(own_args)}; '
               'parameters go after --ros-args', file=sys.stderr)
         return 2
-    rclpy.init(args=sys.argv)
+    # our own SIGINT/SIGTERM handling (spin_nodes), so that shutdown can finish sending
+    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     nodes: List = []
     code = 0
     try:
@@ -93,11 +116,6 @@ def run(name: str, factories: List[Callable[[], object]], until=None, linger: fl
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:  # noqa: B902
-        # A callback that was publishing when SIGINT/SIGTERM shut the context down
-        # fails with "context is invalid": that is the requested shutdown, not an error.
-        if rclpy.ok():
-            raise
     finally:
         if after is not None and code == 0 and nodes:
             after(nodes)

@@ -252,6 +252,10 @@ class PlantNode(Node):
             if self.step(tau):
                 self.publish_state()
 
+    def stop(self):
+        """Stop stepping: no state is published after this."""
+        self.finished = True
+
     def publish_diagnostics(self):
         """Publish the plant's status on /diagnostics."""
         status = DiagnosticStatus(name='flma_ros/plant', hardware_id='flma')
