@@ -87,9 +87,11 @@ class BagRecorder:
         storage = self._writer.storage
         if self.closed or storage is None:
             return
-        if self.storage == 'sqlite3':
+        # rosbags has no public flush: use its storage writers' own members where present
+        if self.storage == 'sqlite3' and hasattr(storage, 'conn'):
             storage.conn.commit()
-        elif storage.chunk.msgs:
+        elif getattr(getattr(storage, 'chunk', None), 'msgs', None) \
+                and hasattr(storage, 'close_chunk'):
             storage.close_chunk()
             storage.bio.flush()
 
