@@ -232,7 +232,10 @@ def write_plots(results: List[dict], folder: Path) -> List[Path]:
         output = s['q'] + s['qd'] if result['output'] == 'sigma' else s['q']
         fig, ax = plt.subplots(figsize=(7, 4))
         for j, name in enumerate(names):
-            ax.plot(s['t'], output[:, j], label=f'{result["output"]} {name}')
+            line, = ax.plot(s['t'], output[:, j], label=f'{result["output"]} {name}')
+            if result['output'] == 'sigma':
+                ax.plot(s['t'], s['q'][:, j], '--', lw=0.8, color=line.get_color(),
+                        label=f'theta {name}')
             ax.plot(s['t'], s['y'][:, j], 'k:', lw=0.8)
         ax.set_title(f'outputs and reference: {label}')
         ax.set_xlabel('t [s]')
