@@ -1,5 +1,6 @@
 """Topic names, QoS profiles and the ``main`` shared by the nodes."""
 
+import gc
 import os
 import signal
 import sys
@@ -110,6 +111,10 @@ def run(name: str, factories: List[Callable[[], object]], until=None, linger: fl
     try:
         for factory in factories:
             nodes.append(factory())
+        # what start-up allocated lives until the end: keep the collector off it, so that
+        # its pauses during the loop stay short
+        gc.collect()
+        gc.freeze()
         spin_nodes(nodes, (lambda: until(nodes)) if until else (lambda: False), linger)
     except ConfigurationError as exc:
         print(f'{name}: {exc}', file=sys.stderr)
