@@ -16,6 +16,7 @@ controller settings, the disturbance, the radius and the rate.
 from datetime import datetime, timezone
 import json
 import math
+import os
 import time
 from types import SimpleNamespace
 
@@ -89,7 +90,7 @@ class MonitorNode(Node):
                          **kwargs)
         params.declare_defaults(self, 'monitor', {
             'bag_path': '', 'storage': 'mcap', 'stale_timeout': 0.5,
-            'diagnostics_period': 0.1})
+            'diagnostics_period': 0.1, 'nice': 5})
         values = params.snapshot(self)
         try:
             config = build(values)
@@ -99,7 +100,12 @@ class MonitorNode(Node):
                                         {'flma_ros': json.dumps(config.custom)})
         except (ValueError, OSError) as exc:
             raise ConfigurationError(str(exc)) from None
-        params.guard(self, build, self._apply, ('bag_path', 'storage', 'diagnostics_period'))
+        params.guard(self, build, self._apply,
+                     ('bag_path', 'storage', 'diagnostics_period', 'nice'))
+        # recording is less urgent than control: on a busy machine the loop gets the CPU
+        # first; nothing is lost, the loop's topics keep every message for the monitor
+        if int(values['nice']) > 0:
+            os.nice(int(values['nice']))
         for topic, (msgtype, _) in TOPICS.items():
             self.recorder.add_topic(topic, msgtype)
         self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, STATUS_QOS)
