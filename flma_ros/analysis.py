@@ -29,12 +29,11 @@ def _reference_values(text: str) -> np.ndarray:
     try:
         values = [float(v) for v in text.split(',')]
     except ValueError:
-        raise argparse.ArgumentTypeError(f'--reference must be one number or 4 numbers '
+        raise argparse.ArgumentTypeError(f'--reference must be one number or one per joint, '
                                          f'separated by commas, got {text!r}') from None
-    if len(values) not in (1, 4) or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f'--reference must be one number or 4 finite numbers, '
-                                         f'got {text!r}')
-    return np.broadcast_to(np.asarray(values), (4,)).copy()
+    if not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f'--reference must be finite, got {text!r}')
+    return np.asarray(values)
 
 
 def _positive_float(text: str) -> float:
@@ -58,10 +57,11 @@ def reference_for(run: RunData, reference: Optional[np.ndarray]):
         yd = np.where((rows >= 0)[:, None], run.reference_velocity[rows], np.nan)
         return y, yd, '/flma/reference'
     if reference is not None:
-        if reference.size != len(run.joint_names):
-            raise BagError(f'--reference has {reference.size} values for '
-                           f'{len(run.joint_names)} joints')
-        return np.tile(reference, (n, 1)), np.zeros((n, reference.size)), '--reference'
+        joints = len(run.joint_names)
+        if reference.size not in (1, joints):
+            raise BagError(f'--reference has {reference.size} values for {joints} joints')
+        values = np.broadcast_to(reference, (joints,))
+        return np.tile(values, (n, 1)), np.zeros((n, joints)), '--reference'
     settings = run.settings.get('reference')
     if settings:
         sample = reference_from_mapping(settings).sample(run.t)
@@ -265,15 +265,17 @@ def write_plots(results: List[dict], folder: Path) -> List[Path]:
             ax.axhline(radius, color='k', ls='--', label=f'radius {radius:.3g}')
         ax.set_xlabel('t [s]')
         ax.legend(fontsize=7)
-        ax3 = fig.add_subplot(1, 2, 2, projection='3d')
-        ax3.plot(s['eta'][:, 0], s['eta'][:, 1], s['eta'][:, 2], lw=0.8)
-        if radius:
-            u, v = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
-            ax3.plot_wireframe(radius * np.cos(u) * np.sin(v), radius * np.sin(u) * np.sin(v),
-                               radius * np.cos(v), color='grey', lw=0.3)
-        ax3.set_xlabel('eta1')
-        ax3.set_ylabel('eta2')
-        ax3.set_zlabel('eta3')
+        if s['eta'].shape[1] >= 3:
+            ax3 = fig.add_subplot(1, 2, 2, projection='3d')
+            ax3.plot(s['eta'][:, 0], s['eta'][:, 1], s['eta'][:, 2], lw=0.8)
+            if radius:
+                u, v = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
+                ax3.plot_wireframe(radius * np.cos(u) * np.sin(v),
+                                   radius * np.sin(u) * np.sin(v), radius * np.cos(v),
+                                   color='grey', lw=0.3)
+            ax3.set_xlabel('eta1')
+            ax3.set_ylabel('eta2')
+            ax3.set_zlabel('eta3')
         fig.suptitle(f'error trajectory and attractor: {label}')
         save(fig, f'{n}_attractor.png')
     if len(results) > 1:
@@ -315,7 +317,8 @@ def _parser():
     parser = argparse.ArgumentParser(prog='analyze', description=__doc__.strip().splitlines()[0])
     parser.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 bag folders')
     parser.add_argument('--reference', type=_reference_values, default=None,
-                        help='reference when the bag has no /flma/reference: one value or 4')
+                        help='reference when the bag has no /flma/reference: one value, or '
+                             'one per joint separated by commas')
     parser.add_argument('--output', choices=OUTPUTS, default='sigma',
                         help='tracked output: sigma = theta + theta_dot (default) or position')
     parser.add_argument('--radius', type=_positive_float, default=None,

@@ -111,8 +111,9 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
     Return, per joint, the exponential rate lambda of a least-squares fit |e| ~ c exp(-lambda t).
 
     Fitted over the samples between the first time |e| falls below half its
-    initial value and the last time it is above ``max(floor, 10 * final |e|)``;
-    nan where fewer than 3 samples qualify.
+    initial value and the last time it is above ``max(floor, 10 * final |e|)``
+    (to the end of the record if that level is not below 5 % of the initial
+    error); nan where fewer than 3 samples qualify.
     """
     t, error = _check_time(t, error)
     error = np.abs(error.reshape(t.size, -1))
@@ -123,8 +124,11 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
             continue
         start = np.argmax(e <= 0.5 * e[0])
         level = max(floor, 10.0 * e[-1])
-        above = np.nonzero(e > level)[0]
-        stop = above[-1] + 1 if above.size else 0
+        if level >= 0.05 * e[0]:
+            stop = e.size                      # no floor reached yet: fit to the end
+        else:
+            above = np.nonzero(e > level)[0]
+            stop = above[-1] + 1 if above.size else 0
         if e[start] > 0.5 * e[0] or stop - start < 3:
             continue
         slope = np.polyfit(t[start:stop], np.log(e[start:stop]), 1)[0]

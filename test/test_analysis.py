@@ -235,9 +235,35 @@ def test_zeroed_sqlite_file_gets_one_clear_line(tmp_path):
     assert 'sqlite3 file is damaged' in result.stderr and 'Traceback' not in result.stderr
 
 
+def test_reference_of_the_wrong_length(tmp_path):
+    result = _analyze(write_bag(tmp_path / 'bag', reference=False), '--reference', '1,2')
+    assert result.returncode == 1
+    assert '--reference has 2 values for 4 joints' in result.stderr
+
+
+def test_bag_of_a_six_joint_robot(tmp_path):
+    """A bag as ros2 bag record writes it on another arm: 6 joints, no flma_ros topics."""
+    names = [f'j{i}' for i in range(6)]
+    with Writer(tmp_path / 'bag', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection('/joint_states', JointState.__msgtype__, typestore=TS)
+        for k in range(2001):
+            t = k / RATE
+            q = 0.2 + np.arange(6) * 0.1 * math.exp(-t)
+            msg = _joint_state(k * 10**6, names, q, -np.arange(6) * 0.1 * math.exp(-t))
+            writer.write(js, k * 10**6, TS.serialize_cdr(msg, JointState.__msgtype__))
+    result = _analyze(tmp_path / 'bag', '--json', '--output', 'position', '--reference', '0.2',
+                      '--plots', tmp_path / 'plots')
+    assert result.returncode == 0, result.stderr
+    doc = json.loads(result.stdout)['bags'][0]
+    assert [j['name'] for j in doc['joints']] == names
+    for i, joint in enumerate(doc['joints'][1:], start=1):
+        assert joint['output_error_final'] == pytest.approx(0.1 * i * math.exp(-2.0), rel=1e-9)
+        assert joint['rate_fit'] == pytest.approx(1.0, rel=1e-6)
+
+
 @pytest.mark.parametrize('args, message', [
-    (['--reference', 'abc'], '--reference must be one number or 4'),
-    (['--reference', '1,2'], '--reference must be one number or 4'),
+    (['--reference', 'abc'], '--reference must be one number or one per joint'),
+    (['--reference', 'nan'], '--reference must be finite'),
     (['--radius', '-1'], 'expected a number >= 0'),
     (['--output', 'speed'], "invalid choice: 'speed'"),
 ])
