@@ -15,7 +15,8 @@ def main(argv=None) -> int:
         return 0 if argv else 2
     name = argv.pop(0)
     if name not in EXECUTABLES:
-        print(f'flma_ros: unknown executable {name!r}\n{usage}', file=sys.stderr)
+        print(f'flma_ros: unknown executable {name!r}; executables: '
+              f'{", ".join(EXECUTABLES)}', file=sys.stderr)
         return 2
     module, function = EXECUTABLES[name].split(':')
     sys.argv = [name] + argv

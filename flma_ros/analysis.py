@@ -19,6 +19,7 @@ from typing import List, Optional
 
 from flma_ros import metrics
 from flma_ros.bag_reader import BagError, read_run, RunData
+from flma_ros.cli import ArgumentParser
 from flma_ros.control import reference_from_mapping
 import numpy as np
 
@@ -314,7 +315,7 @@ class Progress:
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog='analyze', description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(prog='analyze', description=__doc__.strip().splitlines()[0])
     parser.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 bag folders')
     parser.add_argument('--reference', type=_reference_values, default=None,
                         help='reference when the bag has no /flma/reference: one value, or '

@@ -17,6 +17,13 @@ CONFIG_NAME = 'flma.yaml'
 SHARED_NODE = '/**'
 
 
+def yaml_problem(exc) -> str:
+    """Return a YAML error as one line: what is wrong and where."""
+    problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+    mark = getattr(exc, 'problem_mark', None)
+    return f'{problem} at line {mark.line + 1}, column {mark.column + 1}' if mark else problem
+
+
 def share_directory() -> Path:
     """
     Return the package's share directory.
@@ -63,7 +70,7 @@ def load_parameters(path: Optional[Union[str, Path]] = None) -> dict:
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ValueError(f'parameter file {path} is not valid YAML: {exc}') from None
+        raise ValueError(f'parameter file {path} is not valid YAML: {yaml_problem(exc)}') from None
     if not isinstance(document, dict):
         raise ValueError(f'parameter file {path} must map node names to ros__parameters')
     nodes = {}

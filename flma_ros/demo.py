@@ -6,9 +6,9 @@ Prints D, C q' and g at x(0) (eq. 160), then integrates the unactuated arm
 the model on this machine is the verified one.
 """
 
-import argparse
 import sys
 
+from flma_ros.cli import ArgumentParser
 from flma_ros.config import default_config_path
 from flma_ros.model import ArmModel, ArmParameters
 import numpy as np
@@ -30,7 +30,7 @@ def free_swing(model: ArmModel, q0, qd0, duration: float, rtol: float = 1e-12):
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog='model_demo', description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog='model_demo', description=__doc__.splitlines()[0])
     parser.add_argument('--params-file', default=None,
                         help=f'parameter file (default: {default_config_path()})')
     parser.add_argument('--duration', type=float, default=10.0,

@@ -26,7 +26,6 @@ the Lyapunov matrices (Step 3), the J_non checks (Step 4), Theorem 1 (Step 5,
 (Step 6). A failed step raises DesignError naming it.
 """
 
-import argparse
 from dataclasses import dataclass, field
 import json
 import math
@@ -35,6 +34,7 @@ import runpy
 import sys
 from typing import Callable, List
 
+from flma_ros.cli import ArgumentParser
 from flma_ros.theory import lyapunov_matrix, LyapunovConstants, theorem1
 import numpy as np
 
@@ -96,10 +96,11 @@ def load_spec(path) -> dict:
             raise DesignError(f'SPEC: {path} failed to run: {exc}') from None
     else:
         import yaml
+        from flma_ros.config import yaml_problem
         try:
             spec = yaml.safe_load(path.read_text())
         except yaml.YAMLError as exc:
-            raise DesignError(f'SPEC: {path} is not valid YAML: {exc}') from None
+            raise DesignError(f'SPEC: {path} is not valid YAML: {yaml_problem(exc)}') from None
     if not isinstance(spec, dict):
         raise DesignError(f'SPEC: {path} must define a mapping (YAML) or SPEC = {{...}} (Python)')
     return spec
@@ -373,7 +374,7 @@ def print_report(name: str, result: Design, out=sys.stdout):
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog='design', description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(prog='design', description=__doc__.strip().splitlines()[0])
     parser.add_argument('spec', help='SPEC file (.yaml or .py)')
     parser.add_argument('--json', action='store_true', help='print one JSON document')
     return parser

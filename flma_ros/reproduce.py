@@ -8,7 +8,6 @@ formulas; writes PNG figures and REPORT.md ("paper claims vs measured") to
 ``--out``, and with ``--json`` prints one JSON document to stdout.
 """
 
-import argparse
 import json
 import math
 from pathlib import Path
@@ -16,6 +15,7 @@ import sys
 import time
 
 from flma_ros import example2, metrics
+from flma_ros.cli import ArgumentParser
 from flma_ros.config import load_parameters
 from flma_ros.control import make_controller, reference_from_mapping
 from flma_ros.control.sampling import stability_margin
@@ -391,7 +391,7 @@ def build(setup: Setup, n_monte_carlo: int, seed: int):
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog='reproduce', description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(prog='reproduce', description=__doc__.strip().splitlines()[0])
     parser.add_argument('--json', action='store_true', help='print one JSON document to stdout')
     parser.add_argument('--out', default='reproduce_out',
                         help='folder for the figures and REPORT.md (default: reproduce_out)')

@@ -271,6 +271,7 @@ def test_bad_arguments(tmp_path, args, message):
     result = _analyze(write_bag(tmp_path / 'bag'), *args)
     assert result.returncode == 2
     assert message in result.stderr and 'Traceback' not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
 
 
 def test_monitor_bag_is_analysed(tmp_path):

@@ -105,3 +105,4 @@ def test_cli_json_and_errors(tmp_path):
                                 capture_output=True, text=True, timeout=60)
         assert result.returncode == 1
         assert message in result.stderr and 'Traceback' not in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1

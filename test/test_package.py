@@ -107,3 +107,4 @@ def test_bad_arguments_get_one_clear_line(args, message):
     assert result.returncode == 2
     assert message in result.stderr
     assert 'Traceback' not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
