@@ -11,7 +11,6 @@ analyses a one-hour 1 kHz bag with /joint_states, /flma/reference and
 Usage: python bench/bench_analysis.py [--messages N] [--hour]
 """
 
-import argparse
 from pathlib import Path
 import sys
 import tempfile
@@ -19,6 +18,7 @@ import time
 
 from flma_ros.analysis import analyze_run
 from flma_ros.bag_reader import float_array_layout, joint_state_layout, read_run
+from flma_ros.cli import ArgumentParser
 import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -74,7 +74,7 @@ def plain_loop(path: Path) -> float:
 
 def main(argv=None) -> int:
     """Run the benchmark and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--messages', type=int, default=1_000_000)
     parser.add_argument('--hour', action='store_true')
     args = parser.parse_args(argv)

@@ -8,10 +8,10 @@ looped over the batch). Prints a Markdown table and the ratios.
 Usage: python bench/bench_model.py [--batch N] [--repeat R]
 """
 
-import argparse
 import sys
 import timeit
 
+from flma_ros.cli import ArgumentParser
 from flma_ros.config import share_directory
 from flma_ros.model import ArmModel
 import numpy as np
@@ -24,7 +24,7 @@ def _best(fn, number, repeat):
 
 def main(argv=None) -> int:
     """Run the benchmark and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--batch', type=int, default=10_000)
     parser.add_argument('--repeat', type=int, default=5)
     args = parser.parse_args(argv)

@@ -19,6 +19,8 @@ import sys
 import tempfile
 import time
 
+from flma_ros.cli import ArgumentParser
+
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config' / 'flma.yaml'
 
@@ -131,7 +133,7 @@ def bringup(seconds, env, bag):
 
 def main(argv=None) -> int:
     """Run the benchmark and print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--role', choices=('ping', 'pong'), help=argparse.SUPPRESS)
     parser.add_argument('--seconds', type=float, default=5.0, help=argparse.SUPPRESS)
     parser.add_argument('--lockstep-seconds', type=float, default=10.0,

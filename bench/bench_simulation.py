@@ -8,11 +8,11 @@ the cost of one controller step for each method.
 Usage: python bench/bench_simulation.py [--runs N]
 """
 
-import argparse
 import sys
 import time
 import timeit
 
+from flma_ros.cli import ArgumentParser
 from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinearization, Fuzzy,
                               LQR)
 from flma_ros.model import ArmModel
@@ -22,7 +22,7 @@ import numpy as np
 
 def main(argv=None) -> int:
     """Run the benchmark and print the tables."""
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--runs', type=int, default=1000, help='Monte Carlo runs (default 1000)')
     args = parser.parse_args(argv)
     model = ArmModel.paper()

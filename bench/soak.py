@@ -9,7 +9,6 @@ latency, no message lost.
 Usage: python bench/soak.py [--minutes 10]
 """
 
-import argparse
 import json
 import os
 from pathlib import Path
@@ -17,6 +16,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from flma_ros.cli import ArgumentParser
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config' / 'flma.yaml'
@@ -40,7 +41,7 @@ def _start(exe, *params, env):
 
 def main(argv=None) -> int:
     """Run the soak and print the figures."""
-    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--minutes', type=float, default=10.0)
     args = parser.parse_args(argv)
     seconds = args.minutes * 60.0
