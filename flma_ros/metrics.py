@@ -112,8 +112,9 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
 
     Fitted over the samples between the first time |e| falls below half its
     initial value and the last time it is above ``max(floor, 10 * final |e|)``
-    (to the end of the record if that level is not below 5 % of the initial
-    error); nan where fewer than 3 samples qualify.
+    (to the end of the record if the error is still decreasing there and that
+    level is not below 5 % of the initial error); nan where fewer than 3
+    samples qualify.
     """
     t, error = _check_time(t, error)
     error = np.abs(error.reshape(t.size, -1))
@@ -124,8 +125,8 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
             continue
         start = np.argmax(e <= 0.5 * e[0])
         level = max(floor, 10.0 * e[-1])
-        if level >= 0.05 * e[0]:
-            stop = e.size                      # no floor reached yet: fit to the end
+        if level >= 0.05 * e[0] and np.all(np.diff(e[start:]) <= 0.0):
+            stop = e.size                      # still decaying at the end: fit to the end
         else:
             above = np.nonzero(e > level)[0]
             stop = above[-1] + 1 if above.size else 0
