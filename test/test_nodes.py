@@ -2,6 +2,7 @@
 
 import ast
 import json
+import math
 from pathlib import Path
 import signal
 
@@ -180,3 +181,18 @@ def test_launch_file_references_what_exists():
                  for key in node.keys}
     declared = set(defaults('plant')) | {'mode', 'bag_path', 'robot_description'}
     assert set_names <= declared
+
+
+def test_monitor_counts_inside_with_a_tolerance_when_the_radius_is_zero():
+    from flma_ros.nodes import monitor
+    from flma_ros.nodes.params import defaults
+    values = dict(defaults('monitor'), bag_path='', storage='mcap', stale_timeout=0.5,
+                  diagnostics_period=0.1, nice=0, attractor_tolerance=1e-3)
+    calm = monitor.build(values)
+    assert calm.radius == 0.0 and calm.inside_radius == 1e-3
+    values['disturbance.type'] = 'paper'
+    disturbed = monitor.build(values)
+    assert disturbed.radius == pytest.approx(math.sqrt(5 / 11 / 2))   # sqrt(T1 / (T T2))
+    assert disturbed.inside_radius == disturbed.radius
+    with pytest.raises(ValueError, match='attractor_tolerance must be a number >= 0'):
+        monitor.build(dict(values, attractor_tolerance=-1.0))

@@ -29,7 +29,8 @@ def print_summary(nodes) -> None:
         entry = summary['attractor_entry_time']
         print(f"t = {summary['t_final']:.3f} s: max |sigma - y| = "
               f"{summary['output_error_final']:.3g}, max |theta - y| = {summary['eta_final']:.3g};"
-              f" attractor (radius {summary['radius']:.3g}) "
+              f" attractor (radius {summary['radius']:.3g}, counted from "
+              f"{summary['inside_radius']:.3g}) "
               + ('never entered' if entry is None else f'entered at t = {entry:.3f} s'))
     print(f"bag: {summary.get('bag')}", flush=True)
     print(json.dumps(summary, indent=2), flush=True)

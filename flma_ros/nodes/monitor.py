@@ -54,6 +54,13 @@ def default_bag_path() -> str:
     return f'runs/{datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")}/bag'
 
 
+def _non_negative(name: str, value) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f'{name} must be a number >= 0, got {value}')
+    return value
+
+
 def build(values: dict) -> SimpleNamespace:
     """Return the monitor's configuration from its parameters, or raise ValueError."""
     settings = params.nested(values, 'controller')
@@ -78,6 +85,10 @@ def build(values: dict) -> SimpleNamespace:
     }
     return SimpleNamespace(
         joint_names=joint_names, theorem=theorem, radius=radius, custom=custom,
+        # membership: within the radius, or within the tolerance when the radius is
+        # (nearly) 0, as it is without disturbance (T1 = 0)
+        inside_radius=max(radius, _non_negative('attractor_tolerance',
+                                                values['attractor_tolerance'])),
         stale_timeout=positive('stale_timeout', values['stale_timeout']),
         diagnostics_period=positive('diagnostics_period', values['diagnostics_period']))
 
@@ -90,7 +101,7 @@ class MonitorNode(Node):
                          **kwargs)
         params.declare_defaults(self, 'monitor', {
             'bag_path': '', 'storage': 'mcap', 'stale_timeout': 0.5,
-            'diagnostics_period': 0.1, 'nice': 5})
+            'diagnostics_period': 0.1, 'nice': 5, 'attractor_tolerance': 1e-3})
         values = params.snapshot(self)
         try:
             config = build(values)
@@ -170,7 +181,7 @@ class MonitorNode(Node):
         eta = metrics.position_error(q, y)
         norm = float(metrics.error_norm(e, eta))
         self.last_error = (stamp, e, eta, norm)
-        if self.entry_stamp is None and metrics.inside(norm, self.radius):
+        if self.entry_stamp is None and metrics.inside(norm, self.inside_radius):
             self.entry_stamp = stamp
         msg = float_array(np.concatenate([e, eta, [norm, self.radius]]), TRACKING_ERROR_LABELS)
         self._publish(self.error_pub, TRACKING_ERROR, msg)
@@ -187,7 +198,7 @@ class MonitorNode(Node):
         stale = self._last_input is not None and \
             time.monotonic() - self._last_input > self.stale_timeout
         norm = self.last_error[3] if self.last_error else math.nan
-        inside = bool(self.last_error and metrics.inside(norm, self.radius))
+        inside = bool(self.last_error and metrics.inside(norm, self.inside_radius))
         if stale or (self.last_error and not math.isfinite(norm)):
             status.level = DiagnosticStatus.ERROR
             status.message = 'inputs stale' if stale else 'non-finite tracking error'
@@ -203,7 +214,8 @@ class MonitorNode(Node):
         else:
             status.level = DiagnosticStatus.WARN
             status.message = 'outside the attractor'
-        values = {'norm': norm, 'radius': self.radius, 'rate': self.theorem.rate,
+        values = {'norm': norm, 'radius': self.radius, 'inside_radius': self.inside_radius,
+                  'rate': self.theorem.rate,
                   'inside': inside, 'theorem_conditions_met': self.theorem.conditions_met,
                   'states': self.received[JOINT_STATES],
                   'references': self.received[REFERENCE],
@@ -220,7 +232,8 @@ class MonitorNode(Node):
     def summary(self) -> dict:
         """Return final errors, attractor entry time, message counts and the bag path."""
         out = {'bag': str(self.recorder.path), 'messages': dict(self.recorder.counts),
-               'radius': self.radius, 'invalid_inputs': self.invalid}
+               'radius': self.radius, 'inside_radius': self.inside_radius,
+               'invalid_inputs': self.invalid}
         if self.last_error:
             stamp, e, eta, norm = self.last_error
             out.update({'t_final': stamp * 1e-9,
