@@ -356,7 +356,10 @@ def write_report(out: Path, doc: dict, files: list):
                      f"{s['output_error_peak_after_1s']:.2e} | {s['eta_peak_after_5s']:.2e} | "
                      f"{settling} | {s['torque_total_variation']:.4g} | "
                      f"{s['torque_peak']:.4g} | {s['inside_attractor_fraction_after_5s']:.2f} |")
-    lines += ['', '## Theorem 1', '']
+    lines += ['', "Without disturbance the theorem's radius is 0 (T1 = 0): no trajectory is "
+              "inside it in finite time, so the undisturbed scenarios' inside fractions are 0 "
+              "by definition. With the disturbance the radius is the one the paper's printed "
+              'constants imply, since the conditions fail.', '', '## Theorem 1', '']
     for key, th in doc['theorem'].items():
         lines.append(f"- {key}: {th['verdict']}")
     lines += ['', '## Figures', ''] + [f'![{f}]({f})' for f in files]
