@@ -37,7 +37,7 @@ def _reference_values(text: str) -> np.ndarray:
     return np.asarray(values)
 
 
-def _positive_float(text: str) -> float:
+def _non_negative_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
@@ -322,7 +322,7 @@ def _parser():
                              'one per joint separated by commas')
     parser.add_argument('--output', choices=OUTPUTS, default='sigma',
                         help='tracked output: sigma = theta + theta_dot (default) or position')
-    parser.add_argument('--radius', type=_positive_float, default=None,
+    parser.add_argument('--radius', type=_non_negative_float, default=None,
                         help='attractor radius (default: from the bag)')
     parser.add_argument('--json', action='store_true', help='print one JSON document')
     parser.add_argument('--csv', type=Path, metavar='DIR', help='write the time series')

@@ -18,6 +18,25 @@ def positive(name: str, value) -> float:
     return value
 
 
+def non_negative(name: str, value) -> float:
+    """Return value as a finite float >= 0."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number >= 0, got {value!r}') from None
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f'{name} must be a number >= 0, got {value}')
+    return value
+
+
+def joint_names(value) -> list:
+    """Return the 4 joint names as a list, or raise if they are not 4 distinct names."""
+    names = list(value)
+    if len(names) != N_JOINTS or len(set(names)) != N_JOINTS:
+        raise ValueError(f'joint_names must be 4 distinct names, got {names}')
+    return names
+
+
 def per_joint(name: str, value, require_positive: bool = False) -> np.ndarray:
     """Broadcast one number or 4 numbers to a finite (4,) array."""
     try:

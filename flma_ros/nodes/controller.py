@@ -27,7 +27,7 @@ from flma_ros.nodes import params
 from flma_ros.nodes.common import (COMMANDS, ConfigurationError, DIAGNOSTICS, JOINT_STATES,
                                    LOOP_QOS, REFERENCE, run, STATUS_QOS)
 from flma_ros.nodes.messages import float_array, joint_arrays, joint_state
-from flma_ros.validation import per_joint, positive
+from flma_ros.validation import joint_names, per_joint, positive
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -37,9 +37,7 @@ from std_msgs.msg import Float64MultiArray
 
 def build(values: dict) -> SimpleNamespace:
     """Return the controller's configuration from its parameters, or raise ValueError."""
-    joint_names = list(values['joint_names'])
-    if len(joint_names) != 4 or len(set(joint_names)) != 4:
-        raise ValueError(f'joint_names must be 4 distinct names, got {joint_names}')
+    names = joint_names(values['joint_names'])
     settings = params.nested(values, 'controller')
     model = ArmModel(ArmParameters.from_mapping(params.nested(values, 'arm')))
     period = 1.0 / positive('rate', values['rate'])
@@ -49,7 +47,7 @@ def build(values: dict) -> SimpleNamespace:
     if action not in ('stop', 'safe_torque'):
         raise ValueError(f"unknown watchdog_action {action!r}; use 'stop' or 'safe_torque'")
     return SimpleNamespace(
-        joint_names=joint_names, controller=controller,
+        joint_names=names, controller=controller,
         reference=reference_from_mapping(settings.get('reference', {})),
         effort_limit=positive('effort_limit', limit) if limit != 0.0 else None,
         watchdog_timeout=positive('watchdog_timeout', values['watchdog_timeout']),

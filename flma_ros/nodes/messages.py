@@ -1,6 +1,5 @@
 """Conversions between the standard ROS 2 messages and numpy arrays, with validation."""
 
-import math
 from typing import Sequence
 
 from builtin_interfaces.msg import Time
@@ -91,8 +90,3 @@ def float_array(values, labels: Sequence[str] = ()) -> Float64MultiArray:
         msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(labels),
                                               stride=len(labels))]
     return msg
-
-
-def finite(values) -> bool:
-    """Return whether every value is finite."""
-    return all(math.isfinite(float(v)) for v in values)

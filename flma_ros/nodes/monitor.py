@@ -31,7 +31,7 @@ from flma_ros.nodes.messages import (command_array, float_array, joint_arrays,
                                      TRACKING_ERROR_LABELS)
 from flma_ros.simulation import Disturbance
 from flma_ros.theory import attractor_radius, flma_theorem
-from flma_ros.validation import per_joint, positive
+from flma_ros.validation import non_negative, per_joint, positive
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -52,13 +52,6 @@ RECORDED_INPUTS = (JOINT_STATES, REFERENCE, COMMANDS)
 def default_bag_path() -> str:
     """Return ``runs/<UTC time>/bag``."""
     return f'runs/{datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")}/bag'
-
-
-def _non_negative(name: str, value) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value >= 0.0):
-        raise ValueError(f'{name} must be a number >= 0, got {value}')
-    return value
 
 
 def build(values: dict) -> SimpleNamespace:
@@ -87,8 +80,8 @@ def build(values: dict) -> SimpleNamespace:
         joint_names=joint_names, theorem=theorem, radius=radius, custom=custom,
         # membership: within the radius, or within the tolerance when the radius is
         # (nearly) 0, as it is without disturbance (T1 = 0)
-        inside_radius=max(radius, _non_negative('attractor_tolerance',
-                                                values['attractor_tolerance'])),
+        inside_radius=max(radius, non_negative('attractor_tolerance',
+                                               values['attractor_tolerance'])),
         stale_timeout=positive('stale_timeout', values['stale_timeout']),
         diagnostics_period=positive('diagnostics_period', values['diagnostics_period']))
 

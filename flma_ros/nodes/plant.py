@@ -26,7 +26,7 @@ from flma_ros.nodes.common import (CLOCK, CLOCK_QOS, COMMANDS, ConfigurationErro
                                    DIAGNOSTICS, JOINT_STATES, LOOP_QOS, run, STATUS_QOS)
 from flma_ros.nodes.messages import command_array, joint_state, to_stamp
 from flma_ros.simulation import Disturbance, integrate_period
-from flma_ros.validation import per_joint, positive
+from flma_ros.validation import joint_names, non_negative, per_joint, positive
 import numpy as np
 from rclpy.clock import Clock as SteadyClock, ClockType
 from rclpy.node import Node
@@ -73,25 +73,16 @@ class LatencyHistogram:
         return float((rank + 1) * self.BIN_NS / 1e6)
 
 
-def _non_negative(name: str, value) -> float:
-    value = float(value)
-    if not (value >= 0.0 and np.isfinite(value)):
-        raise ValueError(f'{name} must be a number >= 0, got {value}')
-    return value
-
-
 def build(values: dict) -> SimpleNamespace:
     """Return the plant's configuration from its parameters, or raise ValueError."""
-    joint_names = list(values['joint_names'])
-    if len(joint_names) != 4 or len(set(joint_names)) != 4:
-        raise ValueError(f'joint_names must be 4 distinct names, got {joint_names}')
+    names = joint_names(values['joint_names'])
     period = 1.0 / positive('rate', values['rate'])
     substeps = int(values['substeps'])
     if substeps < 1:
         raise ValueError(f'substeps must be >= 1, got {substeps}')
     if values['mode'] not in MODES:
         raise ValueError(f"unknown mode {values['mode']!r}; use realtime or lockstep")
-    duration = _non_negative('duration (0 runs until stopped)', values['duration'])
+    duration = non_negative('duration (0 runs until stopped)', values['duration'])
     uncertainty = float(values['uncertainty'])
     if not (-1.0 < uncertainty and np.isfinite(uncertainty)):
         raise ValueError(f'uncertainty must be a fraction > -1, got {uncertainty}')
@@ -101,7 +92,7 @@ def build(values: dict) -> SimpleNamespace:
         raise ValueError(f"unknown timeout_action {values['timeout_action']!r}; "
                          "use 'zero' or 'hold'")
     return SimpleNamespace(
-        joint_names=joint_names, period=period, period_ns=int(round(period * 1e9)),
+        joint_names=names, period=period, period_ns=int(round(period * 1e9)),
         substeps=substeps, mode=values['mode'],
         n_steps=int(round(duration / period)) if duration > 0.0 else None,
         model=ArmModel(nominal.scaled(uncertainty)),
@@ -109,8 +100,8 @@ def build(values: dict) -> SimpleNamespace:
         effort_limit=positive('effort_limit', limit) if limit != 0.0 else None,
         max_speed=positive('max_speed', values['max_speed']),
         wait_for=int(values['wait_for_subscribers']),
-        start_delay=_non_negative('start_delay', values['start_delay']),
-        command_timeout=_non_negative('command_timeout', values['command_timeout']),
+        start_delay=non_negative('start_delay', values['start_delay']),
+        command_timeout=non_negative('command_timeout', values['command_timeout']),
         timeout_action=values['timeout_action'],
         initial_position=per_joint('initial_position', values['initial_position']),
         initial_velocity=per_joint('initial_velocity', values['initial_velocity']),
