@@ -1,0 +1,36 @@
+"""
+Topic names and message types of the flma_ros loop (no rclpy: the nodes and the bag readers share them).
+
+The loop follows ros2_control's conventions: the arm's state on
+/joint_states, effort commands as a JointGroupEffortController takes them.
+"""
+
+JOINT_STATES = '/joint_states'
+COMMANDS = '/effort_controller/commands'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+REFERENCE = '/flma/reference'
+TRACKING_ERROR = '/flma/tracking_error'
+#: the same errors per joint by name (sensor_msgs/JointState: position = sigma - y,
+#: velocity = theta - y), for PlotJuggler and Foxglove
+JOINT_TRACKING_ERROR = '/flma/joint_tracking_error'
+#: what the controller runs (std_msgs/String, JSON), latched (transient local)
+CONTROLLER_SETTINGS = '/flma/controller_settings'
+
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+FLOAT64_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
+STRING_TYPE = 'std_msgs/msg/String'
+DIAGNOSTIC_ARRAY_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+
+#: topic -> ROS 2 message type name, as a bag records them
+TYPES = {
+    JOINT_STATES: JOINT_STATE_TYPE,
+    COMMANDS: FLOAT64_ARRAY_TYPE,
+    CLOCK: CLOCK_TYPE,
+    DIAGNOSTICS: DIAGNOSTIC_ARRAY_TYPE,
+    REFERENCE: JOINT_STATE_TYPE,
+    TRACKING_ERROR: FLOAT64_ARRAY_TYPE,
+    JOINT_TRACKING_ERROR: JOINT_STATE_TYPE,
+    CONTROLLER_SETTINGS: STRING_TYPE,
+}
