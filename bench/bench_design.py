@@ -8,6 +8,7 @@ the generated Example 2 controller against flma_ros.example2.control.
 Usage: python bench/bench_design.py
 """
 
+import math
 from pathlib import Path
 import sys
 import timeit
@@ -29,8 +30,8 @@ def main() -> int:
     """Run the benchmark and print the table."""
     flma = design(load_spec(EXAMPLES / 'flma_spec.py'))
     ex2 = design(load_spec(EXAMPLES / 'example2.yaml'))
-    hand = FeedbackLinearization(ArmModel.paper(), eps=0.01, alpha=50.0)
-    ref = ConstantReference().sample(0.0)
+    hand = FeedbackLinearization(ArmModel.paper(), 0.01, 50.0, 'continuous')
+    ref = ConstantReference(math.pi / 6).sample(0.0)
     q, qd = np.full(4, 0.3), np.full(4, 0.1)
     x = np.empty(8)
     x[0::2], x[1::2] = q, qd

@@ -13,9 +13,9 @@ import time
 import timeit
 
 from flma_ros.cli import ArgumentParser
-from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinearization, Fuzzy,
-                              LQR)
+from flma_ros.control import make_controller, make_reference
 from flma_ros.model import ArmModel
+from flma_ros.settings import ControllerSettings
 from flma_ros.simulation import initial_state, simulate
 import numpy as np
 
@@ -26,8 +26,9 @@ def main(argv=None) -> int:
     parser.add_argument('--runs', type=int, default=1000, help='Monte Carlo runs (default 1000)')
     args = parser.parse_args(argv)
     model = ArmModel.paper()
-    reference = ConstantReference()
-    controller = FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3)
+    settings = ControllerSettings.default()            # the paper's, from config/flma.yaml
+    reference = make_reference(settings.reference)
+    controller = make_controller(settings, model, 1e-3)
     q0, qd0 = initial_state()
 
     started = time.perf_counter()
@@ -50,8 +51,8 @@ def main(argv=None) -> int:
     ref = reference.sample(0.0)
     print('| controller | one 4-joint step |')
     print('| --- | --- |')
-    for c in (controller, Fuzzy(gravity_model=model), LQR(model, reference.value),
-              ComputedTorquePD(model)):
+    for c in [make_controller(settings.replace(method=m), model, 1e-3) for m in
+              ('feedback_linearization', 'fuzzy', 'lqr', 'pd')]:
         per_call = min(timeit.repeat(lambda: c.torque(0.0, q0, qd0, ref), number=2000,
                                      repeat=5)) / 2000
         print(f'| {c.method} | {per_call * 1e6:.1f} µs |')

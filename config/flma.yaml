@@ -1,12 +1,31 @@
-# flma_ros defaults: the single source of the paper's settings.
+# flma_ros defaults: the single source of every parameter's default value.
 #
 # "Robust Multi-Performances Control for Four-Link Manipulator Arm",
 # Section 2 (arm), Sections 3-4 (controller), Section 5 (baselines).
 # Usable as  ros2 run flma_ros <exe> --ros-args --params-file config/flma.yaml
-# The "/**" block applies to every node: the plant, the controller and the
-# monitor all see the same arm, rate, controller and disturbance settings.
+# Everything is in the "/**" block, which applies to every node: each node
+# takes the parameters it uses and ignores those of the package's other
+# nodes. (A -p NAME:=VALUE after --params-file overrides a "/**" entry; it
+# would not override a node-specific block.) What each parameter means, its
+# unit and its constraints: <exe> --help, or ros2 param describe.
 /**:
   ros__parameters:
+    # -- every node ---------------------------------------------------------
+    # The arm: empty robot_description and urdf_path mean the packaged FLMA
+    # with its closed-form model; empty joint_names: every movable joint.
+    robot_description: ''
+    urdf_path: ''
+    joint_names: []
+    # Period of /diagnostics [s] (and of the controller's watchdog).
+    diagnostics_period: 0.2
+
+    # -- plant and controller -----------------------------------------------
+    # Control and integration rate [Hz]: the control period is 1 / rate.
+    rate: 1000.0
+    # Torques are clipped to +-effort_limit [N m] per joint (0: no limit).
+    effort_limit: [0.0]
+    # A joint speed beyond this [rad/s] is not physical.
+    max_speed: 1000.0
     arm:
       # Section 2: l_i = 1 m, r_i = 0.25 m, m_i = 1 kg, I_i = 1 kg m^2, g = 9.8.
       # I_i is the link's moment of inertia about its centre of mass, the
@@ -16,15 +35,23 @@
       masses: [1.0, 1.0, 1.0, 1.0]
       inertias: [1.0, 1.0, 1.0, 1.0]
       gravity: 9.8
-    joint_names: [joint1, joint2, joint3, joint4]
-    # Control and integration rate [Hz]: the control period is 1 / rate.
-    rate: 1000.0
+    disturbance:
+      # none | paper (theta_noise = amplitude sin(frequency t + phase) added to
+      # x1' and x3' of x = [th1, th1', th2, th2', ...], eqs. 111-112): what the
+      # plant applies and the controller's theorem assumes.
+      type: none
+      amplitude: 1.0
+      frequency: 1.0
+      phase: 0.0
+      channels: [0, 2]
+
+    # -- controller ---------------------------------------------------------
     controller:
       # feedback_linearization | fuzzy | lqr | pd
       method: feedback_linearization
       # eqs. (161)-(165): u_v = y_dot - (alpha / eps) (sigma - y).
       eps: 0.01
-      alpha: 50.0
+      alpha: [50.0]
       # continuous: alpha / eps as printed (unstable at 1 kHz for eps = 0.01);
       # exact: (1 - exp(-alpha T / eps)) / T, the sampled-data gain.
       discretization: exact
@@ -33,15 +60,21 @@
       # k(eps) = 2000 sqrt(eps) as in Section 4 (eq. 203 prints 20000 sqrt(eps)).
       k_gain: 2000.0
       reference:
-        # constant | sinusoid (amplitude, frequency, phase, offset)
+        # constant | sinusoid | sampled
         type: constant
         # Section 3: y_track^i = pi / 6 for every joint.
-        value: [0.5235987755982988, 0.5235987755982988, 0.5235987755982988, 0.5235987755982988]
+        value: [0.5235987755982988]
+        amplitude: [0.5]
+        frequency: [1.0]
+        phase: [0.0]
+        offset: [0.0]
+        times: []
+        positions: []
       # Baselines (Section 5 and the approaches the paper replaces).
       fuzzy:
-        error_scale: 1.0
-        rate_scale: 2.0
-        torque_scale: 100.0
+        error_scale: [1.0]
+        rate_scale: [2.0]
+        torque_scale: [100.0]
         gravity_compensation: true
         resolution: 241
       lqr:
@@ -49,18 +82,30 @@
         velocity_weight: 10.0
         effort_weight: 1.0
       pd:
-        kp: 100.0
-        kd: 20.0
-    disturbance:
-      # none | paper (theta_noise = amplitude sin(frequency t) on x1' and x3', eqs. 111-112)
-      type: none
-      amplitude: 1.0
-      frequency: 1.0
+        kp: [100.0]
+        kd: [20.0]
+    delay: 0
+    watchdog_timeout: 0.5
+    watchdog_action: stop
+    safe_torque: [0.0]
 
-plant:
-  ros__parameters:
+    # -- plant --------------------------------------------------------------
+    mode: realtime
+    duration: 0.0
     # eq. (160): x(0) = [1 0 1 0 1 0 1 0], in joint order (theta_i, theta_dot_i).
-    initial_position: [1.0, 1.0, 1.0, 1.0]
-    initial_velocity: [0.0, 0.0, 0.0, 0.0]
+    initial_position: [1.0]
+    initial_velocity: [0.0]
     # RK4 steps per control period.
     substeps: 1
+    uncertainty: 0.0
+    wait_for_subscribers: 1
+    start_delay: 0.5
+    command_timeout: 0.1
+    timeout_action: zero
+
+    # -- monitor ------------------------------------------------------------
+    bag_path: ''
+    storage: mcap
+    stale_timeout: 0.5
+    nice: 5
+    attractor_tolerance: 0.001

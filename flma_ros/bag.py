@@ -72,6 +72,10 @@ class BagRecorder:
                                                                typestore=TYPESTORE)
         self.counts[topic] = 0
 
+    def set_custom_data(self, key: str, value: str):
+        """Set a custom_data entry of metadata.yaml (written when the bag closes)."""
+        self._writer.set_custom_data(str(key), str(value))
+
     def write(self, topic: str, timestamp_ns: int, data: bytes):
         """Write one serialized message."""
         if self.closed:

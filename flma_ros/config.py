@@ -1,16 +1,14 @@
 """
-Locate and read flma_ros parameter files (``config/flma.yaml``).
+Where flma_ros's installed files are (``config/flma.yaml``, ``urdf/``), on any install route.
 
-The file is in ROS 2 ``--params-file`` form: ``node_name: ros__parameters:``
-blocks, with ``/**`` holding what every node shares.
+The parameter file is in ROS 2 ``--params-file`` form: ``node_name:
+ros__parameters:`` blocks, with ``/**`` holding what every node shares;
+``flma_ros.settings`` reads it.
 """
 
 import os
 from pathlib import Path
 import sys
-from typing import Optional, Union
-
-import yaml
 
 PACKAGE = 'flma_ros'
 CONFIG_NAME = 'flma.yaml'
@@ -50,44 +48,3 @@ def share_directory() -> Path:
 def default_config_path() -> Path:
     """Return the path of the packaged ``config/flma.yaml``."""
     return share_directory() / 'config' / CONFIG_NAME
-
-
-def load_parameters(path: Optional[Union[str, Path]] = None) -> dict:
-    """
-    Read a parameter file and return ``{node_name: parameters}``.
-
-    Raises
-    ------
-    ValueError
-        If the file is missing, is not YAML, or is not in ``ros__parameters`` form.
-
-    """
-    path = Path(path) if path is not None else default_config_path()
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValueError(f'cannot read parameter file {path}: {exc.strerror}') from None
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ValueError(f'parameter file {path} is not valid YAML: {yaml_problem(exc)}') from None
-    if not isinstance(document, dict):
-        raise ValueError(f'parameter file {path} must map node names to ros__parameters')
-    nodes = {}
-    for node, block in document.items():
-        if not isinstance(block, dict) or not isinstance(block.get('ros__parameters'), dict):
-            raise ValueError(f'parameter file {path}: node {node!r} '
-                             'has no ros__parameters mapping')
-        nodes[str(node)] = block['ros__parameters']
-    return nodes
-
-
-def load_section(name: str, path: Optional[Union[str, Path]] = None,
-                 node: str = SHARED_NODE) -> dict:
-    """Return one nested parameter group (e.g. ``arm``) of one node's block."""
-    nodes = load_parameters(path)
-    section = nodes.get(node, {}).get(name)
-    if not isinstance(section, dict):
-        where = path if path is not None else default_config_path()
-        raise ValueError(f'parameter file {where}: no {name!r} group under {node!r}')
-    return section

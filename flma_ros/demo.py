@@ -10,7 +10,9 @@ import sys
 
 from flma_ros.cli import ArgumentParser
 from flma_ros.config import default_config_path
-from flma_ros.model import ArmModel, ArmParameters
+from flma_ros.model import ArmModel
+from flma_ros.settings import node_settings
+from flma_ros.simulation import initial_state
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -45,11 +47,12 @@ def main(argv=None) -> int:
         if not (args.duration > 0.0 and np.isfinite(args.duration)):
             raise ValueError(f'--duration must be a positive number of seconds, '
                              f'got {args.duration}')
-        model = ArmModel(ArmParameters.from_yaml(args.params_file))
+        files = [args.params_file] if args.params_file else []
+        model = ArmModel(node_settings('plant', *files).arm)
     except ValueError as exc:
         print(f'model_demo: {exc}', file=sys.stderr)
         return 2
-    q0, qd0 = np.ones(4), np.zeros(4)  # eq. (160)
+    q0, qd0 = initial_state()  # eq. (160)
     np.set_printoptions(precision=4, suppress=True)
     print('FLMA model at x(0) = [1 0 1 0 1 0 1 0] (eq. 160)')
     print('inertia D(q):\n', model.inertia(q0))

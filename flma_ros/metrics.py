@@ -27,6 +27,17 @@ def error_norm(e, eta) -> np.ndarray:
     return np.sqrt(np.sum(np.square(e), axis=-1) + np.sum(np.square(eta), axis=-1))
 
 
+def membership_radius(radius: float, tolerance: float) -> float:
+    """
+    Return the radius within which ||[e; eta]|| counts as inside the attractor.
+
+    max(radius, tolerance): without disturbance the theorem's radius is 0,
+    which no trajectory reaches in finite time; the tolerance makes "inside"
+    mean "within the tolerance of the centre" then.
+    """
+    return max(float(radius), float(tolerance))
+
+
 def inside(norm, radius: float) -> np.ndarray:
     """Return whether ||[e; eta]|| <= radius (attractor membership, eq. A.23)."""
     return np.asarray(norm) <= radius

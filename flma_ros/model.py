@@ -12,95 +12,16 @@ returns the matching shape. A single state is evaluated with Python floats,
 a batch with numpy arrays, through the same formulas.
 """
 
-from dataclasses import dataclass, fields
 import math
-from pathlib import Path
-from typing import Mapping, NamedTuple, Optional, Sequence, Union
+from typing import NamedTuple, Sequence, Union
 
-from flma_ros.config import load_section
+from flma_ros.settings import ArmSettings
 import numpy as np
 
 N_JOINTS = 4
+#: the FLMA's joints, as urdf/flma.urdf names them
+JOINT_NAMES = ('joint1', 'joint2', 'joint3', 'joint4')
 ArrayLike = Union[Sequence[float], np.ndarray]
-
-
-def _four_values(name: str, value, positive: bool) -> tuple:
-    try:
-        values = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a list of 4 numbers, got {value!r}') from None
-    if len(values) != N_JOINTS:
-        raise ValueError(f'{name} must have 4 entries, got {len(values)}')
-    for i, v in enumerate(values):
-        if not math.isfinite(v):
-            raise ValueError(f'{name}[{i}] must be finite, got {v}')
-        if positive and v <= 0.0:
-            raise ValueError(f'{name}[{i}] must be positive, got {v}')
-        if v < 0.0:
-            raise ValueError(f'{name}[{i}] must not be negative, got {v}')
-    return values
-
-
-@dataclass(frozen=True)
-class ArmParameters:
-    """
-    Physical parameters of the FLMA (Section 2).
-
-    Parameters
-    ----------
-    link_lengths : sequence of 4 float
-        l_i [m]; l_1 is the height of joint 2 above joint 1.
-    com_distances : sequence of 4 float
-        r_i [m], distance of link i's centre of mass from its proximal joint.
-    masses : sequence of 4 float
-        m_i [kg].
-    inertias : sequence of 4 float
-        I_i [kg m^2], moment of inertia of link i about its centre of mass,
-        equal about every axis (the paper's scalar I_i).
-    gravity : float
-        g [m/s^2], 9.8 in the paper (eq. 58).
-
-    """
-
-    link_lengths: tuple = (1.0, 1.0, 1.0, 1.0)
-    com_distances: tuple = (0.25, 0.25, 0.25, 0.25)
-    masses: tuple = (1.0, 1.0, 1.0, 1.0)
-    inertias: tuple = (1.0, 1.0, 1.0, 1.0)
-    gravity: float = 9.8
-
-    def __post_init__(self):
-        """Validate and normalise every field to floats."""
-        for name, positive in (('link_lengths', True), ('com_distances', False),
-                               ('masses', True), ('inertias', True)):
-            object.__setattr__(self, name, _four_values(name, getattr(self, name), positive))
-        try:
-            gravity = float(self.gravity)
-        except (TypeError, ValueError):
-            raise ValueError(f'gravity must be a number, got {self.gravity!r}') from None
-        if not math.isfinite(gravity):
-            raise ValueError(f'gravity must be finite, got {gravity}')
-        object.__setattr__(self, 'gravity', gravity)
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping) -> 'ArmParameters':
-        """Build from a mapping with the field names as keys (missing keys keep defaults)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(mapping) - known)
-        if unknown:
-            raise ValueError(f'unknown arm parameter(s): {", ".join(unknown)}')
-        return cls(**dict(mapping))
-
-    @classmethod
-    def from_yaml(cls, path: Optional[Union[str, Path]] = None) -> 'ArmParameters':
-        """Load the ``arm`` block of a flma_ros parameter file (default: config/flma.yaml)."""
-        return cls.from_mapping(load_section('arm', path))
-
-    def scaled(self, fraction: float) -> 'ArmParameters':
-        """Return parameters with masses and inertias multiplied by ``1 + fraction``."""
-        factor = 1.0 + float(fraction)
-        return ArmParameters(self.link_lengths, self.com_distances,
-                             tuple(m * factor for m in self.masses),
-                             tuple(i * factor for i in self.inertias), self.gravity)
 
 
 class _Terms(NamedTuple):
@@ -138,17 +59,18 @@ class ArmModel:
 
     Parameters
     ----------
-    params : ArmParameters, optional
-        Physical parameters; the paper's Section 2 values by default.
+    params : ArmSettings
+        Physical parameters (Section 2); ``ArmModel.paper()`` takes those of
+        config/flma.yaml.
 
     """
 
     n_joints = N_JOINTS
 
-    def __init__(self, params: Optional[ArmParameters] = None):
-        self.params = ArmParameters() if params is None else params
-        if not isinstance(self.params, ArmParameters):
-            raise ValueError(f'params must be ArmParameters, got {type(self.params).__name__}')
+    def __init__(self, params: ArmSettings):
+        if not isinstance(params, ArmSettings):
+            raise ValueError(f'params must be ArmSettings, got {type(params).__name__}')
+        self.params = params
         p = self.params
         _, l2, l3, _ = p.link_lengths
         _, r2, r3, r4 = p.com_distances
@@ -169,8 +91,8 @@ class ArmModel:
 
     @classmethod
     def paper(cls) -> 'ArmModel':
-        """Return the model with the paper's Section 2 parameters."""
-        return cls(ArmParameters())
+        """Return the model with the paper's Section 2 parameters (config/flma.yaml)."""
+        return cls(ArmSettings.default())
 
     # -- input handling -------------------------------------------------
 

@@ -16,11 +16,12 @@ import time
 
 from flma_ros import example2, metrics
 from flma_ros.cli import ArgumentParser
-from flma_ros.config import load_parameters
-from flma_ros.control import make_controller, reference_from_mapping
+from flma_ros.control import make_controller, make_reference
 from flma_ros.control.sampling import stability_margin
-from flma_ros.model import ArmModel, ArmParameters
-from flma_ros.simulation import Disturbance, initial_state, simulate
+from flma_ros.disturbance import Disturbance
+from flma_ros.model import ArmModel
+from flma_ros.settings import node_settings
+from flma_ros.simulation import initial_state, simulate
 from flma_ros.theory import attractor_radius, flma_theorem, PAPER_SECTION_4
 import numpy as np
 
@@ -39,30 +40,25 @@ SCENARIOS = {
 
 
 class Setup:
-    """The configuration every scenario starts from (config/flma.yaml)."""
+    """The configuration every scenario starts from (config/flma.yaml, then ``params_file``)."""
 
     def __init__(self, params_file=None):
-        nodes = load_parameters(params_file)
-        shared = nodes.get('/**', {})
-        self.model = ArmModel(ArmParameters.from_mapping(shared.get('arm', {})))
-        plant = nodes.get('plant', {})
-        self.controller = dict(shared.get('controller', {}))
-        rate = float(shared.get('rate', 1000.0))
-        if not (math.isfinite(rate) and rate > 0.0):
-            raise ValueError(f'plant rate must be a positive number of Hz, got {rate}')
-        self.period = 1.0 / rate
-        self.substeps = int(plant.get('substeps', 1))
-        self.q0, self.qd0 = initial_state(plant.get('initial_position', (1.0,) * 4),
-                                          plant.get('initial_velocity', (0.0,) * 4))
-        self.reference = reference_from_mapping(self.controller.get('reference',
-                                                                    {'type': 'constant'}))
-        self.k_gain = float(self.controller.get('k_gain', 2000.0))
-        self.alpha = float(self.controller.get('alpha', 50.0))
+        files = [params_file] if params_file else []
+        plant = node_settings('plant', *files)
+        controller = node_settings('controller', *files)
+        self.model = ArmModel(controller.arm)
+        self.controller = controller.controller
+        self.period = 1.0 / controller.loop.rate
+        self.substeps = plant.plant.substeps
+        self.q0, self.qd0 = initial_state(plant.plant.initial_position,
+                                          plant.plant.initial_velocity)
+        self.reference = make_reference(self.controller.reference)
+        self.k_gain = self.controller.k_gain
+        self.alpha = float(min(self.controller.alpha))
 
     def controller_for(self, method, eps=None):
-        settings = dict(self.controller, method=method)
-        if eps is not None:
-            settings['eps'] = eps
+        settings = self.controller.replace(method=method,
+                                           eps=self.controller.eps if eps is None else eps)
         return make_controller(settings, self.model, self.period)
 
 
@@ -141,7 +137,7 @@ def monte_carlo(setup: Setup, method: str, n: int, seed: int, tolerance: float =
 def sampled_data_check(setup: Setup) -> dict:
     """Show that the printed continuous gain diverges at the configured rate."""
     from flma_ros.control.feedback_linearization import FeedbackLinearization
-    naive = FeedbackLinearization(setup.model, eps=0.01, alpha=setup.alpha)
+    naive = FeedbackLinearization(setup.model, 0.01, setup.alpha, 'continuous')
     result = simulate(naive, setup.reference, setup.q0, setup.qd0, 0.05, setup.period,
                       plant=setup.model)
     e = np.abs(metrics.output_error(result.q, result.qd, result.reference_position)).max(axis=1)

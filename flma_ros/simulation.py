@@ -9,93 +9,17 @@ controller's model (uncertainty) and may be disturbed as in eqs. (111)-(112).
 """
 
 from dataclasses import dataclass, field
-import math
-from typing import Optional, Sequence
+from typing import Optional
 
 from flma_ros.control.base import Controller
+from flma_ros.disturbance import Disturbance
 from flma_ros.model import ArmModel
+from flma_ros.settings import PlantSettings
 from flma_ros.validation import per_joint, positive
 import numpy as np
 from scipy.integrate import solve_ivp
 
-N_STATES = 8
 INTEGRATORS = ('rk4', 'solve_ivp')
-
-
-@dataclass(frozen=True)
-class Disturbance:
-    """
-    theta_noise: amplitude sin(frequency t + phase) added to chosen state rates.
-
-    ``channels`` index the paper's state x = [th1, th1', th2, th2', ...]; the
-    paper (eqs. 111-112) adds sin t to x1' and x3' (indices 0 and 2): each
-    channel j is the unit vector q_j* and theta_noise_j the same sinusoid.
-    """
-
-    amplitude: float = 1.0
-    frequency: float = 1.0
-    phase: float = 0.0
-    channels: Sequence[int] = (0, 2)
-
-    def __post_init__(self):
-        """Validate the settings."""
-        for name in ('amplitude', 'frequency', 'phase'):
-            value = float(getattr(self, name))
-            if not math.isfinite(value):
-                raise ValueError(f'disturbance {name} must be finite, got {value}')
-            object.__setattr__(self, name, value)
-        channels = tuple(int(c) for c in self.channels)
-        if not channels or any(c < 0 or c >= N_STATES for c in channels) \
-                or len(set(channels)) != len(channels):
-            raise ValueError(f'disturbance channels must be distinct state indices 0..7, '
-                             f'got {list(self.channels)}')
-        object.__setattr__(self, 'channels', channels)
-
-    @classmethod
-    def paper(cls) -> 'Disturbance':
-        """Return the paper's theta_noise: sin t on x1' and x3' (eqs. 111-112)."""
-        return cls()
-
-    @classmethod
-    def from_mapping(cls, settings) -> Optional['Disturbance']:
-        """
-        Build from parameter-file settings; ``type: none`` gives None.
-
-        ``{'type': 'paper', 'amplitude': 1.0, 'frequency': 1.0}`` is the paper's
-        theta_noise; ``channels`` (state indices) may be given too.
-        """
-        options = dict(settings or {})
-        kind = options.pop('type', 'none')
-        if kind == 'none':
-            return None
-        if kind != 'paper':
-            raise ValueError(f"unknown disturbance type {kind!r}; use 'none' or 'paper'")
-        unknown = sorted(set(options) - {'amplitude', 'frequency', 'phase', 'channels'})
-        if unknown:
-            raise ValueError(f'unknown disturbance setting(s): {", ".join(unknown)}')
-        return cls(**options)
-
-    @property
-    def q_star(self) -> np.ndarray:
-        """Return the noise-adjoint vectors q_j* as columns, shape (8, p)."""
-        q_star = np.zeros((N_STATES, len(self.channels)))
-        q_star[list(self.channels), range(len(self.channels))] = 1.0
-        return q_star
-
-    def sup_norm(self) -> float:
-        """Return sup_t ||theta_noise(t)|| = |amplitude| sqrt(p)."""
-        return abs(self.amplitude) * math.sqrt(len(self.channels))
-
-    def state_rate(self, t: float) -> np.ndarray:
-        """Return sum_j q_j* theta_noise_j(t), shape (8,)."""
-        rate = np.zeros(N_STATES)
-        rate[list(self.channels)] = self.amplitude * math.sin(self.frequency * t + self.phase)
-        return rate
-
-    def describe(self) -> dict:
-        """Return the settings as plain data."""
-        return {'amplitude': self.amplitude, 'frequency': self.frequency, 'phase': self.phase,
-                'channels': list(self.channels)}
 
 
 @dataclass
@@ -276,6 +200,9 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
                             diverged if batch else bool(diverged), settings)
 
 
-def initial_state(position=(1.0, 1.0, 1.0, 1.0), velocity=(0.0, 0.0, 0.0, 0.0)):
-    """Return (q0, qd0), by default x(0) = [1 0 1 0 1 0 1 0] of eq. (160)."""
+def initial_state(position=None, velocity=None):
+    """Return (q0, qd0); by default the plant's x(0) of config/flma.yaml (eq. 160)."""
+    plant = PlantSettings.default()
+    position = plant.initial_position if position is None else position
+    velocity = plant.initial_velocity if velocity is None else velocity
     return per_joint('initial position', position), per_joint('initial velocity', velocity)

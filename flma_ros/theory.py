@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 import math
 from typing import Optional, Sequence
 
-from flma_ros.simulation import Disturbance
+from flma_ros.disturbance import Disturbance
 from flma_ros.validation import positive
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
@@ -168,7 +168,7 @@ def theorem1(eps: float, k: float, hurwitz: Sequence[Sequence[float]],
                          phi_xi_norms, positive_definite, met, verdict)
 
 
-def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_SECTION_4,
+def flma_theorem(eps: float, alpha: float, k_gain: float,
                  disturbance: Optional[Disturbance] = None,
                  uncertainty_bound: float = 0.0) -> TheoremResult:
     """
@@ -196,7 +196,7 @@ def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_
     return theorem1(eps, k, [[alpha]] * 4, phi_xi, phi_eta, bound)
 
 
-def attractor_radius(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_SECTION_4,
+def attractor_radius(eps: float, alpha: float, k_gain: float,
                      disturbance: Optional[Disturbance] = None):
     """
     Return (radius, source) of the attractor to test membership against.

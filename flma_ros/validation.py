@@ -1,6 +1,7 @@
 """Argument checks shared by the core: each raises ValueError naming the argument."""
 
 import math
+from typing import Optional
 
 import numpy as np
 
@@ -29,23 +30,15 @@ def non_negative(name: str, value) -> float:
     return value
 
 
-def joint_names(value) -> list:
-    """Return the 4 joint names as a list, or raise if they are not 4 distinct names."""
-    names = list(value)
-    if len(names) != N_JOINTS or len(set(names)) != N_JOINTS:
-        raise ValueError(f'joint_names must be 4 distinct names, got {names}')
-    return names
-
-
 def per_joint(name: str, value, require_positive: bool = False) -> np.ndarray:
-    """Broadcast one number or 4 numbers to a finite (4,) array."""
+    """Broadcast one number (or a list of one) or 4 numbers to a finite (4,) array."""
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f'{name} must be a number or a list of 4 numbers, '
                          f'got {value!r}') from None
-    if arr.ndim == 0:
-        arr = np.full(N_JOINTS, float(arr))
+    if arr.ndim == 0 or arr.shape == (1,):
+        arr = np.full(N_JOINTS, float(arr.reshape(-1)[0]))
     if arr.shape != (N_JOINTS,):
         raise ValueError(f'{name} must be a number or a list of 4 numbers, got shape {arr.shape}')
     if not np.isfinite(arr).all():
@@ -53,3 +46,13 @@ def per_joint(name: str, value, require_positive: bool = False) -> np.ndarray:
     if require_positive and np.any(arr <= 0.0):
         raise ValueError(f'{name} must be positive, got {arr.tolist()}')
     return arr
+
+
+def limits(name: str, value) -> Optional[np.ndarray]:
+    """Return per-joint limits >= 0 with 0 meaning none (inf), or None if no joint has one."""
+    arr = per_joint(name, value)
+    if np.any(arr < 0.0):
+        raise ValueError(f'{name} must be >= 0 (0: no limit), got {arr.tolist()}')
+    if not np.any(arr > 0.0):
+        return None
+    return np.where(arr > 0.0, arr, np.inf)

@@ -3,18 +3,21 @@
 import math
 
 from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinearization, Fuzzy,
-                              LQR, make_controller, reference_from_mapping, SampledReference,
+                              LQR, make_controller, make_reference, METHODS,
+                              reference_from_mapping, SampledReference,
                               SinusoidReference)
 from flma_ros.control.fuzzy import CENTRES, FuzzyInference, LABELS, RULES
 from flma_ros.control.lqr import linearize
 from flma_ros.control.sampling import max_stable_loop_gain, sigma_gain, stability_margin
 from flma_ros.model import ArmModel
+from flma_ros.settings import ControllerSettings, ReferenceSettings
 from flma_ros.simulation import initial_state, simulate
 import numpy as np
 import pytest
 
 MODEL = ArmModel.paper()
 PI_6 = math.pi / 6
+FUZZY = (1.0, 2.0, 100.0)              # error, rate and torque scales of Section 5
 
 
 def _errors(result):
@@ -26,8 +29,8 @@ def _errors(result):
 def test_feedback_linearization_is_eq_163():
     # tau = A^-1 (-u_b + u_v) with A = D^-1 (eq. 164), u_b = f_odd + f_even (eq. 166).
     rng = np.random.default_rng(1)
-    controller = FeedbackLinearization(MODEL, eps=0.01, alpha=50.0)
-    ref = ConstantReference().sample(0.0)
+    controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous')
+    ref = ConstantReference(PI_6).sample(0.0)
     for _ in range(20):
         q, qd = rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4)
         x = np.empty(8)
@@ -43,7 +46,7 @@ def test_feedback_linearization_is_eq_163():
 def test_closed_loop_drives_sigma_to_the_reference_and_theta_at_rate_one():
     controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
     q0, qd0 = initial_state()
-    result = simulate(controller, ConstantReference(), q0, qd0, 6.0, 1e-3)
+    result = simulate(controller, ConstantReference(PI_6), q0, qd0, 6.0, 1e-3)
     e, eta = _errors(result)
     after = result.t >= 0.1
     # sampled: a residual of order T times the change of the needed torque per period
@@ -58,9 +61,9 @@ def test_closed_loop_drives_sigma_to_the_reference_and_theta_at_rate_one():
 def test_continuous_sigma_error_decays_at_alpha_over_eps():
     # Finely sampled, the continuous law shows the designed rate alpha / eps = 50:
     # e[k] = (1 - K T)^k e[0] under zero-order hold, close to exp(-K t).
-    controller = FeedbackLinearization(MODEL, eps=1.0, alpha=50.0, period=1e-4)
+    controller = FeedbackLinearization(MODEL, 1.0, 50.0, 'continuous', period=1e-4)
     q0, qd0 = initial_state()
-    result = simulate(controller, ConstantReference(), q0, qd0, 0.2, 1e-4)
+    result = simulate(controller, ConstantReference(PI_6), q0, qd0, 0.2, 1e-4)
     e, _ = _errors(result)
     k = np.searchsorted(result.t, 0.1)
     np.testing.assert_allclose(e[k] / e[0], (1.0 - 50.0 * 1e-4) ** k, rtol=2e-3)
@@ -73,7 +76,7 @@ def test_exact_discretization_converges_at_1khz_where_continuous_is_refused():
         FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous', period=1e-3)
     exact = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
     q0, qd0 = initial_state()
-    result = simulate(exact, ConstantReference(), q0, qd0, 1.0, 1e-3)
+    result = simulate(exact, ConstantReference(PI_6), q0, qd0, 1.0, 1e-3)
     e, _ = _errors(result)
     assert not result.diverged
     assert np.abs(e[-1]).max() < 1e-5
@@ -82,9 +85,9 @@ def test_exact_discretization_converges_at_1khz_where_continuous_is_refused():
 
 
 def test_printed_continuous_gain_diverges_within_a_few_periods_at_1khz():
-    naive = FeedbackLinearization(MODEL, 0.01, 50.0)        # no period: not checked
+    naive = FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous')   # no period: not checked
     q0, qd0 = initial_state()
-    result = simulate(naive, ConstantReference(), q0, qd0, 0.05, 1e-3)
+    result = simulate(naive, ConstantReference(PI_6), q0, qd0, 0.05, 1e-3)
     e, _ = _errors(result)
     grows = np.nonzero(np.abs(e).max(axis=1) > 100 * np.abs(e[0]).max())[0]
     assert grows.size and result.t[grows[0]] <= 0.006
@@ -120,7 +123,7 @@ def test_exact_gain_with_delay_is_checked():
 
 
 def test_position_target_tracks_a_sinusoid_in_theta():
-    reference = SinusoidReference(amplitude=0.3, frequency=1.0, offset=0.5)
+    reference = SinusoidReference(amplitude=0.3, frequency=1.0, phase=0.0, offset=0.5)
     controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3, target='position')
     q0, qd0 = initial_state()
     result = simulate(controller, reference, q0, qd0, 8.0, 1e-3)
@@ -163,13 +166,13 @@ def test_fuzzy_rejects_a_universe_that_misses_the_peaks():
 
 
 @pytest.mark.parametrize('controller', [
-    Fuzzy(gravity_model=MODEL),
-    LQR(MODEL, [PI_6] * 4),
-    ComputedTorquePD(MODEL),
+    Fuzzy(*FUZZY, MODEL, 241),
+    LQR(MODEL, [PI_6] * 4, 100.0, 10.0, 1.0),
+    ComputedTorquePD(MODEL, 100.0, 20.0),
 ], ids=['fuzzy', 'lqr', 'pd'])
 def test_baselines_reach_the_set_point(controller):
     q0, qd0 = initial_state()
-    result = simulate(controller, ConstantReference(), q0, qd0, 10.0, 1e-3)
+    result = simulate(controller, ConstantReference(PI_6), q0, qd0, 10.0, 1e-3)
     _, eta = _errors(result)
     assert not result.diverged
     assert np.abs(eta[-1]).max() < 1e-3
@@ -177,7 +180,7 @@ def test_baselines_reach_the_set_point(controller):
 
 def test_fuzzy_without_gravity_compensation_keeps_a_steady_error():
     q0, qd0 = initial_state()
-    result = simulate(Fuzzy(), ConstantReference(), q0, qd0, 10.0, 1e-3)
+    result = simulate(Fuzzy(*FUZZY, None, 241), ConstantReference(PI_6), q0, qd0, 10.0, 1e-3)
     _, eta = _errors(result)
     assert np.abs(eta[-1]).max() > 0.05
 
@@ -197,14 +200,15 @@ def test_lqr_linearization_matches_the_full_model():
                                    (MODEL.forward_dynamics(q0, dq, tau0)
                                     - MODEL.forward_dynamics(q0, -dq, tau0)) / (2 * h), atol=1e-6)
     np.testing.assert_allclose(b[4:], np.linalg.inv(MODEL.inertia(q0)))
-    assert np.max(LQR(MODEL, q0).closed_loop_poles.real) < 0.0
+    assert np.max(LQR(MODEL, q0, 100.0, 10.0, 1.0).closed_loop_poles.real) < 0.0
 
 
 def test_computed_torque_tracks_a_sinusoid_with_the_designed_poles():
-    reference = SinusoidReference(amplitude=0.4, frequency=2.0, offset=0.3)
+    reference = SinusoidReference(amplitude=0.4, frequency=2.0, phase=0.0, offset=0.3)
     q0, _ = initial_state()
     ref0 = reference.sample(0.0)
-    result = simulate(ComputedTorquePD(MODEL), reference, q0, ref0.velocity, 3.0, 1e-4)
+    pd = ComputedTorquePD(MODEL, 100.0, 20.0)
+    result = simulate(pd, reference, q0, ref0.velocity, 3.0, 1e-4)
     _, eta = _errors(result)
     # poles at -10 (double): e(t) = e0 (1 + 10 t) exp(-10 t) from zero initial rate error
     k = np.searchsorted(result.t, 1.0)
@@ -214,9 +218,10 @@ def test_computed_torque_tracks_a_sinusoid_with_the_designed_poles():
 def test_controllers_accept_batches():
     rng = np.random.default_rng(3)
     q, qd = rng.uniform(-2, 2, (5, 4)), rng.uniform(-2, 2, (5, 4))
-    ref = ConstantReference().sample(0.0)
-    for controller in (FeedbackLinearization(MODEL), Fuzzy(gravity_model=MODEL),
-                       LQR(MODEL, [PI_6] * 4), ComputedTorquePD(MODEL)):
+    ref = ConstantReference(PI_6).sample(0.0)
+    for controller in (FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous'),
+                       Fuzzy(*FUZZY, MODEL, 241), LQR(MODEL, [PI_6] * 4, 100.0, 10.0, 1.0),
+                       ComputedTorquePD(MODEL, 100.0, 20.0)):
         batch = controller.torque(0.0, q, qd, ref)
         assert batch.shape == (5, 4)
         for n in range(5):
@@ -250,8 +255,9 @@ def test_sampled_reference_interpolates_and_holds():
     ({'type': 'ramp'}, "unknown reference type 'ramp'"),
     ({'type': 'constant', 'value': [1, 2]}, 'a list of 4 numbers'),
     ({'type': 'constant', 'value': [0, 0, float('nan'), 0]}, 'must be finite'),
-    ({'type': 'sinusoid', 'amplitud': 1}, r'unknown reference setting\(s\): amplitud'),
+    ({'type': 'sinusoid', 'amplitud': 1}, r'unknown sinusoid reference setting\(s\): amplitud'),
     ({'type': 'sampled', 'times': [0, 1]}, 'bad settings for a sampled reference'),
+    ({'value': 1.0}, 'must be a mapping with a type'),
     ({'type': 'sampled', 'times': [0, 0], 'positions': [[0] * 4] * 2}, 'strictly increasing'),
     ('pi/6', 'must be a mapping'),
 ])
@@ -261,25 +267,50 @@ def test_bad_reference_settings_are_named(settings, message):
 
 
 @pytest.mark.parametrize('settings, message', [
-    ({'method': 'mpc'}, "unknown controller method 'mpc'"),
-    ({'eps': 0.0}, 'eps must be a positive number'),
-    ({'eps': -1}, 'eps must be a positive number'),
+    ({'type': 'ramp'}, 'controller.reference.type must be one of constant, sinusoid, sampled'),
+    ({'value': [1, 2]}, 'a list of 4 numbers'),
+    ({'type': 'sampled', 'times': [0, 1], 'positions': [0] * 4},
+     'positions with 4 entries per sample time: 2 times, 4 positions'),
+    ({'type': 'sampled', 'times': [0, 0], 'positions': [0] * 8}, 'strictly increasing'),
+])
+def test_bad_reference_parameters_are_named(settings, message):
+    with pytest.raises(ValueError, match=message):
+        make_reference(ReferenceSettings.from_mapping(settings))
+
+
+def test_reference_parameters_build_each_type():
+    constant = make_reference(ReferenceSettings.from_mapping({'value': 0.5}))
+    np.testing.assert_array_equal(constant.sample(3.0).position, [0.5] * 4)
+    sinusoid = make_reference(ReferenceSettings.from_mapping(
+        {'type': 'sinusoid', 'amplitude': [0.1, 0.2, 0.3, 0.4], 'frequency': 2.0,
+         'phase': 0.0, 'offset': 0.0}))
+    np.testing.assert_allclose(sinusoid.sample(0.25).position,
+                               np.array([0.1, 0.2, 0.3, 0.4]) * math.sin(0.5))
+    sampled = make_reference(ReferenceSettings.from_mapping(
+        {'type': 'sampled', 'times': [0.0, 1.0], 'positions': [0, 0, 0, 0, 1, 2, 3, 4]}))
+    np.testing.assert_allclose(sampled.sample(1.0).position, [1, 2, 3, 4])
+
+
+@pytest.mark.parametrize('settings, message', [
+    ({'method': 'mpc'}, 'controller.method must be one of feedback_linearization'),
+    ({'eps': 0.0}, 'controller.eps must be > 0, got 0'),
+    ({'eps': -1}, 'controller.eps must be > 0, got -1'),
     ({'alpha': [1, 2]}, 'alpha must be a number or a list of 4 numbers'),
-    ({'alpha': -50}, 'alpha must be positive'),
-    ({'discretization': 'tustin'}, "unknown discretization 'tustin'"),
-    ({'target': 'velocity'}, "unknown target 'velocity'"),
-    ({'method': 'fuzzy', 'fuzzy': {'gain': 1}}, 'unknown fuzzy setting'),
-    ({'method': 'pd', 'pd': {'kp': 0}}, 'kp must be positive'),
+    ({'alpha': -50}, r'controller.alpha\[0\] must be > 0'),
+    ({'discretization': 'tustin'}, 'controller.discretization must be one of continuous, exact'),
+    ({'target': 'velocity'}, 'controller.target must be one of sigma, position'),
+    ({'method': 'fuzzy', 'fuzzy': {'gain': 1}}, "unknown parameter 'controller.fuzzy.gain'"),
+    ({'method': 'pd', 'pd': {'kp': 0}}, r'controller.pd.kp\[0\] must be > 0'),
+    ({'method': 'fuzzy', 'fuzzy': {'resolution': 100}}, 'must be 6 k \\+ 1'),
 ])
 def test_bad_controller_settings_are_named(settings, message):
     with pytest.raises(ValueError, match=message):
-        make_controller(settings, MODEL, period=1e-3)
+        make_controller(ControllerSettings.from_mapping(settings), MODEL, period=1e-3)
 
 
 def test_factory_builds_every_method_from_the_config():
-    from flma_ros.config import load_parameters
-    settings = load_parameters()['/**']['controller']
-    for method in ('feedback_linearization', 'fuzzy', 'lqr', 'pd'):
-        controller = make_controller(dict(settings, method=method), MODEL, period=1e-3)
+    settings = ControllerSettings.default()
+    for method in METHODS:
+        controller = make_controller(settings.replace(method=method), MODEL, period=1e-3)
         assert controller.method == method
         assert controller.describe()['method'] == method

@@ -1,6 +1,7 @@
 """``design``: the six-step algorithm on the FLMA and on Example 2, and its failures."""
 
 import json
+import math
 from pathlib import Path
 import subprocess
 import sys
@@ -8,8 +9,8 @@ import sys
 from flma_ros import example2
 from flma_ros.control import ConstantReference, FeedbackLinearization
 from flma_ros.design import design, DesignError, load_spec
+from flma_ros.disturbance import Disturbance
 from flma_ros.model import ArmModel
-from flma_ros.simulation import Disturbance
 from flma_ros.theory import flma_theorem
 import numpy as np
 import pytest
@@ -30,8 +31,8 @@ def ex2():
 
 def test_flma_spec_gives_the_hand_written_controller(flma):
     assert flma.relative_degrees == [1, 1, 1, 1]
-    controller = FeedbackLinearization(ArmModel.paper(), eps=0.01, alpha=50.0)
-    reference = ConstantReference().sample(0.0)
+    controller = FeedbackLinearization(ArmModel.paper(), 0.01, 50.0, 'continuous')
+    reference = ConstantReference(math.pi / 6).sample(0.0)
     rng = np.random.default_rng(7)
     for _ in range(30):
         q, qd = rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4)

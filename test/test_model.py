@@ -3,7 +3,8 @@
 from pathlib import Path
 
 from flma_ros.config import share_directory
-from flma_ros.model import ArmModel, ArmParameters
+from flma_ros.model import ArmModel
+from flma_ros.settings import ArmSettings, node_settings
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -159,7 +160,10 @@ def test_state_space_form(model, states):
 
 
 def test_parameters_load_from_the_config():
-    assert ArmParameters.from_yaml() == ArmParameters()
+    # Section 2 of the paper, independently of the file: l = 1 m, r = 0.25 m, m = 1 kg,
+    # I = 1 kg m^2, g = 9.8 m/s^2
+    assert ArmSettings.default() == ArmSettings((1.0,) * 4, (0.25,) * 4, (1.0,) * 4, (1.0,) * 4,
+                                                9.8)
 
 
 @pytest.mark.parametrize('call, message', [
@@ -183,35 +187,41 @@ def test_bad_state_input_is_named(model, call, message):
 
 
 @pytest.mark.parametrize('kwargs, message', [
-    ({'masses': (1.0, 0.0, 1.0, 1.0)}, r'masses\[1\] must be positive'),
-    ({'masses': (1.0, 1.0, -2.0, 1.0)}, r'masses\[2\] must be positive'),
-    ({'link_lengths': (1.0, 1.0, 1.0, 0.0)}, r'link_lengths\[3\] must be positive'),
-    ({'link_lengths': (1.0, 1.0)}, 'link_lengths must have 4 entries'),
-    ({'inertias': (1.0, 1.0, 1.0, float('nan'))}, r'inertias\[3\] must be finite'),
-    ({'com_distances': (0.25, -0.1, 0.25, 0.25)}, r'com_distances\[1\] must not be negative'),
-    ({'masses': 'heavy'}, 'masses must be a list of 4 numbers'),
-    ({'gravity': float('inf')}, 'gravity must be finite'),
+    ({'masses': (1.0, 0.0, 1.0, 1.0)}, r'arm.masses\[1\] must be > 0, got 0'),
+    ({'masses': (1.0, 1.0, -2.0, 1.0)}, r'arm.masses\[2\] must be > 0, got -2'),
+    ({'link_lengths': (1.0, 1.0, 1.0, 0.0)}, r'arm.link_lengths\[3\] must be > 0'),
+    ({'link_lengths': (1.0, 1.0)}, 'arm.link_lengths must have 4 entries'),
+    ({'inertias': (1.0, 1.0, 1.0, float('nan'))}, r'arm.inertias\[3\] must be finite'),
+    ({'com_distances': (0.25, -0.1, 0.25, 0.25)}, r'arm.com_distances\[1\] must be >= 0'),
+    ({'masses': 'heavy'}, 'arm.masses must be a list of numbers'),
+    ({'gravity': float('inf')}, 'arm.gravity must be finite'),
 ])
 def test_bad_parameters_are_named(kwargs, message):
     with pytest.raises(ValueError, match=message):
-        ArmParameters(**kwargs)
+        ArmSettings.default().replace(**kwargs)
+    with pytest.raises(ValueError, match=message):
+        ArmSettings.from_mapping(kwargs)
 
 
 def test_bad_parameter_file_is_named(tmp_path: Path):
     with pytest.raises(ValueError, match='cannot read parameter file'):
-        ArmParameters.from_yaml(tmp_path / 'missing.yaml')
+        node_settings('plant', tmp_path / 'missing.yaml')
     broken = tmp_path / 'broken.yaml'
     broken.write_text('/**: [unclosed')
     with pytest.raises(ValueError, match='is not valid YAML'):
-        ArmParameters.from_yaml(broken)
-    no_arm = tmp_path / 'no_arm.yaml'
-    no_arm.write_text('/**:\n  ros__parameters:\n    other: 1\n')
-    with pytest.raises(ValueError, match="no 'arm' group"):
-        ArmParameters.from_yaml(no_arm)
+        node_settings('plant', broken)
+    no_block = tmp_path / 'no_block.yaml'
+    no_block.write_text('/**:\n  other: 1\n')
+    with pytest.raises(ValueError, match="node '/\\*\\*' has no ros__parameters mapping"):
+        node_settings('plant', no_block)
     unknown = tmp_path / 'unknown.yaml'
     unknown.write_text('/**:\n  ros__parameters:\n    arm:\n      mass: [1, 1, 1, 1]\n')
-    with pytest.raises(ValueError, match='unknown arm parameter'):
-        ArmParameters.from_yaml(unknown)
+    with pytest.raises(ValueError, match="unknown parameter 'arm.mass' "
+                                         "\\(did you mean 'arm.masses'\\?\\)"):
+        node_settings('plant', unknown)
+    heavier = tmp_path / 'heavier.yaml'
+    heavier.write_text('/**:\n  ros__parameters:\n    arm:\n      masses: [2, 2, 2, 2]\n')
+    assert node_settings('plant', heavier).arm.masses == (2.0,) * 4
 
 
 def test_dynamics_terms_equal_the_separate_calls(model, states):

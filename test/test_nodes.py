@@ -9,7 +9,7 @@ import signal
 from flma_ros.control import ConstantReference, FeedbackLinearization
 from flma_ros.executables import EXECUTABLES
 from flma_ros.model import ArmModel
-from flma_ros.nodes.messages import TRACKING_ERROR_LABELS
+from flma_ros.nodes.messages import tracking_error_labels
 from flma_ros.simulation import initial_state, simulate
 import numpy as np
 import pytest
@@ -82,7 +82,7 @@ def test_lockstep_equals_the_offline_simulation(processes, tmp_path):
     model = ArmModel.paper()
     q0, qd0 = initial_state()
     offline = simulate(FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3),
-                       ConstantReference(), q0, qd0, duration, 1e-3)
+                       ConstantReference(math.pi / 6), q0, qd0, duration, 1e-3)
     messages, custom = read_bag(bag)
     states = [m for _, m in messages['/joint_states']]
     n = int(round(duration / 1e-3)) + 1
@@ -107,7 +107,7 @@ def test_lockstep_equals_the_offline_simulation(processes, tmp_path):
 
     # the tracking error message is labelled and consistent with the states
     error = messages['/flma/tracking_error'][-1][1]
-    assert error.layout.dim[0].label.split(',') == list(TRACKING_ERROR_LABELS)
+    assert error.layout.dim[0].label.split(',') == list(tracking_error_labels(4))
     y = np.pi / 6
     e = q[-1] + qd[-1] - y
     eta = q[-1] - y
@@ -123,14 +123,13 @@ def test_signal_to_the_monitor_leaves_a_complete_bag(processes, tmp_path, sig):
     bag = tmp_path / 'bag'
     controller = processes.start('controller')
     monitor = processes.start('monitor', f'bag_path:={bag}')
-    plant = processes.start('plant', 'mode:=lockstep', 'wait_for_subscribers:=2')
-    # let it run, stop the source, then signal the monitor
-    with pytest.raises(Exception):
-        plant.communicate(timeout=4)
-    code, plant_out, err = processes.stop(plant)
-    assert code == 0, err
+    plant = processes.start('plant', 'mode:=lockstep', 'wait_for_subscribers:=2',
+                            'duration:=1.5')
+    # let the source run to its end, then signal the monitor
+    plant_out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
     published = _last_json(plant_out)['plant']['states_published']
-    assert published > 100
+    assert published == 1501
     code, monitor_out, err = processes.stop(monitor, sig)
     assert code == 0, err
     assert (bag / 'metadata.yaml').is_file()
@@ -145,7 +144,7 @@ def test_bad_parameter_ends_the_node_with_one_line(processes):
     code, _, err = processes.stop(proc, timeout=30) if proc.wait(timeout=30) is None else \
         (proc.returncode, *proc.communicate())
     assert code == 2
-    assert 'controller: eps must be a positive number, got -1.0' in err
+    assert 'controller: controller.eps must be > 0, got -1' in err
     assert 'Traceback' not in err
 
 
@@ -176,23 +175,27 @@ def test_launch_file_references_what_exists():
         assert f"'{rel.split('/')[0]}', '{rel.split('/')[1]}'" in source
         assert (REPO / rel).is_file()
     # every parameter name the launch file sets is one the nodes declare
-    from flma_ros.nodes.params import defaults
+    from flma_ros.settings import known_parameters
     set_names = {key.value for node in ast.walk(tree) if isinstance(node, ast.Dict)
                  for key in node.keys}
-    declared = set(defaults('plant')) | {'mode', 'bag_path', 'robot_description'}
-    assert set_names <= declared
+    assert set_names <= set(known_parameters())
 
 
-def test_monitor_counts_inside_with_a_tolerance_when_the_radius_is_zero():
-    from flma_ros.nodes import monitor
-    from flma_ros.nodes.params import defaults
-    values = dict(defaults('monitor'), bag_path='', storage='mcap', stale_timeout=0.5,
-                  diagnostics_period=0.1, nice=0, attractor_tolerance=1e-3)
-    calm = monitor.build(values)
-    assert calm.radius == 0.0 and calm.inside_radius == 1e-3
-    values['disturbance.type'] = 'paper'
-    disturbed = monitor.build(values)
-    assert disturbed.radius == pytest.approx(math.sqrt(5 / 11 / 2))   # sqrt(T1 / (T T2))
-    assert disturbed.inside_radius == disturbed.radius
-    with pytest.raises(ValueError, match='attractor_tolerance must be a number >= 0'):
-        monitor.build(dict(values, attractor_tolerance=-1.0))
+def test_the_controller_describes_the_radius_the_monitor_judges_by():
+    from flma_ros import metrics
+    from flma_ros.nodes.controller import ControllerNode
+    from flma_ros.settings import node_defaults
+    calm = node_defaults('controller')
+    node = ControllerNode.__new__(ControllerNode)
+    described = node.build(calm).description
+    assert described['radius'] == 0.0 and described['conditions_met'] is True
+    assert metrics.membership_radius(described['radius'], 1e-3) == 1e-3
+    disturbed = calm.with_values({'disturbance.type': 'paper'})
+    described = node.build(disturbed).description
+    # the conditions fail (H11 < 0): the radius the paper's constants imply, sqrt(T1 / (T T2))
+    # with T1 = (m + 1) / 22 * 2 (m = 4 outputs, two unit channels), T = 2, T2 = 1
+    assert described['conditions_met'] is False
+    assert described['radius'] == pytest.approx(math.sqrt(5 / 11 / 2))
+    assert metrics.membership_radius(described['radius'], 1e-3) == described['radius']
+    fuzzy = node.build(calm.with_values({'controller.method': 'fuzzy'})).description
+    assert fuzzy['radius'] is None and 'not applicable' in fuzzy['radius_source']

@@ -22,8 +22,6 @@ NAMES = ['joint1', 'joint2', 'joint3', 'joint4']
 #: (name, message fields) of malformed joint states; every one must be rejected.
 BAD_STATES = [
     ('missing joint', {'name': NAMES[:3], 'position': [0.1] * 3, 'velocity': [0.0] * 3}),
-    ('unknown joint', {'name': NAMES[:3] + ['elbow'], 'position': [0.1] * 4,
-                       'velocity': [0.0] * 4}),
     ('repeated joint', {'name': NAMES[:3] + ['joint1'], 'position': [0.1] * 4,
                         'velocity': [0.0] * 4}),
     ('short position', {'name': NAMES, 'position': [0.1] * 3, 'velocity': [0.0] * 4}),
@@ -191,11 +189,11 @@ def test_plant_divergence_stops_cleanly(processes, peer):
 
 
 @pytest.mark.parametrize('arg, message', [
-    ('controller.eps:=0.0', 'eps must be a positive number, got 0.0'),
-    ('controller.alpha:=-50.0', 'alpha must be positive'),
-    ('rate:=0.0', 'rate must be a positive number, got 0.0'),
-    ('controller.method:=mpc', "unknown controller method 'mpc'"),
-    ('controller.reference.type:=ramp', "unknown reference type 'ramp'"),
+    ('controller.eps:=0.0', 'controller.eps must be > 0, got 0'),
+    ('controller.alpha:=-50.0', 'controller.alpha[0] must be > 0, got -50'),
+    ('rate:=0.0', 'rate must be > 0, got 0'),
+    ('controller.method:=mpc', 'controller.method must be one of feedback_linearization'),
+    ('controller.reference.type:=ramp', 'controller.reference.type must be one of constant'),
     ('controller.discretization:=continuous', 'is unstable at T = 0.001 s'),
 ])
 def test_bad_startup_parameter_exits_2_with_one_line(processes, arg, message):
@@ -208,11 +206,13 @@ def test_bad_startup_parameter_exits_2_with_one_line(processes, arg, message):
 
 def test_run_time_parameter_change_is_validated(processes, peer):
     controller = processes.start('controller')
-    request = SetParameters.Request(parameters=[
-        Parameter('controller.eps', value=-1.0).to_parameter_msg()])
-    result = peer.call(SetParameters, '/controller/set_parameters', request, timeout=20)
-    assert result.results[0].successful is False
-    assert 'eps must be a positive number' in result.results[0].reason
+    for value, reason in ((-1.0, 'Parameter controller.eps out of range Min: 0.0'),
+                          (0.0, 'controller.eps must be > 0, got 0')):
+        request = SetParameters.Request(parameters=[
+            Parameter('controller.eps', value=value).to_parameter_msg()])
+        result = peer.call(SetParameters, '/controller/set_parameters', request, timeout=20)
+        assert result.results[0].successful is False
+        assert reason in result.results[0].reason
     got = peer.call(GetParameters, '/controller/get_parameters',
                     GetParameters.Request(names=['controller.eps']))
     assert got.values[0].double_value == 0.01          # still running on the old value
@@ -260,26 +260,50 @@ def test_existing_bag_path_is_never_overwritten(processes, tmp_path):
 
 names = st.lists(st.sampled_from(NAMES + ['elbow', '']), max_size=6)
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@st.composite
+def joint_states(draw):
+    """
+    Return (message, valid): a well-formed state, or anything at all.
+
+    Well-formed: the arm's joints in any order, maybe with a gripper's, finite values.
+    """
+    if draw(st.booleans()):
+        extra = draw(st.lists(st.sampled_from(['finger_left', 'finger_right', 'elbow']),
+                              unique=True, max_size=3))
+        msg_names = draw(st.permutations(NAMES + extra))
+        n = len(msg_names)
+        position = draw(st.lists(finite, min_size=n, max_size=n))
+        velocity = draw(st.lists(finite, min_size=n, max_size=n))
+        return JointState(name=msg_names, position=position, velocity=velocity), True
+    msg = JointState(name=draw(names), position=draw(st.lists(floats, max_size=6)),
+                     velocity=draw(st.lists(floats, max_size=6)))
+    return msg, False
 
 
 @settings(max_examples=300, deadline=None)
-@given(names, st.lists(floats, max_size=6), st.lists(floats, max_size=6))
-def test_joint_state_handler_never_lets_bad_values_through(msg_names, position, velocity):
-    msg = JointState(name=msg_names, position=position, velocity=velocity)
+@given(joint_states())
+def test_joint_state_handler_maps_by_name_and_never_lets_bad_values_through(drawn):
+    msg, valid = drawn
     try:
         _, q, qd = joint_arrays(msg, NAMES)
     except ValueError:
+        assert not valid, 'a well-formed state was refused'
         return
     assert q.shape == qd.shape == (4,)
     assert np.isfinite(q).all() and np.isfinite(qd).all()
-    assert sorted(msg_names) == sorted(NAMES)
+    for j, name in enumerate(NAMES):
+        i = list(msg.name).index(name)
+        assert q[j] == msg.position[i] and qd[j] == msg.velocity[i]
 
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(floats, max_size=6))
 def test_command_handler_never_lets_bad_values_through(data):
     try:
-        values = command_array(Float64MultiArray(data=data))
+        values = command_array(Float64MultiArray(data=data), 4)
     except ValueError:
         return
     assert values.shape == (4,) and np.isfinite(values).all()

@@ -3,12 +3,14 @@
 import math
 
 from flma_ros.control import ConstantReference, FeedbackLinearization
+from flma_ros.disturbance import Disturbance
 from flma_ros.model import ArmModel
-from flma_ros.simulation import Disturbance, initial_state, simulate
+from flma_ros.simulation import initial_state, simulate
 import numpy as np
 import pytest
 
 MODEL = ArmModel.paper()
+REFERENCE = ConstantReference(math.pi / 6)
 
 
 def _controller(**kwargs):
@@ -18,8 +20,8 @@ def _controller(**kwargs):
 
 def test_rk4_agrees_with_solve_ivp():
     q0, qd0 = initial_state()
-    fast = simulate(_controller(), ConstantReference(), q0, qd0, 0.5, 1e-3, substeps=2)
-    accurate = simulate(_controller(), ConstantReference(), q0, qd0, 0.5, 1e-3,
+    fast = simulate(_controller(), REFERENCE, q0, qd0, 0.5, 1e-3, substeps=2)
+    accurate = simulate(_controller(), REFERENCE, q0, qd0, 0.5, 1e-3,
                         integrator='solve_ivp')
     np.testing.assert_allclose(fast.q, accurate.q, atol=1e-9)
     np.testing.assert_allclose(fast.qd, accurate.qd, atol=1e-8)
@@ -28,10 +30,10 @@ def test_rk4_agrees_with_solve_ivp():
 def test_batch_equals_single_runs():
     rng = np.random.default_rng(5)
     q0, qd0 = rng.uniform(-3, 3, (3, 4)), rng.uniform(-5, 5, (3, 4))
-    batch = simulate(_controller(), ConstantReference(), q0, qd0, 0.3, 1e-3)
+    batch = simulate(_controller(), REFERENCE, q0, qd0, 0.3, 1e-3)
     assert batch.q.shape == (301, 3, 4) and batch.diverged.shape == (3,)
     for n in range(3):
-        single = simulate(_controller(), ConstantReference(), q0[n], qd0[n], 0.3, 1e-3)
+        single = simulate(_controller(), REFERENCE, q0[n], qd0[n], 0.3, 1e-3)
         np.testing.assert_allclose(batch.q[:, n], single.q, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(batch.tau[:, n], single.tau, rtol=1e-10, atol=1e-8)
 
@@ -41,7 +43,7 @@ def test_disturbance_enters_the_position_rates():
     d = Disturbance.paper()
     np.testing.assert_array_equal(d.q_star[[0, 2], [0, 1]], [1.0, 1.0])
     assert d.sup_norm() == pytest.approx(math.sqrt(2))
-    result = simulate(_controller(), ConstantReference(), q0, qd0, 10.0, 1e-3, disturbance=d)
+    result = simulate(_controller(), REFERENCE, q0, qd0, 10.0, 1e-3, disturbance=d)
     eta = result.q - result.reference_position
     late = result.t >= 5.0
     # sigma = y leaves eta' = -eta + sin t: amplitude 1 / sqrt(2) on joints 1 and 2 only
@@ -51,8 +53,8 @@ def test_disturbance_enters_the_position_rates():
 
 def test_delay_shifts_the_torque_by_whole_periods():
     q0, qd0 = initial_state()
-    prompt = simulate(_controller(), ConstantReference(), q0, qd0, 0.01, 1e-3)
-    late = simulate(_controller(delay=2), ConstantReference(), q0, qd0, 0.01, 1e-3, delay=2)
+    prompt = simulate(_controller(), REFERENCE, q0, qd0, 0.01, 1e-3)
+    late = simulate(_controller(delay=2), REFERENCE, q0, qd0, 0.01, 1e-3, delay=2)
     np.testing.assert_array_equal(late.tau[:2], 0.0)
     np.testing.assert_allclose(late.tau[2], prompt.tau[0])
 
@@ -60,7 +62,7 @@ def test_delay_shifts_the_torque_by_whole_periods():
 def test_model_uncertainty_and_effort_limit():
     q0, qd0 = initial_state()
     plant = ArmModel(MODEL.params.scaled(0.2))
-    result = simulate(_controller(), ConstantReference(), q0, qd0, 10.0, 1e-3, plant=plant,
+    result = simulate(_controller(), REFERENCE, q0, qd0, 10.0, 1e-3, plant=plant,
                       effort_limit=500.0)
     assert np.abs(result.tau).max() <= 500.0
     assert not result.diverged
@@ -68,10 +70,10 @@ def test_model_uncertainty_and_effort_limit():
 
 
 def test_divergence_is_reported_not_raised():
-    naive = FeedbackLinearization(MODEL, 0.01, 50.0)
+    naive = FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous')
     rng = np.random.default_rng(2)
     q0 = rng.uniform(-1, 1, (2, 4))
-    result = simulate(naive, ConstantReference(), q0, np.zeros((2, 4)), 0.1, 1e-3)
+    result = simulate(naive, REFERENCE, q0, np.zeros((2, 4)), 0.1, 1e-3)
     assert result.diverged.all()
     assert np.isfinite(result.q[~np.isnan(result.q)]).all()
 
@@ -89,7 +91,7 @@ def test_bad_simulation_arguments_are_named(kwargs, message):
     args = {'q0': np.ones(4), 'qd0': np.zeros(4), 'duration': 1.0, 'period': 1e-3}
     args.update(kwargs)
     with pytest.raises(ValueError, match=message):
-        simulate(_controller(), ConstantReference(), **args)
+        simulate(_controller(), REFERENCE, **args)
 
 
 @pytest.mark.parametrize('kwargs, message', [
@@ -98,5 +100,7 @@ def test_bad_simulation_arguments_are_named(kwargs, message):
     ({'amplitude': float('inf')}, 'amplitude must be finite'),
 ])
 def test_bad_disturbance_is_named(kwargs, message):
+    settings = {'amplitude': 1.0, 'frequency': 1.0, 'phase': 0.0, 'channels': (0, 2)}
+    settings.update(kwargs)
     with pytest.raises(ValueError, match=message):
-        Disturbance(**kwargs)
+        Disturbance(**settings)

@@ -2,8 +2,9 @@
 
 import math
 
-from flma_ros.simulation import Disturbance
-from flma_ros.theory import (companion, flma_theorem, K_GAIN_EQ_203, lyapunov_matrix,
+from flma_ros.disturbance import Disturbance
+from flma_ros.theory import (companion, flma_theorem, K_GAIN_EQ_203, K_GAIN_SECTION_4,
+                             lyapunov_matrix,
                              LyapunovConstants, theorem1)
 import numpy as np
 import pytest
@@ -53,8 +54,8 @@ def test_flma_with_the_paper_disturbance_fails_the_conditions():
 
 
 def test_k_of_eps_is_a_parameter():
-    section4 = flma_theorem(eps=0.01)
-    eq203 = flma_theorem(eps=0.01, k_gain=K_GAIN_EQ_203)
+    section4 = flma_theorem(0.01, 50.0, K_GAIN_SECTION_4)
+    eq203 = flma_theorem(0.01, 50.0, K_GAIN_EQ_203)
     assert section4.k == pytest.approx(200.0) and eq203.k == pytest.approx(2000.0)
     assert eq203.H12 == pytest.approx(-2.0 / math.sqrt(2 * 2000.0 * 0.01))
 
@@ -73,8 +74,10 @@ def test_rate_product_below_one_fails():
     ({'alpha': float('nan')}, 'alpha must be a positive number'),
 ])
 def test_bad_theory_arguments_are_named(kwargs, message):
+    arguments = {'eps': 0.01, 'alpha': 50.0, 'k_gain': 2000.0}
+    arguments.update(kwargs)
     with pytest.raises(ValueError, match=message):
-        flma_theorem(**kwargs)
+        flma_theorem(**arguments)
 
 
 def test_example2_tracking_error_matches_its_linear_error_dynamics():

@@ -1,55 +1,43 @@
-"""Build a controller from the ``controller`` block of a parameter file."""
+"""Build a controller from its settings (``controller.*`` of config/flma.yaml)."""
 
-from typing import Mapping, Optional
+from typing import Optional
 
 from flma_ros.control.base import Controller
 from flma_ros.control.feedback_linearization import FeedbackLinearization
 from flma_ros.control.fuzzy import Fuzzy
 from flma_ros.control.lqr import LQR
 from flma_ros.control.pd import ComputedTorquePD
-from flma_ros.control.reference import reference_from_mapping
+from flma_ros.control.reference import make_reference
 from flma_ros.model import ArmModel
+from flma_ros.settings import ControllerSettings
 
-METHODS = ('feedback_linearization', 'fuzzy', 'lqr', 'pd')
-
-
-def _options(settings: Mapping, name: str, allowed) -> dict:
-    block = dict(settings.get(name) or {})
-    unknown = sorted(set(block) - set(allowed))
-    if unknown:
-        raise ValueError(f'unknown {name} setting(s): {", ".join(unknown)}')
-    return block
+METHODS = ControllerSettings.specs()['controller.method'].choices
 
 
-def make_controller(settings: Mapping, model: ArmModel, period: Optional[float] = None,
+def make_controller(settings: ControllerSettings, model: ArmModel, period: Optional[float] = None,
                     delay: int = 0) -> Controller:
     """
-    Return the controller that ``settings`` (a ``controller`` parameter block) describes.
+    Return the controller that ``settings`` describe, for ``model`` sampled every ``period``.
 
     Raises
     ------
     ValueError
-        For an unknown method or a bad setting; the message names it.
+        For a setting the controller refuses (per-joint lengths, an unstable gain, ...).
 
     """
-    method = settings.get('method', 'feedback_linearization')
-    if method not in METHODS:
-        raise ValueError(f'unknown controller method {method!r}; use one of {", ".join(METHODS)}')
+    method = settings.method
     if method == 'feedback_linearization':
-        return FeedbackLinearization(model, eps=settings.get('eps', 0.01),
-                                     alpha=settings.get('alpha', 50.0),
-                                     discretization=settings.get('discretization', 'exact'),
-                                     period=period, delay=delay,
-                                     target=settings.get('target', 'sigma'))
+        return FeedbackLinearization(model, settings.eps, settings.alpha, settings.discretization,
+                                     period=period, delay=delay, target=settings.target)
     if method == 'fuzzy':
-        options = _options(settings, 'fuzzy', ('error_scale', 'rate_scale', 'torque_scale',
-                                               'gravity_compensation', 'resolution'))
-        gravity = options.pop('gravity_compensation', True)
-        return Fuzzy(gravity_model=model if gravity else None, **options)
+        fuzzy = settings.fuzzy
+        return Fuzzy(fuzzy.error_scale, fuzzy.rate_scale, fuzzy.torque_scale,
+                     model if fuzzy.gravity_compensation else None, fuzzy.resolution)
     if method == 'lqr':
-        options = _options(settings, 'lqr', ('position_weight', 'velocity_weight',
-                                             'effort_weight'))
-        reference = reference_from_mapping(settings.get('reference', {'type': 'constant'}))
-        return LQR(model, reference.sample(0.0).position, **options)
-    options = _options(settings, 'pd', ('kp', 'kd'))
-    return ComputedTorquePD(model, **options)
+        lqr = settings.lqr
+        operating_point = make_reference(settings.reference, model.n_joints).sample(0.0).position
+        return LQR(model, operating_point, lqr.position_weight, lqr.velocity_weight,
+                   lqr.effort_weight)
+    if method == 'pd':
+        return ComputedTorquePD(model, settings.pd.kp, settings.pd.kd)
+    raise ValueError(f'unknown controller method {method!r}; use one of {", ".join(METHODS)}')

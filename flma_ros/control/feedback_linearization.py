@@ -24,9 +24,9 @@ class FeedbackLinearization(Controller):
     model : ArmModel
         The controller's model of the arm.
     eps : float
-        epsilon of eq. (161); 0.01 in the paper.
+        epsilon of eq. (161) (the paper: 0.01).
     alpha : float or sequence of 4 float
-        Hurwitz gain alpha_1^i of eq. (162) (A_c^i = [-alpha]); 50 in the paper.
+        Hurwitz gain alpha_1^i of eq. (162) (A_c^i = [-alpha]; the paper: 50).
     discretization : {'continuous', 'exact'}
         ``exact`` replaces alpha / eps by (1 - exp(-alpha T / eps)) / T.
     period : float, optional
@@ -44,9 +44,8 @@ class FeedbackLinearization(Controller):
 
     method = 'feedback_linearization'
 
-    def __init__(self, model: ArmModel, eps: float = 0.01, alpha=50.0,
-                 discretization: str = 'continuous', period=None, delay: int = 0,
-                 target: str = 'sigma'):
+    def __init__(self, model: ArmModel, eps: float, alpha, discretization: str,
+                 period=None, delay: int = 0, target: str = 'sigma'):
         if not isinstance(model, ArmModel):
             raise ValueError('model must be an ArmModel')
         if discretization not in DISCRETIZATIONS:

@@ -58,7 +58,7 @@ class FuzzyInference:
 
     """
 
-    def __init__(self, resolution: int = 241):
+    def __init__(self, resolution: int):
         if int(resolution) != resolution or resolution < 7 or (resolution - 1) % 6:
             raise ValueError(f'resolution must be 6 k + 1 (>= 7) so that every set peak '
                              f'lies on the output universe, got {resolution!r}')
@@ -96,7 +96,7 @@ class Fuzzy(Controller):
     ----------
     error_scale, rate_scale, torque_scale : float or sequence of 4 float
         Input normalizations [rad], [rad/s] and output scale [N m].
-    gravity_model : ArmModel, optional
+    gravity_model : ArmModel or None
         When given, g(theta) is added to the fuzzy torque (the rule base alone
         cannot hold the arm against gravity without a steady error).
     resolution : int
@@ -106,8 +106,7 @@ class Fuzzy(Controller):
 
     method = 'fuzzy'
 
-    def __init__(self, error_scale=1.0, rate_scale=2.0, torque_scale=100.0,
-                 gravity_model=None, resolution: int = 241):
+    def __init__(self, error_scale, rate_scale, torque_scale, gravity_model, resolution: int):
         self.error_scale = per_joint('error_scale', error_scale, require_positive=True)
         self.rate_scale = per_joint('rate_scale', rate_scale, require_positive=True)
         self.torque_scale = per_joint('torque_scale', torque_scale, require_positive=True)

@@ -46,8 +46,8 @@ class LQR(Controller):
 
     method = 'lqr'
 
-    def __init__(self, model: ArmModel, operating_point, position_weight: float = 100.0,
-                 velocity_weight: float = 10.0, effort_weight: float = 1.0):
+    def __init__(self, model: ArmModel, operating_point, position_weight: float,
+                 velocity_weight: float, effort_weight: float):
         self.model = model
         self.operating_point = per_joint('operating point', operating_point)
         self.weights = (positive('position_weight', position_weight),

@@ -15,13 +15,13 @@ class ComputedTorquePD(Controller):
     ----------
     model : ArmModel
     kp, kd : float or sequence of 4 float
-        Gains [1/s^2], [1/s]; the defaults (100, 20) place both poles at -10.
+        Gains [1/s^2], [1/s]; config/flma.yaml's (100, 20) place both poles at -10.
 
     """
 
     method = 'pd'
 
-    def __init__(self, model: ArmModel, kp=100.0, kd=20.0):
+    def __init__(self, model: ArmModel, kp, kd):
         self.model = model
         self.kp = per_joint('kp', kp, require_positive=True)
         self.kd = per_joint('kd', kd, require_positive=True)

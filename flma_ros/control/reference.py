@@ -5,9 +5,9 @@ Each reference returns position, velocity and acceleration for the 4 joints
 at time t (a float, or an array of times for a batch of samples).
 """
 
-import math
 from typing import Mapping, NamedTuple, Sequence
 
+from flma_ros.settings import ReferenceSettings
 from flma_ros.validation import N_JOINTS, per_joint
 import numpy as np
 
@@ -33,7 +33,7 @@ class ConstantReference:
 
     kind = 'constant'
 
-    def __init__(self, value=math.pi / 6):
+    def __init__(self, value):
         self.value = per_joint('reference value', value)
 
     def sample(self, t) -> ReferenceSample:
@@ -60,7 +60,7 @@ class SinusoidReference:
 
     kind = 'sinusoid'
 
-    def __init__(self, amplitude=0.5, frequency=1.0, phase=0.0, offset=0.0):
+    def __init__(self, amplitude, frequency, phase, offset):
         self.amplitude = per_joint('reference amplitude', amplitude)
         self.frequency = per_joint('reference frequency', frequency)
         self.phase = per_joint('reference phase', phase)
@@ -128,31 +128,51 @@ class SampledReference:
                 'positions': self.positions.tolist()}
 
 
+def make_reference(settings: ReferenceSettings, n_joints: int = N_JOINTS):
+    """
+    Return the reference that ``settings`` (``controller.reference``) describes.
+
+    Raises
+    ------
+    ValueError
+        For per-joint values of the wrong length or a malformed sampled trajectory.
+
+    """
+    if settings.type == 'constant':
+        return ConstantReference(settings.value)
+    if settings.type == 'sinusoid':
+        return SinusoidReference(settings.amplitude, settings.frequency, settings.phase,
+                                 settings.offset)
+    times, positions = settings.times, settings.positions
+    if not times or len(positions) != len(times) * n_joints:
+        raise ValueError(f'a sampled reference needs positions with {n_joints} entries per '
+                         f'sample time: {len(times)} times, {len(positions)} positions')
+    return SampledReference(times, np.reshape(positions, (len(times), n_joints)))
+
+
 def reference_from_mapping(settings: Mapping):
     """
-    Build a reference from parameter-file settings.
+    Rebuild a reference from its ``describe()`` data (as a bag's metadata holds it).
 
     ``{'type': 'constant', 'value': ...}``, ``{'type': 'sinusoid', 'amplitude': ...,
     'frequency': ..., 'phase': ..., 'offset': ...}`` or ``{'type': 'sampled',
     'times': [...], 'positions': [[...], ...]}``.
     """
-    if not isinstance(settings, Mapping):
+    if not isinstance(settings, Mapping) or 'type' not in settings:
         raise ValueError(f'reference must be a mapping with a type, got {settings!r}')
     options = dict(settings)
-    kind = options.pop('type', 'constant')
+    kind = options.pop('type')
     if kind not in _SETTINGS:
         raise ValueError(f'unknown reference type {kind!r}; use one of {", ".join(_SETTINGS)}')
-    known = set().union(*_SETTINGS.values())
-    unknown = sorted(set(options) - known)
+    unknown = sorted(set(options) - _SETTINGS[kind])
     if unknown:
-        raise ValueError(f'unknown reference setting(s): {", ".join(unknown)}')
-    # Settings of the other types (e.g. a default ``value`` beside a sinusoid) are ignored.
+        raise ValueError(f'unknown {kind} reference setting(s): {", ".join(unknown)}')
     builder = {'constant': ConstantReference, 'sinusoid': SinusoidReference,
                'sampled': SampledReference}[kind]
     try:
-        return builder(**{k: v for k, v in options.items() if k in _SETTINGS[kind]})
-    except TypeError as exc:
-        raise ValueError(f'bad settings for a {kind} reference: {exc}') from None
+        return builder(**options)
+    except TypeError as err:
+        raise ValueError(f'bad settings for a {kind} reference: {err}') from err
 
 
 _SETTINGS = {'constant': {'value'}, 'sinusoid': {'amplitude', 'frequency', 'phase', 'offset'},

@@ -36,11 +36,11 @@ def print_summary(nodes) -> None:
     print(json.dumps(summary, indent=2), flush=True)
 
 
-def main() -> int:
+def main(args=None) -> int:
     """Run the closed loop in one process."""
-    return run('bringup', [lambda: PlantNode(default_wait_for=2), ControllerNode, MonitorNode],
+    return run('bringup', [lambda: PlantNode(readers=2), ControllerNode, MonitorNode], args,
                until=lambda nodes: nodes[0].finished, linger=0.5, after=print_summary,
-               description=__doc__)
+               description=__doc__, nodes=['plant', 'controller', 'monitor'])
 
 
 if __name__ == '__main__':

@@ -1,36 +1,37 @@
-"""Topic names, QoS profiles and the ``main`` shared by the nodes."""
+"""QoS profiles, the executor and the ``main`` every node executable shares."""
 
 import gc
 import os
+import re
 import signal
 import sys
 import time
-from typing import Callable, List
+from typing import Callable, List, Optional, Sequence
 
+from flma_ros.nodes.base import ConfigurationError
+from flma_ros.settings import main_help
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-JOINT_STATES = '/joint_states'
-COMMANDS = '/effort_controller/commands'
-REFERENCE = '/flma/reference'
-TRACKING_ERROR = '/flma/tracking_error'
-DIAGNOSTICS = '/diagnostics'
-CLOCK = '/clock'
-
-#: The closed loop's topics lose nothing: reliable, keep all (a slow reader slows the loop).
-LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-#: Outputs for people and tools.
-STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.RELIABLE)
+#: History of the loop's writers and of the monitor's readers: one second at 1 kHz.
+LOOP_DEPTH = 1000
+#: The closed loop's topics: reliable, but keep-last, so that no reader (slow, stopped or
+#: dead) can block a writer; a reader that falls LOOP_DEPTH messages behind loses the
+#: oldest, and counts them (see README, "Reliability").
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE)
+#: The controller answers the newest states: a backlog beyond this is dropped.
+CONTROL_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                               reliability=ReliabilityPolicy.RELIABLE)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE)
-
-
-class ConfigurationError(ValueError):
-    """A bad parameter value at start-up."""
+#: What the controller runs: the last one kept for late joiners (latched).
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def make_executor():
@@ -85,46 +86,82 @@ def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
         executor.shutdown(timeout_sec=0.5)
 
 
-def run(name: str, factories: List[Callable[[], object]], until=None, linger: float = 0.0,
-        after: Callable[[List], None] = None, description: str = '') -> int:
+def ros_argument_problem(err: Exception) -> str:
+    """Return rcl's complaint about the command line as one line, without source locations."""
+    text = ' '.join(str(err).split())
+    text = re.sub(r'^failed to initialize rcl: ', '', text)
+    text = re.sub(r',? at /\S+:\d+', '', text).rstrip(' ,.')
+    if 'parameter override rule' in text:
+        text += ' (write -p name:=value)'
+    return text
+
+
+def init(argv: Sequence[str]) -> Optional[str]:
+    """
+    Initialise rclpy with ``argv``; return None, or what is wrong with the ROS arguments.
+
+    rcl reports a malformed argument itself on stderr as well; that line is
+    held back so that the user reads one line, ours.
+    """
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, 'w') as devnull:
+            os.dup2(devnull.fileno(), 2)
+            try:
+                # our own SIGINT/SIGTERM handling (spin_nodes) lets shutdown finish sending
+                rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
+            except Exception as err:  # noqa: B902 - rcl raises RCLError for any bad argument
+                return ros_argument_problem(err)
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return None
+
+
+def run(name: str, factories: List[Callable[[], object]], args: Optional[Sequence[str]] = None,
+        until=None, linger: float = 0.0, after: Callable[[List], None] = None,
+        description: str = '', nodes: Sequence[str] = ()) -> int:
     """
     Run nodes as a ``main``: init, build each node, spin, always destroy and shut down.
 
-    ``until(nodes)`` ends the spin; ``after(nodes)`` runs before the nodes are
-    destroyed, also after SIGINT or SIGTERM. A ConfigurationError (a bad
-    parameter) ends the process with one line on stderr and exit code 2.
+    ``args`` is the whole command line (``sys.argv`` when None), as rclpy.init
+    takes it. ``until(nodes)`` ends the spin; ``after(nodes)`` runs before the
+    nodes are destroyed, also after SIGINT or SIGTERM. A bad argument or
+    parameter ends the process with one line on stderr and exit code 2;
+    ``--help`` lists the parameters of ``nodes`` (settings node names).
     """
-    own_args = sys.argv[1:sys.argv.index('--ros-args')] if '--ros-args' in sys.argv \
-        else sys.argv[1:]
-    if own_args and own_args[0] in ('-h', '--help'):
-        print(f'usage: {name} [--ros-args --params-file FILE -p NAME:=VALUE ...]\n\n'
-              f'{description.strip()}')
+    argv = list(sys.argv if args is None else args)
+    own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if own and own[0] in ('-h', '--help'):
+        print(main_help(name, description, nodes), end='')
         return 0
-    if own_args:
-        print(f'{name}: unexpected argument(s) {" ".join(own_args)}; '
-              'parameters go after --ros-args', file=sys.stderr)
+    if own:
+        print(f'{name}: unexpected argument(s) {" ".join(own)}; parameters go after --ros-args '
+              '(see --help)', file=sys.stderr)
         return 2
-    # our own SIGINT/SIGTERM handling (spin_nodes), so that shutdown can finish sending
-    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    nodes: List = []
+    problem = init(argv)
+    if problem is not None:
+        print(f'{name}: {problem}', file=sys.stderr)
+        return 2
+    built: List = []
     code = 0
     try:
         for factory in factories:
-            nodes.append(factory())
+            built.append(factory())
         # what start-up allocated lives until the end: keep the collector off it, so that
         # its pauses during the loop stay short
         gc.collect()
         gc.freeze()
-        spin_nodes(nodes, (lambda: until(nodes)) if until else (lambda: False), linger)
-    except ConfigurationError as exc:
-        print(f'{name}: {exc}', file=sys.stderr)
+        spin_nodes(built, (lambda: until(built)) if until else (lambda: False), linger)
+    except ConfigurationError as err:
+        print(f'{name}: {err}', file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if after is not None and code == 0 and nodes:
-            after(nodes)
-        for node in reversed(nodes):
+        if after is not None and code == 0 and built:
+            after(built)
+        for node in reversed(built):
             node.destroy_node()
         rclpy.try_shutdown()
     return code

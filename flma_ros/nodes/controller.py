@@ -2,89 +2,120 @@
 ``controller``: answers every /joint_states message with an effort command.
 
 Subscribes /joint_states (joints mapped by name); publishes
-/effort_controller/commands (std_msgs/Float64MultiArray, 4 torques in the
-order of ``joint_names``, the ros2_control JointGroupEffortController
-convention) once per state received, and /flma/reference (sensor_msgs/JointState:
-position = y_track, velocity = y_track', stamped like the state it answers).
-A malformed or non-finite state is rejected with a throttled warning and
-counted in /diagnostics; no non-finite or over-limit torque is ever published.
-When states stop for ``watchdog_timeout`` seconds the controller stops
-commanding (``watchdog_action: stop``) or sends ``safe_torque`` each
-watchdog tick (``watchdog_action: safe_torque``), and reports ERROR until they
-return.
-Parameters changed at run time are validated; a bad value is refused with the
-reason and the controller keeps its old settings.
+/effort_controller/commands (std_msgs/Float64MultiArray, one torque per
+controlled joint in the order of ``joint_names``, the ros2_control
+JointGroupEffortController convention) once per state received, and
+/flma/reference (sensor_msgs/JointState: position = y_track, velocity =
+y_track', stamped like the state it answers). What it runs (the method,
+every setting, Theorem 1's verdict for it) is published latched on
+/flma/controller_settings (std_msgs/String, JSON) at start and after every
+accepted parameter change. A malformed or non-finite state is rejected
+with a throttled warning and counted in /diagnostics; no non-finite or
+over-limit torque is ever published. When states stop for
+``watchdog_timeout`` seconds the controller stops commanding
+(``watchdog_action: stop``) or sends ``safe_torque`` each watchdog tick
+(``watchdog_action: safe_torque``), and reports ERROR until they return.
 """
 
 import json
 import time
-from types import SimpleNamespace
+from typing import NamedTuple, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from flma_ros.control import make_controller, reference_from_mapping
-from flma_ros.model import ArmModel, ArmParameters
-from flma_ros.nodes import params
-from flma_ros.nodes.common import (COMMANDS, ConfigurationError, DIAGNOSTICS, JOINT_STATES,
-                                   LOOP_QOS, REFERENCE, run, STATUS_QOS)
+from flma_ros.control import Controller, make_controller, make_reference
+from flma_ros.disturbance import Disturbance
+from flma_ros.model import ArmModel, JOINT_NAMES
+from flma_ros.nodes.base import FlmaNode
+from flma_ros.nodes.common import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, run
 from flma_ros.nodes.messages import float_array, joint_arrays, joint_state
-from flma_ros.validation import joint_names, per_joint, positive
+from flma_ros.settings import ControllerNodeSettings
+from flma_ros.theory import attractor_radius, flma_theorem
+from flma_ros.topics import COMMANDS, CONTROLLER_SETTINGS, JOINT_STATES, REFERENCE
+from flma_ros.validation import limits, per_joint
 import numpy as np
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 
-def build(values: dict) -> SimpleNamespace:
-    """Return the controller's configuration from its parameters, or raise ValueError."""
-    names = joint_names(values['joint_names'])
-    settings = params.nested(values, 'controller')
-    model = ArmModel(ArmParameters.from_mapping(params.nested(values, 'arm')))
-    period = 1.0 / positive('rate', values['rate'])
-    controller = make_controller(settings, model, period, values['delay'])
-    limit = float(values['effort_limit'])
-    action = values['watchdog_action']
-    if action not in ('stop', 'safe_torque'):
-        raise ValueError(f"unknown watchdog_action {action!r}; use 'stop' or 'safe_torque'")
-    return SimpleNamespace(
-        joint_names=names, controller=controller,
-        reference=reference_from_mapping(settings.get('reference', {})),
-        effort_limit=positive('effort_limit', limit) if limit != 0.0 else None,
-        watchdog_timeout=positive('watchdog_timeout', values['watchdog_timeout']),
-        safe_torque=per_joint('safe_torque', values['safe_torque'])
-        if action == 'safe_torque' else None)
+class ControllerConfig(NamedTuple):
+    """What the controller runs, built from its settings."""
+
+    joint_names: tuple
+    controller: Controller
+    reference: object
+    effort_limit: Optional[np.ndarray]      # per joint, inf where unlimited; None: no limit
+    safe_torque: Optional[np.ndarray]       # None: watchdog_action stop
+    description: dict                       # published on /flma/controller_settings
 
 
-class ControllerNode(Node):
+def describe(settings: ControllerNodeSettings, controller: Controller, reference,
+             joint_names) -> dict:
+    """Return what the controller runs, with Theorem 1's verdict for it, as plain data."""
+    law = settings.controller
+    disturbance = Disturbance.from_settings(settings.disturbance)
+    out = {'eps': law.eps, 'alpha': per_joint('alpha', law.alpha).tolist(),
+           'k_gain': law.k_gain, 'discretization': law.discretization, 'target': law.target}
+    out.update(controller.describe())
+    out.update({'reference': reference.describe(), 'rate': settings.loop.rate,
+                'joint_names': list(joint_names),
+                'disturbance': None if disturbance is None else disturbance.describe(),
+                'radius': None, 'radius_source': f'not applicable to method {law.method}',
+                'theorem_rate': None, 'conditions_met': None, 'verdict': None,
+                'settings': settings.as_dict()})
+    if law.method == 'feedback_linearization':
+        alpha = float(min(law.alpha))
+        theorem = flma_theorem(law.eps, alpha, law.k_gain, disturbance)
+        radius, source = attractor_radius(law.eps, alpha, law.k_gain, disturbance)
+        out.update(radius=radius, radius_source=source, theorem_rate=theorem.rate,
+                   conditions_met=theorem.conditions_met, verdict=theorem.verdict)
+    return out
+
+
+class ControllerNode(FlmaNode):
     """The feedback controller (any of the core's methods)."""
 
+    NODE = 'controller'
+    STATUS_NAME = 'flma_ros/controller'
+
     def __init__(self, **kwargs):
-        super().__init__('controller', automatically_declare_parameters_from_overrides=True,
-                         **kwargs)
-        params.declare_defaults(self, 'controller', {
-            'effort_limit': 0.0, 'delay': 0, 'watchdog_timeout': 0.5, 'watchdog_action': 'stop',
-            'safe_torque': [0.0, 0.0, 0.0, 0.0], 'diagnostics_period': 0.2})
-        try:
-            self.config = build(params.snapshot(self))
-            period = positive('diagnostics_period', params.snapshot(self)['diagnostics_period'])
-        except ValueError as exc:
-            raise ConfigurationError(str(exc)) from None
-        params.guard(self, build, self._apply, frozen=('diagnostics_period',))
-        self.command_pub = self.create_publisher(Float64MultiArray, COMMANDS, LOOP_QOS)
-        self.reference_pub = self.create_publisher(JointState, REFERENCE, LOOP_QOS)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, STATUS_QOS)
-        self.create_subscription(JointState, JOINT_STATES, self.on_state, LOOP_QOS)
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(period, self.on_watchdog, clock=steady)
         self.states_received = 0
         self.states_rejected = 0
         self.commands_published = 0
         self.last_problem = ''
         self._last_state = None             # monotonic time of the last valid state
         self.stale = False
+        self.settings_pub = None
+        super().__init__(**kwargs)
+        self.command_pub = self.create_publisher(Float64MultiArray, COMMANDS, LOOP_QOS)
+        self.reference_pub = self.create_publisher(JointState, REFERENCE, LOOP_QOS)
+        self.settings_pub = self.create_publisher(String, CONTROLLER_SETTINGS, LATCHED_QOS)
+        self.create_subscription(JointState, JOINT_STATES, self.on_state, CONTROL_INPUT_QOS)
+        self.create_timer(self.settings.status.diagnostics_period, self.on_watchdog,
+                          clock=self.steady_clock)
+        self.publish_settings()
 
-    def _apply(self, config):
-        self.config = config
+    def build(self, settings: ControllerNodeSettings) -> ControllerConfig:
+        """Return the controller, reference and limits the settings describe."""
+        names = settings.robot.joint_names or JOINT_NAMES
+        n = len(names)
+        model = ArmModel(settings.arm)
+        period = 1.0 / settings.loop.rate
+        commanding = settings.commanding
+        controller = make_controller(settings.controller, model, period, commanding.delay)
+        reference = make_reference(settings.controller.reference, n)
+        safe = per_joint('safe_torque', commanding.safe_torque) \
+            if commanding.watchdog_action == 'safe_torque' else None
+        return ControllerConfig(names, controller, reference,
+                                limits('effort_limit', settings.loop.effort_limit), safe,
+                                describe(settings, controller, reference, names))
+
+    def apply(self, config: ControllerConfig) -> None:
+        """Run the new configuration from the next state on, and say so."""
+        if self.settings_pub is not None:
+            self.publish_settings()
+
+    def publish_settings(self) -> None:
+        """Publish what the controller runs on /flma/controller_settings (latched)."""
+        self.settings_pub.publish(String(data=json.dumps(self.config.description)))
 
     def on_state(self, msg: JointState):
         """Compute and publish the torque answering one state."""
@@ -121,28 +152,26 @@ class ControllerNode(Node):
 
     def on_watchdog(self):
         """Stop commanding or send the safe torque while states are stale; publish diagnostics."""
-        cfg = self.config
-        if self._last_state is not None and \
-                time.monotonic() - self._last_state > cfg.watchdog_timeout:
+        timeout = self.settings.commanding.watchdog_timeout
+        if self._last_state is not None and time.monotonic() - self._last_state > timeout:
             if not self.stale:
                 self.stale = True
-                self.get_logger().error(f'no joint state for {cfg.watchdog_timeout:g} s: '
-                                        + ('sending the safe torque' if cfg.safe_torque
+                self.get_logger().error(f'no joint state for {timeout:g} s: '
+                                        + ('sending the safe torque' if self.config.safe_torque
                                            is not None else 'stopped commanding'))
-            if cfg.safe_torque is not None:
-                self._command(cfg.safe_torque)
-        status = DiagnosticStatus(name='flma_ros/controller', hardware_id='flma')
+            if self.config.safe_torque is not None:
+                self._command(self.config.safe_torque)
+        self.publish_diagnostics()
+
+    def status(self):
+        """Return the controller's level, message and counts."""
         if self.stale:
-            status.level, status.message = DiagnosticStatus.ERROR, 'joint states stale'
+            level, message = 'ERROR', 'joint states stale'
         elif self.states_rejected and self.last_problem:
-            status.level = DiagnosticStatus.WARN
-            status.message = f'rejected joint states: {self.last_problem}'
+            level, message = 'WARN', f'rejected joint states: {self.last_problem}'
         else:
-            status.level, status.message = DiagnosticStatus.OK, 'commanding'
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in self.statistics().items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(msg)
+            level, message = 'OK', 'commanding'
+        return level, message, self.statistics()
 
     def statistics(self) -> dict:
         """Return the message counts."""
@@ -150,9 +179,9 @@ class ControllerNode(Node):
                 'commands_published': self.commands_published, 'stale': self.stale}
 
 
-def main() -> int:
+def main(args=None) -> int:
     """Run the controller until stopped."""
-    return run('controller', [ControllerNode], description=__doc__,
+    return run('controller', [ControllerNode], args, description=__doc__, nodes=['controller'],
                after=lambda nodes: print(json.dumps({'controller': nodes[0].statistics()}),
                                          flush=True))
 

@@ -7,9 +7,14 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-#: /flma/tracking_error entries, in order (the message's layout label).
-TRACKING_ERROR_LABELS = ('e1', 'e2', 'e3', 'e4', 'eta1', 'eta2', 'eta3', 'eta4', 'norm',
-                         'radius')
+#: a JointState with more names is refused before any work (a robot has far fewer)
+MAX_JOINT_NAMES = 1000
+
+
+def tracking_error_labels(n_joints: int) -> tuple:
+    """Return the /flma/tracking_error entries in order (the message's layout label)."""
+    return tuple(f'e{i + 1}' for i in range(n_joints)) \
+        + tuple(f'eta{i + 1}' for i in range(n_joints)) + ('norm', 'radius')
 
 
 def stamp_ns(stamp) -> int:
@@ -27,29 +32,34 @@ def joint_arrays(msg: JointState, joint_names: Sequence[str], need_velocity: boo
     """
     Return (stamp_ns, position, velocity) in ``joint_names`` order, mapping joints by name.
 
+    Joints the message has beyond ``joint_names`` (a gripper's, another arm's)
+    are ignored, as a joint_state_broadcaster publishes every joint. The work
+    is linear in the message's size, which is bounded.
+
     Raises
     ------
     ValueError
-        Naming the problem: repeated, missing or unknown joint names, arrays
-        of the wrong length, a missing velocity, or non-finite values.
+        Naming the problem: too many names, repeated or missing joint names,
+        arrays of the wrong length, a missing velocity, or non-finite values.
 
     """
-    names = list(msg.name)
-    if len(set(names)) != len(names):
-        repeated = sorted({n for n in names if names.count(n) > 1})
-        raise ValueError(f'repeated joint name(s): {", ".join(repeated)}')
-    missing = [n for n in joint_names if n not in names]
+    names = msg.name
+    if len(names) > MAX_JOINT_NAMES:
+        raise ValueError(f'{len(names)} joint names: more than {MAX_JOINT_NAMES}')
+    index = {}
+    for i, name in enumerate(names):
+        if name in index:
+            raise ValueError(f'repeated joint name {_short(name)}')
+        index[name] = i
+    missing = [n for n in joint_names if n not in index]
     if missing:
         raise ValueError(f'missing joint(s): {", ".join(missing)}')
-    unknown = [n for n in names if n not in joint_names]
-    if unknown:
-        raise ValueError(f'unknown joint(s): {", ".join(unknown)}')
     if len(msg.position) != len(names):
         raise ValueError(f'position has {len(msg.position)} entries for {len(names)} names')
     if need_velocity and len(msg.velocity) != len(names):
         raise ValueError(f'velocity has {len(msg.velocity)} entries for {len(names)} names'
                          if len(msg.velocity) else 'velocity is missing')
-    order = [names.index(n) for n in joint_names]
+    order = [index[n] for n in joint_names]
     position = np.asarray(msg.position, dtype=float)[order]
     velocity = np.asarray(msg.velocity, dtype=float)[order] if len(msg.velocity) \
         else np.full(len(order), np.nan)
@@ -58,6 +68,11 @@ def joint_arrays(msg: JointState, joint_names: Sequence[str], need_velocity: boo
     if need_velocity and not np.isfinite(velocity).all():
         raise ValueError('velocity contains non-finite values')
     return stamp_ns(msg.header.stamp), position, velocity
+
+
+def _short(name: str, limit: int = 40) -> str:
+    """Return a name quoted for a log line, cut at ``limit`` characters."""
+    return repr(name) if len(name) <= limit else repr(name[:limit]) + '...'
 
 
 def joint_state(stamp: int, joint_names: Sequence[str], position, velocity=(),
@@ -72,7 +87,7 @@ def joint_state(stamp: int, joint_names: Sequence[str], position, velocity=(),
     return msg
 
 
-def command_array(msg: Float64MultiArray, n_joints: int = 4) -> np.ndarray:
+def command_array(msg: Float64MultiArray, n_joints: int) -> np.ndarray:
     """Return the torques of an effort command, or raise ValueError naming the problem."""
     values = np.asarray(msg.data, dtype=float)
     if values.shape != (n_joints,):

@@ -1,16 +1,18 @@
 """
 ``monitor``: tracking errors, attractor membership and a rosbag2 recording of the loop.
 
-Subscribes /joint_states, /flma/reference and /effort_controller/commands
-(raw, so the bag holds the bytes as received, with receive timestamps).
-For each reference it pairs the state with the same stamp and publishes
-/flma/tracking_error (std_msgs/Float64MultiArray labelled
-e1..e4 = sigma_i - y_i, eta1..eta4 = theta_i - y_i, norm = ||[e; eta]||, radius)
-and, periodically, /diagnostics (OK inside the attractor, WARN outside,
-ERROR when inputs are stale or invalid). Everything is recorded to a bag
-(mcap or sqlite3) that is closed, with a valid metadata.yaml, on shutdown,
-SIGINT or SIGTERM. The bag's custom data ``flma_ros`` (JSON) names the
-controller settings, the disturbance, the radius and the rate.
+Subscribes /joint_states, /flma/reference, /effort_controller/commands and
+/flma/controller_settings (raw, so the bag holds the bytes as received,
+with receive timestamps). For each reference it pairs the state with the
+same stamp and publishes /flma/tracking_error (std_msgs/Float64MultiArray
+labelled e_i = sigma_i - y_i, eta_i = theta_i - y_i, norm = ||[e; eta]||,
+radius) and, periodically, /diagnostics (OK inside the attractor, WARN
+outside, ERROR when inputs are stale or invalid). The attractor's radius
+and Theorem 1's verdict are those the controller publishes for what it
+runs, so a parameter change on the controller reaches them. Everything is
+recorded to a bag (mcap or sqlite3) that is closed, with a valid
+metadata.yaml, on shutdown, SIGINT or SIGTERM. The bag's custom data
+``flma_ros`` (JSON) holds the controller's settings as last published.
 """
 
 from datetime import datetime, timezone
@@ -18,35 +20,29 @@ import json
 import math
 import os
 import time
-from types import SimpleNamespace
+from typing import NamedTuple
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros import metrics
-from flma_ros.bag import BagRecorder, STORAGES
-from flma_ros.control import reference_from_mapping
-from flma_ros.nodes import params
-from flma_ros.nodes.common import (COMMANDS, ConfigurationError, DIAGNOSTICS, JOINT_STATES,
-                                   LOOP_QOS, REFERENCE, run, STATUS_QOS, TRACKING_ERROR)
+from flma_ros.bag import BagRecorder
+from flma_ros.model import JOINT_NAMES
+from flma_ros.nodes.base import ConfigurationError, FlmaNode
+from flma_ros.nodes.common import LATCHED_QOS, LOOP_QOS, run
 from flma_ros.nodes.messages import (command_array, float_array, joint_arrays,
-                                     TRACKING_ERROR_LABELS)
-from flma_ros.simulation import Disturbance
-from flma_ros.theory import attractor_radius, flma_theorem
-from flma_ros.validation import non_negative, per_joint, positive
+                                     tracking_error_labels)
+from flma_ros.settings import MonitorNodeSettings
+from flma_ros.topics import (COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
+                             REFERENCE, TRACKING_ERROR, TYPES)
 import numpy as np
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
-TOPICS = {
-    JOINT_STATES: ('sensor_msgs/msg/JointState', JointState),
-    REFERENCE: ('sensor_msgs/msg/JointState', JointState),
-    COMMANDS: ('std_msgs/msg/Float64MultiArray', Float64MultiArray),
-    TRACKING_ERROR: ('std_msgs/msg/Float64MultiArray', Float64MultiArray),
-    DIAGNOSTICS: ('diagnostic_msgs/msg/DiagnosticArray', DiagnosticArray),
-}
-RECORDED_INPUTS = (JOINT_STATES, REFERENCE, COMMANDS)
+#: what the monitor subscribes to, and records as received
+INPUTS = {JOINT_STATES: JointState, REFERENCE: JointState, COMMANDS: Float64MultiArray,
+          CONTROLLER_SETTINGS: String}
+#: what the monitor publishes, and records as published
+OUTPUTS = (TRACKING_ERROR, DIAGNOSTICS)
 
 
 def default_bag_path() -> str:
@@ -54,84 +50,67 @@ def default_bag_path() -> str:
     return f'runs/{datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")}/bag'
 
 
-def build(values: dict) -> SimpleNamespace:
-    """Return the monitor's configuration from its parameters, or raise ValueError."""
-    settings = params.nested(values, 'controller')
-    disturbance = Disturbance.from_mapping(params.nested(values, 'disturbance'))
-    eps = positive('controller.eps', settings.get('eps', 0.01))
-    alpha = per_joint('controller.alpha', settings.get('alpha', 50.0), True)
-    k_gain = positive('controller.k_gain', settings.get('k_gain', 2000.0))
-    theorem = flma_theorem(eps, float(alpha.min()), k_gain, disturbance)
-    radius, radius_source = attractor_radius(eps, float(alpha.min()), k_gain, disturbance)
-    reference = reference_from_mapping(settings.get('reference', {}))
-    joint_names = list(values['joint_names'])
-    if values['storage'] not in STORAGES:
-        raise ValueError(f"unknown bag storage {values['storage']!r}; use mcap or sqlite3")
-    custom = {
-        'method': settings.get('method'), 'eps': eps, 'alpha': alpha.tolist(),
-        'k_gain': k_gain, 'discretization': settings.get('discretization'),
-        'target': settings.get('target'), 'reference': reference.describe(),
-        'rate': positive('rate', values['rate']), 'joint_names': joint_names,
-        'disturbance': None if disturbance is None else disturbance.describe(),
-        'radius': radius, 'radius_source': radius_source,
-        'theorem_rate': theorem.rate, 'conditions_met': theorem.conditions_met,
-    }
-    return SimpleNamespace(
-        joint_names=joint_names, theorem=theorem, radius=radius, custom=custom,
-        # membership: within the radius, or within the tolerance when the radius is
-        # (nearly) 0, as it is without disturbance (T1 = 0)
-        inside_radius=max(radius, non_negative('attractor_tolerance',
-                                               values['attractor_tolerance'])),
-        stale_timeout=positive('stale_timeout', values['stale_timeout']),
-        diagnostics_period=positive('diagnostics_period', values['diagnostics_period']))
+class MonitorConfig(NamedTuple):
+    """How the monitor judges the errors, built from its settings."""
+
+    joint_names: tuple
+    tolerance: float
 
 
-class MonitorNode(Node):
+class MonitorNode(FlmaNode):
     """Computes and records."""
 
+    NODE = 'monitor'
+    STATUS_NAME = 'flma_ros/monitor'
+
     def __init__(self, **kwargs):
-        super().__init__('monitor', automatically_declare_parameters_from_overrides=True,
-                         **kwargs)
-        params.declare_defaults(self, 'monitor', {
-            'bag_path': '', 'storage': 'mcap', 'stale_timeout': 0.5,
-            'diagnostics_period': 0.1, 'nice': 5, 'attractor_tolerance': 1e-3})
-        values = params.snapshot(self)
+        self.controller_settings = None     # what the controller last published
+        self.settings_received = 0
+        super().__init__(**kwargs)
+        monitor = self.settings.monitor
         try:
-            config = build(values)
-            self._apply(config)
-            self.recorder = BagRecorder(values['bag_path'] or default_bag_path(),
-                                        values['storage'],
-                                        {'flma_ros': json.dumps(config.custom)})
-        except (ValueError, OSError) as exc:
-            raise ConfigurationError(str(exc)) from None
-        params.guard(self, build, self._apply,
-                     ('bag_path', 'storage', 'diagnostics_period', 'nice'))
+            self.recorder = BagRecorder(monitor.bag_path or default_bag_path(), monitor.storage)
+        except (ValueError, OSError) as err:
+            raise ConfigurationError(f'cannot create the bag: {err}') from err
         # recording is less urgent than control: on a busy machine the loop gets the CPU
-        # first; nothing is lost, the loop's topics keep every message for the monitor
-        if int(values['nice']) > 0:
-            os.nice(int(values['nice']))
-        for topic, (msgtype, _) in TOPICS.items():
-            self.recorder.add_topic(topic, msgtype)
-        self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, STATUS_QOS)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, STATUS_QOS)
-        for topic in RECORDED_INPUTS:
-            msg_class = TOPICS[topic][1]
+        # first; nothing is lost while the monitor keeps within the loop's history depth
+        if monitor.nice > 0:
+            os.nice(monitor.nice)
+        for topic in list(INPUTS) + list(OUTPUTS):
+            self.recorder.add_topic(topic, TYPES[topic])
+        self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, LOOP_QOS)
+        for topic, msg_class in INPUTS.items():
             self.create_subscription(msg_class, topic,
                                      lambda data, topic=topic: self.on_raw(topic, data),
-                                     LOOP_QOS, raw=True)
-        self.create_timer(self.diagnostics_period, self.publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+                                     LATCHED_QOS if topic == CONTROLLER_SETTINGS else LOOP_QOS,
+                                     raw=True)
+        self.start_diagnostics(self.settings.status.diagnostics_period)
         self._states = {}               # stamp -> (q, qd), awaiting their reference
         self._references = {}           # stamp -> y, awaiting their state
-        self.received = dict.fromkeys(RECORDED_INPUTS, 0)
+        self.received = dict.fromkeys(INPUTS, 0)
         self.invalid = 0
         self.last_problem = ''
         self.last_error = None          # (stamp, e, eta, norm)
         self.entry_stamp = None
         self._last_input = None          # monotonic time of the last state
 
-    def _apply(self, config: SimpleNamespace):
-        self.__dict__.update({k: v for k, v in vars(config).items() if k != 'custom'})
+    def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
+        """Return the joints and the membership tolerance."""
+        return MonitorConfig(settings.robot.joint_names or JOINT_NAMES,
+                             settings.monitor.attractor_tolerance)
+
+    @property
+    def radius(self) -> float:
+        """Return the attractor radius of what the controller runs (nan before it says)."""
+        radius = (self.controller_settings or {}).get('radius')
+        return math.nan if radius is None else float(radius)
+
+    @property
+    def inside_radius(self) -> float:
+        """Return the radius within which the error counts as inside the attractor."""
+        radius = self.radius
+        return metrics.membership_radius(0.0 if math.isnan(radius) else radius,
+                                         self.config.tolerance)
 
     # -- inputs -----------------------------------------------------------
 
@@ -139,21 +118,38 @@ class MonitorNode(Node):
         """Record one message as received, then use it."""
         self.recorder.write(topic, self.get_clock().now().nanoseconds, data)
         self.received[topic] += 1
-        msg = deserialize_message(data, TOPICS[topic][1])
+        msg = deserialize_message(data, INPUTS[topic])
+        names = self.config.joint_names
         try:
             if topic == JOINT_STATES:
-                stamp, q, qd = joint_arrays(msg, self.joint_names)
+                stamp, q, qd = joint_arrays(msg, names)
                 self._last_input = time.monotonic()
                 self._pair(stamp, state=(q, qd))
             elif topic == REFERENCE:
-                stamp, y, _ = joint_arrays(msg, self.joint_names, need_velocity=False)
+                stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
                 self._pair(stamp, reference=y)
+            elif topic == COMMANDS:
+                command_array(msg, len(names))
             else:
-                command_array(msg)
+                self._take_settings(msg.data)
         except ValueError as exc:
             self.invalid += 1
             self.last_problem = f'{topic}: {exc}'
             self.get_logger().warning(f'invalid {topic}: {exc}', throttle_duration_sec=1.0)
+
+    def _take_settings(self, text: str):
+        try:
+            settings = json.loads(text)
+        except ValueError as err:
+            raise ValueError(f'not JSON: {err}') from err
+        if not isinstance(settings, dict):
+            raise ValueError('not a JSON object')
+        self.controller_settings = settings
+        self.settings_received += 1
+        custom = dict(settings, attractor_tolerance=self.config.tolerance,
+                      output='sigma' if settings.get('target') == 'sigma' else 'position',
+                      settings_versions=self.settings_received)
+        self.recorder.set_custom_data('flma_ros', json.dumps(custom))
 
     def _pair(self, stamp: int, state=None, reference=None):
         """Match a state and the reference with the same stamp, whichever comes first."""
@@ -176,7 +172,8 @@ class MonitorNode(Node):
         self.last_error = (stamp, e, eta, norm)
         if self.entry_stamp is None and metrics.inside(norm, self.inside_radius):
             self.entry_stamp = stamp
-        msg = float_array(np.concatenate([e, eta, [norm, self.radius]]), TRACKING_ERROR_LABELS)
+        msg = float_array(np.concatenate([e, eta, [norm, self.radius]]),
+                          tracking_error_labels(len(e)))
         self._publish(self.error_pub, TRACKING_ERROR, msg)
 
     def _publish(self, publisher, topic: str, msg):
@@ -185,47 +182,44 @@ class MonitorNode(Node):
 
     # -- diagnostics --------------------------------------------------------
 
-    def status(self) -> DiagnosticStatus:
-        """Return the current diagnostic status."""
-        status = DiagnosticStatus(name='flma_ros/monitor', hardware_id='flma')
+    def status(self):
+        """Return the monitor's level, message and values."""
         stale = self._last_input is not None and \
-            time.monotonic() - self._last_input > self.stale_timeout
+            time.monotonic() - self._last_input > self.settings.monitor.stale_timeout
         norm = self.last_error[3] if self.last_error else math.nan
         inside = bool(self.last_error and metrics.inside(norm, self.inside_radius))
         if stale or (self.last_error and not math.isfinite(norm)):
-            status.level = DiagnosticStatus.ERROR
-            status.message = 'inputs stale' if stale else 'non-finite tracking error'
+            level, message = 'ERROR', 'inputs stale' if stale else 'non-finite tracking error'
         elif self.last_problem and self.invalid and not self.last_error:
-            status.level = DiagnosticStatus.ERROR
-            status.message = f'invalid input: {self.last_problem}'
+            level, message = 'ERROR', f'invalid input: {self.last_problem}'
         elif self.last_error is None:
-            status.level = DiagnosticStatus.WARN
-            status.message = 'waiting for states'
+            level, message = 'WARN', 'waiting for states'
         elif inside:
-            status.level = DiagnosticStatus.OK
-            status.message = 'inside the attractor'
+            level, message = 'OK', 'inside the attractor'
         else:
-            status.level = DiagnosticStatus.WARN
-            status.message = 'outside the attractor'
+            level, message = 'WARN', 'outside the attractor'
+        settings = self.controller_settings or {}
         values = {'norm': norm, 'radius': self.radius, 'inside_radius': self.inside_radius,
-                  'rate': self.theorem.rate,
-                  'inside': inside, 'theorem_conditions_met': self.theorem.conditions_met,
+                  'rate': settings.get('theorem_rate'), 'eps': settings.get('eps'),
+                  'method': settings.get('method'), 'inside': inside,
+                  'theorem_conditions_met': settings.get('conditions_met'),
                   'states': self.received[JOINT_STATES],
                   'references': self.received[REFERENCE],
                   'commands': self.received[COMMANDS], 'invalid_inputs': self.invalid}
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        return status
+        return level, message, values
 
-    def publish_diagnostics(self):
+    def publish_diagnostics(self) -> DiagnosticArray:
         """Publish and record /diagnostics."""
-        msg = DiagnosticArray(status=[self.status()])
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg = self.diagnostic_array()
         self._publish(self.diagnostics_pub, DIAGNOSTICS, msg)
+        return msg
 
     def summary(self) -> dict:
         """Return final errors, attractor entry time, message counts and the bag path."""
+        radius = self.radius
         out = {'bag': str(self.recorder.path), 'messages': dict(self.recorder.counts),
-               'radius': self.radius, 'inside_radius': self.inside_radius,
+               'radius': None if math.isnan(radius) else radius,
+               'inside_radius': self.inside_radius,
                'invalid_inputs': self.invalid}
         if self.last_error:
             stamp, e, eta, norm = self.last_error
@@ -238,13 +232,14 @@ class MonitorNode(Node):
 
     def destroy_node(self):
         """Close the bag before the node goes."""
-        self.recorder.close()
+        if hasattr(self, 'recorder'):
+            self.recorder.close()
         super().destroy_node()
 
 
-def main() -> int:
+def main(args=None) -> int:
     """Run the monitor until stopped; the bag is closed on the way out."""
-    return run('monitor', [MonitorNode], description=__doc__,
+    return run('monitor', [MonitorNode], args, description=__doc__, nodes=['monitor'],
                after=lambda nodes: print(json.dumps({'monitor': nodes[0].summary()}), flush=True))
 
 

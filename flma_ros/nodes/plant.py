@@ -16,30 +16,21 @@ readers and a command publisher exists, plus ``start_delay`` seconds.
 
 import json
 import time
-from types import SimpleNamespace
+from typing import NamedTuple, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-
-from flma_ros.model import ArmModel, ArmParameters
-from flma_ros.nodes import params
-from flma_ros.nodes.common import (CLOCK, CLOCK_QOS, COMMANDS, ConfigurationError,
-                                   DIAGNOSTICS, JOINT_STATES, LOOP_QOS, run, STATUS_QOS)
+from flma_ros.disturbance import Disturbance
+from flma_ros.model import ArmModel, JOINT_NAMES
+from flma_ros.nodes.base import FlmaNode
+from flma_ros.nodes.common import CLOCK_QOS, LOOP_QOS, run
 from flma_ros.nodes.messages import command_array, joint_state, to_stamp
-from flma_ros.simulation import Disturbance, integrate_period
-from flma_ros.validation import joint_names, non_negative, per_joint, positive
+from flma_ros.settings import PlantNodeSettings
+from flma_ros.simulation import integrate_period
+from flma_ros.topics import CLOCK, COMMANDS, JOINT_STATES
+from flma_ros.validation import limits, per_joint
 import numpy as np
-from rclpy.clock import Clock as SteadyClock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-
-MODES = ('realtime', 'lockstep')
-
-
-FROZEN = ('joint_names', 'rate', 'mode', 'initial_position', 'initial_velocity',
-          'wait_for_subscribers', 'start_delay', 'diagnostics_period')
-TIMEOUT_ACTIONS = ('zero', 'hold')
 
 
 class LatencyHistogram:
@@ -73,69 +64,53 @@ class LatencyHistogram:
         return float((rank + 1) * self.BIN_NS / 1e6)
 
 
-def build(values: dict) -> SimpleNamespace:
-    """Return the plant's configuration from its parameters, or raise ValueError."""
-    names = joint_names(values['joint_names'])
-    period = 1.0 / positive('rate', values['rate'])
-    substeps = int(values['substeps'])
-    if substeps < 1:
-        raise ValueError(f'substeps must be >= 1, got {substeps}')
-    if values['mode'] not in MODES:
-        raise ValueError(f"unknown mode {values['mode']!r}; use realtime or lockstep")
-    duration = non_negative('duration (0 runs until stopped)', values['duration'])
-    uncertainty = float(values['uncertainty'])
-    if not (-1.0 < uncertainty and np.isfinite(uncertainty)):
-        raise ValueError(f'uncertainty must be a fraction > -1, got {uncertainty}')
-    nominal = ArmParameters.from_mapping(params.nested(values, 'arm'))
-    limit = float(values['effort_limit'])
-    if values['timeout_action'] not in TIMEOUT_ACTIONS:
-        raise ValueError(f"unknown timeout_action {values['timeout_action']!r}; "
-                         "use 'zero' or 'hold'")
-    return SimpleNamespace(
-        joint_names=names, period=period, period_ns=int(round(period * 1e9)),
-        substeps=substeps, mode=values['mode'],
-        n_steps=int(round(duration / period)) if duration > 0.0 else None,
-        model=ArmModel(nominal.scaled(uncertainty)),
-        disturbance=Disturbance.from_mapping(params.nested(values, 'disturbance')),
-        effort_limit=positive('effort_limit', limit) if limit != 0.0 else None,
-        max_speed=positive('max_speed', values['max_speed']),
-        wait_for=int(values['wait_for_subscribers']),
-        start_delay=non_negative('start_delay', values['start_delay']),
-        command_timeout=non_negative('command_timeout', values['command_timeout']),
-        timeout_action=values['timeout_action'],
-        initial_position=per_joint('initial_position', values['initial_position']),
-        initial_velocity=per_joint('initial_velocity', values['initial_velocity']),
-        diagnostics_period=positive('diagnostics_period', values['diagnostics_period']))
+class PlantConfig(NamedTuple):
+    """What the plant integrates, built from its settings."""
+
+    joint_names: tuple
+    period: float
+    period_ns: int
+    n_steps: Optional[int]                  # None: run until stopped
+    model: ArmModel
+    disturbance: Optional[Disturbance]
+    effort_limit: Optional[np.ndarray]      # per joint, inf where unlimited; None: no limit
+    initial_position: np.ndarray
+    initial_velocity: np.ndarray
 
 
-class PlantNode(Node):
-    """The simulated arm."""
+class PlantNode(FlmaNode):
+    """
+    The simulated arm.
 
-    def __init__(self, default_wait_for: int = 1, **kwargs):
-        super().__init__('plant', automatically_declare_parameters_from_overrides=True, **kwargs)
-        params.declare_defaults(self, 'plant', {
-            'mode': 'realtime', 'duration': 0.0, 'uncertainty': 0.0, 'effort_limit': 0.0,
-            'wait_for_subscribers': default_wait_for, 'start_delay': 0.5, 'max_speed': 1000.0,
-            'command_timeout': 0.1, 'timeout_action': 'zero', 'diagnostics_period': 0.2})
-        try:
-            self._apply(build(params.snapshot(self)))
-        except ValueError as exc:
-            raise ConfigurationError(str(exc)) from None
-        params.guard(self, build, self._apply, FROZEN)
-        self.q, self.qd = self.initial_position.copy(), self.initial_velocity.copy()
+    Parameters
+    ----------
+    readers : int
+        Readers of /joint_states that start together with the plant (``bringup``
+        starts 2: the controller and the monitor); it waits for at least these.
+
+    """
+
+    NODE = 'plant'
+    STATUS_NAME = 'flma_ros/plant'
+
+    def __init__(self, readers: int = 0, **kwargs):
+        super().__init__(**kwargs)
+        plant = self.settings.plant
+        self.wait_for = max(plant.wait_for_subscribers, readers)
+        self.q = self.config.initial_position.copy()
+        self.qd = self.config.initial_velocity.copy()
         self.finished = False
         self.diverged = False
         self.command_timeouts = 0
         self._timed_out = False
         self._command_at = None          # monotonic time of the newest valid command
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, STATUS_QOS)
-        self.create_timer(self.diagnostics_period, self.publish_diagnostics,
-                          clock=SteadyClock(clock_type=ClockType.STEADY_TIME))
+        self.start_diagnostics(self.settings.status.diagnostics_period)
         self.state_pub = self.create_publisher(JointState, JOINT_STATES, LOOP_QOS)
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
         self.create_subscription(Float64MultiArray, COMMANDS, self.on_command, LOOP_QOS)
-        self.command = np.zeros(4)       # the newest valid command
-        self.applied = np.zeros(4)       # torque applied over the last period
+        n = len(self.config.joint_names)
+        self.command = np.zeros(n)       # the newest valid command
+        self.applied = np.zeros(n)       # torque applied over the last period
         self.k = 0                       # index of the last published state
         self.commands_received = 0
         self.commands_rejected = 0
@@ -148,33 +123,46 @@ class PlantNode(Node):
         self._ready_since = None
         self._start_timer = self.create_timer(0.01, self._try_start)
 
-    def _apply(self, config: SimpleNamespace):
-        self.__dict__.update(vars(config))
+    def build(self, settings: PlantNodeSettings) -> PlantConfig:
+        """Return the integrated model and the run's constants the settings describe."""
+        names = settings.robot.joint_names or JOINT_NAMES
+        plant = settings.plant
+        period = 1.0 / settings.loop.rate
+        return PlantConfig(
+            names, period, int(round(period * 1e9)),
+            int(round(plant.duration / period)) if plant.duration > 0.0 else None,
+            ArmModel(settings.arm.scaled(plant.uncertainty)),
+            Disturbance.from_settings(settings.disturbance),
+            limits('effort_limit', settings.loop.effort_limit),
+            per_joint('initial_position', plant.initial_position),
+            per_joint('initial_velocity', plant.initial_velocity))
 
     # -- state output ---------------------------------------------------
 
     def publish_state(self):
         """Publish state k on /joint_states and the simulation time on /clock."""
-        stamp = self.k * self.period_ns
-        self.state_pub.publish(joint_state(stamp, self.joint_names, self.q, self.qd,
+        cfg = self.config
+        stamp = self.k * cfg.period_ns
+        self.state_pub.publish(joint_state(stamp, cfg.joint_names, self.q, self.qd,
                                            self.applied))
         if self.clock_pub.get_subscription_count():
             self.clock_pub.publish(Clock(clock=to_stamp(stamp)))
         self._published_at = time.monotonic_ns()
         if self.k == 0:
             self._started_at = self._published_at
-        if self.n_steps is not None and self.k >= self.n_steps:
+        if cfg.n_steps is not None and self.k >= cfg.n_steps:
             self.finished = True
 
     def step(self, tau):
         """Integrate one period with the torque held at ``tau``; return False if it diverged."""
-        if self.effort_limit is not None:
-            tau = np.clip(tau, -self.effort_limit, self.effort_limit)
-        q, qd = integrate_period(self.model, self.k * self.period, self.q, self.qd, tau,
-                                 self.period, self.substeps, self.disturbance)
+        cfg, plant = self.config, self.settings.plant
+        if cfg.effort_limit is not None:
+            tau = np.clip(tau, -cfg.effort_limit, cfg.effort_limit)
+        q, qd = integrate_period(cfg.model, self.k * cfg.period, self.q, self.qd, tau,
+                                 cfg.period, plant.substeps, cfg.disturbance)
         if not (np.isfinite(q).all() and np.isfinite(qd).all()
-                and np.abs(qd).max() <= self.max_speed):
-            self.get_logger().error(f'integration diverged at t = {self.k * self.period:.3f} s; '
+                and np.abs(qd).max() <= self.settings.loop.max_speed):
+            self.get_logger().error(f'integration diverged at t = {self.k * cfg.period:.3f} s; '
                                     'stopping')
             self.finished = True
             self.diverged = True
@@ -194,12 +182,12 @@ class PlantNode(Node):
         # let the rest of the graph (controller -> monitor) match before state 0
         now = time.monotonic()
         self._ready_since = self._ready_since or now
-        if now - self._ready_since >= self.start_delay:
+        if now - self._ready_since >= self.settings.plant.start_delay:
             self._start_timer.cancel()
             self._awaiting = True
             self.publish_state()
-            if self.mode == 'realtime':
-                self.create_timer(self.period, self.on_tick)
+            if self.settings.plant.mode == 'realtime':
+                self.create_timer(self.config.period, self.on_tick)
 
     def on_tick(self):
         """Realtime: integrate with the newest command, then publish the next state."""
@@ -209,17 +197,19 @@ class PlantNode(Node):
             self.missed_periods += 1
         self._commands_since_tick = 0
         tau = self.command
-        stale = self.command_timeout > 0.0 and (
-            self._command_at is None or time.monotonic() - self._command_at > self.command_timeout)
+        plant = self.settings.plant
+        timeout = plant.command_timeout
+        stale = timeout > 0.0 and (
+            self._command_at is None or time.monotonic() - self._command_at > timeout)
         if stale:
             if not self._timed_out:
                 self.command_timeouts += 1
-                action = 'zero torque' if self.timeout_action == 'zero' else 'the last command'
-                self.get_logger().warning(f'no valid command for {self.command_timeout:g} s: '
+                action = 'zero torque' if plant.timeout_action == 'zero' else 'the last command'
+                self.get_logger().warning(f'no valid command for {timeout:g} s: '
                                           f'applying {action}')
             self._timed_out = True
-            if self.timeout_action == 'zero':
-                tau = np.zeros(4)
+            if plant.timeout_action == 'zero':
+                tau = np.zeros_like(tau)
         else:
             self._timed_out = False
         if self.step(tau):
@@ -228,7 +218,7 @@ class PlantNode(Node):
     def on_command(self, msg: Float64MultiArray):
         """Take a command; in lockstep it answers the published state and advances the plant."""
         try:
-            tau = command_array(msg)
+            tau = command_array(msg, len(self.config.joint_names))
         except ValueError as exc:
             self.commands_rejected += 1
             self.get_logger().warning(f'rejected command: {exc}', throttle_duration_sec=1.0)
@@ -239,7 +229,7 @@ class PlantNode(Node):
         if self._published_at is not None:
             self.latency.add(time.monotonic_ns() - self._published_at)
         self.command = tau
-        if self.mode == 'lockstep' and self._awaiting and not self.finished:
+        if self.settings.plant.mode == 'lockstep' and self._awaiting and not self.finished:
             if self.step(tau):
                 self.publish_state()
 
@@ -247,24 +237,19 @@ class PlantNode(Node):
         """Stop stepping: no state is published after this."""
         self.finished = True
 
-    def publish_diagnostics(self):
-        """Publish the plant's status on /diagnostics."""
-        status = DiagnosticStatus(name='flma_ros/plant', hardware_id='flma')
+    def status(self):
+        """Return the plant's level, message and counts."""
         if self.diverged:
-            status.level, status.message = DiagnosticStatus.ERROR, 'integration diverged: stopped'
+            level, message = 'ERROR', 'integration diverged: stopped'
         elif self._timed_out:
-            status.level, status.message = DiagnosticStatus.WARN, 'command timeout'
+            level, message = 'WARN', 'command timeout'
         elif self.commands_rejected:
-            status.level, status.message = DiagnosticStatus.WARN, 'commands rejected'
+            level, message = 'WARN', 'commands rejected'
         else:
-            status.level, status.message = DiagnosticStatus.OK, 'running'
-        values = dict(self.statistics(), t=self.k * self.period,
+            level, message = 'OK', 'running'
+        values = dict(self.statistics(), t=self.k * self.config.period,
                       command_timeouts=self.command_timeouts)
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()
-                         if not k.startswith('latency')]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(msg)
+        return level, message, {k: v for k, v in values.items() if not k.startswith('latency')}
 
     def statistics(self) -> dict:
         """Return counts and latencies for the summary and the benchmark."""
@@ -281,7 +266,7 @@ class PlantNode(Node):
                                               for w in range(len(self.latency.windows))]}
 
 
-def main() -> int:
+def main(args=None) -> int:
     """Run the plant until stopped or until ``duration`` of simulation time has passed."""
     nodes = []
 
@@ -289,8 +274,8 @@ def main() -> int:
         nodes.extend(built)
         print(json.dumps({'plant': built[0].statistics()}), flush=True)
 
-    code = run('plant', [PlantNode], until=lambda built: built[0].finished, linger=0.5,
-               after=report, description=__doc__)
+    code = run('plant', [PlantNode], args, until=lambda built: built[0].finished, linger=0.5,
+               after=report, description=__doc__, nodes=['plant'])
     return 1 if code == 0 and nodes and nodes[0].diverged else code
 
 
