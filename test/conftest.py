@@ -6,8 +6,12 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config' / 'flma.yaml'
@@ -69,3 +73,51 @@ def processes(ros_env):
     procs = Processes(ros_env)
     yield procs
     procs.close()
+
+
+class Peer:
+    """An rclpy node in the test process, on the test's own domain and context."""
+
+    def __init__(self, env):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(env['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node('test_peer', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received = {}
+
+    def listen(self, topic, msg_type, qos=100):
+        self.received[topic] = []
+        self.node.create_subscription(msg_type, topic, self.received[topic].append, qos)
+
+    def status(self, name):
+        """Return the newest /diagnostics status called ``name`` and its values (or None, {})."""
+        for msg in reversed(self.received.get('/diagnostics', [])):
+            for status in msg.status:
+                if status.name == name:
+                    return status, {kv.key: kv.value for kv in status.values}
+        return None, {}
+
+    def spin(self, seconds, until=lambda: False):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not until():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def call(self, service_type, name, request, timeout=10.0):
+        client = self.node.create_client(service_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), name
+        future = client.call_async(request)
+        self.spin(timeout, future.done)
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def peer(ros_env):
+    p = Peer(ros_env)
+    yield p
+    p.close()

@@ -11,9 +11,6 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -31,46 +28,6 @@ BAD_STATES = [
     ('inf velocity', {'name': NAMES, 'position': [0.1] * 4,
                       'velocity': [0.0, 0.0, math.inf, 0.0]}),
 ]
-
-
-class Peer:
-    """An rclpy node in the test process, on the test's own domain and context."""
-
-    def __init__(self, env):
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=int(env['ROS_DOMAIN_ID']))
-        self.node = rclpy.create_node('test_peer', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.received = {}
-
-    def listen(self, topic, msg_type):
-        self.received[topic] = []
-        self.node.create_subscription(msg_type, topic, self.received[topic].append, 100)
-
-    def spin(self, seconds, until=lambda: False):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end and not until():
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def call(self, service_type, name, request, timeout=10.0):
-        client = self.node.create_client(service_type, name)
-        assert client.wait_for_service(timeout_sec=timeout), name
-        future = client.call_async(request)
-        self.spin(timeout, future.done)
-        return future.result()
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
-
-
-@pytest.fixture
-def peer(ros_env):
-    p = Peer(ros_env)
-    yield p
-    p.close()
 
 
 def _state(fields, stamp_ns=0):
