@@ -24,8 +24,12 @@
     rate: 1000.0
     # Torques are clipped to +-effort_limit [N m] per joint (0: no limit).
     effort_limit: [0.0]
-    # A joint speed beyond this [rad/s] is not physical.
+    # A joint speed [rad/s] or position [rad, m] beyond these is not physical.
     max_speed: 1000.0
+    max_position: 1000.0
+    # Scheduling: SCHED_FIFO priority (0: the default scheduler), CPUs (empty: any).
+    realtime_priority: 0
+    cpu_affinity: []
     arm:
       # Section 2: l_i = 1 m, r_i = 0.25 m, m_i = 1 kg, I_i = 1 kg m^2, g = 9.8.
       # I_i is the link's moment of inertia about its centre of mass, the
@@ -100,8 +104,11 @@
     uncertainty: 0.0
     wait_for_subscribers: 1
     start_delay: 0.5
+    # Realtime: the answer to state k is used for period k when it arrives within
+    # command_deadline [s] (0.8 of the 1 ms period); 0: always one period late.
+    command_deadline: 0.0008
     command_timeout: 0.1
-    timeout_action: zero
+    timeout_action: hold
 
     # -- monitor ------------------------------------------------------------
     bag_path: ''

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, fields, replace
 import difflib
 from functools import lru_cache
 import math
+import os
 from pathlib import Path
 from typing import Any, Callable, ClassVar, Dict, Mapping, Optional, Tuple, Union
 
@@ -379,8 +380,34 @@ class LoopSettings(Group):
     effort_limit: tuple = param('floats', 'torques are clipped to +-limit, per joint (one value: '
                                 'every joint; 0: no limit): by the controller before it '
                                 'publishes, by the plant before it applies', 'N m', minimum=0.0)
-    max_speed: float = param('float', 'a joint speed beyond this is not physical: the plant '
-                             'stops as diverged', 'rad/s', minimum=0.0, exclusive_minimum=True)
+    max_speed: float = param('float', 'a joint speed beyond this is not physical: the '
+                             'controller refuses such a state, the plant stops as diverged',
+                             'rad/s', minimum=0.0, exclusive_minimum=True)
+    max_position: float = param('float', 'a joint position beyond +-this is not physical '
+                                '(rad, or m for a prismatic joint): the controller refuses '
+                                'such a state, the plant stops as diverged', minimum=0.0,
+                                exclusive_minimum=True)
+
+
+def _cpus(name: str, value: tuple) -> tuple:
+    distinct(name, value)
+    count = os.cpu_count() or 1
+    unknown = [cpu for cpu in value if cpu >= count]
+    if unknown:
+        raise SettingsError(f'{name}: CPU {unknown[0]} does not exist on this machine '
+                            f'(CPUs 0..{count - 1})')
+    return value
+
+
+@dataclass(frozen=True)
+class SchedulingSettings(Group):
+    """How the operating system runs a loop node (ros2_control's controller_manager: FIFO 50)."""
+
+    realtime_priority: int = param('int', 'SCHED_FIFO priority of every thread of the node (0: '
+                                   'the default scheduler)', minimum=0, maximum=99,
+                                   read_only=True)
+    cpu_affinity: tuple = param('ints', 'CPUs the node may run on (empty: any)', minimum=0,
+                                read_only=True, check=_cpus, constraint="this machine's CPUs")
 
 
 @dataclass(frozen=True)
@@ -575,9 +602,17 @@ class PlantSettings(Group):
                                       read_only=True)
     start_delay: float = param('float', 'then wait this long before state 0', 's',
                                minimum=0.0, read_only=True)
-    command_timeout: float = param('float', 'realtime: no valid command for this long -> '
-                                   'timeout_action (0: never)', 's', minimum=0.0)
-    timeout_action: str = param('str', 'zero: apply zero torque; hold: keep the last command',
+    command_deadline: float = param('float', 'realtime: period k is integrated with the command '
+                                    'answering state k when it arrives this long after the '
+                                    "state's publication, else with the newest earlier one (a "
+                                    'missed deadline); 0: always the newest earlier one (one '
+                                    'period late)', 's', minimum=0.0,
+                                    constraint='at most the period')
+    command_timeout: float = param('float', 'no valid command for this long: timeout_action '
+                                   '(realtime), or ERROR and the state sent again (lockstep); '
+                                   '0: never', 's', minimum=0.0)
+    timeout_action: str = param('str', 'realtime: zero: apply zero torque; hold: keep the last '
+                                'command (as ros2_control\'s forward controllers do)',
                                 choices=('zero', 'hold'))
 
 
@@ -606,6 +641,7 @@ class PlantNodeSettings(Group):
     arm: ArmSettings = group(ArmSettings)
     disturbance: DisturbanceSettings = group(DisturbanceSettings)
     plant: PlantSettings = group(PlantSettings)
+    scheduling: SchedulingSettings = group(SchedulingSettings)
     status: StatusSettings = group(StatusSettings)
 
 
@@ -619,6 +655,7 @@ class ControllerNodeSettings(Group):
     disturbance: DisturbanceSettings = group(DisturbanceSettings)
     controller: ControllerSettings = group(ControllerSettings)
     commanding: CommandingSettings = group(CommandingSettings)
+    scheduling: SchedulingSettings = group(SchedulingSettings)
     status: StatusSettings = group(StatusSettings)
 
 

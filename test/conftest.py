@@ -39,13 +39,17 @@ class Processes:
         self.env = env
         self.started = []
 
-    def start(self, exe, *ros_args, params_file=CONFIG):
-        cmd = [sys.executable, '-m', 'flma_ros', exe, '--ros-args']
-        if params_file is not None:
-            cmd += ['--params-file', str(params_file)]
-        for arg in ros_args:
-            cmd += ['-p', arg]
-        proc = subprocess.Popen(cmd, env=self.env, stdout=subprocess.PIPE,
+    def start(self, exe, *parameters, params_file=CONFIG):
+        """Start ``exe`` with the packaged parameter file and ``-p`` for each parameter."""
+        args = ['--params-file', str(params_file)] if params_file is not None else []
+        for parameter in parameters:
+            args += ['-p', parameter]
+        return self.start_raw(exe, '--ros-args', *args)
+
+    def start_raw(self, exe, *args):
+        """Start ``exe`` (or a script path) with exactly these arguments."""
+        cmd = [sys.executable] + ([exe] if exe.endswith('.py') else ['-m', 'flma_ros', exe])
+        proc = subprocess.Popen(cmd + list(args), env=self.env, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         self.started.append(proc)
         return proc
@@ -61,6 +65,7 @@ class Processes:
     def close(self):
         for proc in self.started:
             if proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
                 proc.kill()
             try:
                 proc.communicate(timeout=10)

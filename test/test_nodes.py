@@ -6,11 +6,9 @@ import math
 from pathlib import Path
 import signal
 
-from flma_ros.control import ConstantReference, FeedbackLinearization
 from flma_ros.executables import EXECUTABLES
-from flma_ros.model import ArmModel
 from flma_ros.nodes.messages import tracking_error_labels
-from flma_ros.simulation import initial_state, simulate
+from helpers import last_json, offline_fig2, read_bag, stamp
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
@@ -19,26 +17,6 @@ import yaml
 
 REPO = Path(__file__).resolve().parent.parent
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-
-
-def read_bag(path):
-    """Return {topic: [(receive_ns, message), ...]} and the bag's custom data."""
-    out = {}
-    with AnyReader([Path(path)], default_typestore=TYPESTORE) as reader:
-        for connection, timestamp, raw in reader.messages():
-            out.setdefault(connection.topic, []).append(
-                (timestamp, reader.deserialize(raw, connection.msgtype)))
-    info = yaml.safe_load((Path(path) / 'metadata.yaml').read_text())
-    return out, info['rosbag2_bagfile_information'].get('custom_data') or {}
-
-
-def stamp(msg):
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-
-
-def _last_json(text):
-    lines = [line for line in text.splitlines() if line.startswith('{')]
-    return json.loads(lines[-1])
 
 
 def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
@@ -61,7 +39,7 @@ def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
         y = np.array(references[s].position)
         assert np.abs(q + qd - y).max() < 1e-3
     assert json.loads(custom['flma_ros'])['eps'] == 1.0
-    stats = _last_json(plant_out)['plant']
+    stats = last_json(plant_out)['plant']
     assert stats['states_published'] == len(messages['/joint_states'])
 
 
@@ -79,10 +57,7 @@ def test_lockstep_equals_the_offline_simulation(processes, tmp_path):
     code, _, err = processes.stop(monitor, signal.SIGTERM)
     assert code == 0, err
 
-    model = ArmModel.paper()
-    q0, qd0 = initial_state()
-    offline = simulate(FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3),
-                       ConstantReference(math.pi / 6), q0, qd0, duration, 1e-3)
+    offline = offline_fig2(duration)
     messages, custom = read_bag(bag)
     states = [m for _, m in messages['/joint_states']]
     n = int(round(duration / 1e-3)) + 1
@@ -96,8 +71,8 @@ def test_lockstep_equals_the_offline_simulation(processes, tmp_path):
     np.testing.assert_allclose(effort[1:], offline.tau[:-1], rtol=1e-12, atol=1e-9)
 
     # every message published is in the bag
-    plant_stats = _last_json(plant_out)['plant']
-    controller_stats = _last_json(controller_out)['controller']
+    plant_stats = last_json(plant_out)['plant']
+    controller_stats = last_json(controller_out)['controller']
     assert plant_stats['states_published'] == n == len(states)
     assert controller_stats['commands_published'] == n
     assert len(messages['/effort_controller/commands']) == n
@@ -128,14 +103,14 @@ def test_signal_to_the_monitor_leaves_a_complete_bag(processes, tmp_path, sig):
     # let the source run to its end, then signal the monitor
     plant_out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
-    published = _last_json(plant_out)['plant']['states_published']
+    published = last_json(plant_out)['plant']['states_published']
     assert published == 1501
     code, monitor_out, err = processes.stop(monitor, sig)
     assert code == 0, err
     assert (bag / 'metadata.yaml').is_file()
     messages, _ = read_bag(bag)
     assert len(messages['/joint_states']) == published
-    assert _last_json(monitor_out)['monitor']['messages']['/joint_states'] == published
+    assert last_json(monitor_out)['monitor']['messages']['/joint_states'] == published
     processes.stop(controller)
 
 

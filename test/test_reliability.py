@@ -109,7 +109,7 @@ def test_watchdog_stops_commanding_and_recovers(processes, peer):
 
 def test_plant_rejects_bad_commands_and_times_out_to_zero_torque(processes, peer):
     plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
-                            'command_timeout:=0.2')
+                            'command_timeout:=0.2', 'timeout_action:=zero')
     peer.listen('/joint_states', JointState)
     peer.listen('/diagnostics', DiagnosticArray)
     pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 100)

@@ -60,9 +60,9 @@ class FeedbackLinearization(Controller):
         self.discretization = discretization
         self.target = target
         self.model = model
-        if discretization == 'continuous' and self.period is not None:
+        if self.period is not None:
             for a in set(self.alpha.tolist()):
-                check_sampled_stability(a, self.eps, self.period, delay)
+                check_sampled_stability(a, self.eps, self.period, delay, discretization)
         self.gain = np.array([sigma_gain(a, self.eps, self.period, discretization)
                               for a in self.alpha])
 

@@ -91,8 +91,13 @@ def check_sampled_stability(alpha: float, eps: float, period: float, delay: int 
     if result.stable:
         return result
     limit = max_stable_loop_gain(delay)
+    if discretization == 'continuous':
+        remedy = (f'use discretization exact, or T < {limit * eps / alpha:.3g} s, or eps > '
+                  f'{alpha * period / limit:.3g}')
+    else:
+        # (1 - exp(-alpha T / eps)) < limit  <=>  eps > alpha T / -ln(1 - limit)
+        remedy = f'eps > {alpha * period / -math.log1p(-limit):.3g}, or a shorter delay'
     raise ValueError(
-        f'{discretization} sigma gain alpha/eps = {result.gain:g} 1/s is unstable at '
-        f'T = {period:g} s with a delay of {delay} period(s) (gain*T = {result.loop_gain:g}, '
-        f'stable only below {limit:g}): use discretization exact, or T < '
-        f'{limit * eps / alpha:.3g} s, or eps > {alpha * period / limit:.3g}')
+        f'{discretization} sigma gain {result.gain:g} 1/s (alpha = {alpha:g}, eps = {eps:g}) is '
+        f'unstable at T = {period:g} s with a delay of {delay} period(s) (gain*T = '
+        f'{result.loop_gain:.4g}, stable only below {limit:.4g}): {remedy}')

@@ -91,6 +91,8 @@ class FlmaNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE, **kwargs)
+        self.clock_rejected = 0
+        self._guard_clock()
         specs = layer.NODES[self.NODE].specs()
         overrides = {name: p.value for name, p in
                      getattr(self, '_parameter_overrides', {}).items()}
@@ -109,6 +111,28 @@ class FlmaNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, STATUS_QOS)
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.apply(self.config)
+
+    def _guard_clock(self) -> None:
+        """Refuse /clock messages rclpy cannot take (a negative time ends its callback)."""
+        source = getattr(self, '_time_source', None)
+        if source is None or not hasattr(source, 'clock_callback'):
+            return
+        take = source.clock_callback
+
+        def guarded(msg):
+            if msg.clock.sec < 0 or msg.clock.nanosec >= 1_000_000_000:
+                self.clock_rejected += 1
+                self.get_logger().warning(f'rejected a /clock message with time {msg.clock.sec} '
+                                          f's {msg.clock.nanosec} ns', throttle_duration_sec=1.0)
+                return
+            take(msg)
+
+        source.clock_callback = guarded
+        # use_sim_time given at start-up: the subscription exists already, with the old callback
+        if getattr(source, '_clock_sub', None) is not None:
+            self.destroy_subscription(source._clock_sub)
+            source._clock_sub = None
+            source._subscribe_to_clock_topic()
 
     def _declare(self, parameter: Parameter, desc: ParameterDescriptor) -> None:
         # rclpy infers the type from the value, which an empty list does not have: declare

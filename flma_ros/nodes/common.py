@@ -32,6 +32,8 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: callbacks that raised and were skipped in this process (the newest last)
+CALLBACK_ERRORS: List[str] = []
 
 
 def make_executor():
@@ -68,7 +70,14 @@ def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
         executor.add_node(node)
     try:
         while rclpy.ok() and not stop and not until():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as err:  # noqa: B902 - a peer's fault never takes the loop down
+                CALLBACK_ERRORS.append(repr(err))
+                nodes[0].get_logger().error(f'a callback failed and was skipped: {err!r}'[:300],
+                                            throttle_duration_sec=1.0)
         for node in nodes:
             getattr(node, 'stop', lambda: None)()
         end = time.monotonic() + max(linger, 0.3)

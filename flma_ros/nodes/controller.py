@@ -26,7 +26,8 @@ from flma_ros.disturbance import Disturbance
 from flma_ros.model import ArmModel, JOINT_NAMES
 from flma_ros.nodes.base import FlmaNode
 from flma_ros.nodes.common import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, run
-from flma_ros.nodes.messages import float_array, joint_arrays, joint_state
+from flma_ros.nodes.messages import command_message, float_array, joint_arrays, joint_state
+from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.settings import ControllerNodeSettings
 from flma_ros.theory import attractor_radius, flma_theorem
 from flma_ros.topics import COMMANDS, CONTROLLER_SETTINGS, JOINT_STATES, REFERENCE
@@ -85,6 +86,8 @@ class ControllerNode(FlmaNode):
         self.stale = False
         self.settings_pub = None
         super().__init__(**kwargs)
+        self.scheduling = apply_scheduling(self, self.settings.scheduling)
+        self.collector = CollectorSchedule()
         self.command_pub = self.create_publisher(Float64MultiArray, COMMANDS, LOOP_QOS)
         self.reference_pub = self.create_publisher(JointState, REFERENCE, LOOP_QOS)
         self.settings_pub = self.create_publisher(String, CONTROLLER_SETTINGS, LATCHED_QOS)
@@ -122,6 +125,7 @@ class ControllerNode(FlmaNode):
         cfg = self.config
         try:
             stamp, q, qd = joint_arrays(msg, cfg.joint_names)
+            self._check_physical(q, qd)
         except ValueError as exc:
             self.states_rejected += 1
             self.last_problem = str(exc)
@@ -139,15 +143,27 @@ class ControllerNode(FlmaNode):
             self.get_logger().error('controller produced a non-finite torque; not published',
                                     throttle_duration_sec=1.0)
             return
-        self._command(tau)
+        self._command(tau, stamp)
         self.reference_pub.publish(joint_state(stamp, cfg.joint_names, reference.position,
                                                reference.velocity))
+        self.collector.tick()
 
-    def _command(self, tau):
+    def _check_physical(self, q, qd):
+        loop = self.settings.loop
+        if np.abs(qd).max() > loop.max_speed:
+            raise ValueError(f'a joint speed of {np.abs(qd).max():.3g} rad/s is beyond max_speed '
+                             f'{loop.max_speed:g}')
+        if np.abs(q).max() > loop.max_position:
+            raise ValueError(f'a joint position of {np.abs(q).max():.3g} is beyond max_position '
+                             f'{loop.max_position:g}')
+
+    def _command(self, tau, stamp=None):
+        """Publish a torque; ``stamp``: the state it answers (none for the safe torque)."""
         limit = self.config.effort_limit
         if limit is not None:
             tau = np.clip(tau, -limit, limit)
-        self.command_pub.publish(float_array(tau))
+        self.command_pub.publish(float_array(tau) if stamp is None
+                                 else command_message(tau, stamp))
         self.commands_published += 1
 
     def on_watchdog(self):

@@ -9,6 +9,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 #: a JointState with more names is refused before any work (a robot has far fewer)
 MAX_JOINT_NAMES = 1000
+#: an effort command's layout label: the stamp of the state it answers
+ANSWERS = 'answers='
 
 
 def tracking_error_labels(n_joints: int) -> tuple:
@@ -87,14 +89,42 @@ def joint_state(stamp: int, joint_names: Sequence[str], position, velocity=(),
     return msg
 
 
-def command_array(msg: Float64MultiArray, n_joints: int) -> np.ndarray:
-    """Return the torques of an effort command, or raise ValueError naming the problem."""
+def command_message(tau, answers: int) -> Float64MultiArray:
+    """
+    Return an effort command: the torques, and the stamp of the state they answer.
+
+    The data are the torques alone, as ros2_control's JointGroupEffortController
+    takes them; the stamp (integer nanoseconds) is the layout's label
+    ``answers=<ns>``, which such a controller ignores.
+    """
+    msg = float_array(tau)
+    msg.layout.dim = [MultiArrayDimension(label=f'{ANSWERS}{int(answers)}', size=len(msg.data),
+                                          stride=len(msg.data))]
+    return msg
+
+
+def command_array(msg: Float64MultiArray, n_joints: int):
+    """
+    Return (torques, stamp of the state answered or None) of an effort command.
+
+    Raises
+    ------
+    ValueError
+        Naming the problem: the wrong number of values, non-finite values.
+
+    """
+    if len(msg.data) != n_joints:
+        raise ValueError(f'command has {len(msg.data)} values, expected {n_joints}')
     values = np.asarray(msg.data, dtype=float)
-    if values.shape != (n_joints,):
-        raise ValueError(f'command has {values.size} values, expected {n_joints}')
     if not np.isfinite(values).all():
         raise ValueError('command contains non-finite values')
-    return values
+    answers = None
+    if len(msg.layout.dim) == 1 and msg.layout.dim[0].label.startswith(ANSWERS):
+        try:
+            answers = int(msg.layout.dim[0].label[len(ANSWERS):])
+        except ValueError:
+            answers = None
+    return values, answers
 
 
 def float_array(values, labels: Sequence[str] = ()) -> Float64MultiArray:

@@ -27,7 +27,7 @@ from flma_ros import metrics
 from flma_ros.bag import BagRecorder
 from flma_ros.model import JOINT_NAMES
 from flma_ros.nodes.base import ConfigurationError, FlmaNode
-from flma_ros.nodes.common import LATCHED_QOS, LOOP_QOS, run
+from flma_ros.nodes.common import LATCHED_QOS, LOOP_DEPTH, LOOP_QOS, run
 from flma_ros.nodes.messages import (command_array, float_array, joint_arrays,
                                      tracking_error_labels)
 from flma_ros.settings import MonitorNodeSettings
@@ -55,6 +55,15 @@ class MonitorConfig(NamedTuple):
 
     joint_names: tuple
     tolerance: float
+
+
+class TrackingError(NamedTuple):
+    """The tracking error of one state."""
+
+    stamp: int                  # [ns]
+    e: np.ndarray               # sigma - y
+    eta: np.ndarray             # theta - y
+    norm: float                 # ||[e; eta]||
 
 
 class MonitorNode(FlmaNode):
@@ -89,8 +98,12 @@ class MonitorNode(FlmaNode):
         self._references = {}           # stamp -> y, awaiting their state
         self.received = dict.fromkeys(INPUTS, 0)
         self.invalid = 0
+        self.unpaired = 0               # states or references dropped without their partner
+        self.states_lost = 0            # states the monitor never received (stamp gaps)
+        self.states_repeated = 0        # states received again (a lockstep plant resending)
+        self._last_stamp = None
         self.last_problem = ''
-        self.last_error = None          # (stamp, e, eta, norm)
+        self.last_error = None          # TrackingError of the newest pair
         self.entry_stamp = None
         self._last_input = None          # monotonic time of the last state
 
@@ -116,7 +129,7 @@ class MonitorNode(FlmaNode):
 
     def on_raw(self, topic: str, data: bytes):
         """Record one message as received, then use it."""
-        self.recorder.write(topic, self.get_clock().now().nanoseconds, data)
+        self._record(topic, data)
         self.received[topic] += 1
         msg = deserialize_message(data, INPUTS[topic])
         names = self.config.joint_names
@@ -124,6 +137,7 @@ class MonitorNode(FlmaNode):
             if topic == JOINT_STATES:
                 stamp, q, qd = joint_arrays(msg, names)
                 self._last_input = time.monotonic()
+                self._count_gap(stamp)
                 self._pair(stamp, state=(q, qd))
             elif topic == REFERENCE:
                 stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
@@ -151,6 +165,19 @@ class MonitorNode(FlmaNode):
                       settings_versions=self.settings_received)
         self.recorder.set_custom_data('flma_ros', json.dumps(custom))
 
+    def _count_gap(self, stamp: int):
+        """Count the states missing between this one and the previous (by the loop's period)."""
+        last, self._last_stamp = self._last_stamp, stamp
+        rate = (self.controller_settings or {}).get('rate')
+        if last is None or not rate:
+            return
+        if stamp <= last:
+            self.states_repeated += 1
+            return
+        missing = round((stamp - last) * rate * 1e-9) - 1
+        if missing > 0:
+            self.states_lost += missing
+
     def _pair(self, stamp: int, state=None, reference=None):
         """Match a state and the reference with the same stamp, whichever comes first."""
         if state is None:
@@ -158,8 +185,11 @@ class MonitorNode(FlmaNode):
         else:
             reference = self._references.pop(stamp, None)
         if state is None or reference is None:
-            (self._states if state is not None else self._references)[stamp] = \
-                state if state is not None else reference
+            pending = self._states if state is not None else self._references
+            pending[stamp] = state if state is not None else reference
+            if len(pending) > LOOP_DEPTH:             # bounded: drop the oldest
+                del pending[next(iter(pending))]
+                self.unpaired += 1
             return
         for pending in (self._states, self._references):
             for old in [s for s in pending if s < stamp]:
@@ -169,7 +199,7 @@ class MonitorNode(FlmaNode):
         e = metrics.output_error(q, qd, y)
         eta = metrics.position_error(q, y)
         norm = float(metrics.error_norm(e, eta))
-        self.last_error = (stamp, e, eta, norm)
+        self.last_error = TrackingError(stamp, e, eta, norm)
         if self.entry_stamp is None and metrics.inside(norm, self.inside_radius):
             self.entry_stamp = stamp
         msg = float_array(np.concatenate([e, eta, [norm, self.radius]]),
@@ -178,7 +208,15 @@ class MonitorNode(FlmaNode):
 
     def _publish(self, publisher, topic: str, msg):
         publisher.publish(msg)
-        self.recorder.write(topic, self.get_clock().now().nanoseconds, serialize_message(msg))
+        self._record(topic, serialize_message(msg))
+
+    def _record(self, topic: str, data: bytes):
+        """Write one message to the bag; say once, loudly, if recording stops."""
+        failed = self.recorder.failure
+        self.recorder.write(topic, self.get_clock().now().nanoseconds, data)
+        if self.recorder.failure and not failed:
+            self.get_logger().error(f'recording stopped: {self.recorder.failure}; the loop goes '
+                                    'on, messages from now on are counted, not written')
 
     # -- diagnostics --------------------------------------------------------
 
@@ -186,10 +224,15 @@ class MonitorNode(FlmaNode):
         """Return the monitor's level, message and values."""
         stale = self._last_input is not None and \
             time.monotonic() - self._last_input > self.settings.monitor.stale_timeout
-        norm = self.last_error[3] if self.last_error else math.nan
+        norm = self.last_error.norm if self.last_error else math.nan
         inside = bool(self.last_error and metrics.inside(norm, self.inside_radius))
-        if stale or (self.last_error and not math.isfinite(norm)):
+        if self.recorder.failure:
+            level, message = 'ERROR', f'recording stopped: {self.recorder.failure}'
+        elif stale or (self.last_error and not math.isfinite(norm)):
             level, message = 'ERROR', 'inputs stale' if stale else 'non-finite tracking error'
+        elif self.states_lost:
+            level, message = 'WARN', (f'{self.states_lost} states never arrived (the monitor '
+                                      'fell behind the loop)')
         elif self.last_problem and self.invalid and not self.last_error:
             level, message = 'ERROR', f'invalid input: {self.last_problem}'
         elif self.last_error is None:
@@ -205,7 +248,11 @@ class MonitorNode(FlmaNode):
                   'theorem_conditions_met': settings.get('conditions_met'),
                   'states': self.received[JOINT_STATES],
                   'references': self.received[REFERENCE],
-                  'commands': self.received[COMMANDS], 'invalid_inputs': self.invalid}
+                  'commands': self.received[COMMANDS], 'invalid_inputs': self.invalid,
+                  'states_lost': self.states_lost, 'unpaired': self.unpaired,
+                  'pending': len(self._states) + len(self._references),
+                  'written': sum(self.recorder.counts.values()),
+                  'not_written': sum(self.recorder.not_written.values())}
         return level, message, values
 
     def publish_diagnostics(self) -> DiagnosticArray:
@@ -218,9 +265,12 @@ class MonitorNode(FlmaNode):
         """Return final errors, attractor entry time, message counts and the bag path."""
         radius = self.radius
         out = {'bag': str(self.recorder.path), 'messages': dict(self.recorder.counts),
+               'not_written': dict(self.recorder.not_written),
+               'recording_failure': self.recorder.failure,
                'radius': None if math.isnan(radius) else radius,
-               'inside_radius': self.inside_radius,
-               'invalid_inputs': self.invalid}
+               'inside_radius': self.inside_radius, 'invalid_inputs': self.invalid,
+               'states_lost': self.states_lost, 'states_repeated': self.states_repeated,
+               'unpaired': self.unpaired}
         if self.last_error:
             stamp, e, eta, norm = self.last_error
             out.update({'t_final': stamp * 1e-9,

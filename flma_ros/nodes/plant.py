@@ -1,17 +1,26 @@
 """
-``plant``: integrates the FLMA and publishes its state, standing in for a ros2_control arm.
+``plant``: integrates the arm and publishes its state, standing in for a ros2_control arm.
 
 Publishes /joint_states (position, velocity, effort = the torque applied over
 the period that ended at the stamp; stamp = simulation time) and /clock;
-subscribes /effort_controller/commands (std_msgs/Float64MultiArray, 4 torques
-in joint order, as JointGroupEffortController takes them).
+subscribes /effort_controller/commands (std_msgs/Float64MultiArray, one
+torque per joint in joint order, as JointGroupEffortController takes them;
+the flma_ros controller also names, in the layout's label, the state each
+command answers).
 
-``mode: realtime`` steps on a wall-clock timer, applying the newest command
-(one period late: the command answering state k acts from t_(k+1)).
-``mode: lockstep`` publishes state k, waits for the one command that answers
-it, then integrates one period with it: deterministic, and as fast as the
-loop allows. Both modes start once /joint_states has ``wait_for_subscribers``
-readers and a command publisher exists, plus ``start_delay`` seconds.
+``mode: realtime`` runs one cycle per period on absolute wall-clock ticks
+(tick k is due at start + k T): state k is published on tick k; period k is
+integrated with the command answering state k if it arrives within
+``command_deadline`` of that publication, else with the newest earlier
+command (a missed deadline, counted), and state k + 1 goes out on tick
+k + 1. ``mode: lockstep`` publishes state k, waits for the command that
+answers it, then integrates: deterministic, and as fast as the loop allows;
+without an answer for ``command_timeout`` it reports ERROR and sends state k
+again, so that a restarted controller picks the run up where it stopped.
+Commands answering an older state, duplicates and (in lockstep) commands
+that name no state are dropped and counted. Both modes start once
+/joint_states has ``wait_for_subscribers`` readers and a command publisher
+of the right type exists, plus ``start_delay`` seconds.
 """
 
 import json
@@ -21,37 +30,44 @@ from typing import NamedTuple, Optional
 from flma_ros.disturbance import Disturbance
 from flma_ros.model import ArmModel, JOINT_NAMES
 from flma_ros.nodes.base import FlmaNode
-from flma_ros.nodes.common import CLOCK_QOS, LOOP_QOS, run
-from flma_ros.nodes.messages import command_array, joint_state, to_stamp
+from flma_ros.nodes.common import CLOCK_QOS, LATCHED_QOS, LOOP_QOS, run
+from flma_ros.nodes.messages import command_array, to_stamp
+from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.settings import PlantNodeSettings
 from flma_ros.simulation import integrate_period
-from flma_ros.topics import CLOCK, COMMANDS, JOINT_STATES
+from flma_ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
+                             JOINT_STATES)
 from flma_ros.validation import limits, per_joint
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 
 
-class LatencyHistogram:
-    """Latencies in 10 us bins up to 50 ms, one histogram per minute of wall time."""
+class Histogram:
+    """Durations in 10 us bins up to 50 ms (fixed memory), optionally one per minute."""
 
     BIN_NS = 10_000
     BINS = 5_000
 
-    def __init__(self, window_s: float = 60.0):
-        self.window_ns = int(window_s * 1e9)
+    def __init__(self, window_s: Optional[float] = None):
+        self.window_ns = None if window_s is None else int(window_s * 1e9)
         self.windows = []
+        self.max_ns = 0
         self._start = None
 
-    def add(self, latency_ns: int):
-        """Count one latency."""
-        now = time.monotonic_ns()
-        self._start = self._start or now
-        index = (now - self._start) // self.window_ns
+    def add(self, duration_ns: int):
+        """Count one duration."""
+        index = 0
+        if self.window_ns is not None:
+            now = time.monotonic_ns()
+            self._start = self._start or now
+            index = (now - self._start) // self.window_ns
         while len(self.windows) <= index:
             self.windows.append(np.zeros(self.BINS + 1, dtype=np.int64))
-        self.windows[index][min(latency_ns // self.BIN_NS, self.BINS)] += 1
+        duration_ns = max(int(duration_ns), 0)
+        self.windows[index][min(duration_ns // self.BIN_NS, self.BINS)] += 1
+        self.max_ns = max(self.max_ns, duration_ns)
 
     def percentile(self, q: float, window=None):
         """Return the q-th percentile in ms (upper bin edge), overall or of one window."""
@@ -63,6 +79,11 @@ class LatencyHistogram:
         rank = np.searchsorted(np.cumsum(counts), q / 100.0 * counts.sum())
         return float((rank + 1) * self.BIN_NS / 1e6)
 
+    def summary(self, prefix: str) -> dict:
+        """Return p50, p99 and max in ms, keyed ``<prefix>_ms_p50`` ...."""
+        return {f'{prefix}_ms_p50': self.percentile(50), f'{prefix}_ms_p99': self.percentile(99),
+                f'{prefix}_ms_max': self.max_ns / 1e6 if self.windows else None}
+
 
 class PlantConfig(NamedTuple):
     """What the plant integrates, built from its settings."""
@@ -70,12 +91,21 @@ class PlantConfig(NamedTuple):
     joint_names: tuple
     period: float
     period_ns: int
+    deadline_ns: int
     n_steps: Optional[int]                  # None: run until stopped
     model: ArmModel
     disturbance: Optional[Disturbance]
     effort_limit: Optional[np.ndarray]      # per joint, inf where unlimited; None: no limit
     initial_position: np.ndarray
     initial_velocity: np.ndarray
+
+
+class Command(NamedTuple):
+    """A valid command as received."""
+
+    tau: np.ndarray
+    answers: Optional[int]                  # the stamp [ns] of the state it answers
+    received_ns: int                        # monotonic arrival time
 
 
 class PlantNode(FlmaNode):
@@ -96,40 +126,55 @@ class PlantNode(FlmaNode):
     def __init__(self, readers: int = 0, **kwargs):
         super().__init__(**kwargs)
         plant = self.settings.plant
+        self.scheduling = apply_scheduling(self, self.settings.scheduling)
+        self.collector = CollectorSchedule()
         self.wait_for = max(plant.wait_for_subscribers, readers)
         self.q = self.config.initial_position.copy()
         self.qd = self.config.initial_velocity.copy()
+        n = len(self.config.joint_names)
+        self.applied = np.zeros(n)       # torque applied over the last period
+        self.k = 0                       # index of the last published state
         self.finished = False
         self.diverged = False
-        self.command_timeouts = 0
+        self.started = False
+        self.counts = dict.fromkeys(('commands_received', 'commands_rejected', 'commands_stale',
+                                     'commands_unmatched', 'commands_late', 'missed_deadlines',
+                                     'command_timeouts', 'states_resent'), 0)
+        self.delays = {}                 # periods between a state and the period its command acts on
+        self.controller_delay = None     # periods the controller's stability check assumes
+        self.command_publishers = 0
+        self.last_problem = ''
+        self.first_missed_at = None      # stamp [ns] of the first period integrated late
+        self.latency = Histogram(60.0)   # state publication -> its command's arrival
+        self.lateness = Histogram()      # tick due time -> tick callback
+        self._command = None             # newest valid command received before the deadline
+        self._late = None                # newest one received after it (for the next period)
+        self._answered = -1              # newest state stamp a command has answered
+        self._integrated = False         # period k has been integrated
         self._timed_out = False
-        self._command_at = None          # monotonic time of the newest valid command
+        self._stalled_since = None       # lockstep: monotonic time of the unanswered state
+        self._published_ns = None
+        self._started_ns = None
+        self._ready_since = None
+        self.msg = JointState(name=list(self.config.joint_names))
         self.start_diagnostics(self.settings.status.diagnostics_period)
         self.state_pub = self.create_publisher(JointState, JOINT_STATES, LOOP_QOS)
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
         self.create_subscription(Float64MultiArray, COMMANDS, self.on_command, LOOP_QOS)
-        n = len(self.config.joint_names)
-        self.command = np.zeros(n)       # the newest valid command
-        self.applied = np.zeros(n)       # torque applied over the last period
-        self.k = 0                       # index of the last published state
-        self.commands_received = 0
-        self.commands_rejected = 0
-        # state publish -> command arrival, as 10 us histograms per minute (fixed memory)
-        self.latency = LatencyHistogram()
-        self.missed_periods = 0
-        self._published_at = None
-        self._commands_since_tick = 0
-        self._awaiting = False
-        self._ready_since = None
-        self._start_timer = self.create_timer(0.01, self._try_start)
+        self.create_subscription(String, CONTROLLER_SETTINGS, self.on_controller_settings,
+                                 LATCHED_QOS)
+        self._start_timer = self.create_timer(0.01, self._try_start, clock=self.steady_clock)
 
     def build(self, settings: PlantNodeSettings) -> PlantConfig:
         """Return the integrated model and the run's constants the settings describe."""
         names = settings.robot.joint_names or JOINT_NAMES
         plant = settings.plant
         period = 1.0 / settings.loop.rate
+        if plant.command_deadline > period:
+            raise ValueError(f'command_deadline {plant.command_deadline:g} s is longer than the '
+                             f'period {period:g} s (rate {settings.loop.rate:g} Hz)')
         return PlantConfig(
-            names, period, int(round(period * 1e9)),
+            names, period, int(round(period * 1e9)), int(round(plant.command_deadline * 1e9)),
             int(round(plant.duration / period)) if plant.duration > 0.0 else None,
             ArmModel(settings.arm.scaled(plant.uncertainty)),
             Disturbance.from_settings(settings.disturbance),
@@ -137,133 +182,271 @@ class PlantNode(FlmaNode):
             per_joint('initial_position', plant.initial_position),
             per_joint('initial_velocity', plant.initial_velocity))
 
+    @property
+    def stamp(self) -> int:
+        """Return the stamp [ns] of state k, the last one published."""
+        return self.k * self.config.period_ns
+
     # -- state output ---------------------------------------------------
 
     def publish_state(self):
         """Publish state k on /joint_states and the simulation time on /clock."""
-        cfg = self.config
-        stamp = self.k * cfg.period_ns
-        self.state_pub.publish(joint_state(stamp, cfg.joint_names, self.q, self.qd,
-                                           self.applied))
+        msg = self.msg
+        msg.header.stamp = to_stamp(self.stamp)
+        msg.position, msg.velocity, msg.effort = self.q.tolist(), self.qd.tolist(), \
+            self.applied.tolist()
+        self.state_pub.publish(msg)
         if self.clock_pub.get_subscription_count():
-            self.clock_pub.publish(Clock(clock=to_stamp(stamp)))
-        self._published_at = time.monotonic_ns()
-        if self.k == 0:
-            self._started_at = self._published_at
-        if cfg.n_steps is not None and self.k >= cfg.n_steps:
+            self.clock_pub.publish(Clock(clock=msg.header.stamp))
+        self._published_ns = time.monotonic_ns()
+        self._integrated = False
+        n_steps = self.config.n_steps
+        if n_steps is not None and self.k >= n_steps:
             self.finished = True
 
-    def step(self, tau):
-        """Integrate one period with the torque held at ``tau``; return False if it diverged."""
-        cfg, plant = self.config, self.settings.plant
+    def integrate(self, command: Optional[Command]) -> bool:
+        """Integrate period k with ``command`` (or the timeout action); False if it diverged."""
+        cfg, settings = self.config, self.settings
+        if command is None:
+            tau = np.zeros_like(self.q)
+        else:
+            tau = command.tau
+            if command.answers is not None:
+                delay = self.k - command.answers // cfg.period_ns
+                self.delays[delay] = self.delays.get(delay, 0) + 1
         if cfg.effort_limit is not None:
             tau = np.clip(tau, -cfg.effort_limit, cfg.effort_limit)
-        q, qd = integrate_period(cfg.model, self.k * cfg.period, self.q, self.qd, tau,
-                                 cfg.period, plant.substeps, cfg.disturbance)
+        try:
+            with np.errstate(all='ignore'):
+                q, qd = integrate_period(cfg.model, self.k * cfg.period, self.q, self.qd, tau,
+                                         cfg.period, settings.plant.substeps, cfg.disturbance)
+        except ValueError:                       # the model refuses non-finite intermediates
+            q = qd = np.full_like(self.q, np.nan)
+        loop = settings.loop
         if not (np.isfinite(q).all() and np.isfinite(qd).all()
-                and np.abs(qd).max() <= self.settings.loop.max_speed):
-            self.get_logger().error(f'integration diverged at t = {self.k * cfg.period:.3f} s; '
-                                    'stopping')
-            self.finished = True
-            self.diverged = True
+                and np.abs(qd).max() <= loop.max_speed and np.abs(q).max() <= loop.max_position):
+            self.get_logger().error(f'integration diverged at t = {self.k * cfg.period:.3f} s '
+                                    f'(torque {np.abs(tau).max():.3g} N m); stopping')
+            self.finished = self.diverged = True
             return False
         self.q, self.qd, self.applied = q, qd, np.asarray(tau, dtype=float)
         self.k += 1
+        self._integrated = True
         return True
 
-    # -- modes ----------------------------------------------------------
+    # -- start --------------------------------------------------------------
+
+    def _command_publishers(self) -> int:
+        return sum(1 for info in self.get_publishers_info_by_topic(COMMANDS)
+                   if info.topic_type == FLOAT64_ARRAY_TYPE)
 
     def _try_start(self):
         ready = self.state_pub.get_subscription_count() >= self.wait_for \
-            and self.count_publishers(COMMANDS) >= 1
+            and self._command_publishers() >= 1
         if not ready:
             self._ready_since = None
             return
         # let the rest of the graph (controller -> monitor) match before state 0
         now = time.monotonic()
         self._ready_since = self._ready_since or now
-        if now - self._ready_since >= self.settings.plant.start_delay:
-            self._start_timer.cancel()
-            self._awaiting = True
-            self.publish_state()
-            if self.settings.plant.mode == 'realtime':
-                self.create_timer(self.config.period, self.on_tick)
+        if now - self._ready_since < self.settings.plant.start_delay:
+            return
+        self._start_timer.cancel()
+        self.started = True
+        self.publish_state()
+        self._started_ns = self._published_ns
+        if self.settings.plant.mode == 'realtime':
+            self.create_timer(self.config.period, self.on_tick, clock=self.steady_clock)
+        elif self.settings.plant.command_timeout > 0.0:
+            self._stalled_since = time.monotonic()
+            self.create_timer(self.settings.plant.command_timeout / 2.0, self.on_stall_check,
+                              clock=self.steady_clock)
+
+    # -- realtime -----------------------------------------------------------
 
     def on_tick(self):
-        """Realtime: integrate with the newest command, then publish the next state."""
+        """Realtime: finish period k (late: with the newest earlier command), publish k + 1."""
         if self.finished:
             return
-        if self._commands_since_tick == 0:
-            self.missed_periods += 1
-        self._commands_since_tick = 0
-        tau = self.command
+        now = time.monotonic_ns()
+        self.lateness.add(now - (self._started_ns + (self.k + 1) * self.config.period_ns))
+        if not self._integrated:
+            command = self._command_for_timeout(now)
+            if self.config.deadline_ns > 0:
+                self.counts['missed_deadlines'] += 1
+                if self.first_missed_at is None:
+                    self.first_missed_at = self.stamp
+            if not self.integrate(command):
+                return
+        if self._late is not None:
+            self._command, self._late = self._late, None
+        self.publish_state()
+        self.collector.tick()
+
+    def _command_for_timeout(self, now_ns: int) -> Optional[Command]:
+        """Return the command to hold over period k, or None (zero torque) after a timeout."""
         plant = self.settings.plant
-        timeout = plant.command_timeout
-        stale = timeout > 0.0 and (
-            self._command_at is None or time.monotonic() - self._command_at > timeout)
-        if stale:
-            if not self._timed_out:
-                self.command_timeouts += 1
-                action = 'zero torque' if plant.timeout_action == 'zero' else 'the last command'
-                self.get_logger().warning(f'no valid command for {timeout:g} s: '
-                                          f'applying {action}')
+        command = self._command
+        timeout_ns = plant.command_timeout * 1e9
+        stale = timeout_ns > 0 and (command is None or now_ns - command.received_ns > timeout_ns)
+        if stale and not self._timed_out:
+            self.counts['command_timeouts'] += 1
+            action = 'zero torque' if plant.timeout_action == 'zero' or command is None \
+                else 'the last command'
+            self.get_logger().warning(f'no valid command for {plant.command_timeout:g} s: '
+                                      f'applying {action}')
+        elif not stale and self._timed_out:
+            self.get_logger().info('commands are back')
+        self._timed_out = stale
+        return None if stale and plant.timeout_action == 'zero' else command
+
+    # -- lockstep ------------------------------------------------------------
+
+    def on_stall_check(self):
+        """Lockstep: without an answer for command_timeout, report it and send the state again."""
+        if self.finished or self._stalled_since is None:
+            return
+        timeout = self.settings.plant.command_timeout
+        if time.monotonic() - self._stalled_since < timeout:
+            return
+        if not self._timed_out:
+            self.counts['command_timeouts'] += 1
+            self.get_logger().error(f'no command answered the state of t = '
+                                    f'{self.stamp * 1e-9:.3f} s for {timeout:g} s: sending it '
+                                    'again until one does')
             self._timed_out = True
-            if plant.timeout_action == 'zero':
-                tau = np.zeros_like(tau)
-        else:
-            self._timed_out = False
-        if self.step(tau):
-            self.publish_state()
+            self.publish_diagnostics()
+        self.counts['states_resent'] += 1
+        self._stalled_since = time.monotonic()
+        self.publish_state()
+
+    # -- commands ---------------------------------------------------------------
 
     def on_command(self, msg: Float64MultiArray):
-        """Take a command; in lockstep it answers the published state and advances the plant."""
+        """Take a command: match it to the state it answers, then use it as the mode says."""
+        now = time.monotonic_ns()
         try:
-            tau = command_array(msg, len(self.config.joint_names))
+            tau, answers = command_array(msg, len(self.config.joint_names))
         except ValueError as exc:
-            self.commands_rejected += 1
-            self.get_logger().warning(f'rejected command: {exc}', throttle_duration_sec=1.0)
+            self._refuse('commands_rejected', f'rejected command: {exc}')
             return
-        self.commands_received += 1
-        self._commands_since_tick += 1
-        self._command_at = time.monotonic()
-        if self._published_at is not None:
-            self.latency.add(time.monotonic_ns() - self._published_at)
-        self.command = tau
-        if self.settings.plant.mode == 'lockstep' and self._awaiting and not self.finished:
-            if self.step(tau):
-                self.publish_state()
+        self.counts['commands_received'] += 1
+        lockstep = self.settings.plant.mode == 'lockstep'
+        if answers is None:
+            if lockstep:
+                self._refuse('commands_unmatched', 'dropped a command that names no state '
+                             '(lockstep needs the stamp it answers)')
+                return
+        elif answers > self.stamp or answers % self.config.period_ns:
+            self._refuse('commands_unmatched', f'dropped a command answering t = '
+                         f'{answers * 1e-9:.6f} s, not a state this plant published')
+            return
+        elif answers <= self._answered:
+            self._refuse('commands_stale', 'dropped a command answering an older state '
+                         '(a duplicate or a late answer)', warn=False)
+            return
+        else:
+            self._answered = answers
+        command = Command(tau, answers, now)
+        if answers == self.stamp and self._published_ns is not None:
+            self.latency.add(now - self._published_ns)
+        if lockstep:
+            if self.started and not self.finished and answers == self.stamp:
+                self._command = command
+                self._step_lockstep(command)
+            return
+        on_time = self._published_ns is not None and \
+            now - self._published_ns <= self.config.deadline_ns
+        if on_time or self._published_ns is None:
+            self._command = command
+            if self.config.deadline_ns > 0 and answers == self.stamp and not self._integrated \
+                    and self.started and not self.finished:
+                self.integrate(command)
+        else:
+            self.counts['commands_late'] += 1
+            self._late = command
+
+    def _step_lockstep(self, command: Command):
+        if self._timed_out:
+            self._timed_out = False
+            self.get_logger().info(f'a command answered t = {self.stamp * 1e-9:.3f} s: '
+                                   'running again')
+        if self.integrate(command):
+            self._stalled_since = time.monotonic()
+            self.publish_state()
+            self.collector.tick()
+
+    def _refuse(self, counter: str, problem: str, warn: bool = True):
+        self.counts[counter] += 1
+        self.last_problem = problem
+        if warn:
+            self.get_logger().warning(problem, throttle_duration_sec=1.0)
+
+    def on_controller_settings(self, msg: String):
+        """Note the delay the controller's stability check assumes."""
+        try:
+            self.controller_delay = int(json.loads(msg.data)['controller'].get('delay', 0))
+        except (ValueError, KeyError, TypeError, AttributeError):
+            self.controller_delay = None
 
     def stop(self):
         """Stop stepping: no state is published after this."""
         self.finished = True
 
+    # -- status ---------------------------------------------------------------
+
+    @property
+    def stalled(self) -> bool:
+        """Return whether lockstep waits, past command_timeout, for an answer."""
+        return self.settings.plant.mode == 'lockstep' and self._timed_out and not self.diverged
+
     def status(self):
         """Return the plant's level, message and counts."""
+        max_delay = max(self.delays, default=None)
         if self.diverged:
             level, message = 'ERROR', 'integration diverged: stopped'
+        elif self.stalled:
+            level, message = 'ERROR', f'no command for the state of t = {self.stamp * 1e-9:.3f} s'
         elif self._timed_out:
             level, message = 'WARN', 'command timeout'
-        elif self.commands_rejected:
-            level, message = 'WARN', 'commands rejected'
+        elif self.command_publishers > 1:
+            level, message = 'WARN', f'{self.command_publishers} command publishers'
+        elif self.controller_delay is not None and max_delay is not None \
+                and max_delay > self.controller_delay:
+            level, message = 'WARN', (f'commands acted up to {max_delay} period(s) late; the '
+                                      f'controller assumes {self.controller_delay}')
+        elif self.last_problem:
+            level, message = 'WARN', self.last_problem
         else:
-            level, message = 'OK', 'running'
-        values = dict(self.statistics(), t=self.k * self.config.period,
-                      command_timeouts=self.command_timeouts)
-        return level, message, {k: v for k, v in values.items() if not k.startswith('latency')}
+            level, message = 'OK', 'finished' if self.finished else 'running'
+        values = dict(self.statistics(), t=self.k * self.config.period)
+        return level, message, {k: v for k, v in values.items()
+                                if k != 'latency_ms_p99_per_minute'}
+
+    def publish_diagnostics(self):
+        """Count the command publishers, then publish the status."""
+        self.command_publishers = self._command_publishers()
+        return super().publish_diagnostics()
 
     def statistics(self) -> dict:
-        """Return counts and latencies for the summary and the benchmark."""
-        wall = (self._published_at - self._started_at) * 1e-9 if self._published_at else 0.0
-        return {'states_published': self.k + 1 if self._published_at is not None else 0,
-                'diverged': self.diverged,
-                'wall_time_s': wall, 'steps_per_s': self.k / wall if wall > 0 else None,
-                'commands_received': self.commands_received,
-                'commands_rejected': self.commands_rejected,
-                'missed_periods': self.missed_periods,
-                'latency_ms_p50': self.latency.percentile(50),
-                'latency_ms_p99': self.latency.percentile(99),
-                'latency_ms_p99_per_minute': [self.latency.percentile(99, w)
-                                              for w in range(len(self.latency.windows))]}
+        """Return counts and timings for the summary and the benchmark."""
+        wall = (self._published_ns - self._started_ns) * 1e-9 if self._started_ns else 0.0
+        out = {'states_published': self.k + 1 if self._started_ns is not None else 0,
+               'diverged': self.diverged, 'finished': self.finished
+               and (self.config.n_steps is None or self.k >= self.config.n_steps),
+               'wall_time_s': wall, 'steps_per_s': self.k / wall if wall > 0 else None}
+        out.update(self.counts)
+        out.update({'delay_periods': {str(k): v for k, v in sorted(self.delays.items())},
+                    'controller_delay': self.controller_delay,
+                    'first_missed_at': None if self.first_missed_at is None
+                    else self.first_missed_at * 1e-9,
+                    'command_publishers': self.command_publishers})
+        out.update(self.latency.summary('latency'))
+        out.update(self.lateness.summary('tick_lateness'))
+        out['latency_ms_p99_per_minute'] = [self.latency.percentile(99, w)
+                                            for w in range(len(self.latency.windows))]
+        out.update(self.scheduling)
+        return out
 
 
 def main(args=None) -> int:
@@ -272,11 +455,17 @@ def main(args=None) -> int:
 
     def report(built):
         nodes.extend(built)
-        print(json.dumps({'plant': built[0].statistics()}), flush=True)
+        plant = built[0]
+        if plant.stalled:
+            plant.get_logger().error(f'the run did not finish: stopped at t = '
+                                     f'{plant.stamp * 1e-9:.3f} s, waiting for a command')
+        print(json.dumps({'plant': plant.statistics()}), flush=True)
 
     code = run('plant', [PlantNode], args, until=lambda built: built[0].finished, linger=0.5,
                after=report, description=__doc__, nodes=['plant'])
-    return 1 if code == 0 and nodes and nodes[0].diverged else code
+    if code == 0 and nodes and (nodes[0].diverged or nodes[0].stalled):
+        return 1
+    return code
 
 
 if __name__ == '__main__':

@@ -1,0 +1,464 @@
+"""
+Faults that must not take the loop down (issue 11), each reproduced over real DDS.
+
+Dead and stopped readers, lost, restarted and doubled controllers, hostile
+messages and parameter calls, full disks, bad command lines: the loop keeps
+going, and loses nothing it promised.
+"""
+
+import json
+import math
+from pathlib import Path
+import signal
+import subprocess
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from flma_ros.bag_reader import read_run
+from flma_ros.nodes.common import LOOP_DEPTH
+from helpers import last_json, offline_fig2, read_bag, stamp
+import numpy as np
+import pytest
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+
+HERE = Path(__file__).resolve().parent
+NAMES = ['joint1', 'joint2', 'joint3', 'joint4']
+
+
+def _monitor_states(peer) -> int:
+    return int(peer.status('flma_ros/monitor')[1].get('states', 0))
+
+
+def _wait_for_states(peer, n, timeout=120.0):
+    peer.spin(timeout, lambda: _monitor_states(peer) >= n)
+    assert _monitor_states(peer) >= n, f'the loop did not reach {n} states'
+
+
+def _unique_states(messages):
+    """Return the states of a bag by stamp, once each (a lockstep plant may resend one)."""
+    seen = {}
+    for _, msg in messages['/joint_states']:
+        seen.setdefault(stamp(msg), msg)
+    return [seen[s] for s in sorted(seen)]
+
+
+# -- 1. readers that die or stop ---------------------------------------------------------
+
+@pytest.mark.parametrize('victim, sig', [('reader', signal.SIGKILL), ('reader', signal.SIGSTOP),
+                                         ('monitor', signal.SIGKILL)])
+def test_a_reader_that_dies_or_stops_never_takes_the_loop_down(processes, peer, tmp_path,
+                                                               victim, sig):
+    bag = tmp_path / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray)
+    controller = processes.start('controller', 'controller.eps:=1.0')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    reader = processes.start_raw(str(HERE / 'reader.py'))
+    assert reader.stdout.readline().strip() == 'ready'
+    plant = processes.start('plant', 'duration:=8.0', 'wait_for_subscribers:=3')
+    _wait_for_states(peer, 1500)
+    (reader if victim == 'reader' else monitor).send_signal(sig)
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    stats = last_json(out)['plant']
+    assert stats['states_published'] == 8001 and not stats['diverged']
+    assert controller.poll() is None                          # the controller runs on
+    if victim == 'reader':
+        code, monitor_out, err = processes.stop(monitor)
+        assert code == 0, err
+        # the monitor kept up: every state the plant published is in its bag
+        messages, _ = read_bag(bag)
+        assert len(messages['/joint_states']) == stats['states_published']
+        assert last_json(monitor_out)['monitor']['states_lost'] == 0
+    reader.send_signal(signal.SIGCONT)
+    code, _, err = processes.stop(controller)
+    assert code == 0, err
+
+
+def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_path):
+    bag = tmp_path / 'bag'
+    controller = processes.start('controller', 'controller.eps:=1.0')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', 'duration:=9.0', 'wait_for_subscribers:=2')
+    peer.listen('/diagnostics', DiagnosticArray)
+    _wait_for_states(peer, 1000)
+    monitor.send_signal(signal.SIGSTOP)           # 3 s at 1 kHz: more than its history holds
+    time.sleep(3.0)
+    monitor.send_signal(signal.SIGCONT)
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    published = last_json(out)['plant']['states_published']
+    code, monitor_out, err = processes.stop(monitor)
+    assert code == 0, err
+    summary = last_json(monitor_out)['monitor']
+    messages, _ = read_bag(bag)
+    recorded = len(messages['/joint_states'])
+    assert recorded < published
+    assert summary['states_lost'] == published - recorded       # counted exactly
+    assert summary['messages']['/joint_states'] == recorded
+    processes.stop(controller)
+
+
+# -- 2. lockstep: a lost controller ----------------------------------------------------------
+
+def test_lockstep_resumes_with_a_restarted_controller_and_the_same_result(processes, peer,
+                                                                         tmp_path):
+    bag = tmp_path / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray)
+    first = processes.start('controller')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=3.0',
+                            'wait_for_subscribers:=2', 'command_timeout:=0.3')
+    _wait_for_states(peer, 800)
+    first.kill()
+    first.wait(timeout=10)
+
+    def plant_level():
+        status, _ = peer.status('flma_ros/plant')
+        return None if status is None else status.level
+
+    peer.spin(30, lambda: plant_level() == DiagnosticStatus.ERROR)
+    status, values = peer.status('flma_ros/plant')
+    assert status.level == DiagnosticStatus.ERROR and 'no command for the state' in status.message
+    second = processes.start('controller')
+    out, err = plant.communicate(timeout=180)
+    assert plant.returncode == 0, err
+    assert 'no command answered the state of t =' in err and 'running again' in err
+    stats = last_json(out)['plant']
+    assert stats['command_timeouts'] >= 1 and stats['states_resent'] >= 1
+    for proc in (second, monitor):
+        code, _, err = processes.stop(proc)
+        assert code == 0, err
+    messages, _ = read_bag(bag)
+    states = _unique_states(messages)
+    offline = offline_fig2(3.0)
+    assert [stamp(m) for m in states] == [k * 1_000_000 for k in range(3001)]
+    np.testing.assert_allclose([m.position for m in states], offline.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose([m.velocity for m in states], offline.qd, rtol=0, atol=1e-9)
+
+
+def test_a_stalled_lockstep_run_exits_non_zero(processes, peer):
+    peer.listen('/diagnostics', DiagnosticArray)
+    controller = processes.start('controller')
+    monitor = processes.start('monitor', 'bag_path:=/tmp/flma_stalled_bag_never_read')
+    plant = processes.start('plant', 'mode:=lockstep', 'wait_for_subscribers:=2',
+                            'command_timeout:=0.3')
+    _wait_for_states(peer, 300)
+    controller.kill()
+    peer.spin(30, lambda: (peer.status('flma_ros/plant')[0] or DiagnosticStatus()).level
+              == DiagnosticStatus.ERROR)
+    code, out, err = processes.stop(plant)
+    assert code == 1
+    assert 'the run did not finish: stopped at t =' in err
+    assert last_json(out)['plant']['finished'] is False
+    processes.stop(monitor)
+
+
+# -- 3. parameter calls of any type -----------------------------------------------------------
+
+@pytest.mark.parametrize('node, name, value, reason', [
+    ('controller', 'effort_limit', [1.0, 2.0], 'effort_limit must be a number or a list of 4'),
+    ('controller', 'joint_names', [1, 2, 3, 4], 'read-only'),
+    ('controller', 'controller.eps', 'abc', 'Wrong parameter type'),
+    ('controller', 'controller.alpha', [50.0, True], 'Wrong parameter type'),
+    ('controller', 'controller.reference.value', [0.1, 0.2], 'a list of 4 numbers'),
+    ('plant', 'uncertainty', [0.1, 0.2], 'Wrong parameter type'),
+    ('plant', 'substeps', 0, 'out of range'),
+])
+def test_a_parameter_call_of_any_type_is_refused_with_the_reason(processes, peer, node, name,
+                                                                value, reason):
+    proc = processes.start(node, 'wait_for_subscribers:=5')
+    request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    result = peer.call(SetParameters, f'/{node}/set_parameters', request, timeout=30).results[0]
+    assert not result.successful and reason in result.reason
+    got = peer.call(GetParameters, f'/{node}/get_parameters',
+                    GetParameters.Request(names=['rate']))
+    assert got.values[0].double_value == 1000.0            # alive and answering
+    assert proc.poll() is None
+    code, _, err = processes.stop(proc)
+    assert code == 0 and 'Traceback' not in err
+
+
+# -- 4. doubled and restarted controllers -----------------------------------------------------
+
+def test_a_second_controller_and_stray_commands_change_nothing_in_lockstep(processes, peer,
+                                                                         tmp_path):
+    bag = tmp_path / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray)
+    controllers = [processes.start('controller'), processes.start('controller')]
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=2.0',
+                            'wait_for_subscribers:=3')
+    stray = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
+    _wait_for_states(peer, 200)
+    for _ in range(5):
+        stray.publish(Float64MultiArray(data=[500.0, 0.0, 0.0, 0.0]))   # names no state
+        peer.spin(0.05)
+    out, err = plant.communicate(timeout=180)
+    assert plant.returncode == 0, err
+    stats = last_json(out)['plant']
+    assert stats['commands_unmatched'] == 5
+    # every state was answered twice: one answer acted, the other was dropped as a duplicate
+    assert stats['commands_stale'] >= 1500 and stats['command_publishers'] >= 2
+    warned = [s for m in peer.received['/diagnostics'] for s in m.status
+              if s.name == 'flma_ros/plant' and 'command publishers' in s.message]
+    assert warned and warned[0].level == DiagnosticStatus.WARN
+    for proc in controllers + [monitor]:
+        processes.stop(proc)
+    messages, _ = read_bag(bag)
+    states = _unique_states(messages)
+    offline = offline_fig2(2.0)
+    np.testing.assert_allclose([m.position for m in states], offline.q, rtol=0, atol=1e-9)
+
+
+def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tmp_path):
+    bag = tmp_path / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray)
+    first = processes.start('controller')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', 'duration:=14.0', 'wait_for_subscribers:=2')
+    _wait_for_states(peer, 4000)
+    first.kill()
+    first.wait(timeout=10)
+    restarted_at = _monitor_states(peer) * 1e-3
+    second = processes.start('controller')
+    out, err = plant.communicate(timeout=180)
+    assert plant.returncode == 0, err
+    assert not last_json(out)['plant']['diverged']
+    for proc in (second, monitor):
+        processes.stop(proc)
+    messages, _ = read_bag(bag)
+    states = {stamp(m): m for _, m in messages['/joint_states']}
+    y = math.pi / 6
+    e = np.array([np.array(states[k].position) + np.array(states[k].velocity) - y
+                  for k in sorted(states)])
+    ts = np.array(sorted(states)) * 1e-9
+    first_start = np.abs(e[ts < 1.0]).max()
+    after = np.abs(e[ts > restarted_at]).max()
+    assert after <= first_start                # no transient worse than the first start
+    assert np.abs(e[-1]).max() < 1e-3          # and it tracks again
+
+
+# -- 5. hostile messages ---------------------------------------------------------------------
+
+def _controller_and_states(processes, peer, *params):
+    controller = processes.start('controller', *params)
+    peer.listen('/effort_controller/commands', Float64MultiArray)
+    peer.listen('/diagnostics', DiagnosticArray)
+    pub = peer.node.create_publisher(JointState, '/joint_states', 100)
+    peer.spin(30, lambda: pub.get_subscription_count() > 0)
+    peer.spin(1.0)
+    return controller, pub
+
+
+def _state(names, position, velocity, stamp_ns=0):
+    msg = JointState(name=names, position=position, velocity=velocity)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+    return msg
+
+
+def test_a_huge_joint_state_is_refused_at_once_with_a_short_line(processes, peer):
+    controller, pub = _controller_and_states(processes, peer)
+    pub.publish(_state(['joint1'] * 100_000, [0.1] * 100_000, [0.0] * 100_000))
+    sent = time.monotonic()
+    pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, 1_000_000))
+    peer.spin(10, lambda: len(peer.received['/effort_controller/commands']) >= 1)
+    assert len(peer.received['/effort_controller/commands']) == 1
+    assert time.monotonic() - sent < 5.0       # was 100 s: the check is linear now
+    code, _, err = processes.stop(controller)
+    assert code == 0
+    lines = [line for line in err.splitlines() if 'rejected joint state' in line]
+    assert lines and max(map(len, lines)) < 300
+
+
+def test_absurd_states_get_no_torque(processes, peer):
+    controller, pub = _controller_and_states(processes, peer)
+    pub.publish(_state(NAMES, [1e300, 0.0, 0.0, 0.0], [0.0] * 4))
+    pub.publish(_state(NAMES, [0.0] * 4, [2e3, 0.0, 0.0, 0.0], 1_000_000))
+    pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, 2_000_000))
+    peer.spin(10, lambda: peer.status('flma_ros/controller')[1].get('states_rejected') == '2')
+    commands = peer.received['/effort_controller/commands']
+    assert len(commands) == 1 and np.isfinite(commands[0].data).all()
+    assert np.abs(commands[0].data).max() < 1e4
+    code, _, err = processes.stop(controller)
+    assert 'beyond max_position' in err and 'beyond max_speed' in err
+
+
+def test_a_huge_command_stops_the_plant_as_diverged(processes, peer):
+    peer.listen('/diagnostics', DiagnosticArray)
+    pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
+    peer.listen('/joint_states', JointState)
+    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0')
+    peer.spin(30, lambda: len(peer.received['/joint_states']) > 5)
+    pub.publish(Float64MultiArray(data=[1e300, 0.0, 0.0, 0.0]))
+    peer.spin(10, lambda: plant.poll() is not None)
+    out, err = plant.communicate(timeout=60)
+    assert plant.returncode == 1
+    assert 'integration diverged' in err and 'Traceback' not in err
+    assert last_json(out)['plant']['diverged'] is True
+    levels = [s.level for m in peer.received['/diagnostics'] for s in m.status
+              if s.name == 'flma_ros/plant']
+    assert DiagnosticStatus.ERROR in levels
+
+
+def test_the_monitor_stays_bounded_without_references(processes, peer):
+    monitor = processes.start('monitor', 'bag_path:=/tmp/flma_unpaired_bag_never_read')
+    peer.listen('/diagnostics', DiagnosticArray)
+    pub = peer.node.create_publisher(JointState, '/joint_states', 1000)
+    peer.spin(30, lambda: pub.get_subscription_count() > 0)
+    n = 3 * LOOP_DEPTH
+    for k in range(n):
+        pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, k * 1_000_000))
+        if k % 100 == 0:
+            peer.spin(0.01)
+    peer.spin(20, lambda: _monitor_states(peer) >= n)
+    _, values = peer.status('flma_ros/monitor')
+    assert int(values['pending']) <= LOOP_DEPTH
+    assert int(values['unpaired']) == n - LOOP_DEPTH
+    processes.stop(monitor)
+
+
+def test_a_negative_clock_is_refused_and_the_run_goes_on(processes, peer, tmp_path):
+    bag = tmp_path / 'bag'
+    clock = peer.node.create_publisher(Clock, '/clock', 10)
+    proc = processes.start('bringup', f'bag_path:={bag}', 'mode:=lockstep', 'duration:=2.0',
+                           'use_sim_time:=true')
+    end = time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < end:
+        msg = Clock()
+        msg.clock.sec = -5
+        clock.publish(msg)
+        peer.spin(0.05)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert 'rejected a /clock message with time -5 s' in err and 'Traceback' not in err
+    summary = json.loads(out[out.index('{'):])
+    assert summary['messages']['/joint_states'] == 2001
+
+
+def test_the_plant_starts_only_with_a_command_publisher_of_the_right_type(processes, peer):
+    peer.listen('/joint_states', JointState)
+    wrong = peer.node.create_publisher(String, '/effort_controller/commands', 10)
+    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0')
+    peer.spin(30, lambda: wrong.get_subscription_count() > 0)
+    peer.spin(2.0)
+    assert peer.received['/joint_states'] == []
+    right = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
+    peer.spin(30, lambda: len(peer.received['/joint_states']) > 0)
+    assert peer.received['/joint_states'] and right is not None
+    processes.stop(plant)
+
+
+# -- 6. a full disk -----------------------------------------------------------------------
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """Return a 2 MB tmpfs, or skip where this machine cannot mount one."""
+    where = tmp_path / 'small_disk'
+    where.mkdir()
+    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=2m', 'tmpfs', str(where)],
+                             capture_output=True, text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {mounted.stderr.strip()}')
+    yield where
+    subprocess.run(['umount', '-l', str(where)], capture_output=True)
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_a_full_disk_stops_recording_cleanly_and_the_loop_goes_on(processes, peer, small_disk,
+                                                                  storage):
+    bag = small_disk / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray)
+    controller = processes.start('controller')
+    monitor = processes.start('monitor', f'bag_path:={bag}', f'storage:={storage}')
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=12.0',
+                            'wait_for_subscribers:=2')
+    out, err = plant.communicate(timeout=300)
+    assert plant.returncode == 0, err
+    published = last_json(out)['plant']['states_published']
+    code, monitor_out, err = processes.stop(monitor)
+    assert code == 0, err
+    assert 'recording stopped: writing the bag failed' in err and 'Traceback' not in err
+    summary = last_json(monitor_out)['monitor']
+    errors = [s for m in peer.received['/diagnostics'] for s in m.status
+              if s.name == 'flma_ros/monitor' and s.level == DiagnosticStatus.ERROR]
+    assert errors and errors[-1].message.startswith('recording stopped')
+    # the bag opens, and holds exactly what the summary says
+    messages, _ = read_bag(bag)
+    for topic, count in summary['messages'].items():
+        assert len(messages.get(topic, [])) == count, topic
+    states = summary['messages']['/joint_states']
+    assert 0 < states < published
+    assert states + summary['not_written']['/joint_states'] == published
+    processes.stop(controller)
+
+
+# -- 7. bad command lines ------------------------------------------------------------------
+
+@pytest.mark.parametrize('exe, args, message', [
+    ('plant', ['-p', 'foo'], "Couldn't parse parameter override rule: '-p foo'"),
+    ('plant', ['-p', ':=1'], "Couldn't parse parameter override rule: '-p :=1'"),
+    ('plant', ['--params-file'], "Couldn't parse trailing --params-file flag"),
+    ('plant', ['--params-file', '/nonexistent.yaml'], "Couldn't parse params file"),
+    ('plant', ['-r'], "Couldn't parse trailing -r flag"),
+    ('plant', ['-p', 'substeps:=[1,2]'], 'substeps must be a whole number, got (1, 2)'),
+    ('plant', ['-p', 'effort_limit:=[1.0,2.0]'], 'effort_limit must be a number or a list of 4'),
+    ('plant', ['-p', 'joint_names:=5'], 'joint_names must be a list of strings, got 5'),
+    ('plant', ['-p', 'joint_names:=abcd'], "joint_names must be a list of strings, got 'abcd'"),
+    ('plant', ['-p', 'command_deadline:=0.01'], 'command_deadline 0.01 s is longer than the'),
+    ('plant', ['-p', 'realtime_priority:=100'], 'realtime_priority must be <= 99, got 100'),
+    ('plant', ['-p', 'cpu_affinity:=[999]'], 'cpu_affinity: CPU 999 does not exist'),
+    ('monitor', ['-p', 'bag_path:=5'], 'bag_path must be a string, got 5'),
+    ('monitor', ['-p', 'storage:=[a,b]'], "storage must be a string, got ('a', 'b')"),
+    ('controller', ['-p', 'delay:=-1'], 'delay must be >= 0, got -1'),
+    ('controller', ['-p', 'safe_torque:=abc'], "safe_torque must be a list of numbers"),
+    ('controller', ['-p', 'controller.delay:=2'], "unknown parameter 'controller.delay'"),
+    ('controller', ['-p', 'delay:=2'], 'exact sigma gain'),
+])
+def test_a_bad_command_line_gets_one_line_and_exit_2(processes, exe, args, message):
+    proc = processes.start_raw(exe, '--ros-args', *args)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f'{exe}: ') and message in err
+
+
+def test_a_bad_monitor_parameter_leaves_no_bag(processes, tmp_path):
+    bag = tmp_path / 'bag'
+    proc = processes.start('monitor', f'bag_path:={bag}', 'nice:=abc')
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and "nice must be a whole number, got 'abc'" in err
+    assert not bag.exists()
+
+
+# -- 8. a killed recorder ----------------------------------------------------------------------
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_a_killed_monitor_loses_at_most_about_one_second(processes, peer, tmp_path, storage):
+    bag = tmp_path / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray)
+    controller = processes.start('controller')
+    monitor = processes.start('monitor', f'bag_path:={bag}', f'storage:={storage}')
+    plant = processes.start('plant', 'mode:=lockstep', 'wait_for_subscribers:=2',
+                            'duration:=60.0')
+    _wait_for_states(peer, 3000)
+    before = (time.monotonic(), _monitor_states(peer))
+    peer.spin(1.0)
+    at_kill = (time.monotonic(), _monitor_states(peer))
+    rate = (at_kill[1] - before[1]) / (at_kill[0] - before[0])          # states per second
+    monitor.kill()
+    monitor.wait(timeout=10)
+    processes.stop(plant)
+    processes.stop(controller)
+    assert not (bag / 'metadata.yaml').exists()
+    run = read_run(bag)
+    assert any('no metadata.yaml' in note for note in run.damage)
+    # the recovered states are the start of the run, without holes
+    assert run.t[0] == 0.0
+    np.testing.assert_allclose(np.diff(run.t), 1e-3, atol=1e-9)
+    # what was lost: at most one flush period (1 s) of states, plus the diagnostics' age
+    lost = at_kill[1] - run.t.size
+    assert lost <= rate * (1.0 + 0.25), (lost, rate)
