@@ -1,385 +1,127 @@
 """
-Read rosbag2 bags (mcap or sqlite3) into arrays, fast.
+Read a rosbag2 bag (mcap or sqlite3) into one run of arrays, fast.
 
-``read_run`` reads /joint_states (required), /flma/reference and
-/effort_controller/commands (optional) of any rosbag2 bag with rosbags'
-AnyReader. Messages whose CDR bytes share one layout (same joint names,
-frame id and array lengths: every message of a normal recording) are
-decoded together with numpy views; any other message falls back to
-rosbags' ``deserialize_cdr``.
+``read_run`` reads the state topic (default /joint_states, required),
+/flma/reference and /effort_controller/commands (optional) of any rosbag2
+bag, selects joints by name, and puts every time on one base: seconds from
+the run's first state, from the message stamps. ``bag_info`` returns what
+``ros2 bag info`` prints. Decoding is ``flma_ros.bag_cdr``; storage files
+without a usable metadata.yaml are read by ``flma_ros.bag_salvage``.
 """
 
 from dataclasses import dataclass, field
-import json
+from datetime import datetime
 from pathlib import Path
-import struct
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, NamedTuple, Optional, Sequence, Tuple
 
+from flma_ros import bag_cdr
+from flma_ros.bag_cdr import decode_float_arrays, Status
+from flma_ros.bag_metadata import (BagSettings, Metadata, MetadataError, parse_settings,
+                                   read_metadata, TopicInfo)
+from flma_ros.bag_salvage import (read_storage, SalvageError, storage_files, StorageContents,
+                                  TopicMessages)
+from flma_ros.topics import COMMANDS, FLOAT64_ARRAY_TYPE, JOINT_STATE_TYPE, JOINT_STATES, \
+    REFERENCE
 import numpy as np
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import get_typestore, Stores
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-JOINT_STATE = 'sensor_msgs/msg/JointState'
-FLOAT64_ARRAY = 'std_msgs/msg/Float64MultiArray'
-TOPICS = {'/joint_states': JOINT_STATE, '/flma/reference': JOINT_STATE,
-          '/effort_controller/commands': FLOAT64_ARRAY}
+Progress = Optional[Callable[[int, int], None]]
+#: a gap is a step between states longer than this many median periods
+GAP_FACTOR = 5.0
 
 
 class BagError(ValueError):
     """A bag that cannot be analysed; the message says why."""
 
 
-# -- CDR layouts ---------------------------------------------------------------
+@dataclass(frozen=True)
+class Selection:
+    """Which states of a bag make the run."""
 
-def _align(pos: int, n: int) -> int:
-    return 4 + ((pos - 4 + n - 1) // n) * n
-
-
-def _u32(raw: bytes, pos: int) -> int:
-    return struct.unpack_from('<I', raw, pos)[0]
-
-
-def joint_state_layout(raw: bytes):
-    """
-    Return (names, {field: (offset, count)}, numeric byte mask) of a little-endian JointState.
-
-    Raises ValueError for anything else.
-    """
-    if len(raw) < 16 or raw[1] != 1:
-        raise ValueError('not little-endian CDR')
-    pos = 12 + 4 + _u32(raw, 12)                     # stamp, frame_id
-    pos = _align(pos, 4)
-    count = _u32(raw, pos)
-    pos += 4
-    names = []
-    for _ in range(count):
-        pos = _align(pos, 4)
-        length = _u32(raw, pos)
-        names.append(raw[pos + 4:pos + 4 + length - 1].decode())
-        pos += 4 + length
-    fields = {}
-    for name in ('position', 'velocity', 'effort'):
-        pos = _align(pos, 4)
-        count = _u32(raw, pos)
-        pos += 4
-        if count:
-            pos = _align(pos, 8)
-        fields[name] = (pos, count)
-        pos += 8 * count
-    if pos > len(raw):
-        raise ValueError('truncated JointState')
-    mask = np.zeros(len(raw), dtype=bool)
-    mask[4:12] = True
-    for offset, count in fields.values():
-        mask[offset:offset + 8 * count] = True
-    return names, fields, mask
+    topic: str = JOINT_STATES
+    joints: Optional[Tuple[str, ...]] = None     # default: the metadata's, else the first state's
+    start: Optional[float] = None                # s from the run's first state
+    end: Optional[float] = None
 
 
-def float_array_layout(raw: bytes):
-    """Return ({'data': (offset, count)}, numeric byte mask) of a little-endian array."""
-    if len(raw) < 12 or raw[1] != 1:
-        raise ValueError('not little-endian CDR')
-    pos = 4
-    dims = _u32(raw, pos)
-    pos += 4
-    for _ in range(dims):
-        pos = _align(pos, 4)
-        pos += 4 + _u32(raw, pos)                       # label
-        pos = _align(pos, 4) + 8                        # size, stride
-    pos = _align(pos, 4) + 4                            # data_offset
-    count = _u32(raw, pos)
-    pos += 4
-    if count:
-        pos = _align(pos, 8)
-    if pos + 8 * count > len(raw):
-        raise ValueError('truncated Float64MultiArray')
-    mask = np.zeros(len(raw), dtype=bool)
-    mask[pos:pos + 8 * count] = True
-    return {'data': (pos, count)}, mask
+class Gap(NamedTuple):
+    """A step between consecutive states longer than GAP_FACTOR median periods."""
+
+    after: float                # t of the state before it [s]
+    length: float               # [s]
 
 
-def _batched(raws: List[bytes], layout: Callable, decode_one: Callable):
-    """
-    Decode messages sharing the first message's layout with numpy; others with ``slow``.
+class Reference(NamedTuple):
+    """The bag's /flma/reference, decoded for the run's joints."""
 
-    Returns (fields, template info, fallback indices, fallback values).
-    """
-    first = raws[0]
-    try:
-        info = layout(first)
-    except (struct.error, UnicodeDecodeError, IndexError) as exc:
-        raise ValueError(f'unreadable first message: {exc}') from None
-    fields, mask = info[-2], info[-1]
-    lengths = np.array(list(map(len, raws)), dtype=np.int64)
-    index = np.nonzero(lengths == len(first))[0]
-    joined = b''.join(raws) if index.size == len(raws) else b''.join([raws[i] for i in index])
-    block = np.frombuffer(joined, dtype=np.uint8).reshape(index.size, len(first))
-    template = np.frombuffer(first, np.uint8)
-    matches = np.ones(index.size, dtype=bool)
-    # compare the structure bytes (names, lengths, ...) run by run, without copying the block
-    edges = np.flatnonzero(np.diff(np.concatenate([[1], mask.view(np.int8), [1]])))
-    for start, stop in zip(edges[0::2], edges[1::2]):
-        kind = f'V{stop - start}'                  # compare each run as one raw-bytes item
-        matches &= (block[:, start:stop].view(kind)[:, 0]
-                    == template[start:stop].view(kind)[0])
-    fast = index[matches]
-    if not matches.all():
-        block = block[matches]
-    decoded = {name: block[:, off:off + 8 * n].view('<f8').copy() for name, (off, n) in
-               fields.items()}
-    slow = np.ones(len(raws), dtype=bool)
-    slow[fast] = False
-    slow_index = np.nonzero(slow)[0]
-    return fast, block, decoded, info, slow_index, [decode_one(raws[i]) for i in slow_index]
+    stamps: np.ndarray          # int64 ns of the usable messages
+    position: np.ndarray
+    velocity: np.ndarray
+    names: List[str]            # the first message's names
+    messages: int
 
 
-def decode_joint_states(raws: Sequence[bytes]):
-    """Return (stamps_ns, names, {position, velocity, effort}) of JointState messages."""
-    raws = list(raws)
+class Torques(NamedTuple):
+    """The torques of a run, on the run's time base."""
 
-    def slow(raw):
-        try:
-            return TYPESTORE.deserialize_cdr(raw, JOINT_STATE)
-        except Exception:  # noqa: B902 - a corrupt message: unreadable, not fatal
-            return None
-
-    try:
-        fast, block, decoded, info, slow_index, slow_msgs = _batched(raws, joint_state_layout,
-                                                                     slow)
-        names = info[0]
-    except ValueError:
-        fast, block, decoded, names = np.zeros(0, int), None, {}, None
-        slow_index = np.arange(len(raws))
-        slow_msgs = [slow(r) for r in raws]
-        readable = [m for m in slow_msgs if m is not None]
-        names = list(readable[0].name) if readable else []
-    n = len(raws)
-    width = len(names)
-    if fast.size == n:                              # the usual case: one layout throughout
-        sec = block[:, 4:8].view('<i4')[:, 0].astype(np.int64)
-        nsec = block[:, 8:12].view('<u4')[:, 0].astype(np.int64)
-        nan = np.full((n, width), np.nan)
-        return sec * 1_000_000_000 + nsec, names, {
-            name: decoded[name] if decoded[name].shape[1] == width else nan
-            for name in ('position', 'velocity', 'effort')}
-    stamps = np.zeros(n, dtype=np.int64)
-    arrays = {name: np.full((n, width), np.nan) for name in ('position', 'velocity', 'effort')}
-    if fast.size:
-        sec = block[:, 4:8].view('<i4')[:, 0].astype(np.int64)
-        nsec = block[:, 8:12].view('<u4')[:, 0].astype(np.int64)
-        stamps[fast] = sec * 1_000_000_000 + nsec
-        for name, values in decoded.items():
-            if values.shape[1] == width:
-                arrays[name][fast] = values
-    for i, msg in zip(slow_index, slow_msgs):
-        if msg is None:
-            continue
-        stamps[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        order = _order(list(msg.name), names)
-        for name in arrays:
-            values = np.asarray(getattr(msg, name), dtype=float)
-            if order is not None and values.size == len(msg.name):
-                arrays[name][i] = values[order]
-    return stamps, names, arrays
+    source: str                 # the commands topic, or 'JointState.effort'
+    t: np.ndarray               # [s] of each torque: the state it answers
+    values: np.ndarray          # (K, joints)
+    per_state: np.ndarray       # (states, joints): the last torque answering each state, or nan
+    pairing: str                # how commands were matched to states
 
 
-def _order(names: List[str], wanted: List[str]):
-    if sorted(names) != sorted(wanted) or len(set(names)) != len(names):
-        return None
-    return [names.index(n) for n in wanted]
-
-
-def decode_float_arrays(raws: Sequence[bytes]) -> np.ndarray:
-    """Return the data of Float64MultiArray messages, shape (n, width); nan where it differs."""
-    raws = list(raws)
-
-    def slow(raw):
-        try:
-            return np.asarray(TYPESTORE.deserialize_cdr(raw, FLOAT64_ARRAY).data, dtype=float)
-        except Exception:  # noqa: B902 - a corrupt message: unreadable, not fatal
-            return np.zeros(0)
-
-    try:
-        fast, _, decoded, _, slow_index, slow_values = _batched(raws, float_array_layout, slow)
-        width = decoded['data'].shape[1]
-    except ValueError:
-        fast, decoded = np.zeros(0, int), {}
-        slow_index = np.arange(len(raws))
-        slow_values = [slow(r) for r in raws]
-        width = max((v.size for v in slow_values), default=0)
-    out = np.full((len(raws), width), np.nan)
-    if fast.size:
-        out[fast] = decoded['data']
-    for i, values in zip(slow_index, slow_values):
-        if values.size == width:
-            out[i] = values
-    return out
-
-
-# -- salvaging an unfinished or damaged bag ------------------------------------------------
-
-MCAP_MAGIC = b'\x89MCAP0\r\n'
-
-
-def _string(data, pos):
-    length = struct.unpack_from('<I', data, pos)[0]
-    return data[pos + 4:pos + 4 + length].decode(), pos + 4 + length
-
-
-def _read_mcap(data: bytes, wanted, out, note, progress=None):
-    """
-    Collect the messages of every complete record of an MCAP file, in file order.
-
-    Handles chunked and unchunked files, uncompressed or zstd chunks, and a
-    file that ends early (a killed recorder): its last incomplete record is
-    dropped and ``note`` says so.
-    """
-    if data[:8] != MCAP_MAGIC:
-        raise BagError('not an MCAP file')
-    schemas, channels, names, counts = {}, {}, {}, {}
-    raws, times = out['raws'], out['times']
-    timed = {'/effort_controller/commands'}
-    header = struct.Struct('<BQH').unpack_from
-    footer = []
-
-    def records(buf, pos, end):
-        while pos + 11 <= end:
-            opcode, length, channel_id = header(buf, pos)
-            stop = pos + 9 + length
-            if stop > end:
-                return
-            if opcode == 0x05:                                        # Message
-                counts[channel_id] = counts.get(channel_id, 0) + 1
-                topic = channels.get(channel_id)
-                if topic is not None:
-                    raws[topic].append(buf[pos + 31:stop])
-                    if topic in timed:
-                        times[topic].append(struct.unpack_from('<Q', buf, pos + 15)[0])
-            elif opcode == 0x06:                                      # Chunk
-                compression, at = _string(buf, pos + 37)
-                size = struct.unpack_from('<Q', buf, at)[0]
-                if progress is not None and buf is data:
-                    progress(pos, len(data))              # bytes read so far
-                if compression == '':
-                    records(buf, at + 8, min(at + 8 + size, stop))
-                elif compression == 'zstd':
-                    import zstandard
-                    inner = zstandard.ZstdDecompressor().decompress(buf[at + 8:at + 8 + size])
-                    records(inner, 0, len(inner))
-                else:
-                    raise BagError(f'unsupported MCAP compression {compression!r}')
-            elif opcode == 0x03:                                      # Schema
-                schemas[channel_id] = _string(buf, pos + 11)[0]
-            elif opcode == 0x04:                                      # Channel
-                schema_id = struct.unpack_from('<H', buf, pos + 11)[0]
-                topic = _string(buf, pos + 13)[0]
-                names[channel_id] = topic
-                channels[channel_id] = topic if wanted.get(topic) == schemas.get(schema_id) \
-                    else None
-            elif opcode == 0x02:                                      # Footer
-                footer.append(True)
-            pos = stop
-
-    records(data, 8, len(data))
-    if progress is not None:
-        progress(len(data), len(data))
-    for channel_id, count in counts.items():
-        topic = names.get(channel_id, '')
-        out['counts'][topic] = out['counts'].get(topic, 0) + count
-    if not footer:
-        note.append('the MCAP file ends early (no footer): read up to its last complete chunk')
-
-
-def _scan_sqlite(path: Path, wanted, out, note):
-    import sqlite3
-    try:
-        conn = sqlite3.connect(f'file:{path}?mode=ro', uri=True)
-        topics = {tid: (name, msgtype) for tid, name, msgtype in
-                  conn.execute('SELECT id, name, type FROM topics')}
-        cursor = conn.execute('SELECT topic_id, timestamp, data FROM messages ORDER BY id')
-        while True:
-            rows = cursor.fetchmany(10_000)
-            if not rows:
-                break
-            for topic_id, timestamp, data in rows:
-                topic, msgtype = topics.get(topic_id, ('', ''))
-                out['counts'][topic] = out['counts'].get(topic, 0) + 1
-                if wanted.get(topic) == msgtype:
-                    out['raws'][topic].append(bytes(data))
-                    out['times'][topic].append(timestamp)
-        conn.close()
-    except sqlite3.DatabaseError as exc:
-        note.append(f'the sqlite3 file is damaged ({exc}): read what it gave')
-
-
-def read_storage(path: Path, wanted=TOPICS, progress=None):
-    """Read a bag's storage files directly: finished, unfinished or cut short."""
-    out = {'raws': {t: [] for t in wanted}, 'times': {t: [] for t in wanted}, 'counts': {}}
-    note: List[str] = []
-    files = sorted(path.glob('*.mcap')) + sorted(path.glob('*.db3'))
-    if not files:
-        raise BagError(f'{path} has no metadata.yaml and no .mcap or .db3 file: not a rosbag2 bag')
-    for file in files:
-        if file.suffix == '.mcap':
-            _read_mcap(file.read_bytes(), wanted, out, note, progress)
-        else:
-            _scan_sqlite(file, wanted, out, note)
-    return out, note
-
-
-# -- reading a run -------------------------------------------------------------------
-
-@dataclass
-class RunData:
-    """The arrays of one recorded run; times in seconds, joints in ``joint_names`` order."""
+@dataclass(frozen=True)
+class Run:
+    """One recorded run: arrays in ``joint_names`` order, times in s from its first state."""
 
     path: Path
-    joint_names: List[str]
-    t: np.ndarray                      # state stamps
+    topic: str
+    joint_names: Tuple[str, ...]
+    joints_source: str
+    stamps: np.ndarray          # int64 ns of each state
+    t0: int                     # stamp [ns] of the run's first state: t = 0
+    t: np.ndarray
     q: np.ndarray
     qd: np.ndarray
     effort: np.ndarray
-    reference_t: Optional[np.ndarray] = None
-    reference: Optional[np.ndarray] = None
-    reference_velocity: Optional[np.ndarray] = None
-    command_t: Optional[np.ndarray] = None      # receive times of the commands
-    command: Optional[np.ndarray] = None
-    messages: Dict[str, int] = field(default_factory=dict)
-    settings: dict = field(default_factory=dict)
-    damage: List[str] = field(default_factory=list)
+    reference: Optional[Reference]
+    torques: Optional[Torques]
+    messages: Dict[str, int]
+    storage: str
+    settings: BagSettings
+    gaps: Tuple[Gap, ...] = ()
+    notes: Tuple[str, ...] = ()             # normal facts worth saying (other joints, ...)
+    damage: Tuple[str, ...] = ()            # what was wrong with the bag, and what was done
+    window: Tuple[float, float] = (0.0, 0.0)
 
 
-def _metadata(path: Path) -> dict:
-    import yaml
-    try:
-        return yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    except (OSError, KeyError, TypeError, ValueError):
-        return {}
+# -- reading the storage -----------------------------------------------------------
+
+def _check_folder(path: Path):
+    if not path.exists():
+        raise BagError(f'no such bag: {path}')
+    if not path.is_dir():
+        raise BagError(f'{path} is not a bag folder (rosbag2 bags are folders)')
 
 
-def _custom_settings(path: Path) -> dict:
-    custom = _metadata(path).get('custom_data') or {}
-    try:
-        return json.loads(custom.get('flma_ros', '{}'))
-    except (TypeError, ValueError):
-        return {}
-
-
-def _read_complete(path: Path, progress):
-    """Read with rosbags' AnyReader (a closed bag with metadata.yaml)."""
-    out = {'raws': {t: [] for t in TOPICS}, 'times': {t: [] for t in TOPICS}, 'counts': {}}
-    note: List[str] = []
-    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+def _read_with_rosbags(path: Path, wanted, progress: Progress) -> StorageContents:
+    """Read the wanted topics with rosbags' AnyReader (a closed bag, any storage)."""
+    out = StorageContents({}, {}, {})
+    with AnyReader([path], default_typestore=bag_cdr.TYPESTORE) as reader:
         for connection in reader.connections:
-            out['counts'][connection.topic] = connection.msgcount
-        wanted = [c for c in reader.connections
-                  if c.topic in TOPICS and c.msgtype == TOPICS[c.topic]]
-        total = sum(c.msgcount for c in wanted)
+            out.counts[connection.topic] = out.counts.get(connection.topic, 0) \
+                + connection.msgcount
+            out.types.setdefault(connection.topic, connection.msgtype)
+        connections = [c for c in reader.connections
+                       if wanted is None or wanted.get(c.topic) == c.msgtype]
+        total = sum(c.msgcount for c in connections)
         done = 0
         try:
-            for connection in wanted:               # one topic at a time: a tight loop
-                raws, times = out['raws'][connection.topic], out['times'][connection.topic]
+            for connection in connections:              # one topic at a time: a tight loop
+                messages = out.topics.setdefault(connection.topic,
+                                                 TopicMessages(connection.msgtype))
+                raws, times = messages.raws, messages.log_times
                 for _, timestamp, raw in reader.messages(connections=[connection]):
                     raws.append(raw)
                     times.append(timestamp)
@@ -387,82 +129,383 @@ def _read_complete(path: Path, progress):
                     if progress is not None and not done % 100_000:
                         progress(done, total)
         except Exception as exc:  # noqa: B902 - a damaged file: keep what was read
-            note.append(f'reading stopped after {done} of {total} messages: {exc}')
+            out.damage.append(f'reading stopped after {done} of {total} messages: {exc}')
         if progress is not None:
             progress(done, total)
-    return out, note
+    return out
 
 
-def gaps(t: np.ndarray, factor: float = 5.0) -> List[str]:
-    """Describe gaps in a stamp sequence longer than ``factor`` median periods."""
+def _salvage(path: Path, wanted, progress: Progress, why: str) -> StorageContents:
+    try:
+        contents = read_storage(path, wanted, progress)
+    except SalvageError as exc:
+        raise BagError(f'{path}: {why}, and its storage files cannot be read: {exc}') from exc
+    contents.damage.insert(0, why)
+    return contents
+
+
+class OpenedBag(NamedTuple):
+    """A bag's metadata (None when unusable) and what its storage files hold."""
+
+    metadata: Optional[Metadata]
+    contents: StorageContents
+
+
+def read_contents(path: Path, wanted=None, progress: Progress = None) -> OpenedBag:
+    """
+    Return the metadata and the wanted topics of a bag folder.
+
+    A finished uncompressed MCAP bag is read in one pass of our own; other
+    finished bags by rosbags; a bag without a usable metadata.yaml is salvaged.
+    """
+    path = Path(path)
+    _check_folder(path)
+    try:
+        metadata = read_metadata(path)
+    except MetadataError as exc:
+        if not storage_files(path):
+            raise BagError(f'{path}: {exc}, and it has no .mcap or .db3 file') from exc
+        return OpenedBag(None, _salvage(path, wanted, progress,
+                                        f'{exc}: read the storage files directly'))
+    if metadata is None:
+        if not storage_files(path):
+            raise BagError(f'{path} has no metadata.yaml and no .mcap or .db3 file: '
+                           'not a rosbag2 bag')
+        return OpenedBag(None, _salvage(path, wanted, progress, 'no metadata.yaml (the '
+                                        'recorder did not close the bag): salvaged its '
+                                        'storage files'))
+    files = storage_files(path)
+    if files and all(f.suffix == '.mcap' for f in files) and not metadata.compression:
+        try:
+            return OpenedBag(metadata, read_storage(path, wanted, progress))
+        except SalvageError:
+            pass                    # e.g. lz4 chunks: rosbags reads those
+    try:
+        return OpenedBag(metadata, _read_with_rosbags(path, wanted, progress))
+    except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
+        return OpenedBag(metadata, _salvage(path, wanted, progress,
+                                            f'rosbags could not open the bag ({exc}); '
+                                            'salvaged its files'))
+
+
+# -- assembling a run ------------------------------------------------------------
+
+def gaps(t: np.ndarray, factor: float = GAP_FACTOR) -> List[Gap]:
+    """Return the steps of a stamp sequence longer than ``factor`` median periods."""
     if t.size < 3:
         return []
     dt = np.diff(t)
     period = float(np.median(dt))
     found = np.nonzero(dt > factor * period)[0] if period > 0 else []
-    return [f'gap of {dt[i]:.3f} s in /joint_states after t = {t[i]:.3f} s' for i in found[:10]]
+    return [Gap(float(t[i]), float(dt[i])) for i in found]
 
 
-def read_run(path, progress: Optional[Callable[[int, int], None]] = None) -> RunData:
+def _names(names: Sequence[str], limit: int = 8) -> str:
+    shown = ', '.join(names[:limit])
+    return shown + (f' and {len(names) - limit} more' if len(names) > limit else '')
+
+
+def _decode_states(path: Path, topic: str, messages: TopicMessages, joints, settings):
+    """Decode the states for the chosen joints; return (decoded, joints source, damage)."""
+    damage = []
+    if joints is not None:
+        decoded = bag_cdr.decode_joint_states(messages.raws, joints)
+        if not (decoded.status == Status.USED).any():
+            seen = sorted(set(decoded.first_names) | set(decoded.other_names)
+                          | set(decoded.unselected_names))
+            raise BagError(f'bag {path}: no {topic} message has all of the joints '
+                           f'{_names(list(joints))} (the topic has {_names(seen) or "none"})')
+        return decoded, '--joints', damage
+    if settings.get('joint_names'):
+        decoded = bag_cdr.decode_joint_states(messages.raws, settings.get('joint_names'))
+        if (decoded.status == Status.USED).any():
+            return decoded, "the bag's flma_ros metadata", damage
+        damage.append(f"the metadata's joint_names ({_names(settings.get('joint_names'))}) "
+                      f"match no {topic} message: used the first message's joints")
+    decoded = bag_cdr.decode_joint_states(messages.raws)
+    return decoded, f'the first {topic} message', damage
+
+
+def _status_notes(topic: str, decoded, finite: np.ndarray):
+    notes, damage = [], []
+    status = decoded.status
+    other = int((status == Status.OTHER_JOINTS).sum())
+    if other:
+        notes.append(f'{other} {topic} messages carry only other joints '
+                     f'({_names(decoded.other_names)}): counted, not used')
+    if decoded.unselected_names:
+        notes.append(f'{topic} also carries the joints {_names(decoded.unselected_names)}: '
+                     'not selected (--joints selects)')
+    for kind, what in ((Status.MISSING_JOINTS, 'lack some of the selected joints'),
+                       (Status.BAD_ARRAYS, 'repeat a joint name or do not have one position '
+                        'per name'),
+                       (Status.UNREADABLE, 'are not readable JointState messages')):
+        count = int((status == kind).sum())
+        if count:
+            damage.append(f'{count} {topic} messages {what}: skipped')
+    nonfinite = int(((status == Status.USED) & ~finite).sum())
+    if nonfinite:
+        damage.append(f'{nonfinite} {topic} messages with non-finite positions: skipped')
+    return notes, damage
+
+
+def _command_columns(width: int, joints: Sequence[str], settings: BagSettings):
+    """Return (columns of the commands for the joints, or None, and a note)."""
+    names = settings.get('joint_names')
+    if names and width == len(names) and all(j in names for j in joints):
+        return [names.index(j) for j in joints], ''
+    if width == len(joints):
+        return list(range(width)), ''
+    return None, (f'{COMMANDS} has {width} values per message for {len(joints)} joints '
+                  'and the bag names no joint order for them: not used')
+
+
+def _pair_commands(command_log: np.ndarray, state_log: np.ndarray):
     """
-    Read one bag into a RunData.
+    Return (state row of each command, or -1, and how they were paired).
+
+    A command answers the latest state logged at or before it, when both
+    topics' log times are on one clock; otherwise the k-th command answers
+    the k-th state.
+    """
+    lo, hi = state_log.min() - 1_000_000_000, state_log.max() + 1_000_000_000
+    if np.mean((command_log >= lo) & (command_log <= hi)) >= 0.9:
+        order = np.argsort(state_log, kind='stable')
+        at = np.searchsorted(state_log[order], command_log, side='right') - 1
+        rows = np.where(at >= 0, order[np.maximum(at, 0)], -1)
+        return rows, 'each command answers the latest state logged at or before it'
+    rows = np.arange(command_log.size)
+    rows[rows >= state_log.size] = -1
+    return rows, ('by order (the k-th command answers the k-th state): the log times of the '
+                  'commands and of the states are on different clocks')
+
+
+def _torques(contents: StorageContents, joints, settings, t, state_log, effort):
+    """Return (Torques or None, notes, damage)."""
+    notes, damage = [], []
+    commands = contents.topics.get(COMMANDS)
+    if commands is not None and commands.raws:
+        values = decode_float_arrays(commands.raws)
+        columns, note = _command_columns(values.shape[1], joints, settings)
+        if columns is None:
+            notes.append(note)
+        else:
+            values = values[:, columns]
+            log = np.asarray(commands.log_times, dtype=np.int64)
+            finite = np.isfinite(values).all(axis=1)
+            if not finite.all():
+                damage.append(f'{int((~finite).sum())} {COMMANDS} messages unreadable or '
+                              'non-finite: skipped')
+            rows, pairing = _pair_commands(log, state_log)
+            keep = finite & (rows >= 0)
+            unpaired = int((finite & (rows < 0)).sum())
+            if unpaired:
+                notes.append(f'{unpaired} commands came before the first state (or after the '
+                             'last, when paired by order): left out')
+            if keep.any():
+                rows, values = rows[keep], values[keep]
+                order = np.argsort(rows, kind='stable')
+                rows, values = rows[order], values[order]
+                per_state = np.full((t.size, len(joints)), np.nan)
+                per_state[rows] = values                  # the last answer wins
+                repeated = int(rows.size - np.unique(rows).size)
+                if repeated:
+                    notes.append(f'{repeated} commands answered a state another command had '
+                                 'answered (per state, the last is kept)')
+                return Torques(COMMANDS, t[rows], values, per_state, pairing), notes, damage
+    if effort.size and np.isfinite(effort).all():
+        return Torques('JointState.effort', t, effort, effort, "the state's own effort"), \
+            notes, damage
+    return None, notes, damage
+
+
+def _reference(contents: StorageContents, joints) -> Optional[Reference]:
+    messages = contents.topics.get(REFERENCE)
+    if messages is None or not messages.raws:
+        return None
+    decoded = bag_cdr.decode_joint_states(messages.raws, joints)
+    usable = (decoded.status == Status.USED) & np.isfinite(decoded.position).all(axis=1)
+    return Reference(decoded.stamps[usable], decoded.position[usable], decoded.velocity[usable],
+                     decoded.first_names, len(messages.raws))
+
+
+def _window(selection: Selection, t: np.ndarray):
+    start = 0.0 if selection.start is None else selection.start
+    end = float(t[-1]) if selection.end is None else selection.end
+    return start, end, (t >= start) & (t <= end)
+
+
+def read_run(path, selection: Selection = Selection(), progress: Progress = None) -> Run:
+    """
+    Read one bag into a Run.
 
     Raises
     ------
     BagError
-        Missing path, not a bag, unreadable, or no /joint_states.
+        Missing path, not a bag, unreadable, no states, no selected joints,
+        or fewer than 2 states in the window.
 
     """
     path = Path(path)
-    if not path.exists():
-        raise BagError(f'no such bag: {path}')
-    if not path.is_dir():
-        raise BagError(f'{path} is not a bag folder (rosbag2 bags are folders)')
-    if not (path / 'metadata.yaml').is_file():
-        data, damage = read_storage(path)
-        damage.insert(0, 'no metadata.yaml (the recorder did not close the bag): '
-                         'salvaged its storage files')
-    else:
-        data = None
-        if list(path.glob('*.mcap')) and not list(path.glob('*.db3')):
-            # a finished MCAP bag: one pass over the file (much faster than AnyReader);
-            # what that pass does not handle (e.g. lz4 chunks) goes to rosbags
-            try:
-                data, damage = read_storage(path, progress=progress)
-            except BagError:
-                data = None
-        if data is None:
-            try:
-                data, damage = _read_complete(path, progress)
-            except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
-                data, damage = read_storage(path)
-                damage.insert(0, f'rosbags could not open the bag ({exc}); salvaged its files')
-    raws, receive, counts = data['raws'], data['times'], data['counts']
-    if not raws['/joint_states']:
+    topic = selection.topic
+    wanted = {topic: JOINT_STATE_TYPE, REFERENCE: JOINT_STATE_TYPE, COMMANDS: FLOAT64_ARRAY_TYPE}
+    metadata, contents = read_contents(path, wanted, progress)
+    settings, problems = parse_settings(metadata.custom if metadata else {})
+    damage = contents.damage + problems
+    states = contents.topics.get(topic)
+    if states is None or not states.raws:
         why = f' ({"; ".join(damage)})' if damage else ''
-        raise BagError(f'bag {path} has no /joint_states (sensor_msgs/msg/JointState) '
-                       f'messages{why}')
-    stamps, names, arrays = decode_joint_states(raws['/joint_states'])
-    run = RunData(path, names, stamps * 1e-9, arrays['position'], arrays['velocity'],
-                  arrays['effort'], messages=counts, settings=_custom_settings(path),
-                  damage=damage)
-    run.damage.extend(gaps(run.t))
-    bad = ~np.isfinite(run.q).all(axis=1)
-    if bad.any():
-        run.damage.append(f'{int(bad.sum())} /joint_states messages with other joint names '
-                          'or non-finite positions were skipped')
-        keep = ~bad
-        run.t, run.q, run.qd, run.effort = run.t[keep], run.q[keep], run.qd[keep], run.effort[keep]
-    if raws['/flma/reference']:
-        ref_stamps, ref_names, ref = decode_joint_states(raws['/flma/reference'])
-        order = _order(ref_names, names)
-        if order is None:
-            raise BagError(f'bag {path}: /flma/reference names {ref_names} do not match '
-                           f'/joint_states names {names}')
-        run.reference_t = ref_stamps * 1e-9
-        run.reference = ref['position'][:, order]
-        run.reference_velocity = ref['velocity'][:, order]
-    if raws['/effort_controller/commands']:
-        run.command_t = np.asarray(receive['/effort_controller/commands']) * 1e-9
-        run.command = decode_float_arrays(raws['/effort_controller/commands'])
-    return run
+        kind = contents.types.get(topic)
+        if kind and kind != JOINT_STATE_TYPE:
+            raise BagError(f'bag {path}: {topic} is {kind}, not {JOINT_STATE_TYPE}')
+        others = sorted(name for name, kind in contents.types.items() if kind == JOINT_STATE_TYPE)
+        hint = f'; its {JOINT_STATE_TYPE} topics: {", ".join(others)} (--topic)' if others else ''
+        raise BagError(f'bag {path} has no {topic} ({JOINT_STATE_TYPE}) messages{why}{hint}')
+    decoded, joints_source, more = _decode_states(path, topic, states, selection.joints, settings)
+    damage += more
+    joints = decoded.joints
+    finite = np.isfinite(decoded.position).all(axis=1)
+    notes, more = _status_notes(topic, decoded, finite)
+    damage += more
+    used = (decoded.status == Status.USED) & finite
+    stamps = decoded.stamps[used]
+    log = np.asarray(states.log_times, dtype=np.int64)[used]
+    q, qd, effort = decoded.position[used], decoded.velocity[used], decoded.effort[used]
+    if stamps.size >= 2 and (stamps == stamps[0]).all():
+        damage.append(f'all {stamps.size} states have the same stamp ({stamps[0]} ns): '
+                      "used the bag's log times instead")
+        stamps = log.copy()
+    backwards = int((np.diff(stamps) < 0).sum())
+    if backwards:
+        damage.append(f'{topic} stamps go backwards {backwards} times: the states were sorted '
+                      'by stamp')
+        order = np.argsort(stamps, kind='stable')
+        stamps, log, q, qd, effort = stamps[order], log[order], q[order], qd[order], effort[order]
+    keep = np.concatenate([[True], np.diff(stamps) != 0]) if stamps.size else np.zeros(0, bool)
+    if not keep.all():
+        damage.append(f'{int((~keep).sum())} states repeat the stamp of the one before: '
+                      'kept the first')
+        stamps, log, q, qd, effort = stamps[keep], log[keep], q[keep], qd[keep], effort[keep]
+    if stamps.size < 2:
+        raise BagError(f'bag {path}: fewer than 2 usable {topic} states'
+                       + (f' ({"; ".join(damage)})' if damage else ''))
+    t0 = int(stamps[0])
+    t = (stamps - t0) / 1e9          # division: whole milliseconds stay exact
+    torques, more_notes, more = _torques(contents, joints, settings, t, log, effort)
+    notes += more_notes
+    damage += more
+    start, end, inside = _window(selection, t)
+    if inside.sum() < 2:
+        raise BagError(f'bag {path}: the window [{start:g}, {end:g}] s holds '
+                       f'{int(inside.sum())} states (the run lasts {t[-1]:.6g} s)')
+    if not inside.all():
+        stamps, t, q, qd, effort = stamps[inside], t[inside], q[inside], qd[inside], \
+            effort[inside]
+        if torques is not None:
+            chosen = (torques.t >= start) & (torques.t <= end)
+            torques = torques._replace(t=torques.t[chosen], values=torques.values[chosen],
+                                       per_state=torques.per_state[inside])
+    found = gaps(t)
+    damage += [f'gap of {g.length:.6g} s in {topic} after t = {g.after:.6g} s' for g in found[:10]]
+    if len(found) > 10:
+        damage.append(f'{len(found) - 10} more gaps in {topic}')
+    storage = metadata.storage if metadata else \
+        ('mcap' if any(f.suffix == '.mcap' for f in storage_files(path)) else 'sqlite3')
+    return Run(path, topic, tuple(joints), joints_source, stamps, t0, t, q, qd, effort,
+               _reference(contents, joints), torques, dict(contents.counts), storage, settings,
+               tuple(found), tuple(notes), tuple(damage), (start, end))
+
+
+def decode_joint_states(raws: Sequence[bytes]):
+    """
+    Return (stamps_ns, names, {position, velocity, effort}) of JointState messages.
+
+    The triple of before the reader was split, kept for its callers; new
+    code uses ``flma_ros.bag_cdr.decode_joint_states``.
+    """
+    decoded = bag_cdr.decode_joint_states(raws)
+    return decoded.stamps, decoded.joints, {'position': decoded.position,
+                                            'velocity': decoded.velocity,
+                                            'effort': decoded.effort}
+
+
+# -- ros2 bag info -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BagInfo:
+    """What ``ros2 bag info`` shows of a bag."""
+
+    path: Path
+    files: Tuple[Tuple[str, int], ...]        # (name, bytes)
+    storage: str
+    ros_distro: str
+    start_ns: int
+    end_ns: int
+    message_count: int
+    topics: Tuple[TopicInfo, ...]
+    damage: Tuple[str, ...] = field(default_factory=tuple)
+
+
+def bag_info(path) -> BagInfo:
+    """Return a bag's info: from metadata.yaml, or from a scan of its storage files."""
+    path = Path(path)
+    _check_folder(path)
+    try:
+        metadata = read_metadata(path)
+        why = 'no metadata.yaml (the recorder did not close the bag): scanned the storage files'
+    except MetadataError as exc:
+        metadata, why = None, f'{exc}: scanned the storage files'
+    files = tuple((f.name, f.stat().st_size) for f in storage_files(path))
+    if metadata is not None:
+        return BagInfo(path, files, metadata.storage, metadata.ros_distro, metadata.start_ns,
+                       metadata.start_ns + metadata.duration_ns, metadata.message_count,
+                       metadata.topics)
+    try:
+        contents = read_storage(path, keep_raws=False)
+    except SalvageError as exc:
+        raise BagError(f'{path}: {why.split(":")[0]}, and {exc}') from exc
+    times = [t for messages in contents.topics.values() for t in messages.log_times]
+    topics = tuple(TopicInfo(name, contents.types.get(name, ''), count, 'cdr')
+                   for name, count in contents.counts.items())
+    storage = 'mcap' if any(name.endswith('.mcap') for name, _ in files) else 'sqlite3'
+    return BagInfo(path, files, storage, '', min(times, default=0), max(times, default=0),
+                   sum(contents.counts.values()), topics, (why, *contents.damage))
+
+
+def _size(count: int) -> str:
+    size = float(count)
+    for unit in ('B', 'KiB', 'MiB', 'GiB'):
+        if size < 1024 or unit == 'GiB':
+            return f'{size:.1f} {unit}' if unit != 'B' else f'{count} B'
+        size /= 1024
+    return f'{count} B'
+
+
+def _when(ns: int) -> str:
+    moment = datetime.fromtimestamp(ns // 1_000_000_000)
+    return (f'{moment.strftime("%b %e %Y %H:%M:%S")}.{ns % 1_000_000_000:09d} '
+            f'({ns // 1_000_000_000}.{ns % 1_000_000_000:09d})')
+
+
+def format_info(info: BagInfo) -> str:
+    """Return the info as ``ros2 bag info`` prints it."""
+    duration = info.end_ns - info.start_ns
+    lines = [f'Files:             {", ".join(name for name, _ in info.files)}',
+             f'Bag size:          {_size(sum(size for _, size in info.files))}',
+             f'Storage id:        {info.storage}',
+             f'ROS Distro:        {info.ros_distro or "unknown"}',
+             f'Duration:          {duration // 1_000_000_000}.{duration % 1_000_000_000:09d}s',
+             f'Start:             {_when(info.start_ns)}',
+             f'End:               {_when(info.end_ns)}',
+             f'Messages:          {info.message_count}']
+    width = max((len(t.name) for t in info.topics), default=0)
+    kinds = max((len(t.msgtype) for t in info.topics), default=0)
+    for n, topic in enumerate(info.topics):
+        label = 'Topic information: ' if n == 0 else ' ' * 19
+        lines.append(f'{label}Topic: {topic.name:{width}} | Type: {topic.msgtype:{kinds}} | '
+                     f'Count: {topic.count} | Serialization Format: '
+                     f'{topic.serialization_format}')
+    if not info.topics:
+        lines.append('Topic information: ')
+    lines += [f'damage: {note}' for note in info.damage]
+    return '\n'.join(lines)

@@ -27,6 +27,32 @@ def error_norm(e, eta) -> np.ndarray:
     return np.sqrt(np.sum(np.square(e), axis=-1) + np.sum(np.square(eta), axis=-1))
 
 
+def membership_radius(radius: float, tolerance: float = 0.0) -> float:
+    """
+    Return max(radius, tolerance): inside the attractor means ||[e; eta]|| <= this.
+
+    Without disturbance Theorem 1's radius is 0 (T1 = 0), which a sampled,
+    floating-point trajectory never reaches exactly; the tolerance is the
+    distance counted as arrived then. Raises ValueError for a negative or
+    non-finite argument.
+    """
+    values = []
+    for name, value in (('radius', radius), ('tolerance', tolerance)):
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f'attractor {name} must be a number >= 0, got {value!r}') from None
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f'attractor {name} must be a number >= 0, got {value}')
+        values.append(value)
+    return max(values)
+
+
+def position_norm(eta) -> np.ndarray:
+    """Return ||theta - y||, the distance to the reference when the position is tracked."""
+    return np.sqrt(np.sum(np.square(eta), axis=-1))
+
+
 def inside(norm, radius: float) -> np.ndarray:
     """Return whether ||[e; eta]|| <= radius (attractor membership, eq. A.23)."""
     return np.asarray(norm) <= radius

@@ -47,3 +47,18 @@ def test_never_settling_is_nan():
 def test_mismatched_time_is_named():
     with pytest.raises(ValueError, match='do not match'):
         metrics.integral_abs_error(T[:10], np.zeros((11, 4)))
+
+
+def test_membership_radius_is_the_larger_of_radius_and_tolerance():
+    assert metrics.membership_radius(0.0, 1e-3) == 1e-3
+    assert metrics.membership_radius(0.25, 1e-3) == 0.25
+    assert metrics.membership_radius(0.0) == 0.0
+    for bad in (-1.0, math.nan, math.inf, 'abc', None):
+        with pytest.raises(ValueError, match='attractor'):
+            metrics.membership_radius(bad, 1e-3)
+        with pytest.raises(ValueError, match='attractor tolerance'):
+            metrics.membership_radius(0.1, bad)
+
+
+def test_position_norm_is_the_euclidean_norm_of_eta():
+    assert metrics.position_norm(np.array([[3.0, 4.0, 0.0, 0.0]]))[0] == pytest.approx(5.0)
