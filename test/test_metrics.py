@@ -62,3 +62,27 @@ def test_membership_radius_is_the_larger_of_radius_and_tolerance():
 
 def test_position_norm_is_the_euclidean_norm_of_eta():
     assert metrics.position_norm(np.array([[3.0, 4.0, 0.0, 0.0]]))[0] == pytest.approx(5.0)
+
+
+def _not_monotone_after_half(e):
+    """The precondition of fitted_rate's second branch: |e| rises again after halving."""
+    e = np.abs(e)
+    return not np.all(np.diff(e[np.argmax(e <= 0.5 * e[0]):]) <= 0.0)
+
+
+def test_fitted_rate_of_an_oscillating_decay():
+    """|e| = exp(-t) (1 + 0.5 sin 4 pi t): a periodic factor leaves the rate 1 (to 3 %)."""
+    error = np.exp(-T) * (1 + 0.5 * np.sin(4 * np.pi * T))
+    assert _not_monotone_after_half(error)
+    assert metrics.fitted_rate(T, error[:, None])[0] == pytest.approx(1.0, rel=0.03)
+
+
+def test_fitted_rate_stops_at_a_noise_floor():
+    """exp(-2 t) down to a 1e-6 oscillating floor: the fit ends where the floor begins."""
+    error = np.exp(-2.0 * T) + 1e-6 * np.sin(50 * T)
+    assert _not_monotone_after_half(error)
+    assert metrics.fitted_rate(T, error[:, None])[0] == pytest.approx(2.0, rel=1e-3)
+    # a fit through the floor to the end of the record would be far off
+    start = np.argmax(np.abs(error) <= 0.5)
+    slope = np.polyfit(T[start:], np.log(np.abs(error[start:])), 1)[0]
+    assert abs(-slope - 2.0) > 0.2
