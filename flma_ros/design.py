@@ -32,7 +32,7 @@ import math
 from pathlib import Path
 import runpy
 import sys
-from typing import Callable, List
+from typing import Callable, List, NamedTuple, Optional, Tuple
 
 from flma_ros.cli import ArgumentParser
 from flma_ros.theory import lyapunov_matrix, LyapunovConstants, theorem1
@@ -40,6 +40,7 @@ import numpy as np
 
 SAMPLES = 200
 SYMBOLIC_LIMIT = 400        # count_ops above which a check is done on samples instead
+PRINT_LIMIT = 200           # characters of an expression printed in the report
 
 
 class DesignError(ValueError):
@@ -62,6 +63,9 @@ class Design:
     theorem: object                         # theory.TheoremResult
     control: Callable                       # u = control(t, x)
     law: List[str] = field(default_factory=list)
+    u_b: list = field(default_factory=list)  # eq. (246), sympy
+    u_v: list = field(default_factory=list)  # eq. (248), sympy
+    sampled: List['SampledGain'] = field(default_factory=list)   # Step 6 at a control rate
 
     def report(self) -> dict:
         """Return the derived quantities and each step's verdict as plain data."""
@@ -75,7 +79,8 @@ class Design:
             'step3': {'lyapunov': [p.tolist() for p in self.lyapunov]},
             'step4': self.j_non,
             'step5': self.theorem.as_dict(),
-            'step6': {'control_law': self.law},
+            'step6': {'control_law': self.law,
+                      'sampled': [g.as_dict() for g in self.sampled]},
         }
 
 
@@ -169,9 +174,19 @@ def _samples(states, rng):
     return rng.uniform(-2.0, 2.0, (SAMPLES, len(states)))
 
 
-def design(spec: dict, seed: int = 0) -> Design:
-    """Run Steps 1-6 on a SPEC mapping; raise DesignError naming the step that fails."""
+def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
+    """
+    Run Steps 1-6 on a SPEC mapping; raise DesignError naming the step that fails.
+
+    ``rate`` [Hz] (else the SPEC's ``rate``, else none) is the control rate
+    at which Step 6 checks the sampled-data loop.
+    """
     sp, states, t, n, f, g, outputs, references, q_star, eta = _parse(spec)
+    rate = spec.get('rate') if rate is None else rate
+    if rate is not None:
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or \
+                not (math.isfinite(rate) and rate > 0):
+            raise DesignError(f'Step 6: rate must be a positive number of Hz, got {rate!r}')
     rng = np.random.default_rng(seed)
     m = len(outputs)
     # Step 1: vector relative degree (eq. 232) and decoupling matrix (eq. 233)
@@ -276,10 +291,66 @@ def design(spec: dict, seed: int = 0) -> Design:
     theorem = theorem1(eps, k, [[float(v) for v in a] for a in alpha], phi_xi, phi_eta,
                        float(spec.get('disturbance_bound', 0.0)), constants)
     # Step 6: the controller (eqs. 245-248) as a numpy function
-    control, law = _controller(sp, states, t, f, a_matrix, lie_chains, degrees, references,
-                               alpha, eps)
+    control, law, u_b, u_v = _controller(sp, states, t, f, a_matrix, lie_chains, degrees,
+                                         references, alpha, eps)
+    sampled = [] if rate is None else [sampled_gains([float(v) for v in a], eps, 1.0 / rate)
+                                       for a in alpha]
     return Design(states, degrees, a_matrix, nonsingular, lie_chains, eta, involutive,
-                  lyapunov, j_non, theorem, control, law)
+                  lyapunov, j_non, theorem, control, law, u_b, u_v, sampled)
+
+
+class SampledGain(NamedTuple):
+    """
+    One output's error loop e^(d) = -sum_k K_k e^(k) sampled every T under zero-order hold.
+
+    The continuous gains are eq. (248)'s K_k = eps^(k-d) alpha_(k+1); the
+    exact ones place the held loop's poles at exp(lambda_i T), the images of
+    the continuous poles lambda_i, so that the samples decay as the
+    continuous loop does. For d = 1: K = (1 - exp(-alpha T / eps)) / T.
+    """
+
+    period: float
+    continuous_gains: Tuple[float, ...]
+    continuous_radius: float            # largest |z| of the held loop with those gains
+    stable: bool                        # continuous_radius < 1
+    exact_gains: Tuple[float, ...]
+    exact_poles: Tuple[complex, ...]    # exp(lambda_i T)
+
+    def as_dict(self) -> dict:
+        """Return the fields as plain data."""
+        return {'period': self.period, 'continuous_gains': list(self.continuous_gains),
+                'continuous_spectral_radius': self.continuous_radius,
+                'continuous_stable': self.stable, 'exact_gains': list(self.exact_gains),
+                'exact_poles': [str(complex(p)) if abs(complex(p).imag) > 0 else float(p.real)
+                                for p in self.exact_poles]}
+
+
+def held_chain(order: int, period: float):
+    """Return (Ad, Bd) of d integrators x = [e, e', ..., e^(d-1)] under zero-order hold."""
+    from scipy.linalg import expm
+    block = np.zeros((order + 1, order + 1))
+    block[np.arange(order - 1), np.arange(1, order)] = 1.0          # x_k' = x_(k+1)
+    block[order - 1, order] = 1.0                                   # x_(d-1)' = v
+    exact = expm(block * period)
+    return exact[:order, :order], exact[:order, order]
+
+
+def sampled_gains(alpha, eps: float, period: float) -> SampledGain:
+    """Return the sampled-data check of one output (alpha_1..alpha_d of eq. 162)."""
+    order = len(alpha)
+    gains = np.array([eps ** (k - order) * alpha[k] for k in range(order)])
+    ad, bd = held_chain(order, period)
+    radius = float(np.max(np.abs(np.linalg.eigvals(ad - np.outer(bd, gains)))))
+    poles = np.roots(np.concatenate([[1.0], gains[::-1]]))          # s^d + sum K_k s^k
+    images = np.exp(poles * period)
+    # Ackermann: K = e_d^T W^-1 phi(Ad), W = [Bd, Ad Bd, ...], phi(z) = prod (z - exp(lambda T))
+    phi = np.real(np.poly(images))
+    phi_ad = sum(c * np.linalg.matrix_power(ad, order - i) for i, c in enumerate(phi))
+    controllability = np.column_stack([np.linalg.matrix_power(ad, k) @ bd
+                                       for k in range(order)])
+    exact = np.linalg.solve(controllability.T, np.eye(order)[:, -1]) @ phi_ad
+    return SampledGain(float(period), tuple(gains.tolist()), radius, radius < 1.0,
+                       tuple(float(v) for v in exact), tuple(images.tolist()))
 
 
 def _controller(sp, states, t, f, a_matrix, chains, degrees, references, alpha, eps):
@@ -305,7 +376,7 @@ def _controller(sp, states, t, f, a_matrix, chains, degrees, references, alpha, 
            f'u_b = {[str(b) for b in u_b]}', f'u_v = {[str(v) for v in u_v]}']
     if a_matrix.shape == (1, 1):
         law.insert(0, f'u = {sp.simplify((u_v[0] - u_b[0]) / a_matrix[0, 0])}')
-    return control, law
+    return control, law, u_b, u_v
 
 
 def _check_j_non(spec, sp, states, f, g, chains, eta, references, t, constants, rng):
@@ -355,28 +426,154 @@ def _check_j_non(spec, sp, states, f, g, chains, eta, references, t, constants, 
             'note': f'(a)-(c) checked on {used} sampled states with e = 0'}
 
 
-def print_report(name: str, result: Design, out=sys.stdout):
-    """Print the readable report."""
+class _Expressions:
+    """Shows short expressions, summarizes long ones and keeps them for the expressions file."""
+
+    def __init__(self):
+        self.full = []                      # (label, text)
+
+    def show(self, label: str, value) -> str:
+        """Return the text of ``value``, or its size and operation count if it is long."""
+        text = str(value.tolist() if hasattr(value, 'tolist') else value)
+        if len(text) <= PRINT_LIMIT:
+            return text
+        self.full.append((label, text))
+        sp = _sympy()
+        items = list(value) if hasattr(value, '__iter__') and not isinstance(value, str) \
+            else [value]
+        flat = [e for item in items for e in (item if isinstance(item, (list, tuple))
+                                              else [item])]
+        ops = sum(sp.count_ops(e) for e in flat)
+        shape = f'{value.shape[0]}x{value.shape[1]} matrix' if hasattr(value, 'shape') \
+            else f'{len(flat)} expressions'
+        return f'<{shape}: {len(text):,} characters, {ops:,} operations; in the expressions file>'
+
+    def write(self, path: Path, name: str):
+        """Write every summarized expression in full."""
+        with Path(path).open('w') as handle:
+            handle.write(f'# design of {name}: the expressions the report summarizes\n')
+            for label, text in self.full:
+                handle.write(f'\n## {label}\n{text}\n')
+
+
+def _step4(j_non: dict) -> str:
+    if not j_non.get('checked'):
+        return f"omitted ({j_non['reason'].replace(', Step 4 omitted', '')})"
+    worst, holds = j_non['worst_violation'], j_non['holds']
+    conditions = {'a': '(a) omega1 |eta|^2 <= J_non <= omega2 |eta|^2 (eq. 242)',
+                  'b': '(b) dJ_non/deta . rho_non(t, eta, 0) <= -16 alpha_x J_non (eq. 243)',
+                  'c': '(c) |dJ_non/deta| <= omega3 |eta| (eq. 244)'}
+    parts = [f"{text}: {'holds' if holds[key] else 'FAILS'} (worst violation "
+             f'{worst[key]:.3g})' for key, text in conditions.items()]
+    return f"J_non = {j_non['J_non']}; {j_non['note']}:\n        " + '\n        '.join(parts)
+
+
+def _sampled(result: Design, rate_source: str) -> List[str]:
+    if not result.sampled:
+        return ['sampled-data check: no control rate (SPEC rate or --rate)']
+    period = result.sampled[0].period
+    lines = [f'sampled every T = {period:g} s ({1 / period:g} Hz, {rate_source}), '
+             'zero-order hold:']
+    groups = {}
+    for i, gain in enumerate(result.sampled):
+        groups.setdefault((gain.continuous_gains, gain.period), []).append((i, gain))
+    for members in groups.values():
+        outputs = ', '.join(str(i + 1) for i, _ in members)
+        gain = members[0][1]
+        which = f"output{'s' if len(members) > 1 else ''} {outputs}"
+        if len(gain.continuous_gains) == 1:
+            k, exact = gain.continuous_gains[0], gain.exact_gains[0]
+            verdict = 'stable' if gain.stable else 'UNSTABLE'
+            lines.append(f'{which}: the continuous gain alpha/eps = {k:g} 1/s is {verdict} at '
+                         f'this rate (held-loop pole {1 - k * period:.4g}, |z| < 1 needed); '
+                         f'the exact sampled-data gain (1 - exp(-alpha T / eps)) / T = '
+                         f'{exact:.6g} 1/s puts it at exp(-alpha T / eps) = '
+                         f'{gain.exact_poles[0].real:.4g}')
+        else:
+            verdict = 'stable' if gain.stable else 'UNSTABLE'
+            lines.append(f'{which}: the continuous gains eps^(k-d) alpha_(k+1) = '
+                         f'{[float(f"{k:.6g}") for k in gain.continuous_gains]} are {verdict} '
+                         f'at this rate (spectral radius {gain.continuous_radius:.4g}); the '
+                         'exact sampled-data gains '
+                         f'{[float(f"{k:.6g}") for k in gain.exact_gains]} put the poles at '
+                         'exp(lambda_i T)')
+    return lines
+
+
+def print_report(name: str, result: Design, out=None, expressions: Optional[Path] = None,
+                 rate_source: str = 'from the SPEC') -> Optional[Path]:
+    """
+    Print the readable report; long expressions are summarized.
+
+    The summarized expressions are written in full to ``expressions``
+    (default ``<SPEC name>_expressions.txt`` in the current directory),
+    whose path is returned; None when nothing was summarized.
+    """
+    out = out or sys.stdout
+    shown = _Expressions()
     r = result.report()
     print(f'design of {name}', file=out)
-    print(f"Step 1: relative degrees {r['step1']['relative_degrees']}; A = "
-          f"{r['step1']['decoupling_matrix']}; nonsingular {r['step1']['nonsingular']}",
+    print(f"Step 1: relative degrees {r['step1']['relative_degrees']}; "
+          f"A = {shown.show('Step 1: decoupling matrix A (eq. 233)', result.decoupling_matrix)}"
+          f"; nonsingular {r['step1']['nonsingular']}", file=out)
+    print(f"Step 2: xi = {shown.show('Step 2: xi (eq. 236)', result.xi)}; eta = "
+          f"{shown.show('Step 2: eta (eq. 237)', result.eta)}; {r['step2']['involutive']}",
           file=out)
-    print(f"Step 2: xi = {r['step2']['xi']}; eta = {r['step2']['eta']}; "
-          f"{r['step2']['involutive']}", file=out)
-    print(f"Step 3: P = {r['step3']['lyapunov']}", file=out)
-    print(f"Step 4: {r['step4']}", file=out)
+    print(f"Step 3: P = {shown.show('Step 3: P (eq. 178)', r['step3']['lyapunov'])}", file=out)
+    print(f"Step 4: {_step4(r['step4'])}", file=out)
     th = r['step5']
     print(f"Step 5: H11 = {th['H11']:.4g}, H12 = {th['H12']:.4g}, H22 = {th['H22']:.4g}, "
           f"T = {th['T']:.4g}, T2 = {th['T2']:.4g}, rate = {th['rate']:.4g}, radius = "
           f"{th['radius']}: {th['verdict']}", file=out)
-    print('Step 6: ' + '\n        '.join(r['step6']['control_law']), file=out)
+    law = [line for line in result.law if not line.startswith(('A = ', 'u_b = ', 'u_v = '))]
+    law += [f"A = {shown.show('Step 6: A (eq. 233)', result.decoupling_matrix)}",
+            f"u_b = {shown.show('Step 6: u_b (eq. 246)', result.u_b)}",
+            f"u_v = {shown.show('Step 6: u_v (eq. 248)', result.u_v)}"]
+    law = ['u = ' + shown.show('Step 6: u', line[4:]) if line.startswith('u = ') and
+           'A(x)' not in line else line for line in law]
+    print('Step 6: ' + '\n        '.join(law + _sampled(result, rate_source)), file=out)
+    if not shown.full:
+        return None
+    path = Path(expressions) if expressions else Path(f'{Path(name).stem}_expressions.txt')
+    shown.write(path, name)
+    print(f'full expressions: {path}', file=out)
+    return path
+
+
+def _positive(text: str) -> float:
+    import argparse
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a number of Hz, got {text!r}') from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'expected a positive number of Hz, got {text!r}')
+    return value
+
+
+def _default_rate():
+    """Return (rate, source): the packaged parameter file's ``rate``, or (None, why)."""
+    from flma_ros.config import default_config_path, load_parameters
+    try:
+        rate = load_parameters()['/**']['rate']
+    except (ValueError, KeyError, TypeError) as exc:
+        return None, f'no rate in the packaged parameter file ({exc})'
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or rate <= 0:
+        return None, 'no valid rate in the packaged parameter file'
+    path = default_config_path()
+    return float(rate), f'the rate in the packaged {path.parent.name}/{path.name}'
 
 
 def _parser():
     parser = ArgumentParser(prog='design', description=__doc__.strip().splitlines()[0])
     parser.add_argument('spec', help='SPEC file (.yaml or .py)')
     parser.add_argument('--json', action='store_true', help='print one JSON document')
+    parser.add_argument('--rate', type=_positive, default=None, metavar='HZ',
+                        help="control rate for Step 6's sampled-data check (default: the "
+                             "SPEC's rate, else the packaged config/flma.yaml's)")
+    parser.add_argument('--expressions', type=Path, default=None, metavar='FILE',
+                        help='where the report writes the expressions it summarizes '
+                             '(default: <SPEC name>_expressions.txt)')
     return parser
 
 
@@ -384,14 +581,24 @@ def main(argv=None) -> int:
     """Run ``design``."""
     args = _parser().parse_args(argv)
     try:
-        result = design(load_spec(args.spec))
+        spec = load_spec(args.spec)
+        if args.rate is not None:
+            rate, source = args.rate, '--rate'
+        elif spec.get('rate') is not None:
+            rate, source = None, "the SPEC's rate"
+        else:
+            rate, source = _default_rate()
+        result = design(spec, rate=rate)
+        if args.json:
+            print(json.dumps(result.report(), indent=2, default=str))
+        else:
+            print_report(args.spec, result, expressions=args.expressions, rate_source=source)
     except DesignError as exc:
         print(f'design: {exc}', file=sys.stderr)
         return 1
-    if args.json:
-        print(json.dumps(result.report(), indent=2, default=str))
-    else:
-        print_report(args.spec, result)
+    except OSError as exc:
+        print(f'design: cannot write the expressions file: {exc}', file=sys.stderr)
+        return 1
     return 0
 
 

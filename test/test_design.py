@@ -1,13 +1,16 @@
 """``design``: the six-step algorithm on the FLMA and on Example 2, and its failures."""
 
 import json
+import math
 from pathlib import Path
+import re
 import subprocess
 import sys
 
 from flma_ros import example2
 from flma_ros.control import ConstantReference, FeedbackLinearization
-from flma_ros.design import design, DesignError, load_spec
+from flma_ros.control.sampling import sigma_gain, stability_margin
+from flma_ros.design import design, DesignError, load_spec, print_report, sampled_gains
 from flma_ros.model import ArmModel
 from flma_ros.simulation import Disturbance
 from flma_ros.theory import flma_theorem
@@ -106,3 +109,92 @@ def test_cli_json_and_errors(tmp_path):
         assert result.returncode == 1
         assert message in result.stderr and 'Traceback' not in result.stderr
         assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_path):
+    from io import StringIO
+    out = StringIO()
+    path = print_report('flma_spec.py', flma, out, expressions=tmp_path / 'full.txt')
+    text = out.getvalue()
+    assert path == tmp_path / 'full.txt'
+    assert max(len(line) for line in text.splitlines()) < 300     # not a 66,473-character line
+    assert re.search(r'u_b = <4 expressions: [\d,]+ characters, [\d,]+ operations; in the '
+                     r'expressions file>', text)
+    assert f'full expressions: {path}' in text
+    full = path.read_text()
+    for expression in flma.u_b:
+        assert str(expression) in full
+    # Step 4 is a sentence per condition, not a dict
+    assert "{'checked'" not in text
+    for condition in ('(a) omega1 |eta|^2 <= J_non <= omega2 |eta|^2 (eq. 242): holds',
+                      '(b) dJ_non/deta . rho_non(t, eta, 0) <= -16 alpha_x J_non (eq. 243): '
+                      'holds', '(c) |dJ_non/deta| <= omega3 |eta| (eq. 244): holds'):
+        assert condition in text
+
+
+def test_example2_report_prints_its_law_in_full(ex2, tmp_path):
+    from io import StringIO
+    out = StringIO()
+    assert print_report('example2.yaml', ex2, out, tmp_path / 'x.txt') is None
+    assert 'u = (-x2**2 - 1)*(52.0*x1 - 51.0*sin(t) - 52.0*cos(t) + 52.0*atan(x2))' \
+        in out.getvalue()
+    assert 'Step 4: omitted (d_o = n: no internal dynamics)' in out.getvalue()
+    assert not (tmp_path / 'x.txt').exists()
+
+
+def _held_map(gains, period):
+    """Return the one-period map of e^(d) = -K x under a held input, by integration."""
+    order = len(gains)
+    columns = []
+    for k in range(order):
+        x0 = np.eye(order)[k]
+        v = -float(np.dot(gains, x0))
+
+        def chain(t, x):
+            return np.concatenate([x[1:], [v]])
+
+        columns.append(solve_ivp(chain, (0.0, period), x0, rtol=1e-12, atol=1e-14).y[:, -1])
+    return np.column_stack(columns)
+
+
+def test_sampled_gain_of_a_first_order_output_is_the_exact_discretization():
+    gain = sampled_gains([50.0], 0.01, 1e-3)
+    assert gain.continuous_gains == (5000.0,)
+    assert not gain.stable and gain.continuous_radius == pytest.approx(4.0)     # |1 - 5|
+    assert gain.exact_gains[0] == pytest.approx((1 - math.exp(-5.0)) / 1e-3, rel=1e-12)
+    assert gain.exact_gains[0] == pytest.approx(sigma_gain(50.0, 0.01, 1e-3, 'exact'),
+                                                rel=1e-12)
+    assert stability_margin(50.0, 0.01, 1e-3).stable is False
+
+
+@pytest.mark.parametrize('period', [1e-3, 0.05])
+def test_sampled_gains_of_a_second_order_output(period):
+    """Example 2: s^2 + 52 s + 52; the exact gains give the held loop poles exp(lambda T)."""
+    gain = sampled_gains([52.0, 52.0], 1.0, period)
+    assert gain.continuous_gains == (52.0, 52.0)
+    poles = np.array([-26 + math.sqrt(26**2 - 52), -26 - math.sqrt(26**2 - 52)])
+    held = _held_map(np.array(gain.continuous_gains), period)
+    radius = max(abs(np.linalg.eigvals(held)))
+    assert gain.continuous_radius == pytest.approx(radius, rel=1e-8)
+    assert gain.stable == bool(radius < 1)
+    exact = np.sort(np.linalg.eigvals(_held_map(np.array(gain.exact_gains), period)).real)
+    np.testing.assert_allclose(exact, np.sort(np.exp(poles * period)), rtol=1e-8)
+    assert (period == 0.05) is (not gain.stable)         # 52 1/s at 20 Hz is too fast
+
+
+def test_cli_rate_and_the_unstable_gain(tmp_path):
+    result = subprocess.run([sys.executable, '-m', 'flma_ros', 'design',
+                             str(EXAMPLES / 'example2.yaml'), '--rate', '20'],
+                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert 'sampled every T = 0.05 s (20 Hz, --rate)' in result.stdout
+    assert 'are UNSTABLE at this rate' in result.stdout
+    for args, message in ((['--rate', 'abc'], 'expected a number of Hz'),
+                          (['--rate', '-5'], 'expected a positive number of Hz')):
+        result = subprocess.run([sys.executable, '-m', 'flma_ros', 'design',
+                                 str(EXAMPLES / 'example2.yaml'), *args],
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2 and message in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
+    with pytest.raises(DesignError, match='Step 6: rate must be a positive number of Hz'):
+        design({**load_spec(EXAMPLES / 'example2.yaml'), 'rate': 'fast'})

@@ -65,7 +65,7 @@ def test_position_norm_is_the_euclidean_norm_of_eta():
 
 
 def _not_monotone_after_half(e):
-    """The precondition of fitted_rate's second branch: |e| rises again after halving."""
+    """Return whether |e| rises again after halving (fitted_rate's second branch)."""
     e = np.abs(e)
     return not np.all(np.diff(e[np.argmax(e <= 0.5 * e[0]):]) <= 0.0)
 
