@@ -442,18 +442,14 @@ def print_table(results: List[Analysis], out=None):
 
 
 def attractor_line(a: Attractor) -> str:
-    """Return the attractor's one-line report (the same wording as bringup's summary)."""
+    """Return the attractor's one-line report (``metrics.membership_report``, as bringup's)."""
     if a.radius is None:
         return f'attractor: n/a ({a.why})'
-    within = f'inside within {a.membership_radius:.3g}'
-    if a.tolerance > a.radius:
-        within += ' (the tolerance)'
-    entry = 'never entered' if a.entry_time is None else f'entered at t = {a.entry_time:.3f} s'
     inside = '' if a.inside_fraction is None else \
-        f', inside {100 * a.inside_fraction:.1f} % of the time'
+        f'; inside {100 * a.inside_fraction:.1f} % of the time'
     why = f' ({a.why})' if a.why else ''
-    return f'attractor: radius {a.radius:.3g} (from {a.radius_source}), {within}: ' \
-           f'{entry}{inside}{why}'
+    return (f'attractor: {metrics.membership_report(a.radius, a.tolerance, a.entry_time)}'
+            f'{inside}; radius from {a.radius_source}{why}')
 
 
 def _stems(results: List[Analysis]) -> List[str]:

@@ -48,6 +48,20 @@ def membership_radius(radius: float, tolerance: float = 0.0) -> float:
     return max(values)
 
 
+def membership_report(radius: float, tolerance: float, entry_time=None) -> str:
+    """
+    Return how attractor membership went, worded alike wherever it is reported.
+
+    ``radius 0, inside within 0.001 (the tolerance): entered at t = 6.860 s``,
+    or ``... never entered`` when ``entry_time`` is None or nan.
+    """
+    within = membership_radius(radius, tolerance)
+    which = ' (the tolerance)' if tolerance > radius else ''
+    entered = entry_time is not None and math.isfinite(entry_time)
+    return (f'radius {radius:.3g}, inside within {within:.3g}{which}: '
+            + (f'entered at t = {entry_time:.3f} s' if entered else 'never entered'))
+
+
 def position_norm(eta) -> np.ndarray:
     """Return ||theta - y||, the distance to the reference when the position is tracked."""
     return np.sqrt(np.sum(np.square(eta), axis=-1))

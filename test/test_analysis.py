@@ -494,8 +494,9 @@ def test_radius_zero_counts_inside_within_the_tolerance(tmp_path, capsys):
     assert attractor['entry_time'] == pytest.approx(entry, abs=1e-3)
     assert 'the radius is 0 without disturbance (T1 = 0)' in attractor['why']
     code, out, _ = _main(capsys, bag)
-    line = re.search(r"attractor: radius 0 \(from the bag's flma_ros metadata, theorem\), inside "
-                     r'within 0.001 \(the tolerance\): entered at t = (\S+) s', out)
+    line = re.search(r'attractor: radius 0, inside within 0.001 \(the tolerance\): entered at '
+                     r"t = (\S+) s; inside [\d.]+ % of the time; radius from the bag's flma_ros "
+                     r'metadata, theorem', out)
     assert line and float(line.group(1)) == pytest.approx(entry, abs=1.5e-3)
     # without a tolerance a radius of 0 is never reached, and the line says why
     doc = _doc(capsys, bag, '--tolerance', '0')[0]

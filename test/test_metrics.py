@@ -86,3 +86,11 @@ def test_fitted_rate_stops_at_a_noise_floor():
     start = np.argmax(np.abs(error) <= 0.5)
     slope = np.polyfit(T[start:], np.log(np.abs(error[start:])), 1)[0]
     assert abs(-slope - 2.0) > 0.2
+
+
+def test_membership_report_wording():
+    assert metrics.membership_report(0.0, 1e-3, 6.86) == \
+        'radius 0, inside within 0.001 (the tolerance): entered at t = 6.860 s'
+    assert metrics.membership_report(0.25, 1e-3, None) == \
+        'radius 0.25, inside within 0.25: never entered'
+    assert metrics.membership_report(0.25, 0.0, math.nan).endswith('never entered')
