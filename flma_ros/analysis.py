@@ -727,10 +727,14 @@ def main(argv=None) -> int:
         options = Options(args.reference, args.output, args.radius, args.tolerance)
         results = [analyze_run(read_run(bag, selection, Progress(f'reading {bag}')), options)
                    for bag in args.bags]
-        if args.csv:
-            write_csv(results, args.csv)
-        if args.plots:
-            write_plots(results, args.plots)
+        for folder, write, what in ((args.csv, write_csv, 'CSV files'),
+                                    (args.plots, write_plots, 'figures')):
+            if folder is not None:
+                try:
+                    write(results, folder)
+                except OSError as exc:
+                    raise BagError(f'cannot write the {what} to {folder}: '
+                                   f'{exc.strerror or exc}') from exc
     except (BagError, OSError) as exc:
         print(f'analyze: {exc}', file=sys.stderr)
         return 1

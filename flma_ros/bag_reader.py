@@ -135,12 +135,14 @@ def _read_with_rosbags(path: Path, wanted, progress: Progress) -> StorageContent
     return out
 
 
-def _salvage(path: Path, wanted, progress: Progress, why: str) -> StorageContents:
+def _salvage(path: Path, wanted, progress: Progress, reason: str, action: str) -> StorageContents:
+    """Read the storage files directly; the damage note gives the reason and the action."""
     try:
         contents = read_storage(path, wanted, progress)
     except SalvageError as exc:
-        raise BagError(f'{path}: {why}, and its storage files cannot be read: {exc}') from exc
-    contents.damage.insert(0, why)
+        raise BagError(f'{path}: {reason}, and its storage files cannot be read either: '
+                       f'{exc}') from exc
+    contents.damage.insert(0, f'{reason}: {action}')
     return contents
 
 
@@ -165,15 +167,15 @@ def read_contents(path: Path, wanted=None, progress: Progress = None) -> OpenedB
     except MetadataError as exc:
         if not storage_files(path):
             raise BagError(f'{path}: {exc}, and it has no .mcap or .db3 file') from exc
-        return OpenedBag(None, _salvage(path, wanted, progress,
-                                        f'{exc}: read the storage files directly'))
+        return OpenedBag(None, _salvage(path, wanted, progress, str(exc),
+                                        'read the storage files directly'))
     if metadata is None:
         if not storage_files(path):
             raise BagError(f'{path} has no metadata.yaml and no .mcap or .db3 file: '
                            'not a rosbag2 bag')
         return OpenedBag(None, _salvage(path, wanted, progress, 'no metadata.yaml (the '
-                                        'recorder did not close the bag): salvaged its '
-                                        'storage files'))
+                                        'recorder did not close the bag)',
+                                        'salvaged its storage files'))
     files = storage_files(path)
     if files and all(f.suffix == '.mcap' for f in files) and not metadata.compression:
         try:
@@ -184,7 +186,7 @@ def read_contents(path: Path, wanted=None, progress: Progress = None) -> OpenedB
         return OpenedBag(metadata, _read_with_rosbags(path, wanted, progress))
     except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
         return OpenedBag(metadata, _salvage(path, wanted, progress,
-                                            f'rosbags could not open the bag ({exc}); '
+                                            f'rosbags could not open the bag ({exc})',
                                             'salvaged its files'))
 
 

@@ -762,8 +762,16 @@ def test_gaps_in_the_state_stamps_are_reported(tmp_path, capsys):
     assert 'gap of 0.501 s in /joint_states after t = 2 s' in doc['damage']
 
 
+def _empty_mcap(path):
+    (path / 'bag').mkdir()
+    (path / 'bag' / 'x.mcap').write_bytes(b'')
+    return path / 'bag'
+
+
 @pytest.mark.parametrize('make, message', [
     (lambda p: p / 'missing', 'no such bag'),
+    (_empty_mcap, 'no metadata.yaml (the recorder did not close the bag), and its storage files '
+                  'cannot be read either: x.mcap: not an MCAP file'),
     (lambda p: write_bag(p / 'bag', states=False), 'has no /joint_states'),
     (lambda p: write_bag(p / 'bag', reference_names=['a', 'b', 'c', 'd']),
      '/flma/reference names'),
@@ -844,6 +852,15 @@ def test_sqlite_connection_is_closed_on_errors(tmp_path, monkeypatch):
     bag_salvage.read_sqlite(tmp_path / 'garbage.db3', None, out)
     assert 'sqlite3 file is damaged' in out.damage[0]
     assert opened and all(c.closed for c in opened)
+
+
+def test_unwritable_outputs_get_one_clear_line(tmp_path):
+    bag = write_bag(tmp_path / 'bag')
+    (tmp_path / 'taken').write_text('a file, not a folder')
+    result = _analyze(bag, '--csv', tmp_path / 'taken')
+    assert result.returncode == 1
+    assert f'cannot write the CSV files to {tmp_path / "taken"}: File exists' in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
 
 
 def test_reference_of_the_wrong_length(tmp_path):
