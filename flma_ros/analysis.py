@@ -522,7 +522,8 @@ def write_plots(results: List[Analysis], folder: Path) -> List[Path]:
             line, = ax.plot(s.t, output[:, j], label=f'{r.output} {name}', **styles[j])
             ax.plot(s.t, s.y[:, j], color=line.get_color(), lw=0.8, ls=(0, (1, 2)),
                     label=f'reference y {name}')
-        ax.set_title(f'tracked output {OUTPUT_NAMES[r.output]} and reference: {r.label}')
+        ax.set_title(f'tracked output {OUTPUT_NAMES[r.output]} and reference: {r.label}',
+                     fontsize=9)
         ax.set_xlabel('t [s] (from the first state)')
         ax.set_ylabel('sigma [rad + rad/s x 1 s]' if sigma else 'theta [rad]')
         ax.legend(fontsize=7, ncol=2)
@@ -532,7 +533,7 @@ def write_plots(results: List[Analysis], folder: Path) -> List[Path]:
             magnitude = np.abs(s.error[:, j])
             ax.semilogy(s.t, np.where(magnitude > 0, magnitude, np.nan), label=name, **styles[j])
         ax.set_title(f'tracking error |{"sigma" if sigma else "theta"} - y| (log scale): '
-                     f'{r.label}')
+                     f'{r.label}', fontsize=9)
         ax.set_xlabel('t [s] (from the first state)')
         ax.set_ylabel(f'|{"sigma" if sigma else "theta"} - y| [rad]')
         ax.legend(fontsize=7)
@@ -542,7 +543,7 @@ def write_plots(results: List[Analysis], folder: Path) -> List[Path]:
             for j, name in enumerate(names):
                 ax.plot(s.torque_t, s.torque_values[:, j], label=name,
                         **_styles(len(names), s.torque_t.size)[j])
-            ax.set_title(f'torques ({r.torque_source}): {r.label}')
+            ax.set_title(f'torques ({r.torque_source}): {r.label}', fontsize=9)
             ax.set_xlabel('t [s] (from the first state)')
             ax.set_ylabel('torque [N m]')
             ax.legend(fontsize=7)
@@ -559,7 +560,7 @@ def write_plots(results: List[Analysis], folder: Path) -> List[Path]:
                 magnitude = np.abs(r.series.error[:, j])
                 ax.semilogy(r.series.t, np.where(magnitude > 0, magnitude, np.nan),
                             label=f'{r.label}: {r.output}', **styles[n])
-            ax.set_title(f'comparison: tracking error of {name} (log scale)')
+            ax.set_title(f'comparison: tracking error of {name} (log scale)', fontsize=9)
             ax.set_xlabel('t [s] (from the first state)')
             ax.set_ylabel('|output - y| [rad]')
             ax.legend(fontsize=7)
@@ -614,7 +615,7 @@ def _trajectory_figure(plt, r: Analysis):
     title = f'error trajectory, {shown}'
     if ball:
         title += f', and the attractor of radius {a.radius:.3g}'
-    fig.suptitle(f'{title}: {r.label}')
+    fig.suptitle(f'{title}: {r.label}', fontsize=10)
     return fig
 
 
