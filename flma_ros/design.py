@@ -552,15 +552,16 @@ def _positive(text: str) -> float:
 
 
 def _default_rate():
-    """Return (rate, source): the packaged parameter file's ``rate``, or (None, why)."""
-    from flma_ros.config import default_config_path, load_parameters
-    try:
-        rate = load_parameters()['/**']['rate']
-    except (ValueError, KeyError, TypeError) as exc:
-        return None, f'no rate in the packaged parameter file ({exc})'
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or rate <= 0:
-        return None, 'no valid rate in the packaged parameter file'
+    """Return (rate, source): the ``rate`` of the packaged parameter file, or (None, why)."""
+    import yaml
+    from flma_ros.config import default_config_path
     path = default_config_path()
+    try:
+        rate = yaml.safe_load(path.read_text())['/**']['ros__parameters']['rate']
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        return None, f'no rate in {path} ({exc!r})'
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
+        return None, f'no valid rate in {path}'
     return float(rate), f'the rate in the packaged {path.parent.name}/{path.name}'
 
 

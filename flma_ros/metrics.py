@@ -27,44 +27,15 @@ def error_norm(e, eta) -> np.ndarray:
     return np.sqrt(np.sum(np.square(e), axis=-1) + np.sum(np.square(eta), axis=-1))
 
 
-def membership_radius(radius: float, tolerance: float = 0.0) -> float:
+def membership_radius(radius: float, tolerance: float) -> float:
     """
-    Return max(radius, tolerance): inside the attractor means ||[e; eta]|| <= this.
+    Return the radius within which ||[e; eta]|| counts as inside the attractor.
 
-    Without disturbance Theorem 1's radius is 0 (T1 = 0), which a sampled,
-    floating-point trajectory never reaches exactly; the tolerance is the
-    distance counted as arrived then. Raises ValueError for a negative or
-    non-finite argument.
+    max(radius, tolerance): without disturbance the theorem's radius is 0,
+    which no trajectory reaches in finite time; the tolerance makes "inside"
+    mean "within the tolerance of the centre" then.
     """
-    values = []
-    for name, value in (('radius', radius), ('tolerance', tolerance)):
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f'attractor {name} must be a number >= 0, got {value!r}') from None
-        if not (math.isfinite(value) and value >= 0.0):
-            raise ValueError(f'attractor {name} must be a number >= 0, got {value}')
-        values.append(value)
-    return max(values)
-
-
-def membership_report(radius: float, tolerance: float, entry_time=None) -> str:
-    """
-    Return how attractor membership went, worded alike wherever it is reported.
-
-    ``radius 0, inside within 0.001 (the tolerance): entered at t = 6.860 s``,
-    or ``... never entered`` when ``entry_time`` is None or nan.
-    """
-    within = membership_radius(radius, tolerance)
-    which = ' (the tolerance)' if tolerance > radius else ''
-    entered = entry_time is not None and math.isfinite(entry_time)
-    return (f'radius {radius:.3g}, inside within {within:.3g}{which}: '
-            + (f'entered at t = {entry_time:.3f} s' if entered else 'never entered'))
-
-
-def position_norm(eta) -> np.ndarray:
-    """Return ||theta - y||, the distance to the reference when the position is tracked."""
-    return np.sqrt(np.sum(np.square(eta), axis=-1))
+    return max(float(radius), float(tolerance))
 
 
 def inside(norm, radius: float) -> np.ndarray:
@@ -144,6 +115,25 @@ def inside_fraction(t, norm, radius: float, start: float = 0.0) -> float:
 def ultimate_bound(t, norm, start: float) -> float:
     """Return max ||[e; eta]|| over t >= start, the bound the trajectory actually reaches."""
     return peak_after(t, norm[:, None] if np.ndim(norm) == 1 else norm, start)
+
+
+def position_norm(eta) -> np.ndarray:
+    """Return ||theta - y||, the distance to the reference when the position is tracked."""
+    return np.sqrt(np.sum(np.square(eta), axis=-1))
+
+
+def membership_report(radius: float, tolerance: float, entry_time=None) -> str:
+    """
+    Return how attractor membership went, worded alike wherever it is reported.
+
+    ``radius 0, inside within 0.001 (the tolerance): entered at t = 6.860 s``,
+    or ``... never entered`` when ``entry_time`` is None or nan.
+    """
+    within = membership_radius(radius, tolerance)
+    which = ' (the tolerance)' if tolerance > radius else ''
+    entered = entry_time is not None and math.isfinite(entry_time)
+    return (f'radius {radius:.3g}, inside within {within:.3g}{which}: '
+            + (f'entered at t = {entry_time:.3f} s' if entered else 'never entered'))
 
 
 def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:

@@ -1,16 +1,13 @@
 """``design``: the six-step algorithm on the FLMA and on Example 2, and its failures."""
 
 import json
-import math
 from pathlib import Path
-import re
 import subprocess
 import sys
 
 from flma_ros import example2
 from flma_ros.control import ConstantReference, FeedbackLinearization
-from flma_ros.control.sampling import sigma_gain, stability_margin
-from flma_ros.design import design, DesignError, load_spec, print_report, sampled_gains
+from flma_ros.design import design, DesignError, load_spec
 from flma_ros.model import ArmModel
 from flma_ros.simulation import Disturbance
 from flma_ros.theory import flma_theorem
@@ -113,6 +110,8 @@ def test_cli_json_and_errors(tmp_path):
 
 def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_path):
     from io import StringIO
+    import re
+    from flma_ros.design import print_report
     out = StringIO()
     path = print_report('flma_spec.py', flma, out, expressions=tmp_path / 'full.txt')
     text = out.getvalue()
@@ -134,6 +133,7 @@ def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_p
 
 def test_example2_report_prints_its_law_in_full(ex2, tmp_path):
     from io import StringIO
+    from flma_ros.design import print_report
     out = StringIO()
     assert print_report('example2.yaml', ex2, out, tmp_path / 'x.txt') is None
     assert 'u = (-x2**2 - 1)*(52.0*x1 - 51.0*sin(t) - 52.0*cos(t) + 52.0*atan(x2))' \
@@ -158,6 +158,9 @@ def _held_map(gains, period):
 
 
 def test_sampled_gain_of_a_first_order_output_is_the_exact_discretization():
+    import math
+    from flma_ros.control.sampling import sigma_gain, stability_margin
+    from flma_ros.design import sampled_gains
     gain = sampled_gains([50.0], 0.01, 1e-3)
     assert gain.continuous_gains == (5000.0,)
     assert not gain.stable and gain.continuous_radius == pytest.approx(4.0)     # |1 - 5|
@@ -170,6 +173,8 @@ def test_sampled_gain_of_a_first_order_output_is_the_exact_discretization():
 @pytest.mark.parametrize('period', [1e-3, 0.05])
 def test_sampled_gains_of_a_second_order_output(period):
     """Example 2: s^2 + 52 s + 52; the exact gains give the held loop poles exp(lambda T)."""
+    import math
+    from flma_ros.design import sampled_gains
     gain = sampled_gains([52.0, 52.0], 1.0, period)
     assert gain.continuous_gains == (52.0, 52.0)
     poles = np.array([-26 + math.sqrt(26**2 - 52), -26 - math.sqrt(26**2 - 52)])

@@ -52,12 +52,7 @@ def test_mismatched_time_is_named():
 def test_membership_radius_is_the_larger_of_radius_and_tolerance():
     assert metrics.membership_radius(0.0, 1e-3) == 1e-3
     assert metrics.membership_radius(0.25, 1e-3) == 0.25
-    assert metrics.membership_radius(0.0) == 0.0
-    for bad in (-1.0, math.nan, math.inf, 'abc', None):
-        with pytest.raises(ValueError, match='attractor'):
-            metrics.membership_radius(bad, 1e-3)
-        with pytest.raises(ValueError, match='attractor tolerance'):
-            metrics.membership_radius(0.1, bad)
+    assert metrics.membership_radius(0.0, 0.0) == 0.0
 
 
 def test_position_norm_is_the_euclidean_norm_of_eta():
