@@ -274,8 +274,10 @@ def _attractor(run: Run, options: Options, t, norm) -> Attractor:
     else:
         tolerance, tolerance_source = 0.0, 'none'
     if radius is None:
-        return Attractor(None, 'none', tolerance, tolerance_source, None, None, None,
-                         'no radius: the bag has no flma_ros radius; give --radius')
+        cause = run.settings.get('radius_source')
+        why = f'no radius ({cause}): give --radius' if cause else \
+            'no radius: the bag has no flma_ros radius; give --radius'
+        return Attractor(None, 'none', tolerance, tolerance_source, None, None, None, why)
     within = metrics.membership_radius(radius, tolerance)
     entry = _number(metrics.entry_time(t, norm, within))
     fraction = _number(metrics.inside_fraction(t, norm, within, float(t[0])))

@@ -507,6 +507,10 @@ def test_radius_zero_counts_inside_within_the_tolerance(tmp_path, capsys):
 def test_no_radius_is_na_with_the_reason(tmp_path, capsys):
     code, out, _ = _main(capsys, write_robot_bag(tmp_path / 'ur'), '--reference', '0.2')
     assert 'attractor: n/a (no radius: the bag has no flma_ros radius; give --radius)' in out
+    custom = {'flma_ros': json.dumps({'output': 'sigma', 'radius': None, 'method': 'pd',
+                                      'radius_source': 'not applicable to method pd'})}
+    code, out, _ = _main(capsys, write_bag(tmp_path / 'pd', custom=custom))
+    assert 'attractor: n/a (no radius (not applicable to method pd): give --radius)' in out
 
 
 def test_theory_rate_and_ultimate_bound_are_reported(tmp_path, capsys):
