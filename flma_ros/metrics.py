@@ -117,6 +117,25 @@ def ultimate_bound(t, norm, start: float) -> float:
     return peak_after(t, norm[:, None] if np.ndim(norm) == 1 else norm, start)
 
 
+def position_norm(eta) -> np.ndarray:
+    """Return ||theta - y||, the distance to the reference when the position is tracked."""
+    return np.sqrt(np.sum(np.square(eta), axis=-1))
+
+
+def membership_report(radius: float, tolerance: float, entry_time=None) -> str:
+    """
+    Return how attractor membership went, worded alike wherever it is reported.
+
+    ``radius 0, inside within 0.001 (the tolerance): entered at t = 6.860 s``,
+    or ``... never entered`` when ``entry_time`` is None or nan.
+    """
+    within = membership_radius(radius, tolerance)
+    which = ' (the tolerance)' if tolerance > radius else ''
+    entered = entry_time is not None and math.isfinite(entry_time)
+    return (f'radius {radius:.3g}, inside within {within:.3g}{which}: '
+            + (f'entered at t = {entry_time:.3f} s' if entered else 'never entered'))
+
+
 def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
     """
     Return, per joint, the exponential rate lambda of a least-squares fit |e| ~ c exp(-lambda t).

@@ -47,3 +47,45 @@ def test_never_settling_is_nan():
 def test_mismatched_time_is_named():
     with pytest.raises(ValueError, match='do not match'):
         metrics.integral_abs_error(T[:10], np.zeros((11, 4)))
+
+
+def test_membership_radius_is_the_larger_of_radius_and_tolerance():
+    assert metrics.membership_radius(0.0, 1e-3) == 1e-3
+    assert metrics.membership_radius(0.25, 1e-3) == 0.25
+    assert metrics.membership_radius(0.0, 0.0) == 0.0
+
+
+def test_position_norm_is_the_euclidean_norm_of_eta():
+    assert metrics.position_norm(np.array([[3.0, 4.0, 0.0, 0.0]]))[0] == pytest.approx(5.0)
+
+
+def _not_monotone_after_half(e):
+    """Return whether |e| rises again after halving (fitted_rate's second branch)."""
+    e = np.abs(e)
+    return not np.all(np.diff(e[np.argmax(e <= 0.5 * e[0]):]) <= 0.0)
+
+
+def test_fitted_rate_of_an_oscillating_decay():
+    """|e| = exp(-t) (1 + 0.5 sin 4 pi t): a periodic factor leaves the rate 1 (to 3 %)."""
+    error = np.exp(-T) * (1 + 0.5 * np.sin(4 * np.pi * T))
+    assert _not_monotone_after_half(error)
+    assert metrics.fitted_rate(T, error[:, None])[0] == pytest.approx(1.0, rel=0.03)
+
+
+def test_fitted_rate_stops_at_a_noise_floor():
+    """exp(-2 t) down to a 1e-6 oscillating floor: the fit ends where the floor begins."""
+    error = np.exp(-2.0 * T) + 1e-6 * np.sin(50 * T)
+    assert _not_monotone_after_half(error)
+    assert metrics.fitted_rate(T, error[:, None])[0] == pytest.approx(2.0, rel=1e-3)
+    # a fit through the floor to the end of the record would be far off
+    start = np.argmax(np.abs(error) <= 0.5)
+    slope = np.polyfit(T[start:], np.log(np.abs(error[start:])), 1)[0]
+    assert abs(-slope - 2.0) > 0.2
+
+
+def test_membership_report_wording():
+    assert metrics.membership_report(0.0, 1e-3, 6.86) == \
+        'radius 0, inside within 0.001 (the tolerance): entered at t = 6.860 s'
+    assert metrics.membership_report(0.25, 1e-3, None) == \
+        'radius 0.25, inside within 0.25: never entered'
+    assert metrics.membership_report(0.25, 0.0, math.nan).endswith('never entered')
