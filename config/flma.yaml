@@ -116,3 +116,5 @@
     stale_timeout: 0.5
     nice: 5
     attractor_tolerance: 0.001
+    bag_time: stamp
+    record_clock: false

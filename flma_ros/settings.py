@@ -612,7 +612,7 @@ class PlantSettings(Group):
                                    '(realtime), or ERROR and the state sent again (lockstep); '
                                    '0: never', 's', minimum=0.0)
     timeout_action: str = param('str', 'realtime: zero: apply zero torque; hold: keep the last '
-                                'command (as ros2_control\'s forward controllers do)',
+                                "command (as ros2_control's forward controllers do)",
                                 choices=('zero', 'hold'))
 
 
@@ -630,6 +630,11 @@ class MonitorSettings(Group):
                       read_only=True)
     attractor_tolerance: float = param('float', 'inside the attractor means ||[e; eta]|| <= '
                                        'max(radius, attractor_tolerance)', 'rad', minimum=0.0)
+    bag_time: str = param('str', "the bag's log time: stamp (the messages' simulation time, "
+                          'so that playback and plots line up) or receive (arrival time)',
+                          choices=('stamp', 'receive'), read_only=True)
+    record_clock: bool = param('bool', 'record /clock too (the plant publishes it while '
+                               'someone listens)', read_only=True)
 
 
 @dataclass(frozen=True)

@@ -104,8 +104,8 @@ def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_pa
 
 # -- 2. lockstep: a lost controller ----------------------------------------------------------
 
-def test_lockstep_resumes_with_a_restarted_controller_and_the_same_result(processes, peer,
-                                                                         tmp_path):
+def test_lockstep_resumes_with_a_restarted_controller_and_the_same_result(
+        processes, peer, tmp_path):
     bag = tmp_path / 'bag'
     peer.listen('/diagnostics', DiagnosticArray)
     first = processes.start('controller')
@@ -168,8 +168,8 @@ def test_a_stalled_lockstep_run_exits_non_zero(processes, peer):
     ('plant', 'uncertainty', [0.1, 0.2], 'Wrong parameter type'),
     ('plant', 'substeps', 0, 'out of range'),
 ])
-def test_a_parameter_call_of_any_type_is_refused_with_the_reason(processes, peer, node, name,
-                                                                value, reason):
+def test_a_parameter_call_of_any_type_is_refused_with_the_reason(
+        processes, peer, node, name, value, reason):
     proc = processes.start(node, 'wait_for_subscribers:=5')
     request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
     result = peer.call(SetParameters, f'/{node}/set_parameters', request, timeout=30).results[0]
@@ -184,8 +184,8 @@ def test_a_parameter_call_of_any_type_is_refused_with_the_reason(processes, peer
 
 # -- 4. doubled and restarted controllers -----------------------------------------------------
 
-def test_a_second_controller_and_stray_commands_change_nothing_in_lockstep(processes, peer,
-                                                                         tmp_path):
+def test_a_second_controller_and_stray_commands_change_nothing_in_lockstep(
+        processes, peer, tmp_path):
     bag = tmp_path / 'bag'
     peer.listen('/diagnostics', DiagnosticArray)
     controllers = [processes.start('controller'), processes.start('controller')]
@@ -414,7 +414,7 @@ def test_a_full_disk_stops_recording_cleanly_and_the_loop_goes_on(processes, pee
     ('monitor', ['-p', 'bag_path:=5'], 'bag_path must be a string, got 5'),
     ('monitor', ['-p', 'storage:=[a,b]'], "storage must be a string, got ('a', 'b')"),
     ('controller', ['-p', 'delay:=-1'], 'delay must be >= 0, got -1'),
-    ('controller', ['-p', 'safe_torque:=abc'], "safe_torque must be a list of numbers"),
+    ('controller', ['-p', 'safe_torque:=abc'], 'safe_torque must be a list of numbers'),
     ('controller', ['-p', 'controller.delay:=2'], "unknown parameter 'controller.delay'"),
     ('controller', ['-p', 'delay:=2'], 'exact sigma gain'),
 ])

@@ -11,9 +11,7 @@ from flma_ros.nodes.messages import tracking_error_labels
 from helpers import last_json, offline_fig2, read_bag, stamp
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
 from rosbags.typesys import get_typestore, Stores
-import yaml
 
 REPO = Path(__file__).resolve().parent.parent
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)

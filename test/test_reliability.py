@@ -181,27 +181,6 @@ def test_run_time_parameter_change_is_validated(processes, peer):
     processes.stop(controller)
 
 
-@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_sigkill_keeps_the_bag_up_to_the_last_flush(processes, tmp_path, storage):
-    bag = tmp_path / 'bag'
-    controller = processes.start('controller')
-    monitor = processes.start('monitor', f'bag_path:={bag}', f'storage:={storage}')
-    plant = processes.start('plant', 'mode:=lockstep', 'wait_for_subscribers:=2')
-    time.sleep(6.0)
-    monitor.kill()
-    monitor.wait(timeout=10)
-    code, out, _ = processes.stop(plant)
-    published = json.loads(out.splitlines()[-1])['plant']['states_published']
-    processes.stop(controller)
-    assert not (bag / 'metadata.yaml').exists()
-    run = read_run(bag)
-    assert any('no metadata.yaml' in note for note in run.damage)
-    recovered = run.t.size
-    assert recovered > 1000 and recovered < published
-    # what was recovered is the start of the run, without holes
-    np.testing.assert_allclose(np.diff(run.t), 1e-3, atol=1e-9)
-
-
 def test_existing_bag_path_is_never_overwritten(processes, tmp_path):
     bag = tmp_path / 'bag'
     bag.mkdir()
@@ -260,10 +239,10 @@ def test_joint_state_handler_maps_by_name_and_never_lets_bad_values_through(draw
 @given(st.lists(floats, max_size=6))
 def test_command_handler_never_lets_bad_values_through(data):
     try:
-        values = command_array(Float64MultiArray(data=data), 4)
+        values, answers = command_array(Float64MultiArray(data=data), 4)
     except ValueError:
         return
-    assert values.shape == (4,) and np.isfinite(values).all()
+    assert values.shape == (4,) and np.isfinite(values).all() and answers is None
 
 
 @settings(max_examples=200, deadline=None)

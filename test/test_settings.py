@@ -192,7 +192,8 @@ def test_a_run_time_eps_change_reaches_the_monitor_and_the_bag(processes, peer, 
     bag = tmp_path / 'bag'
     disturbance = ('disturbance.type:=paper', 'disturbance.channels:=[1,3]')
     controller = processes.start('controller', *disturbance)
-    monitor = processes.start('monitor', f'bag_path:={bag}')
+    # no plant runs, so no simulation time: log the arrival time
+    monitor = processes.start('monitor', f'bag_path:={bag}', 'bag_time:=receive')
     peer.listen('/diagnostics', DiagnosticArray)
     peer.listen('/flma/controller_settings', String, LATCHED_QOS)
 

@@ -35,6 +35,17 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE)
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR}
+#: the plant's /diagnostics status, and the messages with which it announces its end
+PLANT_STATUS = 'flma_ros/plant'
+PLANT_ENDED = ('finished', 'stopped')
+
+
+def plant_ended(msg: DiagnosticArray, previous: bool) -> bool:
+    """Return whether the plant's newest status in ``msg`` announces the end of its run."""
+    for status in msg.status:
+        if status.name == PLANT_STATUS:
+            previous = status.message in PLANT_ENDED
+    return previous
 
 
 class ConfigurationError(ValueError):

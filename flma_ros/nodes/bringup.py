@@ -9,6 +9,7 @@ attractor, message counts and the bag's path.
 
 import json
 
+from flma_ros import metrics
 from flma_ros.nodes.common import run
 from flma_ros.nodes.controller import ControllerNode
 from flma_ros.nodes.monitor import MonitorNode
@@ -26,12 +27,13 @@ def print_summary(nodes) -> None:
     if plant is not None:
         summary['plant'] = plant.statistics()
     if 'output_error_final' in summary:
-        entry = summary['attractor_entry_time']
+        membership = 'no attractor (the theorem does not apply to this method)' \
+            if summary['radius'] is None else metrics.membership_report(
+                summary['radius'], summary['attractor_tolerance'],
+                summary['attractor_entry_time'])
         print(f"t = {summary['t_final']:.3f} s: max |sigma - y| = "
               f"{summary['output_error_final']:.3g}, max |theta - y| = {summary['eta_final']:.3g};"
-              f" attractor (radius {summary['radius']:.3g}, counted from "
-              f"{summary['inside_radius']:.3g}) "
-              + ('never entered' if entry is None else f'entered at t = {entry:.3f} s'))
+              f' attractor {membership}')
     print(f"bag: {summary.get('bag')}", flush=True)
     print(json.dumps(summary, indent=2), flush=True)
 

@@ -21,16 +21,17 @@ import json
 import time
 from typing import NamedTuple, Optional
 
+from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros.control import Controller, make_controller, make_reference
 from flma_ros.disturbance import Disturbance
 from flma_ros.model import ArmModel, JOINT_NAMES
-from flma_ros.nodes.base import FlmaNode
+from flma_ros.nodes.base import FlmaNode, plant_ended, STATUS_QOS
 from flma_ros.nodes.common import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, run
 from flma_ros.nodes.messages import command_message, float_array, joint_arrays, joint_state
 from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.settings import ControllerNodeSettings
 from flma_ros.theory import attractor_radius, flma_theorem
-from flma_ros.topics import COMMANDS, CONTROLLER_SETTINGS, JOINT_STATES, REFERENCE
+from flma_ros.topics import COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES, REFERENCE
 from flma_ros.validation import limits, per_joint
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -84,6 +85,7 @@ class ControllerNode(FlmaNode):
         self.last_problem = ''
         self._last_state = None             # monotonic time of the last valid state
         self.stale = False
+        self.plant_ended = False            # the plant announced the end of its run
         self.settings_pub = None
         super().__init__(**kwargs)
         self.scheduling = apply_scheduling(self, self.settings.scheduling)
@@ -92,6 +94,7 @@ class ControllerNode(FlmaNode):
         self.reference_pub = self.create_publisher(JointState, REFERENCE, LOOP_QOS)
         self.settings_pub = self.create_publisher(String, CONTROLLER_SETTINGS, LATCHED_QOS)
         self.create_subscription(JointState, JOINT_STATES, self.on_state, CONTROL_INPUT_QOS)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self.on_diagnostics, STATUS_QOS)
         self.create_timer(self.settings.status.diagnostics_period, self.on_watchdog,
                           clock=self.steady_clock)
         self.publish_settings()
@@ -133,6 +136,7 @@ class ControllerNode(FlmaNode):
             return
         self.states_received += 1
         self._last_state = time.monotonic()
+        self.plant_ended = False
         if self.stale:
             self.stale = False
             self.get_logger().info('joint states are back: commanding again')
@@ -166,10 +170,15 @@ class ControllerNode(FlmaNode):
                                  else command_message(tau, stamp))
         self.commands_published += 1
 
+    def on_diagnostics(self, msg: DiagnosticArray):
+        """Note when the plant announces the end of its run (then silence is not a fault)."""
+        self.plant_ended = plant_ended(msg, self.plant_ended)
+
     def on_watchdog(self):
         """Stop commanding or send the safe torque while states are stale; publish diagnostics."""
         timeout = self.settings.commanding.watchdog_timeout
-        if self._last_state is not None and time.monotonic() - self._last_state > timeout:
+        if self._last_state is not None and time.monotonic() - self._last_state > timeout \
+                and not self.plant_ended:
             if not self.stale:
                 self.stale = True
                 self.get_logger().error(f'no joint state for {timeout:g} s: '
@@ -185,6 +194,10 @@ class ControllerNode(FlmaNode):
             level, message = 'ERROR', 'joint states stale'
         elif self.states_rejected and self.last_problem:
             level, message = 'WARN', f'rejected joint states: {self.last_problem}'
+        elif self.plant_ended:
+            level, message = 'OK', 'the plant finished its run'
+        elif self._last_state is None:
+            level, message = 'OK', 'waiting for states'
         else:
             level, message = 'OK', 'commanding'
         return level, message, self.statistics()

@@ -1,18 +1,27 @@
 """
 ``monitor``: tracking errors, attractor membership and a rosbag2 recording of the loop.
 
-Subscribes /joint_states, /flma/reference, /effort_controller/commands and
-/flma/controller_settings (raw, so the bag holds the bytes as received,
-with receive timestamps). For each reference it pairs the state with the
-same stamp and publishes /flma/tracking_error (std_msgs/Float64MultiArray
-labelled e_i = sigma_i - y_i, eta_i = theta_i - y_i, norm = ||[e; eta]||,
-radius) and, periodically, /diagnostics (OK inside the attractor, WARN
-outside, ERROR when inputs are stale or invalid). The attractor's radius
-and Theorem 1's verdict are those the controller publishes for what it
-runs, so a parameter change on the controller reaches them. Everything is
-recorded to a bag (mcap or sqlite3) that is closed, with a valid
-metadata.yaml, on shutdown, SIGINT or SIGTERM. The bag's custom data
-``flma_ros`` (JSON) holds the controller's settings as last published.
+Subscribes /joint_states, /flma/reference, /effort_controller/commands,
+/flma/controller_settings, every node's /diagnostics and, with
+``record_clock``, /clock (raw: the bag holds the bytes as received). For each
+reference it pairs the state with the same stamp and publishes
+/flma/tracking_error (std_msgs/Float64MultiArray labelled e_i = sigma_i -
+y_i, eta_i = theta_i - y_i, norm, radius) and /flma/joint_tracking_error
+(sensor_msgs/JointState by joint name: position = sigma - y, velocity =
+theta - y, effort = the joint's share of the norm, sqrt(e_i^2 + eta_i^2)),
+and periodically /diagnostics. The attractor's radius and
+Theorem 1's verdict are those the controller publishes for what it runs, so
+a parameter change on the controller reaches them.
+
+/diagnostics: OK while the error converges, once inside the attractor, and
+after the plant announced the end of its run; WARN when the error grows
+before it entered or leaves after entering, and when states were lost;
+ERROR when inputs stop while the plant runs, are invalid, or the recording
+failed. The bag (mcap or sqlite3) is closed, with a valid metadata.yaml, on
+shutdown, SIGINT or SIGTERM; its log time is the messages' stamp
+(simulation time; ``bag_time: receive`` for the arrival time), and its
+custom data ``flma_ros`` (JSON) holds the controller's settings as last
+published.
 """
 
 from datetime import datetime, timezone
@@ -26,23 +35,27 @@ from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros import metrics
 from flma_ros.bag import BagRecorder
 from flma_ros.model import JOINT_NAMES
-from flma_ros.nodes.base import ConfigurationError, FlmaNode
-from flma_ros.nodes.common import LATCHED_QOS, LOOP_DEPTH, LOOP_QOS, run
-from flma_ros.nodes.messages import (command_array, float_array, joint_arrays,
-                                     tracking_error_labels)
+from flma_ros.nodes.base import ConfigurationError, FlmaNode, plant_ended, STATUS_QOS
+from flma_ros.nodes.common import CLOCK_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS, run
+from flma_ros.nodes.messages import (command_array, float_array, joint_arrays, joint_state,
+                                     stamp_ns, tracking_error_labels)
 from flma_ros.settings import MonitorNodeSettings
-from flma_ros.topics import (COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
-                             REFERENCE, TRACKING_ERROR, TYPES)
+from flma_ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS,
+                             JOINT_STATES, JOINT_TRACKING_ERROR, REFERENCE, TRACKING_ERROR,
+                             TYPES)
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
-#: what the monitor subscribes to, and records as received
-INPUTS = {JOINT_STATES: JointState, REFERENCE: JointState, COMMANDS: Float64MultiArray,
-          CONTROLLER_SETTINGS: String}
+#: what the monitor subscribes to (and records as received): message class and QoS
+INPUTS = {JOINT_STATES: (JointState, LOOP_QOS), REFERENCE: (JointState, LOOP_QOS),
+          COMMANDS: (Float64MultiArray, LOOP_QOS),
+          CONTROLLER_SETTINGS: (String, LATCHED_QOS),
+          DIAGNOSTICS: (DiagnosticArray, STATUS_QOS), CLOCK: (Clock, CLOCK_QOS)}
 #: what the monitor publishes, and records as published
-OUTPUTS = (TRACKING_ERROR, DIAGNOSTICS)
+OUTPUTS = (TRACKING_ERROR, JOINT_TRACKING_ERROR)
 
 
 def default_bag_path() -> str:
@@ -63,7 +76,7 @@ class TrackingError(NamedTuple):
     stamp: int                  # [ns]
     e: np.ndarray               # sigma - y
     eta: np.ndarray             # theta - y
-    norm: float                 # ||[e; eta]||
+    norm: float                 # ||[e; eta]||, or ||eta|| when the controller tracks position
 
 
 class MonitorNode(FlmaNode):
@@ -85,26 +98,31 @@ class MonitorNode(FlmaNode):
         # first; nothing is lost while the monitor keeps within the loop's history depth
         if monitor.nice > 0:
             os.nice(monitor.nice)
-        for topic in list(INPUTS) + list(OUTPUTS):
+        inputs = {topic: spec for topic, spec in INPUTS.items()
+                  if topic != CLOCK or monitor.record_clock}
+        for topic in list(inputs) + list(OUTPUTS):
             self.recorder.add_topic(topic, TYPES[topic])
         self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, LOOP_QOS)
-        for topic, msg_class in INPUTS.items():
+        self.joint_error_pub = self.create_publisher(JointState, JOINT_TRACKING_ERROR, LOOP_QOS)
+        for topic, (msg_class, qos) in inputs.items():
             self.create_subscription(msg_class, topic,
                                      lambda data, topic=topic: self.on_raw(topic, data),
-                                     LATCHED_QOS if topic == CONTROLLER_SETTINGS else LOOP_QOS,
-                                     raw=True)
+                                     qos, raw=True)
         self.start_diagnostics(self.settings.status.diagnostics_period)
         self._states = {}               # stamp -> (q, qd), awaiting their reference
         self._references = {}           # stamp -> y, awaiting their state
-        self.received = dict.fromkeys(INPUTS, 0)
+        self.received = dict.fromkeys(inputs, 0)
         self.invalid = 0
         self.unpaired = 0               # states or references dropped without their partner
         self.states_lost = 0            # states the monitor never received (stamp gaps)
         self.states_repeated = 0        # states received again (a lockstep plant resending)
-        self._last_stamp = None
+        self._last_stamp = None         # newest state stamp: "now" in simulation time
         self.last_problem = ''
         self.last_error = None          # TrackingError of the newest pair
+        self.smallest_norm = math.inf
         self.entry_stamp = None
+        self.growing = False            # the error grew before it entered the attractor
+        self.plant_ended = False        # the plant announced the end of its run
         self._last_input = None          # monotonic time of the last state
 
     def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
@@ -125,31 +143,44 @@ class MonitorNode(FlmaNode):
         return metrics.membership_radius(0.0 if math.isnan(radius) else radius,
                                          self.config.tolerance)
 
+    @property
+    def tracks_sigma(self) -> bool:
+        """Return whether the controller tracks sigma (the paper) rather than the position."""
+        return (self.controller_settings or {}).get('target', 'sigma') == 'sigma'
+
     # -- inputs -----------------------------------------------------------
 
     def on_raw(self, topic: str, data: bytes):
-        """Record one message as received, then use it."""
-        self._record(topic, data)
+        """Use one message, then record it with its log time."""
         self.received[topic] += 1
-        msg = deserialize_message(data, INPUTS[topic])
+        msg = deserialize_message(data, INPUTS[topic][0])
+        log_stamp = None
         names = self.config.joint_names
         try:
             if topic == JOINT_STATES:
                 stamp, q, qd = joint_arrays(msg, names)
+                log_stamp = stamp
                 self._last_input = time.monotonic()
+                self.plant_ended = False
                 self._count_gap(stamp)
                 self._pair(stamp, state=(q, qd))
             elif topic == REFERENCE:
                 stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
+                log_stamp = stamp
                 self._pair(stamp, reference=y)
             elif topic == COMMANDS:
-                command_array(msg, len(names))
-            else:
+                log_stamp = command_array(msg, len(names))[1]
+            elif topic == CONTROLLER_SETTINGS:
                 self._take_settings(msg.data)
+            elif topic == DIAGNOSTICS:
+                self._take_diagnostics(msg)
+            else:
+                log_stamp = stamp_ns(msg.clock)
         except ValueError as exc:
             self.invalid += 1
             self.last_problem = f'{topic}: {exc}'
             self.get_logger().warning(f'invalid {topic}: {exc}', throttle_duration_sec=1.0)
+        self._record(topic, data, log_stamp)
 
     def _take_settings(self, text: str):
         try:
@@ -161,9 +192,12 @@ class MonitorNode(FlmaNode):
         self.controller_settings = settings
         self.settings_received += 1
         custom = dict(settings, attractor_tolerance=self.config.tolerance,
-                      output='sigma' if settings.get('target') == 'sigma' else 'position',
+                      output='sigma' if self.tracks_sigma else 'position',
                       settings_versions=self.settings_received)
         self.recorder.set_custom_data('flma_ros', json.dumps(custom))
+
+    def _take_diagnostics(self, msg: DiagnosticArray):
+        self.plant_ended = plant_ended(msg, self.plant_ended)
 
     def _count_gap(self, stamp: int):
         """Count the states missing between this one and the previous (by the loop's period)."""
@@ -195,25 +229,40 @@ class MonitorNode(FlmaNode):
             for old in [s for s in pending if s < stamp]:
                 del pending[old]
         q, qd = state
-        y = reference
-        e = metrics.output_error(q, qd, y)
-        eta = metrics.position_error(q, y)
-        norm = float(metrics.error_norm(e, eta))
+        e = metrics.output_error(q, qd, reference)
+        eta = metrics.position_error(q, reference)
+        norm = float(metrics.error_norm(e, eta) if self.tracks_sigma
+                     else metrics.position_norm(eta))
+        self._judge(stamp, norm)
         self.last_error = TrackingError(stamp, e, eta, norm)
-        if self.entry_stamp is None and metrics.inside(norm, self.inside_radius):
-            self.entry_stamp = stamp
-        msg = float_array(np.concatenate([e, eta, [norm, self.radius]]),
-                          tracking_error_labels(len(e)))
-        self._publish(self.error_pub, TRACKING_ERROR, msg)
+        self._publish(self.error_pub, TRACKING_ERROR, stamp,
+                      float_array(np.concatenate([e, eta, [norm, self.radius]]),
+                                  tracking_error_labels(len(e))))
+        # every array filled: tools (rosbags, older PlotJuggler) trip on empty ones
+        self._publish(self.joint_error_pub, JOINT_TRACKING_ERROR, stamp,
+                      joint_state(stamp, self.config.joint_names, e, eta, np.hypot(e, eta)))
 
-    def _publish(self, publisher, topic: str, msg):
+    def _judge(self, stamp: int, norm: float):
+        """Note the entry into the attractor, and whether the error grows before it."""
+        inside = metrics.inside(norm, self.inside_radius)
+        if self.entry_stamp is None:
+            if inside:
+                self.entry_stamp = stamp
+            self.growing = norm > self.smallest_norm + self.config.tolerance
+        self.smallest_norm = min(self.smallest_norm, norm)
+
+    def _publish(self, publisher, topic: str, stamp: int, msg):
         publisher.publish(msg)
-        self._record(topic, serialize_message(msg))
+        self._record(topic, serialize_message(msg), stamp)
 
-    def _record(self, topic: str, data: bytes):
+    def _record(self, topic: str, data: bytes, stamp=None):
         """Write one message to the bag; say once, loudly, if recording stops."""
+        if self.settings.monitor.bag_time == 'receive':
+            log_time = self.get_clock().now().nanoseconds
+        else:   # stamp: the message's own, else the simulation time of the newest state
+            log_time = stamp if stamp is not None else (self._last_stamp or 0)
         failed = self.recorder.failure
-        self.recorder.write(topic, self.get_clock().now().nanoseconds, data)
+        self.recorder.write(topic, log_time, data)
         if self.recorder.failure and not failed:
             self.get_logger().error(f'recording stopped: {self.recorder.failure}; the loop goes '
                                     'on, messages from now on are counted, not written')
@@ -222,25 +271,32 @@ class MonitorNode(FlmaNode):
 
     def status(self):
         """Return the monitor's level, message and values."""
-        stale = self._last_input is not None and \
+        stale = self._last_input is not None and not self.plant_ended and \
             time.monotonic() - self._last_input > self.settings.monitor.stale_timeout
         norm = self.last_error.norm if self.last_error else math.nan
         inside = bool(self.last_error and metrics.inside(norm, self.inside_radius))
+        attractor = not math.isnan(self.radius)
         if self.recorder.failure:
             level, message = 'ERROR', f'recording stopped: {self.recorder.failure}'
         elif stale or (self.last_error and not math.isfinite(norm)):
             level, message = 'ERROR', 'inputs stale' if stale else 'non-finite tracking error'
+        elif self.last_problem and self.invalid and not self.last_error:
+            level, message = 'ERROR', f'invalid input: {self.last_problem}'
         elif self.states_lost:
             level, message = 'WARN', (f'{self.states_lost} states never arrived (the monitor '
                                       'fell behind the loop)')
-        elif self.last_problem and self.invalid and not self.last_error:
-            level, message = 'ERROR', f'invalid input: {self.last_problem}'
         elif self.last_error is None:
-            level, message = 'WARN', 'waiting for states'
+            level, message = 'OK', 'waiting for states'
+        elif attractor and self.entry_stamp is not None and not inside:
+            level, message = 'WARN', 'left the attractor'
+        elif attractor and self.entry_stamp is None and self.growing:
+            level, message = 'WARN', 'the error grows outside the attractor'
+        elif self.plant_ended:
+            level, message = 'OK', 'the plant finished its run'
         elif inside:
             level, message = 'OK', 'inside the attractor'
         else:
-            level, message = 'WARN', 'outside the attractor'
+            level, message = 'OK', 'converging' if attractor else 'tracking'
         settings = self.controller_settings or {}
         values = {'norm': norm, 'radius': self.radius, 'inside_radius': self.inside_radius,
                   'rate': settings.get('theorem_rate'), 'eps': settings.get('eps'),
@@ -255,12 +311,6 @@ class MonitorNode(FlmaNode):
                   'not_written': sum(self.recorder.not_written.values())}
         return level, message, values
 
-    def publish_diagnostics(self) -> DiagnosticArray:
-        """Publish and record /diagnostics."""
-        msg = self.diagnostic_array()
-        self._publish(self.diagnostics_pub, DIAGNOSTICS, msg)
-        return msg
-
     def summary(self) -> dict:
         """Return final errors, attractor entry time, message counts and the bag path."""
         radius = self.radius
@@ -268,6 +318,7 @@ class MonitorNode(FlmaNode):
                'not_written': dict(self.recorder.not_written),
                'recording_failure': self.recorder.failure,
                'radius': None if math.isnan(radius) else radius,
+               'attractor_tolerance': self.config.tolerance,
                'inside_radius': self.inside_radius, 'invalid_inputs': self.invalid,
                'states_lost': self.states_lost, 'states_repeated': self.states_repeated,
                'unpaired': self.unpaired}

@@ -29,7 +29,7 @@ from typing import NamedTuple, Optional
 
 from flma_ros.disturbance import Disturbance
 from flma_ros.model import ArmModel, JOINT_NAMES
-from flma_ros.nodes.base import FlmaNode
+from flma_ros.nodes.base import FlmaNode, PLANT_STATUS
 from flma_ros.nodes.common import CLOCK_QOS, LATCHED_QOS, LOOP_QOS, run
 from flma_ros.nodes.messages import command_array, to_stamp
 from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
@@ -121,7 +121,7 @@ class PlantNode(FlmaNode):
     """
 
     NODE = 'plant'
-    STATUS_NAME = 'flma_ros/plant'
+    STATUS_NAME = PLANT_STATUS
 
     def __init__(self, readers: int = 0, **kwargs):
         super().__init__(**kwargs)
@@ -140,7 +140,7 @@ class PlantNode(FlmaNode):
         self.counts = dict.fromkeys(('commands_received', 'commands_rejected', 'commands_stale',
                                      'commands_unmatched', 'commands_late', 'missed_deadlines',
                                      'command_timeouts', 'states_resent'), 0)
-        self.delays = {}                 # periods between a state and the period its command acts on
+        self.delays = {}                 # periods between a state and when its command acts
         self.controller_delay = None     # periods the controller's stability check assumes
         self.command_publishers = 0
         self.last_problem = ''
@@ -203,6 +203,7 @@ class PlantNode(FlmaNode):
         n_steps = self.config.n_steps
         if n_steps is not None and self.k >= n_steps:
             self.finished = True
+            self.publish_diagnostics()           # announce the end: readers go quiet, not alarmed
 
     def integrate(self, command: Optional[Command]) -> bool:
         """Integrate period k with ``command`` (or the timeout action); False if it diverged."""
@@ -288,7 +289,9 @@ class PlantNode(FlmaNode):
         plant = self.settings.plant
         command = self._command
         timeout_ns = plant.command_timeout * 1e9
-        stale = timeout_ns > 0 and (command is None or now_ns - command.received_ns > timeout_ns)
+        # counted from the start of the run at the earliest: a start-up grace
+        since = max(self._started_ns, command.received_ns if command else 0)
+        stale = timeout_ns > 0 and now_ns - since > timeout_ns
         if stale and not self._timed_out:
             self.counts['command_timeouts'] += 1
             action = 'zero torque' if plant.timeout_action == 'zero' or command is None \
@@ -390,8 +393,10 @@ class PlantNode(FlmaNode):
             self.controller_delay = None
 
     def stop(self):
-        """Stop stepping: no state is published after this."""
-        self.finished = True
+        """Stop stepping: no state is published after this; announce it."""
+        if not self.finished:
+            self.finished = True
+            self.publish_diagnostics()
 
     # -- status ---------------------------------------------------------------
 
@@ -409,6 +414,8 @@ class PlantNode(FlmaNode):
             level, message = 'ERROR', f'no command for the state of t = {self.stamp * 1e-9:.3f} s'
         elif self._timed_out:
             level, message = 'WARN', 'command timeout'
+        elif self.finished:
+            level, message = 'OK', 'finished' if self.statistics()['finished'] else 'stopped'
         elif self.command_publishers > 1:
             level, message = 'WARN', f'{self.command_publishers} command publishers'
         elif self.controller_delay is not None and max_delay is not None \
@@ -418,7 +425,7 @@ class PlantNode(FlmaNode):
         elif self.last_problem:
             level, message = 'WARN', self.last_problem
         else:
-            level, message = 'OK', 'finished' if self.finished else 'running'
+            level, message = 'OK', 'running' if self.started else 'waiting for readers'
         values = dict(self.statistics(), t=self.k * self.config.period)
         return level, message, {k: v for k, v in values.items()
                                 if k != 'latency_ms_p99_per_minute'}

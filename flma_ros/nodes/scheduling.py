@@ -1,5 +1,5 @@
 """
-Scheduling like a control system: SCHED_FIFO, CPU affinity, and the garbage collector kept out of the cycle.
+Scheduling like a control system: SCHED_FIFO, CPU affinity, the collector out of the cycle.
 
 ros2_control's controller_manager runs its read-update-write loop on a
 SCHED_FIFO thread (priority 50). A Python node's loop is its executor's
