@@ -5,7 +5,7 @@ import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flma_ros.bag_reader import decode_joint_states, read_run
+from flma_ros.bag_reader import decode_joint_states
 from flma_ros.nodes.messages import command_array, joint_arrays
 from hypothesis import given, settings, strategies as st
 import numpy as np
