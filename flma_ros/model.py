@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Mapping, NamedTuple, Optional, Sequence, Union
 
 from flma_ros.config import load_section
+from flma_ros.dynamics import ArmDynamics, DynamicsTerms
 import numpy as np
 
 N_JOINTS = 4
@@ -124,15 +125,7 @@ class _Terms(NamedTuple):
     g4: object
 
 
-class DynamicsTerms(NamedTuple):
-    """D(q), C(q, q') q' and g(q), evaluated together."""
-
-    inertia: np.ndarray
-    coriolis_torque: np.ndarray
-    gravity: np.ndarray
-
-
-class ArmModel:
+class ArmModel(ArmDynamics):
     """
     Dynamics D(q) q'' + C(q, q') q' + g(q) = tau of the FLMA (eq. 20).
 
@@ -144,6 +137,8 @@ class ArmModel:
     """
 
     n_joints = N_JOINTS
+    #: the joints of urdf/flma.urdf, which describes this arm
+    joint_names = ('joint1', 'joint2', 'joint3', 'joint4')
 
     def __init__(self, params: Optional[ArmParameters] = None):
         self.params = ArmParameters() if params is None else params
@@ -346,6 +341,16 @@ class ArmModel:
         cols, batch = self._joints('q', q)
         t = self._terms(cols, batch)
         return self._stack((0.0, t.g2, t.g3, t.g4), batch)
+
+    def coriolis_torque(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
+        """Return C(q, q') q', the Coriolis and centrifugal torque."""
+        cols, batch = self._joints('q', q)
+        t = self._terms(cols, batch)
+        return self._stack(self._coriolis_torque(t, self._matching('q', batch, 'qd', qd)), batch)
+
+    def scaled(self, fraction: float) -> 'ArmModel':
+        """Return the model with masses and inertias multiplied by ``1 + fraction``."""
+        return ArmModel(self.params.scaled(fraction))
 
     def bias(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """Return C(q, q') q' + g(q), the torque that holds q'' = 0."""

@@ -92,6 +92,18 @@ class Disturbance:
         rate[list(self.channels)] = self.amplitude * math.sin(self.frequency * t + self.phase)
         return rate
 
+    def integral(self, t0: float, t1: float) -> np.ndarray:
+        """Return the integral of ``state_rate`` from t0 to t1, shape (8,)."""
+        w, h = self.frequency, t1 - t0
+        if w == 0.0:
+            value = self.amplitude * math.sin(self.phase) * h
+        else:   # cos a - cos b = 2 sin((a + b) / 2) sin((b - a) / 2), exact for small h
+            value = (2.0 * self.amplitude * math.sin(w * 0.5 * (t0 + t1) + self.phase)
+                     * math.sin(0.5 * w * h) / w)
+        out = np.zeros(N_STATES)
+        out[list(self.channels)] = value
+        return out
+
     def describe(self) -> dict:
         """Return the settings as plain data."""
         return {'amplitude': self.amplitude, 'frequency': self.frequency, 'phase': self.phase,

@@ -1,0 +1,117 @@
+"""The interface every plant engine implements: hold a state, step it under a held torque."""
+
+from abc import ABC, abstractmethod
+import math
+from typing import NamedTuple, Optional, Sequence
+
+import numpy as np
+
+
+class EngineStep(NamedTuple):
+    """The state after one period, and the torque applied over it."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+def per_joint_values(name: str, value, n_joints: int, allow_inf: bool = False,
+                     minimum: Optional[float] = 0.0, strict: bool = False) -> np.ndarray:
+    """
+    Broadcast one number, or check a list of ``n_joints`` numbers, to a float array.
+
+    Raises
+    ------
+    ValueError
+        If the value is not numeric, has another length, is not finite (inf
+        is allowed with ``allow_inf``) or is below ``minimum`` (or equal to it
+        with ``strict``).
+
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
+                         f'got {value!r}') from None
+    if arr.ndim == 0:
+        arr = np.full(n_joints, float(arr))
+    if arr.shape != (n_joints,):
+        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers (one per '
+                         f'joint), got {arr.size}')
+    bad = np.isnan(arr) | (np.isinf(arr) if not allow_inf else np.isneginf(arr))
+    if bad.any():
+        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
+    if minimum is not None and (np.any(arr <= minimum) if strict else np.any(arr < minimum)):
+        relation = '>' if strict else '>='
+        raise ValueError(f'{name} must be {relation} {minimum:g}, got {arr.tolist()}')
+    return arr
+
+
+def effort_limits(n_joints: int, override=None, urdf_limits: Optional[Sequence[float]] = None
+                  ) -> np.ndarray:
+    """
+    Return the torque cap per joint [N m or N]; inf means none.
+
+    ``override`` (one number or one per joint, > 0; None or 0 means not
+    given) wins; otherwise the URDF's ``<limit effort>`` when given; otherwise
+    no cap.
+    """
+    if override is not None and not (np.ndim(override) == 0 and float(override) == 0.0):
+        return per_joint_values('effort_limit', override, n_joints, allow_inf=True, strict=True)
+    if urdf_limits is not None:
+        return per_joint_values('URDF effort limits', urdf_limits, n_joints, allow_inf=True,
+                                strict=True)
+    return np.full(n_joints, math.inf)
+
+
+class PlantEngine(ABC):
+    """
+    A simulated arm: ``reset(q, qd)``, then ``step(t, tau, period)`` once per control period.
+
+    The torque is held over the period (zero-order hold) after being capped
+    at ``effort_limit``; ``step`` returns the new state and that capped torque.
+    """
+
+    #: name of the engine in parameters and reports
+    kind = ''
+    n_joints: int
+    joint_names: Sequence[str]
+
+    def __init__(self, n_joints: int, joint_names: Sequence[str], effort_limit):
+        self.n_joints = int(n_joints)
+        self.joint_names = tuple(joint_names)
+        self.effort_limit = (np.full(self.n_joints, math.inf) if effort_limit is None else
+                             per_joint_values('effort_limit', effort_limit, self.n_joints,
+                                              allow_inf=True, strict=True))
+        self._capped = bool(np.isfinite(self.effort_limit).any())
+
+    def _vector(self, name: str, value) -> np.ndarray:
+        arr = np.array(value, dtype=float).reshape(-1)
+        if arr.shape != (self.n_joints,):
+            raise ValueError(f'{name} must have {self.n_joints} entries, got {arr.size}')
+        if not np.isfinite(arr).all():
+            raise ValueError(f'{name} must be finite, got {arr.tolist()}')
+        return arr
+
+    def applied_torque(self, tau) -> np.ndarray:
+        """Return tau capped at the effort limit (after checking it)."""
+        tau = self._vector('tau', tau)
+        return np.clip(tau, -self.effort_limit, self.effort_limit) if self._capped else tau
+
+    @abstractmethod
+    def reset(self, q, qd) -> None:
+        """Set the state: positions and velocities of the controlled joints."""
+
+    @abstractmethod
+    def step(self, t: float, tau, period: float) -> EngineStep:
+        """Advance from time t over one period with tau held; return the new state."""
+
+    @property
+    @abstractmethod
+    def state(self):
+        """Return (q, qd), copies."""
+
+    def describe(self) -> dict:
+        """Return the engine's settings as plain data."""
+        return {'engine': self.kind, 'joint_names': list(self.joint_names),
+                'effort_limit': [None if math.isinf(v) else v for v in self.effort_limit]}
