@@ -290,7 +290,8 @@ class ArmDescription:
         """
         if robot_description and urdf_path:
             raise URDFError('give robot_description or urdf_path, not both')
-        names = list(joint_names) if joint_names else None
+        names = joint_names if isinstance(joint_names, str) else (
+            list(joint_names) if joint_names else None)
         if robot_description:
             return cls(robot_description, names)
         if urdf_path:
