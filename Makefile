@@ -32,6 +32,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_model.py
+	$(BIN)/python bench/bench_arms.py
 	$(BIN)/python bench/bench_simulation.py
 	$(BIN)/python bench/bench_nodes.py
 	$(BIN)/python bench/bench_analysis.py

@@ -82,7 +82,15 @@ class PinocchioModel(ArmDynamics):
         self._q_index = [(j.idx_q, j.nq == 2) for j in joints]
         self._locked_q_index = [(j.idx_q, j.nq == 2) for j in locked]
         self._v_index = np.array([j.idx_v for j in joints], dtype=int)
-        self._full = (not locked and np.array_equal(self._v_index, np.arange(model.nv)))
+        start = int(self._v_index[0])
+        if np.array_equal(self._v_index, np.arange(start, start + len(joints))):
+            # controlled joints contiguous in v (locked ones at the ends): slices are cheaper
+            self._v_index = slice(start, start + len(joints))
+            self._v_block = (self._v_index, self._v_index)
+        else:
+            self._v_block = np.ix_(self._v_index, self._v_index)
+        self._full = not locked and len(joints) == model.nv and (
+            isinstance(self._v_index, slice) and start == 0)
         # q can be passed to Pinocchio as it is: every joint controlled, in Pinocchio's
         # order, none stored as cos, sin
         self._plain = self._full and model.nq == model.nv and not any(
@@ -96,6 +104,20 @@ class PinocchioModel(ArmDynamics):
         values = self.description.lock_positions(positions)
         self._write(self._q_template, self._locked_q_index, values)
         self.locked_positions = values
+
+    def frozen(self) -> 'PinocchioModel':
+        """
+        Return the same dynamics with the locked joints fixed into the URDF.
+
+        Faster (Pinocchio's ABA on the controlled joints alone), but the lock
+        positions can no longer change: for a plant, not for a controller
+        that follows the fingers.
+        """
+        if not self.locked_joint_names:
+            return self
+        description = ArmDescription(self.description.to_xml(self.locked_positions),
+                                     self.joint_names, self.description.source)
+        return PinocchioModel(description, self.gravity_magnitude, None, self.mass_scale)
 
     def scaled(self, fraction: float) -> 'PinocchioModel':
         """Return the model with every mass and inertia multiplied by ``1 + fraction``."""
@@ -129,10 +151,10 @@ class PinocchioModel(ArmDynamics):
     def _select(self, matrix: np.ndarray) -> np.ndarray:
         if self._full:
             return matrix
-        return matrix[np.ix_(self._v_index, self._v_index)]
+        return matrix[self._v_block].copy()      # a slice is a view of Pinocchio's data
 
     def _pick(self, vector: np.ndarray) -> np.ndarray:
-        return vector.copy() if self._full else vector[self._v_index]
+        return vector[self._v_index].copy()     # Pinocchio returns its data's own arrays
 
     def _mass_matrix(self, q_full) -> np.ndarray:
         # Pinocchio's Python crba returns the whole symmetric matrix (tested against the

@@ -104,6 +104,11 @@ def test_mujoco_frames_are_the_closed_form_positions():
         engine.reset(q, np.zeros(4))
         # body i is link i: its centre of mass (xipos) against eq. (26)
         np.testing.assert_allclose(engine.data.xipos[1:], FLMA.com_positions(q), atol=1e-12)
+        qd, tau = rng.uniform(-5, 5, 4), rng.uniform(-50, 50, 4)
+        engine.data.qvel[:], engine.data.qfrc_applied[:] = qd, tau
+        mujoco.mj_forward(engine.model, engine.data)
+        np.testing.assert_allclose(engine.data.qacc, FLMA.forward_dynamics(q, qd, tau),
+                                   atol=1e-11)
 
 
 def test_mujoco_frames_of_arm7_are_pinocchios():

@@ -129,6 +129,19 @@ def test_locked_joints_match_pinocchios_reduced_model():
         np.testing.assert_allclose(model.forward_dynamics(q, qd, tau), qdd, atol=1e-9)
 
 
+def test_frozen_locks_give_the_same_dynamics():
+    model = PinocchioModel(ArmDescription.from_file(ARM7, ARM7_JOINTS), GRAVITY, [0.03, 0.005])
+    frozen = model.frozen()
+    assert frozen.locked_joint_names == () and frozen.model.nv == 7
+    rng = np.random.default_rng(12)
+    q, qd, tau = (rng.uniform(-2, 2, (20, 7)), rng.uniform(-2, 2, (20, 7)),
+                  rng.uniform(-20, 20, (20, 7)))
+    for ours, theirs in zip(frozen.dynamics_terms(q, qd), model.dynamics_terms(q, qd)):
+        np.testing.assert_allclose(ours, theirs, atol=1e-12)
+    np.testing.assert_allclose(frozen.forward_dynamics(q, qd, tau),
+                               model.forward_dynamics(q, qd, tau), rtol=1e-10, atol=1e-10)
+
+
 def test_continuous_joint_angles_are_those_of_a_revolute_joint():
     # Pinocchio stores continuous joints as (cos, sin): the same arm with revolute joints
     # (nq = 1, the angle itself) must give the same dynamics at the same angles.

@@ -7,6 +7,9 @@
   turned frame, so that a positive angle raises the arm (theta_2 is the
   elevation of link 2 above the horizontal, eq. 26).
   Keep in step with config/flma.yaml: test/test_model.py checks that the two agree.
+  The paper sets no torque or position limit: the limits below are placeholders that
+  URDF requires, wide enough never to act in the paper's scenarios (the Fig. 2 run peaks
+  at about 6000 N m): a plant engine caps torques at <limit effort> unless told otherwise.
 -->
 <robot name="flma">
   <material name="aluminium"><color rgba="0.75 0.77 0.80 1.0"/></material>
@@ -25,7 +28,7 @@
     <child link="link1"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1000" upper="1000" effort="1000" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="100000" velocity="100"/>
   </joint>
 
   <link name="link1">
@@ -46,7 +49,7 @@
     <child link="link2"/>
     <origin xyz="0 0 1.0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1000" upper="1000" effort="1000" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="100000" velocity="100"/>
   </joint>
 
   <link name="link2">
@@ -72,7 +75,7 @@
     <child link="link3"/>
     <origin xyz="1.0 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1000" upper="1000" effort="1000" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="100000" velocity="100"/>
   </joint>
 
   <link name="link3">
@@ -98,7 +101,7 @@
     <child link="link4"/>
     <origin xyz="1.0 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1000" upper="1000" effort="1000" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="100000" velocity="100"/>
   </joint>
 
   <link name="link4">
