@@ -13,6 +13,8 @@ import math
 from typing import Optional, Sequence
 
 from flma_ros.control.base import Controller
+from flma_ros.dynamics import ArmDynamics
+from flma_ros.engines.base import PlantEngine
 from flma_ros.model import ArmModel
 from flma_ros.validation import per_joint, positive
 import numpy as np
@@ -30,12 +32,14 @@ class Disturbance:
     ``channels`` index the paper's state x = [th1, th1', th2, th2', ...]; the
     paper (eqs. 111-112) adds sin t to x1' and x3' (indices 0 and 2): each
     channel j is the unit vector q_j* and theta_noise_j the same sinusoid.
+    ``n_states`` is 2 n for an arm of n joints (8 for the FLMA).
     """
 
     amplitude: float = 1.0
     frequency: float = 1.0
     phase: float = 0.0
     channels: Sequence[int] = (0, 2)
+    n_states: int = N_STATES
 
     def __post_init__(self):
         """Validate the settings."""
@@ -44,22 +48,28 @@ class Disturbance:
             if not math.isfinite(value):
                 raise ValueError(f'disturbance {name} must be finite, got {value}')
             object.__setattr__(self, name, value)
+        n_states = self.n_states
+        if isinstance(n_states, bool) or int(n_states) != n_states or n_states < 2 \
+                or n_states % 2:
+            raise ValueError(f'disturbance n_states must be 2 n for n joints, got {n_states!r}')
+        n_states = int(n_states)
         channels = tuple(int(c) for c in self.channels)
-        if not channels or any(c < 0 or c >= N_STATES for c in channels) \
+        if not channels or any(c < 0 or c >= n_states for c in channels) \
                 or len(set(channels)) != len(channels):
-            raise ValueError(f'disturbance channels must be distinct state indices 0..7, '
-                             f'got {list(self.channels)}')
+            raise ValueError(f'disturbance channels must be distinct state indices '
+                             f'0..{n_states - 1}, got {list(self.channels)}')
         object.__setattr__(self, 'channels', channels)
+        object.__setattr__(self, 'n_states', n_states)
 
     @classmethod
-    def paper(cls) -> 'Disturbance':
+    def paper(cls, n_joints: int = N_STATES // 2) -> 'Disturbance':
         """Return the paper's theta_noise: sin t on x1' and x3' (eqs. 111-112)."""
-        return cls()
+        return cls(n_states=2 * n_joints)
 
     @classmethod
-    def from_mapping(cls, settings) -> Optional['Disturbance']:
+    def from_mapping(cls, settings, n_joints: int = N_STATES // 2) -> Optional['Disturbance']:
         """
-        Build from parameter-file settings; ``type: none`` gives None.
+        Build from parameter-file settings for n joints; ``type: none`` gives None.
 
         ``{'type': 'paper', 'amplitude': 1.0, 'frequency': 1.0}`` is the paper's
         theta_noise; ``channels`` (state indices) may be given too.
@@ -73,12 +83,12 @@ class Disturbance:
         unknown = sorted(set(options) - {'amplitude', 'frequency', 'phase', 'channels'})
         if unknown:
             raise ValueError(f'unknown disturbance setting(s): {", ".join(unknown)}')
-        return cls(**options)
+        return cls(**options, n_states=2 * n_joints)
 
     @property
     def q_star(self) -> np.ndarray:
-        """Return the noise-adjoint vectors q_j* as columns, shape (8, p)."""
-        q_star = np.zeros((N_STATES, len(self.channels)))
+        """Return the noise-adjoint vectors q_j* as columns, shape (2 n, p)."""
+        q_star = np.zeros((self.n_states, len(self.channels)))
         q_star[list(self.channels), range(len(self.channels))] = 1.0
         return q_star
 
@@ -87,20 +97,20 @@ class Disturbance:
         return abs(self.amplitude) * math.sqrt(len(self.channels))
 
     def state_rate(self, t: float) -> np.ndarray:
-        """Return sum_j q_j* theta_noise_j(t), shape (8,)."""
-        rate = np.zeros(N_STATES)
+        """Return sum_j q_j* theta_noise_j(t), shape (2 n,)."""
+        rate = np.zeros(self.n_states)
         rate[list(self.channels)] = self.amplitude * math.sin(self.frequency * t + self.phase)
         return rate
 
     def integral(self, t0: float, t1: float) -> np.ndarray:
-        """Return the integral of ``state_rate`` from t0 to t1, shape (8,)."""
+        """Return the integral of ``state_rate`` from t0 to t1, shape (2 n,)."""
         w, h = self.frequency, t1 - t0
         if w == 0.0:
             value = self.amplitude * math.sin(self.phase) * h
         else:   # cos a - cos b = 2 sin((a + b) / 2) sin((b - a) / 2), exact for small h
             value = (2.0 * self.amplitude * math.sin(w * 0.5 * (t0 + t1) + self.phase)
                      * math.sin(0.5 * w * h) / w)
-        out = np.zeros(N_STATES)
+        out = np.zeros(self.n_states)
         out[list(self.channels)] = value
         return out
 
@@ -116,7 +126,7 @@ class SimulationResult:
     Sampled trajectories of a closed-loop run.
 
     Arrays have time first: ``t`` (K,), ``q``, ``qd``, ``tau`` and the
-    reference (K, 4) for one run or (K, N, 4) for a batch. ``tau[k]`` is the
+    reference (K, n) for one run or (K, N, n) for a batch (n joints). ``tau[k]`` is the
     torque held from ``t[k]`` on. ``diverged`` (N,) or bool marks runs stopped
     by a non-finite state or a speed beyond ``max_speed``.
     """
@@ -149,14 +159,19 @@ def _rk4(rhs, t, q, qd, h, steps):
     return q, qd
 
 
-def integrate_period(plant: ArmModel, t: float, q, qd, tau, period: float, substeps: int = 1,
-                     disturbance: Optional[Disturbance] = None, integrator: str = 'rk4',
-                     rtol: float = 1e-10):
+def integrate_period(plant: ArmDynamics, t: float, q, qd, tau, period: float,
+                     substeps: int = 1, disturbance: Optional[Disturbance] = None,
+                     integrator: str = 'rk4', rtol: float = 1e-10):
     """
     Advance the arm over one control period with the torque held at ``tau``.
 
     Returns the new (q, qd). The plant node and ``simulate`` both step with this.
     """
+    n = plant.n_joints
+    if disturbance is not None and disturbance.n_states != 2 * n:
+        raise ValueError(f'the disturbance acts on {disturbance.n_states} states, '
+                         f'the arm has {2 * n}')
+
     def rhs(s, q_, qd_):
         q_dot = qd_
         qd_dot = plant.forward_dynamics(q_, qd_, tau)
@@ -167,14 +182,14 @@ def integrate_period(plant: ArmModel, t: float, q, qd, tau, period: float, subst
         return q_dot, qd_dot
 
     if integrator == 'solve_ivp':
-        sol = solve_ivp(lambda s, x: np.concatenate(rhs(s, x[:4], x[4:])), (t, t + period),
+        sol = solve_ivp(lambda s, x: np.concatenate(rhs(s, x[:n], x[n:])), (t, t + period),
                         np.concatenate([q, qd]), method='DOP853', rtol=rtol, atol=rtol)
-        return sol.y[:4, -1], sol.y[4:, -1]
+        return sol.y[:n, -1], sol.y[n:, -1]
     return _rk4(rhs, t, q, qd, period / substeps, int(substeps))
 
 
 def simulate(controller: Controller, reference, q0, qd0, duration: float,
-             period: float = 1e-3, plant: Optional[ArmModel] = None,
+             period: float = 1e-3, plant=None,
              disturbance: Optional[Disturbance] = None, delay: int = 0, substeps: int = 1,
              integrator: str = 'rk4', effort_limit: Optional[float] = None,
              record_every: int = 1, max_speed: float = 1e3,
@@ -188,12 +203,15 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
         Computes the torque from the sampled state.
     reference : object with ``sample(t)``
         The reference (see ``flma_ros.control.reference``).
-    q0, qd0 : array_like, shape (4,) or (N, 4)
+    q0, qd0 : array_like, shape (n,) or (N, n)
         Initial state; a batch simulates N runs at once.
     duration, period : float
         Simulated time and control period T [s].
-    plant : ArmModel, optional
+    plant : ArmDynamics or PlantEngine, optional
         The simulated arm; the controller's model (or the paper's) by default.
+        A model (``ArmModel``, ``PinocchioModel``) is integrated here; an engine
+        (``flma_ros.engines``: MuJoCo, ...) steps itself, with its own
+        substeps and disturbance, one run at a time.
     disturbance : Disturbance, optional
         theta_noise added to the state rates.
     delay : int
@@ -222,16 +240,25 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
     if effort_limit is not None:
         effort_limit = positive('effort_limit', effort_limit)
     plant = plant if plant is not None else getattr(controller, 'model', ArmModel.paper())
+    engine = isinstance(plant, PlantEngine)
+    n = plant.n_joints
     q = np.array(q0, dtype=float)
     qd = np.array(qd0, dtype=float)
-    if q.shape != qd.shape or q.shape[-1:] != (4,) or q.ndim not in (1, 2):
-        raise ValueError(f'q0 and qd0 must both have shape (4,) or (N, 4), '
+    if q.shape != qd.shape or q.shape[-1:] != (n,) or q.ndim not in (1, 2):
+        raise ValueError(f'q0 and qd0 must both have shape ({n},) or (N, {n}), '
                          f'got {q.shape} and {qd.shape}')
     if not (np.isfinite(q).all() and np.isfinite(qd).all()):
         raise ValueError('initial state contains non-finite values')
     batch = q.ndim == 2
     if batch and integrator == 'solve_ivp':
         raise ValueError('integrator solve_ivp simulates one run at a time')
+    if engine:
+        if batch:
+            raise ValueError(f'a {plant.kind} engine simulates one run at a time')
+        if disturbance is not None or substeps != 1 or integrator != 'rk4':
+            raise ValueError('with an engine as the plant, set its disturbance, substeps '
+                             'and integrator on the engine')
+        plant.reset(q, qd)
     n_steps = int(round(duration / period))
 
     keep = sorted(set(range(0, n_steps + 1, int(record_every))) | {n_steps})
@@ -263,9 +290,12 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
             continue
         index = alive if batch else Ellipsis
         q_new, qd_new = q.copy(), qd.copy()
-        q_new[index], qd_new[index] = integrate_period(plant, t, q[index], qd[index],
-                                                       applied[index], period, substeps,
-                                                       disturbance, integrator, rtol)
+        if engine:
+            q_new, qd_new, _ = plant.step(t, applied, period)
+        else:
+            q_new[index], qd_new[index] = integrate_period(plant, t, q[index], qd[index],
+                                                           applied[index], period, substeps,
+                                                           disturbance, integrator, rtol)
         bad = ~(np.isfinite(q_new).all(axis=-1) & np.isfinite(qd_new).all(axis=-1)
                 & (np.nan_to_num(np.abs(qd_new), nan=np.inf).max(axis=-1) <= max_speed))
         bad &= alive
@@ -281,6 +311,8 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
                 'substeps': int(substeps), 'integrator': integrator, 'duration': duration,
                 'disturbance': None if disturbance is None else disturbance.describe(),
                 'effort_limit': effort_limit}
+    if engine:
+        settings['engine'] = plant.describe()
     used = slice(0, slot)
     return SimulationResult(np.asarray(keep[:slot], dtype=float) * period,
                             rec['q'][used], rec['qd'][used], rec['tau'][used],
@@ -288,6 +320,8 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
                             diverged if batch else bool(diverged), settings)
 
 
-def initial_state(position=(1.0, 1.0, 1.0, 1.0), velocity=(0.0, 0.0, 0.0, 0.0)):
-    """Return (q0, qd0), by default x(0) = [1 0 1 0 1 0 1 0] of eq. (160)."""
-    return per_joint('initial position', position), per_joint('initial velocity', velocity)
+def initial_state(position=(1.0, 1.0, 1.0, 1.0), velocity=(0.0, 0.0, 0.0, 0.0),
+                  n_joints: int = N_STATES // 2):
+    """Return (q0, qd0) for n joints, by default x(0) = [1 0 1 0 1 0 1 0] of eq. (160)."""
+    return (per_joint('initial position', position, n_joints=n_joints),
+            per_joint('initial velocity', velocity, n_joints=n_joints))

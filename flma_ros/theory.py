@@ -16,7 +16,7 @@ import math
 from typing import Optional, Sequence
 
 from flma_ros.simulation import Disturbance
-from flma_ros.validation import positive
+from flma_ros.validation import per_joint, positive
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
@@ -170,34 +170,42 @@ def theorem1(eps: float, k: float, hurwitz: Sequence[Sequence[float]],
 
 def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_SECTION_4,
                  disturbance: Optional[Disturbance] = None,
-                 uncertainty_bound: float = 0.0) -> TheoremResult:
+                 uncertainty_bound: float = 0.0, n_joints: int = 4) -> TheoremResult:
     """
     Theorem 1 for the FLMA with outputs sigma_i = x_(2i-1) + x_(2i) (d_oi = 1).
 
     phi_xi^i = eps (d sigma_i / dX) q_j* and phi_eta = (d eta_k / dX) q_j* with
     eta_k = x_(2k-1) - y_k (eqs. 135-138), built from the disturbance channels;
-    k = k_gain sqrt(eps) (Section 4: k_gain = 2000).
+    k = k_gain sqrt(eps) (Section 4: k_gain = 2000). The same holds for any
+    arm of ``n_joints`` joints with the same outputs (docs/arms.md): the
+    arm's D, C, g are cancelled and enter no constant. ``alpha`` may be one
+    value or one per joint.
     """
     eps = positive('eps', eps)
-    alpha = positive('alpha', alpha)
+    n = int(n_joints)
+    alphas = (np.full(n, positive('alpha', alpha)) if np.ndim(alpha) == 0
+              else per_joint('alpha', alpha, require_positive=True, n_joints=n))
     k = positive('k_gain', k_gain) * math.sqrt(eps)
-    sigma_gradient = np.zeros((4, 8))
-    eta_gradient = np.zeros((4, 8))
-    for i in range(4):
+    sigma_gradient = np.zeros((n, 2 * n))
+    eta_gradient = np.zeros((n, 2 * n))
+    for i in range(n):
         sigma_gradient[i, 2 * i:2 * i + 2] = 1.0
         eta_gradient[i, 2 * i] = 1.0
     if disturbance is None:
-        q_star, bound = np.zeros((8, 1)), 0.0
+        q_star, bound = np.zeros((2 * n, 1)), 0.0
     else:
+        if disturbance.n_states != 2 * n:
+            raise ValueError(f'the disturbance acts on {disturbance.n_states} states, '
+                             f'the arm has {2 * n}')
         q_star, bound = disturbance.q_star, disturbance.sup_norm()
     bound += float(uncertainty_bound)
-    phi_xi = [eps * sigma_gradient[i:i + 1] @ q_star for i in range(4)]     # eq. (194)
+    phi_xi = [eps * sigma_gradient[i:i + 1] @ q_star for i in range(n)]     # eq. (194)
     phi_eta = eta_gradient @ q_star                                         # eq. (195)
-    return theorem1(eps, k, [[alpha]] * 4, phi_xi, phi_eta, bound)
+    return theorem1(eps, k, [[a] for a in alphas], phi_xi, phi_eta, bound)
 
 
 def attractor_radius(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_SECTION_4,
-                     disturbance: Optional[Disturbance] = None):
+                     disturbance: Optional[Disturbance] = None, n_joints: int = 4):
     """
     Return (radius, source) of the attractor to test membership against.
 
@@ -205,7 +213,7 @@ def attractor_radius(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_G
     radius sqrt(T1 / (T T2)) with the constants Section 4 prints (T = 2,
     T2 = 1), the ball the paper claims.
     """
-    theorem = flma_theorem(eps, alpha, k_gain, disturbance)
+    theorem = flma_theorem(eps, alpha, k_gain, disturbance, n_joints=n_joints)
     if theorem.conditions_met:
         return theorem.radius, 'theorem'
     return (math.sqrt(theorem.T1 / (PAPER_SECTION_4['T'] * PAPER_SECTION_4['T2'])),

@@ -29,25 +29,31 @@ def non_negative(name: str, value) -> float:
     return value
 
 
-def joint_names(value) -> list:
-    """Return the 4 joint names as a list, or raise if they are not 4 distinct names."""
+def joint_names(value, n_joints: int = N_JOINTS) -> list:
+    """Return the joint names as a list, or raise if they are not ``n_joints`` distinct names."""
     names = list(value)
-    if len(names) != N_JOINTS or len(set(names)) != N_JOINTS:
-        raise ValueError(f'joint_names must be 4 distinct names, got {names}')
+    if len(names) != n_joints or len(set(names)) != n_joints:
+        raise ValueError(f'joint_names must be {n_joints} distinct names, got {names}')
     return names
 
 
-def per_joint(name: str, value, require_positive: bool = False) -> np.ndarray:
-    """Broadcast one number or 4 numbers to a finite (4,) array."""
+def per_joint(name: str, value, require_positive: bool = False,
+              n_joints: int = N_JOINTS) -> np.ndarray:
+    """
+    Broadcast one number, or check a list of ``n_joints`` numbers, to a finite array.
+
+    One value means every joint; a list must have one entry per controlled joint.
+    """
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number or a list of 4 numbers, '
+        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
                          f'got {value!r}') from None
     if arr.ndim == 0:
-        arr = np.full(N_JOINTS, float(arr))
-    if arr.shape != (N_JOINTS,):
-        raise ValueError(f'{name} must be a number or a list of 4 numbers, got shape {arr.shape}')
+        arr = np.full(n_joints, float(arr))
+    if arr.shape != (n_joints,):
+        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
+                         f'got shape {arr.shape}')
     if not np.isfinite(arr).all():
         raise ValueError(f'{name} must be finite, got {arr.tolist()}')
     if require_positive and np.any(arr <= 0.0):

@@ -163,7 +163,7 @@ def test_a_moving_link_may_take_its_mass_from_a_link_fixed_to_it():
 
 
 def test_revolute_without_limit_is_refused():
-    text = _flma_with('<limit lower="-1000" upper="1000" effort="1000" velocity="100"/>', '')
+    text = re.sub(r'<limit [^>]*/>', '', FLMA.read_text(), count=1)
     with pytest.raises(UnsupportedJointError, match="joint 'joint1' is revolute without <limit>"):
         ArmDescription(text)
 

@@ -10,8 +10,8 @@ class Controller(ABC):
     """
     Maps (t, q, q', reference) to joint torques tau; keeps no state between calls.
 
-    ``q`` and ``qd`` are shape (4,) or a batch (N, 4); the reference sample
-    broadcasts against them.
+    ``q`` and ``qd`` are shape (n,) or a batch (N, n) for an arm of n joints
+    (4 for the FLMA); the reference sample broadcasts against them.
     """
 
     #: short name used in parameters, bags and reports
@@ -28,5 +28,5 @@ class Controller(ABC):
 
 
 def matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
-    """Return matrix @ vector for one (4, 4) matrix or a batch (N, 4, 4)."""
+    """Return matrix @ vector for one (n, n) matrix or a batch (N, n, n)."""
     return np.einsum('...ij,...j->...i', matrix, vector)

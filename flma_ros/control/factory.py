@@ -8,7 +8,7 @@ from flma_ros.control.fuzzy import Fuzzy
 from flma_ros.control.lqr import LQR
 from flma_ros.control.pd import ComputedTorquePD
 from flma_ros.control.reference import reference_from_mapping
-from flma_ros.model import ArmModel
+from flma_ros.dynamics import ArmDynamics
 
 METHODS = ('feedback_linearization', 'fuzzy', 'lqr', 'pd')
 
@@ -21,7 +21,7 @@ def _options(settings: Mapping, name: str, allowed) -> dict:
     return block
 
 
-def make_controller(settings: Mapping, model: ArmModel, period: Optional[float] = None,
+def make_controller(settings: Mapping, model: ArmDynamics, period: Optional[float] = None,
                     delay: int = 0) -> Controller:
     """
     Return the controller that ``settings`` (a ``controller`` parameter block) describes.
@@ -45,11 +45,13 @@ def make_controller(settings: Mapping, model: ArmModel, period: Optional[float] 
         options = _options(settings, 'fuzzy', ('error_scale', 'rate_scale', 'torque_scale',
                                                'gravity_compensation', 'resolution'))
         gravity = options.pop('gravity_compensation', True)
-        return Fuzzy(gravity_model=model if gravity else None, **options)
+        return Fuzzy(gravity_model=model if gravity else None, n_joints=model.n_joints,
+                     **options)
     if method == 'lqr':
         options = _options(settings, 'lqr', ('position_weight', 'velocity_weight',
                                              'effort_weight'))
-        reference = reference_from_mapping(settings.get('reference', {'type': 'constant'}))
+        reference = reference_from_mapping(settings.get('reference', {'type': 'constant'}),
+                                           model.n_joints)
         return LQR(model, reference.sample(0.0).position, **options)
     options = _options(settings, 'pd', ('kp', 'kd'))
     return ComputedTorquePD(model, **options)

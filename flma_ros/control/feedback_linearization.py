@@ -4,7 +4,7 @@ from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
 from flma_ros.control.sampling import (check_sampled_stability, DISCRETIZATIONS, sigma_gain,
                                        stability_margin)
-from flma_ros.model import ArmModel
+from flma_ros.dynamics import ArmDynamics
 from flma_ros.validation import per_joint, positive
 import numpy as np
 
@@ -21,11 +21,12 @@ class FeedbackLinearization(Controller):
 
     Parameters
     ----------
-    model : ArmModel
-        The controller's model of the arm.
+    model : ArmDynamics
+        The controller's model of the arm: the FLMA's closed form
+        (``ArmModel``) or any URDF arm (``PinocchioModel``), n joints.
     eps : float
         epsilon of eq. (161); 0.01 in the paper.
-    alpha : float or sequence of 4 float
+    alpha : float or sequence of n float
         Hurwitz gain alpha_1^i of eq. (162) (A_c^i = [-alpha]); 50 in the paper.
     discretization : {'continuous', 'exact'}
         ``exact`` replaces alpha / eps by (1 - exp(-alpha T / eps)) / T.
@@ -44,17 +45,17 @@ class FeedbackLinearization(Controller):
 
     method = 'feedback_linearization'
 
-    def __init__(self, model: ArmModel, eps: float = 0.01, alpha=50.0,
+    def __init__(self, model: ArmDynamics, eps: float = 0.01, alpha=50.0,
                  discretization: str = 'continuous', period=None, delay: int = 0,
                  target: str = 'sigma'):
-        if not isinstance(model, ArmModel):
-            raise ValueError('model must be an ArmModel')
+        if not isinstance(model, ArmDynamics):
+            raise ValueError('model must be an ArmDynamics (ArmModel or PinocchioModel)')
         if discretization not in DISCRETIZATIONS:
             raise ValueError(f'unknown discretization {discretization!r}; '
                              f'use one of {", ".join(DISCRETIZATIONS)}')
         if target not in TARGETS:
             raise ValueError(f'unknown target {target!r}; use one of {", ".join(TARGETS)}')
-        self.alpha = per_joint('alpha', alpha, require_positive=True)
+        self.alpha = per_joint('alpha', alpha, require_positive=True, n_joints=model.n_joints)
         self.eps = positive('eps', eps)
         self.period = None if period is None else positive('period', period)
         self.delay = delay

@@ -12,8 +12,8 @@ The crisp output in [-1, 1] is scaled to a torque.
 
 from flma_ros.control.base import Controller
 from flma_ros.control.reference import ReferenceSample
-from flma_ros.model import ArmModel
-from flma_ros.validation import per_joint
+from flma_ros.dynamics import ArmDynamics
+from flma_ros.validation import N_JOINTS, per_joint
 import numpy as np
 
 LABELS = ('NB', 'NM', 'NS', 'ZE', 'PS', 'PM', 'PB')
@@ -94,25 +94,32 @@ class Fuzzy(Controller):
 
     Parameters
     ----------
-    error_scale, rate_scale, torque_scale : float or sequence of 4 float
+    error_scale, rate_scale, torque_scale : float or sequence of n float
         Input normalizations [rad], [rad/s] and output scale [N m].
-    gravity_model : ArmModel, optional
+    gravity_model : ArmDynamics, optional
         When given, g(theta) is added to the fuzzy torque (the rule base alone
         cannot hold the arm against gravity without a steady error).
     resolution : int
         Samples of the output universe.
+    n_joints : int, optional
+        Number of joints; the gravity model's, else 4 (the FLMA).
 
     """
 
     method = 'fuzzy'
 
     def __init__(self, error_scale=1.0, rate_scale=2.0, torque_scale=100.0,
-                 gravity_model=None, resolution: int = 241):
-        self.error_scale = per_joint('error_scale', error_scale, require_positive=True)
-        self.rate_scale = per_joint('rate_scale', rate_scale, require_positive=True)
-        self.torque_scale = per_joint('torque_scale', torque_scale, require_positive=True)
-        if gravity_model is not None and not isinstance(gravity_model, ArmModel):
-            raise ValueError('gravity_model must be an ArmModel or None')
+                 gravity_model=None, resolution: int = 241, n_joints=None):
+        if gravity_model is not None and not isinstance(gravity_model, ArmDynamics):
+            raise ValueError('gravity_model must be an ArmDynamics or None')
+        if n_joints is None:
+            n_joints = N_JOINTS if gravity_model is None else gravity_model.n_joints
+        elif gravity_model is not None and n_joints != gravity_model.n_joints:
+            raise ValueError(f'n_joints {n_joints} differs from the '
+                             f'{gravity_model.n_joints} joints of the gravity model')
+        self.error_scale = per_joint('error_scale', error_scale, True, n_joints)
+        self.rate_scale = per_joint('rate_scale', rate_scale, True, n_joints)
+        self.torque_scale = per_joint('torque_scale', torque_scale, True, n_joints)
         self.gravity_model = gravity_model
         self.inference = FuzzyInference(resolution)
 

@@ -2,31 +2,32 @@
 
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
-from flma_ros.model import ArmModel
+from flma_ros.dynamics import ArmDynamics
 from flma_ros.validation import per_joint, positive
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
 
-def linearize(model: ArmModel, q0, step: float = 1e-6):
+def linearize(model: ArmDynamics, q0, step: float = 1e-6):
     """
     Return A, B of the arm linearized at rest at q0: x = [q - q0, q'], u = tau - g(q0).
 
     At q' = 0 the Coriolis terms vanish to first order, so
     A = [[0, I], [-D(q0)^-1 dg/dq(q0), 0]] and B = [[0], [D(q0)^-1]].
     """
-    q0 = per_joint('operating point', q0)
-    jac = np.empty((4, 4))
-    for k in range(4):
-        dq = np.zeros(4)
+    n = model.n_joints
+    q0 = per_joint('operating point', q0, n_joints=n)
+    jac = np.empty((n, n))
+    for k in range(n):
+        dq = np.zeros(n)
         dq[k] = step
         jac[:, k] = (model.gravity(q0 + dq) - model.gravity(q0 - dq)) / (2.0 * step)
     d_inv = np.linalg.inv(model.inertia(q0))
-    a = np.zeros((8, 8))
-    a[:4, 4:] = np.eye(4)
-    a[4:, :4] = -d_inv @ jac
-    b = np.zeros((8, 4))
-    b[4:, :] = d_inv
+    a = np.zeros((2 * n, 2 * n))
+    a[:n, n:] = np.eye(n)
+    a[n:, :n] = -d_inv @ jac
+    b = np.zeros((2 * n, n))
+    b[n:, :] = d_inv
     return a, b
 
 
@@ -36,8 +37,9 @@ class LQR(Controller):
 
     Parameters
     ----------
-    model : ArmModel
-    operating_point : sequence of 4 float
+    model : ArmDynamics
+        n joints.
+    operating_point : sequence of n float
         Configuration at which the arm is linearized (the set point).
     position_weight, velocity_weight, effort_weight : float
         Q = diag(position_weight I, velocity_weight I), R = effort_weight I.
@@ -46,18 +48,19 @@ class LQR(Controller):
 
     method = 'lqr'
 
-    def __init__(self, model: ArmModel, operating_point, position_weight: float = 100.0,
+    def __init__(self, model: ArmDynamics, operating_point, position_weight: float = 100.0,
                  velocity_weight: float = 10.0, effort_weight: float = 1.0):
         self.model = model
-        self.operating_point = per_joint('operating point', operating_point)
+        n = model.n_joints
+        self.operating_point = per_joint('operating point', operating_point, n_joints=n)
         self.weights = (positive('position_weight', position_weight),
                         positive('velocity_weight', velocity_weight),
                         positive('effort_weight', effort_weight))
         a, b = linearize(model, self.operating_point)
-        q = np.diag([self.weights[0]] * 4 + [self.weights[1]] * 4)
-        r = self.weights[2] * np.eye(4)
+        q = np.diag([self.weights[0]] * n + [self.weights[1]] * n)
+        r = self.weights[2] * np.eye(n)
         p = solve_continuous_are(a, b, q, r)
-        self.gain = np.linalg.solve(r, b.T @ p)                         # (4, 8)
+        self.gain = np.linalg.solve(r, b.T @ p)                         # (n, 2n)
         self.closed_loop_poles = np.linalg.eigvals(a - b @ self.gain)
 
     def torque(self, t, q, qd, reference: ReferenceSample) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
-from flma_ros.model import ArmModel
+from flma_ros.dynamics import ArmDynamics
 from flma_ros.validation import per_joint
 import numpy as np
 
@@ -13,18 +13,19 @@ class ComputedTorquePD(Controller):
 
     Parameters
     ----------
-    model : ArmModel
-    kp, kd : float or sequence of 4 float
+    model : ArmDynamics
+        n joints.
+    kp, kd : float or sequence of n float
         Gains [1/s^2], [1/s]; the defaults (100, 20) place both poles at -10.
 
     """
 
     method = 'pd'
 
-    def __init__(self, model: ArmModel, kp=100.0, kd=20.0):
+    def __init__(self, model: ArmDynamics, kp=100.0, kd=20.0):
         self.model = model
-        self.kp = per_joint('kp', kp, require_positive=True)
-        self.kd = per_joint('kd', kd, require_positive=True)
+        self.kp = per_joint('kp', kp, require_positive=True, n_joints=model.n_joints)
+        self.kd = per_joint('kd', kd, require_positive=True, n_joints=model.n_joints)
 
     def torque(self, t, q, qd, reference: ReferenceSample) -> np.ndarray:
         """Return the computed torque."""

@@ -1,8 +1,9 @@
 """
 Reference trajectories y_track(t) for the controllers.
 
-Each reference returns position, velocity and acceleration for the 4 joints
-at time t (a float, or an array of times for a batch of samples).
+Each reference returns position, velocity and acceleration for its joints
+(``n_joints``, 4 for the FLMA) at time t (a float, or an array of times for a
+batch of samples).
 """
 
 import math
@@ -13,7 +14,7 @@ import numpy as np
 
 
 class ReferenceSample(NamedTuple):
-    """y, y' and y'' of the reference, each shape (4,) (or (K, 4) for K times)."""
+    """y, y' and y'' of the reference, each shape (n,) (or (K, n) for K times)."""
 
     position: np.ndarray
     velocity: np.ndarray
@@ -26,19 +27,22 @@ class ConstantReference:
 
     Parameters
     ----------
-    value : float or sequence of 4 float
+    value : float or sequence of n_joints float
         y_track for each joint [rad].
+    n_joints : int
+        Number of joints.
 
     """
 
     kind = 'constant'
 
-    def __init__(self, value=math.pi / 6):
-        self.value = per_joint('reference value', value)
+    def __init__(self, value=math.pi / 6, n_joints: int = N_JOINTS):
+        self.value = per_joint('reference value', value, n_joints=n_joints)
+        self.n_joints = n_joints
 
     def sample(self, t) -> ReferenceSample:
         """Return y, y', y'' at time(s) t."""
-        shape = np.shape(t) + (N_JOINTS,)
+        shape = np.shape(t) + (self.n_joints,)
         zeros = np.zeros(shape)
         return ReferenceSample(np.broadcast_to(self.value, shape).copy(), zeros, zeros.copy())
 
@@ -53,18 +57,22 @@ class SinusoidReference:
 
     Parameters
     ----------
-    amplitude, frequency, phase, offset : float or sequence of 4 float
+    amplitude, frequency, phase, offset : float or sequence of n_joints float
         Per joint; frequency in rad/s.
+    n_joints : int
+        Number of joints.
 
     """
 
     kind = 'sinusoid'
 
-    def __init__(self, amplitude=0.5, frequency=1.0, phase=0.0, offset=0.0):
-        self.amplitude = per_joint('reference amplitude', amplitude)
-        self.frequency = per_joint('reference frequency', frequency)
-        self.phase = per_joint('reference phase', phase)
-        self.offset = per_joint('reference offset', offset)
+    def __init__(self, amplitude=0.5, frequency=1.0, phase=0.0, offset=0.0,
+                 n_joints: int = N_JOINTS):
+        self.n_joints = n_joints
+        self.amplitude = per_joint('reference amplitude', amplitude, n_joints=n_joints)
+        self.frequency = per_joint('reference frequency', frequency, n_joints=n_joints)
+        self.phase = per_joint('reference phase', phase, n_joints=n_joints)
+        self.offset = per_joint('reference offset', offset, n_joints=n_joints)
 
     def sample(self, t) -> ReferenceSample:
         """Return y, y', y'' at time(s) t."""
@@ -92,26 +100,28 @@ class SampledReference:
     Parameters
     ----------
     times : sequence of float, strictly increasing, at least 2
-    positions : array_like, shape (len(times), 4)
+    positions : array_like, shape (len(times), n_joints)
+    n_joints : int
+        Number of joints.
 
     """
 
     kind = 'sampled'
 
-    def __init__(self, times: Sequence[float], positions):
+    def __init__(self, times: Sequence[float], positions, n_joints: int = N_JOINTS):
         from scipy.interpolate import CubicSpline
         t = np.asarray(times, dtype=float)
         y = np.asarray(positions, dtype=float)
         if t.ndim != 1 or t.size < 2:
             raise ValueError('sampled reference needs at least 2 sample times')
-        if y.shape != (t.size, N_JOINTS):
-            raise ValueError(f'sampled reference positions must have shape ({t.size}, 4), '
-                             f'got {y.shape}')
+        if y.shape != (t.size, n_joints):
+            raise ValueError(f'sampled reference positions must have shape '
+                             f'({t.size}, {n_joints}), got {y.shape}')
         if not (np.isfinite(t).all() and np.isfinite(y).all()):
             raise ValueError('sampled reference contains non-finite values')
         if np.any(np.diff(t) <= 0.0):
             raise ValueError('sampled reference times must be strictly increasing')
-        self.times, self.positions = t, y
+        self.times, self.positions, self.n_joints = t, y, n_joints
         self._spline = CubicSpline(t, y, axis=0, bc_type='clamped')
 
     def sample(self, t) -> ReferenceSample:
@@ -128,9 +138,9 @@ class SampledReference:
                 'positions': self.positions.tolist()}
 
 
-def reference_from_mapping(settings: Mapping):
+def reference_from_mapping(settings: Mapping, n_joints: int = N_JOINTS):
     """
-    Build a reference from parameter-file settings.
+    Build a reference for ``n_joints`` joints from parameter-file settings.
 
     ``{'type': 'constant', 'value': ...}``, ``{'type': 'sinusoid', 'amplitude': ...,
     'frequency': ..., 'phase': ..., 'offset': ...}`` or ``{'type': 'sampled',
@@ -150,7 +160,8 @@ def reference_from_mapping(settings: Mapping):
     builder = {'constant': ConstantReference, 'sinusoid': SinusoidReference,
                'sampled': SampledReference}[kind]
     try:
-        return builder(**{k: v for k, v in options.items() if k in _SETTINGS[kind]})
+        return builder(**{k: v for k, v in options.items() if k in _SETTINGS[kind]},
+                       n_joints=n_joints)
     except TypeError as exc:
         raise ValueError(f'bad settings for a {kind} reference: {exc}') from None
 
