@@ -9,115 +9,19 @@ controller's model (uncertainty) and may be disturbed as in eqs. (111)-(112).
 """
 
 from dataclasses import dataclass, field
-import math
-from typing import Optional, Sequence
+from typing import Optional
 
 from flma_ros.control.base import Controller
+from flma_ros.disturbance import Disturbance
 from flma_ros.dynamics import ArmDynamics
 from flma_ros.engines.base import PlantEngine
 from flma_ros.model import ArmModel
+from flma_ros.settings import PlantSettings
 from flma_ros.validation import per_joint, positive
 import numpy as np
 from scipy.integrate import solve_ivp
 
-N_STATES = 8
 INTEGRATORS = ('rk4', 'solve_ivp')
-
-
-@dataclass(frozen=True)
-class Disturbance:
-    """
-    theta_noise: amplitude sin(frequency t + phase) added to chosen state rates.
-
-    ``channels`` index the paper's state x = [th1, th1', th2, th2', ...]; the
-    paper (eqs. 111-112) adds sin t to x1' and x3' (indices 0 and 2): each
-    channel j is the unit vector q_j* and theta_noise_j the same sinusoid.
-    ``n_states`` is 2 n for an arm of n joints (8 for the FLMA).
-    """
-
-    amplitude: float = 1.0
-    frequency: float = 1.0
-    phase: float = 0.0
-    channels: Sequence[int] = (0, 2)
-    n_states: int = N_STATES
-
-    def __post_init__(self):
-        """Validate the settings."""
-        for name in ('amplitude', 'frequency', 'phase'):
-            value = float(getattr(self, name))
-            if not math.isfinite(value):
-                raise ValueError(f'disturbance {name} must be finite, got {value}')
-            object.__setattr__(self, name, value)
-        n_states = self.n_states
-        if isinstance(n_states, bool) or int(n_states) != n_states or n_states < 2 \
-                or n_states % 2:
-            raise ValueError(f'disturbance n_states must be 2 n for n joints, got {n_states!r}')
-        n_states = int(n_states)
-        channels = tuple(int(c) for c in self.channels)
-        if not channels or any(c < 0 or c >= n_states for c in channels) \
-                or len(set(channels)) != len(channels):
-            raise ValueError(f'disturbance channels must be distinct state indices '
-                             f'0..{n_states - 1}, got {list(self.channels)}')
-        object.__setattr__(self, 'channels', channels)
-        object.__setattr__(self, 'n_states', n_states)
-
-    @classmethod
-    def paper(cls, n_joints: int = N_STATES // 2) -> 'Disturbance':
-        """Return the paper's theta_noise: sin t on x1' and x3' (eqs. 111-112)."""
-        return cls(n_states=2 * n_joints)
-
-    @classmethod
-    def from_mapping(cls, settings, n_joints: int = N_STATES // 2) -> Optional['Disturbance']:
-        """
-        Build from parameter-file settings for n joints; ``type: none`` gives None.
-
-        ``{'type': 'paper', 'amplitude': 1.0, 'frequency': 1.0}`` is the paper's
-        theta_noise; ``channels`` (state indices) may be given too.
-        """
-        options = dict(settings or {})
-        kind = options.pop('type', 'none')
-        if kind == 'none':
-            return None
-        if kind != 'paper':
-            raise ValueError(f"unknown disturbance type {kind!r}; use 'none' or 'paper'")
-        unknown = sorted(set(options) - {'amplitude', 'frequency', 'phase', 'channels'})
-        if unknown:
-            raise ValueError(f'unknown disturbance setting(s): {", ".join(unknown)}')
-        return cls(**options, n_states=2 * n_joints)
-
-    @property
-    def q_star(self) -> np.ndarray:
-        """Return the noise-adjoint vectors q_j* as columns, shape (2 n, p)."""
-        q_star = np.zeros((self.n_states, len(self.channels)))
-        q_star[list(self.channels), range(len(self.channels))] = 1.0
-        return q_star
-
-    def sup_norm(self) -> float:
-        """Return sup_t ||theta_noise(t)|| = |amplitude| sqrt(p)."""
-        return abs(self.amplitude) * math.sqrt(len(self.channels))
-
-    def state_rate(self, t: float) -> np.ndarray:
-        """Return sum_j q_j* theta_noise_j(t), shape (2 n,)."""
-        rate = np.zeros(self.n_states)
-        rate[list(self.channels)] = self.amplitude * math.sin(self.frequency * t + self.phase)
-        return rate
-
-    def integral(self, t0: float, t1: float) -> np.ndarray:
-        """Return the integral of ``state_rate`` from t0 to t1, shape (2 n,)."""
-        w, h = self.frequency, t1 - t0
-        if w == 0.0:
-            value = self.amplitude * math.sin(self.phase) * h
-        else:   # cos a - cos b = 2 sin((a + b) / 2) sin((b - a) / 2), exact for small h
-            value = (2.0 * self.amplitude * math.sin(w * 0.5 * (t0 + t1) + self.phase)
-                     * math.sin(0.5 * w * h) / w)
-        out = np.zeros(self.n_states)
-        out[list(self.channels)] = value
-        return out
-
-    def describe(self) -> dict:
-        """Return the settings as plain data."""
-        return {'amplitude': self.amplitude, 'frequency': self.frequency, 'phase': self.phase,
-                'channels': list(self.channels)}
 
 
 @dataclass
@@ -320,8 +224,10 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
                             diverged if batch else bool(diverged), settings)
 
 
-def initial_state(position=(1.0, 1.0, 1.0, 1.0), velocity=(0.0, 0.0, 0.0, 0.0),
-                  n_joints: int = N_STATES // 2):
-    """Return (q0, qd0) for n joints, by default x(0) = [1 0 1 0 1 0 1 0] of eq. (160)."""
+def initial_state(position=None, velocity=None, n_joints: int = 4):
+    """Return (q0, qd0) for n joints; by default the plant's x(0) of config/flma.yaml (eq. 160)."""
+    plant = PlantSettings.default()
+    position = plant.initial_position if position is None else position
+    velocity = plant.initial_velocity if velocity is None else velocity
     return (per_joint('initial position', position, n_joints=n_joints),
             per_joint('initial velocity', velocity, n_joints=n_joints))

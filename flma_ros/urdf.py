@@ -283,13 +283,12 @@ class ArmDescription:
     def load(cls, robot_description: str = '', urdf_path: str = '',
              joint_names: Optional[Sequence[str]] = None) -> 'ArmDescription':
         """
-        Return the arm from ``robot_description`` or ``urdf_path`` (at most one).
+        Return the arm from ``robot_description``, else from ``urdf_path``.
 
-        Both empty: the packaged ``urdf/flma.urdf``. An empty ``joint_names``
-        means every movable joint.
+        ``robot_description`` wins when both are given (a launch file passes it
+        to every node); both empty: the packaged ``urdf/flma.urdf``. An empty
+        ``joint_names`` means every movable joint.
         """
-        if robot_description and urdf_path:
-            raise URDFError('give robot_description or urdf_path, not both')
         names = joint_names if isinstance(joint_names, str) else (
             list(joint_names) if joint_names else None)
         if robot_description:

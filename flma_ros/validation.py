@@ -1,6 +1,7 @@
 """Argument checks shared by the core: each raises ValueError naming the argument."""
 
 import math
+from typing import Optional
 
 import numpy as np
 
@@ -29,18 +30,10 @@ def non_negative(name: str, value) -> float:
     return value
 
 
-def joint_names(value, n_joints: int = N_JOINTS) -> list:
-    """Return the joint names as a list, or raise if they are not ``n_joints`` distinct names."""
-    names = list(value)
-    if len(names) != n_joints or len(set(names)) != n_joints:
-        raise ValueError(f'joint_names must be {n_joints} distinct names, got {names}')
-    return names
-
-
 def per_joint(name: str, value, require_positive: bool = False,
               n_joints: int = N_JOINTS) -> np.ndarray:
     """
-    Broadcast one number, or check a list of ``n_joints`` numbers, to a finite array.
+    Broadcast one number (or a list of one), or check ``n_joints`` numbers, to a finite array.
 
     One value means every joint; a list must have one entry per controlled joint.
     """
@@ -49,8 +42,8 @@ def per_joint(name: str, value, require_positive: bool = False,
     except (TypeError, ValueError):
         raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
                          f'got {value!r}') from None
-    if arr.ndim == 0:
-        arr = np.full(n_joints, float(arr))
+    if arr.ndim == 0 or arr.shape == (1,):
+        arr = np.full(n_joints, float(arr.reshape(-1)[0]))
     if arr.shape != (n_joints,):
         raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
                          f'got shape {arr.shape}')
@@ -59,3 +52,13 @@ def per_joint(name: str, value, require_positive: bool = False,
     if require_positive and np.any(arr <= 0.0):
         raise ValueError(f'{name} must be positive, got {arr.tolist()}')
     return arr
+
+
+def limits(name: str, value, n_joints: int = N_JOINTS) -> Optional[np.ndarray]:
+    """Return per-joint limits >= 0 with 0 meaning none (inf), or None if no joint has one."""
+    arr = per_joint(name, value, n_joints=n_joints)
+    if np.any(arr < 0.0):
+        raise ValueError(f'{name} must be >= 0 (0: no limit), got {arr.tolist()}')
+    if not np.any(arr > 0.0):
+        return None
+    return np.where(arr > 0.0, arr, np.inf)

@@ -5,11 +5,12 @@ import sys
 
 from flma_ros.config import share_directory
 from flma_ros.control import ConstantReference, FeedbackLinearization
+from flma_ros.disturbance import Disturbance
 from flma_ros.dynamics import ArmDynamics, DynamicsTerms
 from flma_ros.engines import effort_limits, ModelEngine, MujocoEngine
 from flma_ros.model import ArmModel
 from flma_ros.pinocchio_model import PinocchioModel
-from flma_ros.simulation import Disturbance, initial_state, simulate
+from flma_ros.simulation import initial_state, simulate
 from flma_ros.urdf import ArmDescription
 import mujoco
 import numpy as np
@@ -52,10 +53,11 @@ def _fig2_controller():
 def test_model_engine_is_the_simulator_integrator():
     q0, qd0 = initial_state()
     controller = FeedbackLinearization(FLMA, 0.01, 50.0, 'exact', period=PERIOD)
-    run = simulate(controller, ConstantReference(), q0, qd0, 1.0, PERIOD, substeps=2,
+    run = simulate(controller, ConstantReference(math.pi / 6), q0, qd0, 1.0, PERIOD, substeps=2,
                    disturbance=Disturbance.paper())
     positions, torques = _closed_loop(ModelEngine(FLMA, 2, Disturbance.paper()),
-                                      controller.torque, ConstantReference(), q0, qd0, 1000)
+                                      controller.torque, ConstantReference(math.pi / 6), q0,
+                                      qd0, 1000)
     np.testing.assert_array_equal(positions, run.q)
     np.testing.assert_array_equal(torques, run.tau[:-1])
 
@@ -64,7 +66,7 @@ def test_mujoco_equals_the_model_engine_over_the_fig2_scenario():
     # feedback linearization, eps = 0.01, exact gain at 1 kHz, x(0) = [1 0 1 0 1 0 1 0],
     # reference pi/6, 10 s, RK4, no extra effects: the two plants must be one arm.
     q0, qd0 = initial_state()
-    controller, reference = _fig2_controller(), ConstantReference()
+    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
     model_q, model_tau = _closed_loop(ModelEngine(FLMA, 1), controller, reference, q0, qd0,
                                       10000)
     mujoco_q, mujoco_tau = _closed_loop(_mujoco(), controller, reference, q0, qd0, 10000)
@@ -78,7 +80,8 @@ def test_mujoco_disturbance_injection_is_second_order():
     # eqs. (111)-(112) by Strang splitting: within 1e-6 rad of the model engine's RK4
     # over the 10 s scenario, and the difference falls by ~4 when the step halves.
     q0, qd0 = initial_state()
-    controller, reference, noise = _fig2_controller(), ConstantReference(), Disturbance.paper()
+    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
+    noise = Disturbance.paper()
     model_q, _ = _closed_loop(ModelEngine(FLMA, 1, noise), controller, reference, q0, qd0,
                               10000)
     mujoco_q, _ = _closed_loop(_mujoco(disturbance=noise), controller, reference, q0, qd0,
@@ -191,7 +194,7 @@ def test_mujoco_damping_and_armature_are_the_textbook_terms():
     damping, armature = np.array([0.5, 1.0, 0.2, 0.7]), np.array([0.05, 0.1, 0.02, 0.3])
     reference_model = _WithJointEffects(damping, armature)
     q0, qd0 = initial_state()
-    controller, reference = _fig2_controller(), ConstantReference()
+    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
     expected, _ = _closed_loop(ModelEngine(reference_model, 1), controller, reference, q0, qd0,
                                1000)
     got, _ = _closed_loop(_mujoco(damping=damping, armature=armature), controller, reference,
@@ -233,7 +236,7 @@ def test_mujoco_uses_the_urdf_dynamics_unless_overridden():
 
 def test_uncertainty_scales_masses_as_the_closed_form():
     q0, qd0 = initial_state()
-    controller, reference = _fig2_controller(), ConstantReference()
+    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
     expected, _ = _closed_loop(ModelEngine(FLMA.scaled(0.2), 1), controller, reference, q0, qd0,
                                2000)
     got, _ = _closed_loop(_mujoco(uncertainty=0.2), controller, reference, q0, qd0, 2000)
@@ -276,7 +279,7 @@ def test_position_limits_only_when_asked():
 
 def test_implicitfast_and_substeps():
     q0, qd0 = initial_state()
-    controller, reference = _fig2_controller(), ConstantReference()
+    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
     rk4, _ = _closed_loop(_mujoco(substeps=4), controller, reference, q0, qd0, 1000)
     model, _ = _closed_loop(ModelEngine(FLMA, 4), controller, reference, q0, qd0, 1000)
     assert np.abs(rk4 - model).max() < 1e-12

@@ -4,12 +4,14 @@ import math
 
 from flma_ros.config import share_directory
 from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinearization, Fuzzy,
-                              LQR, make_controller, reference_from_mapping, SampledReference,
-                              SinusoidReference)
+                              LQR, make_controller, make_reference, METHODS,
+                              reference_from_mapping, SampledReference, SinusoidReference)
 from flma_ros.control.lqr import linearize
+from flma_ros.disturbance import Disturbance
 from flma_ros.engines import ModelEngine, MujocoEngine
 from flma_ros.pinocchio_model import PinocchioModel
-from flma_ros.simulation import Disturbance, initial_state, integrate_period, simulate
+from flma_ros.settings import ControllerSettings, ReferenceSettings
+from flma_ros.simulation import initial_state, integrate_period, simulate
 from flma_ros.theory import flma_theorem
 from flma_ros.urdf import ArmDescription
 from flma_ros.validation import per_joint
@@ -84,6 +86,13 @@ def test_references_for_seven_joints():
     np.testing.assert_array_equal(built.sample(0.0).position, np.full(N, 0.2))
     with pytest.raises(ValueError, match='a list of 7 numbers'):
         reference_from_mapping({'type': 'constant', 'value': [0.1] * 4}, N)
+    from_settings = make_reference(ReferenceSettings.from_mapping(
+        {'type': 'sinusoid', 'amplitude': [0.3], 'frequency': [1.0], 'phase': [0.0],
+         'offset': SET_POINT.tolist()}), N)
+    np.testing.assert_allclose(from_settings.sample(0.0).position, SET_POINT)
+    sampled_settings = make_reference(ReferenceSettings.from_mapping(
+        {'type': 'sampled', 'times': [0.0, 1.0], 'positions': [0.0] * N + SET_POINT.tolist()}), N)
+    np.testing.assert_allclose(sampled_settings.sample(1.0).position, SET_POINT)
     with pytest.raises(ValueError, match=r'must have shape \(2, 7\)'):
         SampledReference([0.0, 1.0], np.zeros((2, 4)), n_joints=N)
 
@@ -93,7 +102,7 @@ def test_feedback_linearization_torque_is_pinocchios_rnea(model, reduced):
     rm, data = reduced
     controller = FeedbackLinearization(model, 0.01, np.linspace(20.0, 80.0, N), 'exact',
                                        period=PERIOD)
-    reference = SinusoidReference(amplitude=0.3, frequency=1.0, offset=0.2, n_joints=N)
+    reference = SinusoidReference(0.3, 1.0, 0.0, 0.2, n_joints=N)
     rng = np.random.default_rng(21)
     for _ in range(50):
         q, qd, t = rng.uniform(-2, 2, N), rng.uniform(-2, 2, N), rng.uniform(0, 10)
@@ -126,7 +135,7 @@ def test_feedback_linearization_on_arm7_sigma_exact_and_theta_at_rate_one(model)
 def test_simulate_with_the_mujoco_engine_as_the_plant(description, model):
     controller = FeedbackLinearization(model, 0.01, 50.0, 'exact', period=PERIOD,
                                        target='position')
-    reference = SinusoidReference(amplitude=0.2, frequency=1.0, offset=SET_POINT, n_joints=N)
+    reference = SinusoidReference(0.2, 1.0, 0.0, SET_POINT, n_joints=N)
     on_model = simulate(controller, reference, START, np.zeros(N), 1.0, PERIOD,
                         plant=model.frozen())
     engine = MujocoEngine(description, gravity=GRAVITY, period=PERIOD, substeps=1,
@@ -146,7 +155,8 @@ def test_simulate_with_the_mujoco_engine_as_the_plant(description, model):
 def test_computed_torque_pd_on_arm7_has_the_designed_poles(model):
     # poles at -10 (double): e(t) = e0 (1 + 10 t) exp(-10 t) from zero initial rate error
     reference = ConstantReference(SET_POINT, n_joints=N)
-    result = simulate(ComputedTorquePD(model), reference, START, np.zeros(N), 1.0, 1e-4)
+    result = simulate(ComputedTorquePD(model, 100.0, 20.0), reference, START, np.zeros(N), 1.0,
+                      1e-4)
     eta = result.q - result.reference_position
     k = np.searchsorted(result.t, 0.5)
     np.testing.assert_allclose(eta[k], eta[0] * 6.0 * math.exp(-5.0), rtol=0.02, atol=1e-6)
@@ -166,7 +176,7 @@ def test_lqr_linearization_of_arm7_against_pinocchios_aba(model, reduced):
         np.testing.assert_allclose(a[N:, k], column, atol=1e-5)
     np.testing.assert_allclose(b[N:], np.linalg.inv(pin.crba(rm, data, _pin_q(SET_POINT))),
                                rtol=1e-9, atol=1e-9)
-    controller = LQR(model, SET_POINT)
+    controller = LQR(model, SET_POINT, 100.0, 10.0, 1.0)
     assert np.max(controller.closed_loop_poles.real) < 0.0
     start = SET_POINT + np.array([0.05, -0.03, 0.04, -0.05, 0.05, 0.03, -0.04])
     result = simulate(controller, ConstantReference(SET_POINT, n_joints=N), start, np.zeros(N),
@@ -179,29 +189,30 @@ def test_fuzzy_on_arm7_at_the_peak_of_one_set(model, reduced):
     # the NS triangle is -1/3 exactly, so tau = -torque_scale / 3 + g(q)
     rm, data = reduced
     scales = np.array([40.0, 400.0, 60.0, 30.0, 3.0, 2.0, 0.5])
-    controller = Fuzzy(error_scale=0.6, rate_scale=2.0, torque_scale=scales,
-                       gravity_model=model)
+    controller = Fuzzy(0.6, 2.0, scales, model, 241)
     q = SET_POINT + 0.2
     tau = controller.torque(0.0, q, np.zeros(N), ConstantReference(SET_POINT, n_joints=N)
                             .sample(0.0))
     gravity = pin.computeGeneralizedGravity(rm, data, _pin_q(q))
     np.testing.assert_allclose(tau, -scales / 3.0 + gravity, rtol=1e-12, atol=1e-12)
-    assert Fuzzy(n_joints=N).error_scale.shape == (N,)
+    assert Fuzzy(1.0, 2.0, 100.0, None, 241, n_joints=N).error_scale.shape == (N,)
     with pytest.raises(ValueError, match='differs from the 7 joints of the gravity model'):
-        Fuzzy(gravity_model=model, n_joints=4)
+        Fuzzy(1.0, 2.0, 100.0, model, 241, n_joints=4)
 
 
 def test_factory_builds_every_method_for_seven_joints(model):
-    from flma_ros.config import load_parameters
-    settings = dict(load_parameters()['/**']['controller'])
-    settings['reference'] = {'type': 'constant', 'value': SET_POINT.tolist()}
-    settings['pd'] = {'kp': [100.0] * N, 'kd': 20.0}
-    for method in ('feedback_linearization', 'fuzzy', 'lqr', 'pd'):
-        controller = make_controller(dict(settings, method=method), model, period=PERIOD)
-        sample = ConstantReference(SET_POINT, n_joints=N).sample(0.0)
+    settings = ControllerSettings.from_mapping({
+        'reference': {'type': 'constant', 'value': SET_POINT.tolist()},
+        'pd': {'kp': [100.0] * N, 'kd': [20.0]}})
+    sample = ConstantReference(SET_POINT, n_joints=N).sample(0.0)
+    for method in METHODS:
+        controller = make_controller(settings.replace(method=method), model, period=PERIOD)
+        assert controller.method == method
         assert controller.torque(0.0, START, np.zeros(N), sample).shape == (N,)
+    lqr = make_controller(settings.replace(method='lqr'), model, period=PERIOD)
+    np.testing.assert_array_equal(lqr.operating_point, SET_POINT)
     with pytest.raises(ValueError, match='alpha must be a number or a list of 7 numbers'):
-        make_controller(dict(settings, alpha=[50.0] * 4), model, period=PERIOD)
+        make_controller(settings.replace(alpha=(50.0,) * 4), model, period=PERIOD)
 
 
 def test_disturbance_for_seven_joints_on_both_engines(description, model):
@@ -213,7 +224,7 @@ def test_disturbance_for_seven_joints_on_both_engines(description, model):
         integrate_period(model, 0.0, START, np.zeros(N), np.zeros(N), PERIOD, 1,
                          Disturbance.paper())
     with pytest.raises(ValueError, match=r'distinct state indices 0..13'):
-        Disturbance(channels=(0, 14), n_states=14)
+        Disturbance(1.0, 1.0, 0.0, (0, 14), n_joints=N)
     controller = FeedbackLinearization(model, 0.01, 50.0, 'exact', period=PERIOD)
     reference = ConstantReference(SET_POINT, n_joints=N)
 
@@ -242,7 +253,7 @@ def test_theorem1_constants_for_seven_joints():
     # sigma_i = theta_i + theta_i' for every joint: d_oi = 1, P_i = 1 / (2 alpha_i)
     alphas = np.array([50.0, 40.0, 60.0, 50.0, 50.0, 80.0, 25.0])
     eps, k = 0.01, 2000.0 * 0.1
-    plain = flma_theorem(eps, alphas, n_joints=N)
+    plain = flma_theorem(eps, alphas, 2000.0, n_joints=N)
     gamma_max, gamma_min = 1 / (2 * 25.0), 1 / (2 * 80.0)
     assert plain.gamma_max == pytest.approx(gamma_max)
     assert plain.gamma_min == pytest.approx(gamma_min)
@@ -251,7 +262,7 @@ def test_theorem1_constants_for_seven_joints():
     assert plain.H22 == pytest.approx(1 / (eps * gamma_max))
     assert plain.T2 == pytest.approx(min(1.0, k * gamma_min / 2))
     assert plain.T1 == 0.0
-    noisy = flma_theorem(eps, 50.0, disturbance=Disturbance.paper(N), n_joints=N)
+    noisy = flma_theorem(eps, 50.0, 2000.0, disturbance=Disturbance.paper(N), n_joints=N)
     # T1 = (n + 1) / 22 sup ||theta||^2 with sup ||[sin t, sin t]||^2 = 2
     assert noisy.T1 == pytest.approx(8 / 22 * 2)
     assert noisy.phi_xi_norms == pytest.approx((0.01, 0.01) + (0.0,) * 5)
@@ -259,13 +270,13 @@ def test_theorem1_constants_for_seven_joints():
     assert noisy.H22 == pytest.approx(1e4 - 2 * 5.5 * k * eps ** 2 * 0.01 ** 2 /
                                       (0.5 * eps ** 2 * 0.01))
     # the four-joint FLMA is the n = 4 case
-    assert flma_theorem(eps, 50.0, n_joints=4) == flma_theorem(eps, 50.0)
+    assert flma_theorem(eps, 50.0, 2000.0, n_joints=4) == flma_theorem(eps, 50.0, 2000.0)
 
 
 def test_initial_state_and_bad_simulation_shapes_for_seven_joints(model):
     q0, qd0 = initial_state(0.1, 0.0, n_joints=N)
     assert q0.shape == qd0.shape == (N,)
-    controller = ComputedTorquePD(model)
+    controller = ComputedTorquePD(model, 100.0, 20.0)
     with pytest.raises(ValueError, match=r'q0 and qd0 must both have shape \(7,\) or \(N, 7\)'):
         simulate(controller, ConstantReference(0.0, n_joints=N), np.zeros(4), np.zeros(4),
                  0.1, PERIOD)

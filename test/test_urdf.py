@@ -180,8 +180,9 @@ def test_bad_joint_names_are_named(names, error, message):
 
 
 def test_bad_sources_are_named(tmp_path):
-    with pytest.raises(URDFError, match='not both'):
-        ArmDescription.load(robot_description=FLMA.read_text(), urdf_path=str(FLMA))
+    # robot_description wins over urdf_path (a launch file passes it to every node)
+    both = ArmDescription.load(robot_description=ARM7.read_text(), urdf_path=str(FLMA))
+    assert both.name == 'arm7' and both.source == 'robot_description'
     with pytest.raises(URDFError, match='cannot read urdf_path'):
         ArmDescription.load(urdf_path=str(tmp_path / 'missing.urdf'))
     with pytest.raises(ValueError, match='locked positions must have 2 entries'):

@@ -58,7 +58,7 @@ class FuzzyInference:
 
     """
 
-    def __init__(self, resolution: int = 241):
+    def __init__(self, resolution: int):
         if int(resolution) != resolution or resolution < 7 or (resolution - 1) % 6:
             raise ValueError(f'resolution must be 6 k + 1 (>= 7) so that every set peak '
                              f'lies on the output universe, got {resolution!r}')
@@ -96,7 +96,7 @@ class Fuzzy(Controller):
     ----------
     error_scale, rate_scale, torque_scale : float or sequence of n float
         Input normalizations [rad], [rad/s] and output scale [N m].
-    gravity_model : ArmDynamics, optional
+    gravity_model : ArmDynamics or None
         When given, g(theta) is added to the fuzzy torque (the rule base alone
         cannot hold the arm against gravity without a steady error).
     resolution : int
@@ -108,8 +108,8 @@ class Fuzzy(Controller):
 
     method = 'fuzzy'
 
-    def __init__(self, error_scale=1.0, rate_scale=2.0, torque_scale=100.0,
-                 gravity_model=None, resolution: int = 241, n_joints=None):
+    def __init__(self, error_scale, rate_scale, torque_scale, gravity_model, resolution: int,
+                 n_joints=None):
         if gravity_model is not None and not isinstance(gravity_model, ArmDynamics):
             raise ValueError('gravity_model must be an ArmDynamics or None')
         if n_joints is None:

@@ -48,8 +48,8 @@ class LQR(Controller):
 
     method = 'lqr'
 
-    def __init__(self, model: ArmDynamics, operating_point, position_weight: float = 100.0,
-                 velocity_weight: float = 10.0, effort_weight: float = 1.0):
+    def __init__(self, model: ArmDynamics, operating_point, position_weight: float,
+                 velocity_weight: float, effort_weight: float):
         self.model = model
         n = model.n_joints
         self.operating_point = per_joint('operating point', operating_point, n_joints=n)

@@ -16,13 +16,13 @@ class ComputedTorquePD(Controller):
     model : ArmDynamics
         n joints.
     kp, kd : float or sequence of n float
-        Gains [1/s^2], [1/s]; the defaults (100, 20) place both poles at -10.
+        Gains [1/s^2], [1/s]; config/flma.yaml's (100, 20) place both poles at -10.
 
     """
 
     method = 'pd'
 
-    def __init__(self, model: ArmDynamics, kp=100.0, kd=20.0):
+    def __init__(self, model: ArmDynamics, kp, kd):
         self.model = model
         self.kp = per_joint('kp', kp, require_positive=True, n_joints=model.n_joints)
         self.kd = per_joint('kd', kd, require_positive=True, n_joints=model.n_joints)
