@@ -251,7 +251,11 @@ def test_effort_limit_caps_the_applied_torque():
     np.testing.assert_array_equal(effort_limits(7, 0.0, description.effort_limits()),
                                   urdf_caps)
     np.testing.assert_array_equal(effort_limits(7, 50.0, description.effort_limits()), 50.0)
-    assert np.isinf(effort_limits(4)).all()
+    mixed = effort_limits(7, [0.0, 0.0, 5.0, 0.0, 0.0, 0.0, 1.0], description.effort_limits())
+    np.testing.assert_array_equal(mixed, [200.0, 400.0, 5.0, 80.0, 30.0, 20.0, 1.0])
+    assert np.isinf(effort_limits(4)).all() and np.isinf(effort_limits(4, 0.0)).all()
+    with pytest.raises(ValueError, match='effort_limit must be >= 0'):
+        effort_limits(4, -1.0)
     engine = _mujoco(description, effort_limit=urdf_caps)
     engine.reset(np.full(7, 0.1), np.zeros(7))
     tau = np.array([500.0, -500.0, 10.0, -100.0, 40.0, 0.0, -11.0])

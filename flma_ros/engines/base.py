@@ -52,16 +52,17 @@ def effort_limits(n_joints: int, override=None, urdf_limits: Optional[Sequence[f
     """
     Return the torque cap per joint [N m or N]; inf means none.
 
-    ``override`` (one number or one per joint, > 0; None or 0 means not
-    given) wins; otherwise the URDF's ``<limit effort>`` when given; otherwise
-    no cap.
+    ``override``: one number or one per joint, >= 0; an entry > 0 wins, an
+    entry 0 (or None for all) means not given: the URDF's ``<limit effort>``
+    for that joint when ``urdf_limits`` has one, else no cap.
     """
-    if override is not None and not (np.ndim(override) == 0 and float(override) == 0.0):
-        return per_joint_values('effort_limit', override, n_joints, allow_inf=True, strict=True)
-    if urdf_limits is not None:
-        return per_joint_values('URDF effort limits', urdf_limits, n_joints, allow_inf=True,
-                                strict=True)
-    return np.full(n_joints, math.inf)
+    urdf = (np.full(n_joints, math.inf) if urdf_limits is None else
+            per_joint_values('URDF effort limits', urdf_limits, n_joints, allow_inf=True,
+                             strict=True))
+    if override is None:
+        return urdf
+    given = per_joint_values('effort_limit', override, n_joints, allow_inf=True)
+    return np.where(given > 0.0, given, urdf)
 
 
 class PlantEngine(ABC):
