@@ -3,6 +3,7 @@
 import math
 
 from flma_ros.config import share_directory
+from flma_ros.control import FeedbackLinearization, SinusoidReference
 from flma_ros.control.sampling import sigma_gain
 from flma_ros.dynamics import ArmDynamics
 from flma_ros.model import ArmModel
@@ -58,6 +59,19 @@ def test_flma_from_its_urdf_gives_the_closed_form_feedback_linearization_torque(
     assert relative.max() < 1e-9
     for ours, theirs in zip(urdf_model.dynamics_terms(q, qd), closed_form.dynamics_terms(q, qd)):
         np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-9)
+
+
+def test_the_controller_on_the_urdf_model_gives_the_closed_form_torques(flma_models, states):
+    closed_form, urdf_model = flma_models
+    q, qd, _ = states
+    reference = SinusoidReference(0.3, 1.0, 0.0, 0.5).sample(0.7)
+    for target in ('sigma', 'position'):
+        torques = [FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3,
+                                         target=target).torque(0.7, q, qd, reference)
+                   for model in (closed_form, urdf_model)]
+        relative = (np.linalg.norm(torques[1] - torques[0], axis=1)
+                    / np.linalg.norm(torques[0], axis=1))
+        assert relative.max() < 1e-9
 
 
 def test_flma_from_its_urdf_forward_and_inverse_dynamics(flma_models, states):
