@@ -9,7 +9,7 @@ every movable joint (revolute, continuous, prismatic) in tree order
 (depth-first from the root link, siblings in the order the file lists their
 joints). Fixed joints are ignored. Movable joints that are not controlled (a
 gripper's fingers) are *locked*: the dynamics models hold them at given
-positions.
+positions. A joint with ``<mimic>`` can only be locked.
 
 The controlled joints may form any kinematic tree, not only a serial chain:
 the rigid-body algorithms (Pinocchio, MuJoCo) and every controller need only
@@ -93,6 +93,7 @@ class JointInfo:
     velocity: Optional[float] = None
     damping: Optional[float] = None
     friction: Optional[float] = None
+    mimic: Optional[str] = None
 
     @property
     def movable(self) -> bool:
@@ -160,10 +161,12 @@ def _parse_joint(element) -> JointInfo:
         if kind != 'fixed' and lower > upper:
             raise UnsupportedJointError(f'{where}: lower limit {lower} is above upper {upper}')
     dynamics = element.find('dynamics')
+    mimic = element.find('mimic')
     return JointInfo(name, kind, parent.get('link'), child.get('link'), xyz, rpy, axis,
                      lower, upper, _number(limit, 'effort', where),
                      _number(limit, 'velocity', where),
-                     _number(dynamics, 'damping', where), _number(dynamics, 'friction', where))
+                     _number(dynamics, 'damping', where), _number(dynamics, 'friction', where),
+                     None if mimic is None else mimic.get('joint', ''))
 
 
 def _link_mass(element) -> float:
@@ -264,6 +267,7 @@ class ArmDescription:
                                       'or prismatic)')
         self._check_masses()
         self.joint_names = self._controlled(joint_names)
+        self._check_mimic()
         self.locked_joint_names = tuple(j for j in self.movable_joint_names
                                         if j not in self.joint_names)
 
@@ -377,6 +381,14 @@ class ArmDescription:
             raise JointNameError(f'joint_names {", ".join(fixed)}: fixed joints cannot be '
                                  'controlled')
         return tuple(names)
+
+    def _check_mimic(self):
+        mimics = [n for n in self.joint_names if self._joints[n].mimic is not None]
+        if mimics:
+            raise UnsupportedJointError(
+                f'{self.source}: joint {mimics[0]!r} mimics {self._joints[mimics[0]].mimic!r}: '
+                'a <mimic> joint cannot be controlled (MuJoCo couples it, Pinocchio does not); '
+                'leave it out of joint_names to lock it')
 
     # -- per-joint data -------------------------------------------------
 

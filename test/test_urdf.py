@@ -162,6 +162,19 @@ def test_a_moving_link_may_take_its_mass_from_a_link_fixed_to_it():
     assert ArmDescription(text).joint_names == ArmModel.joint_names
 
 
+def test_a_mimic_joint_can_only_be_locked():
+    text = ARM7.read_text().replace(
+        '<joint name="finger_right_joint" type="prismatic">',
+        '<joint name="finger_right_joint" type="prismatic">'
+        '<mimic joint="finger_left_joint" multiplier="1"/>')
+    assert mujoco.MjModel.from_xml_string(text).neq == 1     # MuJoCo would couple the fingers
+    with pytest.raises(UnsupportedJointError, match="joint 'finger_right_joint' mimics "
+                                                    "'finger_left_joint'"):
+        ArmDescription(text)
+    locked = ArmDescription(text, ARM7_JOINTS)
+    assert mujoco.MjModel.from_xml_string(locked.to_xml([0.01, 0.01])).neq == 0
+
+
 def test_revolute_without_limit_is_refused():
     text = re.sub(r'<limit [^>]*/>', '', FLMA.read_text(), count=1)
     with pytest.raises(UnsupportedJointError, match="joint 'joint1' is revolute without <limit>"):
