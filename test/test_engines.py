@@ -117,7 +117,8 @@ def test_mujoco_frames_are_the_closed_form_positions():
 def test_mujoco_frames_of_arm7_are_pinocchios():
     description = ArmDescription.from_file(ARM7, ARM7_JOINTS)
     fingers = np.array([0.013, 0.031])
-    engine = _mujoco(description, locked_positions=fingers)
+    engine = _mujoco(description, locked_positions=fingers, damping=0.0, friction=0.0)
+    model = PinocchioModel(description, GRAVITY, fingers)
     full = pin.buildModelFromUrdf(str(ARM7))
     data = full.createData()
     rng = np.random.default_rng(9)
@@ -134,8 +135,14 @@ def test_mujoco_frames_of_arm7_are_pinocchios():
             np.testing.assert_allclose(engine.data.xpos[body], frame.translation, atol=1e-12)
             np.testing.assert_allclose(engine.data.xmat[body].reshape(3, 3), frame.rotation,
                                        atol=1e-12)
-        # the fused hand + fingers: total mass and centre of mass of the moving tree
+        # the fused hand + fingers: total mass of the moving tree
         assert engine.model.body_subtreemass[1] == pytest.approx(13.6)
+        # and the dynamics: MuJoCo's acceleration is Pinocchio's (fingers locked alike)
+        qd, tau = rng.uniform(-2, 2, 7), rng.uniform(-20, 20, 7)
+        engine.data.qvel[:], engine.data.qfrc_applied[:] = qd, tau
+        mujoco.mj_forward(engine.model, engine.data)
+        np.testing.assert_allclose(engine.data.qacc, model.forward_dynamics(q, qd, tau),
+                                   rtol=1e-9, atol=1e-9)
 
 
 def test_arm7_with_locked_fingers_on_mujoco_equals_the_pinocchio_model_engine():
@@ -194,14 +201,15 @@ def test_mujoco_damping_and_armature_are_the_textbook_terms():
     damping, armature = np.array([0.5, 1.0, 0.2, 0.7]), np.array([0.05, 0.1, 0.02, 0.3])
     reference_model = _WithJointEffects(damping, armature)
     q0, qd0 = initial_state()
-    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
+    # open loop (no feedback to hide a difference): the arm falls for 2 s with zero torque
+    controller, reference = (lambda t, q, qd, sample: np.zeros(4)), ConstantReference(0.0)
     expected, _ = _closed_loop(ModelEngine(reference_model, 1), controller, reference, q0, qd0,
-                               1000)
+                               2000)
     got, _ = _closed_loop(_mujoco(damping=damping, armature=armature), controller, reference,
-                          q0, qd0, 1000)
+                          q0, qd0, 2000)
     assert np.abs(got - expected).max() < 1e-9
-    nominal, _ = _closed_loop(_mujoco(), controller, reference, q0, qd0, 1000)
-    assert np.abs(got - nominal).max() > 1e-4          # the effects change the motion
+    nominal, _ = _closed_loop(_mujoco(), controller, reference, q0, qd0, 2000)
+    assert np.abs(got - nominal).max() > 0.1            # the effects change the motion
 
 
 def test_mujoco_friction_is_coulomb_frictionloss():
@@ -235,12 +243,16 @@ def test_mujoco_uses_the_urdf_dynamics_unless_overridden():
 
 
 def test_uncertainty_scales_masses_as_the_closed_form():
+    # open loop under a constant torque (free fall alone does not see a common mass scale)
     q0, qd0 = initial_state()
-    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
+    torque = np.array([3.0, 20.0, 8.0, 2.0])
+    controller, reference = (lambda t, q, qd, sample: torque), ConstantReference(0.0)
     expected, _ = _closed_loop(ModelEngine(FLMA.scaled(0.2), 1), controller, reference, q0, qd0,
-                               2000)
-    got, _ = _closed_loop(_mujoco(uncertainty=0.2), controller, reference, q0, qd0, 2000)
+                               1000)
+    got, _ = _closed_loop(_mujoco(uncertainty=0.2), controller, reference, q0, qd0, 1000)
     assert np.abs(got - expected).max() < 1e-9
+    nominal, _ = _closed_loop(_mujoco(), controller, reference, q0, qd0, 1000)
+    assert np.abs(got - nominal).max() > 1e-2
 
 
 def test_effort_limit_caps_the_applied_torque():
