@@ -15,6 +15,7 @@ a batch with numpy arrays, through the same formulas.
 import math
 from typing import NamedTuple, Sequence, Union
 
+from flma_ros.dynamics import ArmDynamics, DynamicsTerms
 from flma_ros.settings import ArmSettings
 import numpy as np
 
@@ -45,15 +46,7 @@ class _Terms(NamedTuple):
     g4: object
 
 
-class DynamicsTerms(NamedTuple):
-    """D(q), C(q, q') q' and g(q), evaluated together."""
-
-    inertia: np.ndarray
-    coriolis_torque: np.ndarray
-    gravity: np.ndarray
-
-
-class ArmModel:
+class ArmModel(ArmDynamics):
     """
     Dynamics D(q) q'' + C(q, q') q' + g(q) = tau of the FLMA (eq. 20).
 
@@ -66,6 +59,7 @@ class ArmModel:
     """
 
     n_joints = N_JOINTS
+    joint_names = JOINT_NAMES
 
     def __init__(self, params: ArmSettings):
         if not isinstance(params, ArmSettings):
@@ -268,6 +262,16 @@ class ArmModel:
         cols, batch = self._joints('q', q)
         t = self._terms(cols, batch)
         return self._stack((0.0, t.g2, t.g3, t.g4), batch)
+
+    def coriolis_torque(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
+        """Return C(q, q') q', the Coriolis and centrifugal torque."""
+        cols, batch = self._joints('q', q)
+        t = self._terms(cols, batch)
+        return self._stack(self._coriolis_torque(t, self._matching('q', batch, 'qd', qd)), batch)
+
+    def scaled(self, fraction: float) -> 'ArmModel':
+        """Return the model with masses and inertias multiplied by ``1 + fraction``."""
+        return ArmModel(self.params.scaled(fraction))
 
     def bias(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """Return C(q, q') q' + g(q), the torque that holds q'' = 0."""

@@ -13,6 +13,8 @@ from typing import Optional
 
 from flma_ros.control.base import Controller
 from flma_ros.disturbance import Disturbance
+from flma_ros.dynamics import ArmDynamics
+from flma_ros.engines.base import PlantEngine
 from flma_ros.model import ArmModel
 from flma_ros.settings import PlantSettings
 from flma_ros.validation import per_joint, positive
@@ -28,7 +30,7 @@ class SimulationResult:
     Sampled trajectories of a closed-loop run.
 
     Arrays have time first: ``t`` (K,), ``q``, ``qd``, ``tau`` and the
-    reference (K, 4) for one run or (K, N, 4) for a batch. ``tau[k]`` is the
+    reference (K, n) for one run or (K, N, n) for a batch (n joints). ``tau[k]`` is the
     torque held from ``t[k]`` on. ``diverged`` (N,) or bool marks runs stopped
     by a non-finite state or a speed beyond ``max_speed``.
     """
@@ -61,14 +63,19 @@ def _rk4(rhs, t, q, qd, h, steps):
     return q, qd
 
 
-def integrate_period(plant: ArmModel, t: float, q, qd, tau, period: float, substeps: int = 1,
-                     disturbance: Optional[Disturbance] = None, integrator: str = 'rk4',
-                     rtol: float = 1e-10):
+def integrate_period(plant: ArmDynamics, t: float, q, qd, tau, period: float,
+                     substeps: int = 1, disturbance: Optional[Disturbance] = None,
+                     integrator: str = 'rk4', rtol: float = 1e-10):
     """
     Advance the arm over one control period with the torque held at ``tau``.
 
     Returns the new (q, qd). The plant node and ``simulate`` both step with this.
     """
+    n = plant.n_joints
+    if disturbance is not None and disturbance.n_states != 2 * n:
+        raise ValueError(f'the disturbance acts on {disturbance.n_states} states, '
+                         f'the arm has {2 * n}')
+
     def rhs(s, q_, qd_):
         q_dot = qd_
         qd_dot = plant.forward_dynamics(q_, qd_, tau)
@@ -79,14 +86,14 @@ def integrate_period(plant: ArmModel, t: float, q, qd, tau, period: float, subst
         return q_dot, qd_dot
 
     if integrator == 'solve_ivp':
-        sol = solve_ivp(lambda s, x: np.concatenate(rhs(s, x[:4], x[4:])), (t, t + period),
+        sol = solve_ivp(lambda s, x: np.concatenate(rhs(s, x[:n], x[n:])), (t, t + period),
                         np.concatenate([q, qd]), method='DOP853', rtol=rtol, atol=rtol)
-        return sol.y[:4, -1], sol.y[4:, -1]
+        return sol.y[:n, -1], sol.y[n:, -1]
     return _rk4(rhs, t, q, qd, period / substeps, int(substeps))
 
 
 def simulate(controller: Controller, reference, q0, qd0, duration: float,
-             period: float = 1e-3, plant: Optional[ArmModel] = None,
+             period: float = 1e-3, plant=None,
              disturbance: Optional[Disturbance] = None, delay: int = 0, substeps: int = 1,
              integrator: str = 'rk4', effort_limit: Optional[float] = None,
              record_every: int = 1, max_speed: float = 1e3,
@@ -100,12 +107,15 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
         Computes the torque from the sampled state.
     reference : object with ``sample(t)``
         The reference (see ``flma_ros.control.reference``).
-    q0, qd0 : array_like, shape (4,) or (N, 4)
+    q0, qd0 : array_like, shape (n,) or (N, n)
         Initial state; a batch simulates N runs at once.
     duration, period : float
         Simulated time and control period T [s].
-    plant : ArmModel, optional
+    plant : ArmDynamics or PlantEngine, optional
         The simulated arm; the controller's model (or the paper's) by default.
+        A model (``ArmModel``, ``PinocchioModel``) is integrated here; an engine
+        (``flma_ros.engines``: MuJoCo, ...) steps itself, with its own
+        substeps and disturbance, one run at a time.
     disturbance : Disturbance, optional
         theta_noise added to the state rates.
     delay : int
@@ -134,16 +144,25 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
     if effort_limit is not None:
         effort_limit = positive('effort_limit', effort_limit)
     plant = plant if plant is not None else getattr(controller, 'model', ArmModel.paper())
+    engine = isinstance(plant, PlantEngine)
+    n = plant.n_joints
     q = np.array(q0, dtype=float)
     qd = np.array(qd0, dtype=float)
-    if q.shape != qd.shape or q.shape[-1:] != (4,) or q.ndim not in (1, 2):
-        raise ValueError(f'q0 and qd0 must both have shape (4,) or (N, 4), '
+    if q.shape != qd.shape or q.shape[-1:] != (n,) or q.ndim not in (1, 2):
+        raise ValueError(f'q0 and qd0 must both have shape ({n},) or (N, {n}), '
                          f'got {q.shape} and {qd.shape}')
     if not (np.isfinite(q).all() and np.isfinite(qd).all()):
         raise ValueError('initial state contains non-finite values')
     batch = q.ndim == 2
     if batch and integrator == 'solve_ivp':
         raise ValueError('integrator solve_ivp simulates one run at a time')
+    if engine:
+        if batch:
+            raise ValueError(f'a {plant.kind} engine simulates one run at a time')
+        if disturbance is not None or substeps != 1 or integrator != 'rk4':
+            raise ValueError('with an engine as the plant, set its disturbance, substeps '
+                             'and integrator on the engine')
+        plant.reset(q, qd)
     n_steps = int(round(duration / period))
 
     keep = sorted(set(range(0, n_steps + 1, int(record_every))) | {n_steps})
@@ -175,9 +194,12 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
             continue
         index = alive if batch else Ellipsis
         q_new, qd_new = q.copy(), qd.copy()
-        q_new[index], qd_new[index] = integrate_period(plant, t, q[index], qd[index],
-                                                       applied[index], period, substeps,
-                                                       disturbance, integrator, rtol)
+        if engine:
+            q_new, qd_new, _ = plant.step(t, applied, period)
+        else:
+            q_new[index], qd_new[index] = integrate_period(plant, t, q[index], qd[index],
+                                                           applied[index], period, substeps,
+                                                           disturbance, integrator, rtol)
         bad = ~(np.isfinite(q_new).all(axis=-1) & np.isfinite(qd_new).all(axis=-1)
                 & (np.nan_to_num(np.abs(qd_new), nan=np.inf).max(axis=-1) <= max_speed))
         bad &= alive
@@ -193,6 +215,8 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
                 'substeps': int(substeps), 'integrator': integrator, 'duration': duration,
                 'disturbance': None if disturbance is None else disturbance.describe(),
                 'effort_limit': effort_limit}
+    if engine:
+        settings['engine'] = plant.describe()
     used = slice(0, slot)
     return SimulationResult(np.asarray(keep[:slot], dtype=float) * period,
                             rec['q'][used], rec['qd'][used], rec['tau'][used],
@@ -200,9 +224,10 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
                             diverged if batch else bool(diverged), settings)
 
 
-def initial_state(position=None, velocity=None):
-    """Return (q0, qd0); by default the plant's x(0) of config/flma.yaml (eq. 160)."""
+def initial_state(position=None, velocity=None, n_joints: int = 4):
+    """Return (q0, qd0) for n joints; by default the plant's x(0) of config/flma.yaml (eq. 160)."""
     plant = PlantSettings.default()
     position = plant.initial_position if position is None else position
     velocity = plant.initial_velocity if velocity is None else velocity
-    return per_joint('initial position', position), per_joint('initial velocity', velocity)
+    return (per_joint('initial position', position, n_joints=n_joints),
+            per_joint('initial velocity', velocity, n_joints=n_joints))

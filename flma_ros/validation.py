@@ -30,17 +30,23 @@ def non_negative(name: str, value) -> float:
     return value
 
 
-def per_joint(name: str, value, require_positive: bool = False) -> np.ndarray:
-    """Broadcast one number (or a list of one) or 4 numbers to a finite (4,) array."""
+def per_joint(name: str, value, require_positive: bool = False,
+              n_joints: int = N_JOINTS) -> np.ndarray:
+    """
+    Broadcast one number (or a list of one), or check ``n_joints`` numbers, to a finite array.
+
+    One value means every joint; a list must have one entry per controlled joint.
+    """
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number or a list of 4 numbers, '
+        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
                          f'got {value!r}') from None
     if arr.ndim == 0 or arr.shape == (1,):
-        arr = np.full(N_JOINTS, float(arr.reshape(-1)[0]))
-    if arr.shape != (N_JOINTS,):
-        raise ValueError(f'{name} must be a number or a list of 4 numbers, got shape {arr.shape}')
+        arr = np.full(n_joints, float(arr.reshape(-1)[0]))
+    if arr.shape != (n_joints,):
+        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
+                         f'got shape {arr.shape}')
     if not np.isfinite(arr).all():
         raise ValueError(f'{name} must be finite, got {arr.tolist()}')
     if require_positive and np.any(arr <= 0.0):
@@ -48,9 +54,9 @@ def per_joint(name: str, value, require_positive: bool = False) -> np.ndarray:
     return arr
 
 
-def limits(name: str, value) -> Optional[np.ndarray]:
+def limits(name: str, value, n_joints: int = N_JOINTS) -> Optional[np.ndarray]:
     """Return per-joint limits >= 0 with 0 meaning none (inf), or None if no joint has one."""
-    arr = per_joint(name, value)
+    arr = per_joint(name, value, n_joints=n_joints)
     if np.any(arr < 0.0):
         raise ValueError(f'{name} must be >= 0 (0: no limit), got {arr.tolist()}')
     if not np.any(arr > 0.0):

@@ -8,14 +8,14 @@ from flma_ros.control.fuzzy import Fuzzy
 from flma_ros.control.lqr import LQR
 from flma_ros.control.pd import ComputedTorquePD
 from flma_ros.control.reference import make_reference
-from flma_ros.model import ArmModel
+from flma_ros.dynamics import ArmDynamics
 from flma_ros.settings import ControllerSettings
 
 METHODS = ControllerSettings.specs()['controller.method'].choices
 
 
-def make_controller(settings: ControllerSettings, model: ArmModel, period: Optional[float] = None,
-                    delay: int = 0) -> Controller:
+def make_controller(settings: ControllerSettings, model: ArmDynamics,
+                    period: Optional[float] = None, delay: int = 0) -> Controller:
     """
     Return the controller that ``settings`` describe, for ``model`` sampled every ``period``.
 
@@ -32,7 +32,8 @@ def make_controller(settings: ControllerSettings, model: ArmModel, period: Optio
     if method == 'fuzzy':
         fuzzy = settings.fuzzy
         return Fuzzy(fuzzy.error_scale, fuzzy.rate_scale, fuzzy.torque_scale,
-                     model if fuzzy.gravity_compensation else None, fuzzy.resolution)
+                     model if fuzzy.gravity_compensation else None, fuzzy.resolution,
+                     model.n_joints)
     if method == 'lqr':
         lqr = settings.lqr
         operating_point = make_reference(settings.reference, model.n_joints).sample(0.0).position

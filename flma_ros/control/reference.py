@@ -1,8 +1,9 @@
 """
 Reference trajectories y_track(t) for the controllers.
 
-Each reference returns position, velocity and acceleration for the 4 joints
-at time t (a float, or an array of times for a batch of samples).
+Each reference returns position, velocity and acceleration for its joints
+(``n_joints``, 4 for the FLMA) at time t (a float, or an array of times for a
+batch of samples).
 """
 
 from typing import Mapping, NamedTuple, Sequence
@@ -13,7 +14,7 @@ import numpy as np
 
 
 class ReferenceSample(NamedTuple):
-    """y, y' and y'' of the reference, each shape (4,) (or (K, 4) for K times)."""
+    """y, y' and y'' of the reference, each shape (n,) (or (K, n) for K times)."""
 
     position: np.ndarray
     velocity: np.ndarray
@@ -26,19 +27,22 @@ class ConstantReference:
 
     Parameters
     ----------
-    value : float or sequence of 4 float
+    value : float or sequence of n_joints float
         y_track for each joint [rad].
+    n_joints : int
+        Number of joints.
 
     """
 
     kind = 'constant'
 
-    def __init__(self, value):
-        self.value = per_joint('reference value', value)
+    def __init__(self, value, n_joints: int = N_JOINTS):
+        self.value = per_joint('reference value', value, n_joints=n_joints)
+        self.n_joints = n_joints
 
     def sample(self, t) -> ReferenceSample:
         """Return y, y', y'' at time(s) t."""
-        shape = np.shape(t) + (N_JOINTS,)
+        shape = np.shape(t) + (self.n_joints,)
         zeros = np.zeros(shape)
         return ReferenceSample(np.broadcast_to(self.value, shape).copy(), zeros, zeros.copy())
 
@@ -53,18 +57,21 @@ class SinusoidReference:
 
     Parameters
     ----------
-    amplitude, frequency, phase, offset : float or sequence of 4 float
+    amplitude, frequency, phase, offset : float or sequence of n_joints float
         Per joint; frequency in rad/s.
+    n_joints : int
+        Number of joints.
 
     """
 
     kind = 'sinusoid'
 
-    def __init__(self, amplitude, frequency, phase, offset):
-        self.amplitude = per_joint('reference amplitude', amplitude)
-        self.frequency = per_joint('reference frequency', frequency)
-        self.phase = per_joint('reference phase', phase)
-        self.offset = per_joint('reference offset', offset)
+    def __init__(self, amplitude, frequency, phase, offset, n_joints: int = N_JOINTS):
+        self.n_joints = n_joints
+        self.amplitude = per_joint('reference amplitude', amplitude, n_joints=n_joints)
+        self.frequency = per_joint('reference frequency', frequency, n_joints=n_joints)
+        self.phase = per_joint('reference phase', phase, n_joints=n_joints)
+        self.offset = per_joint('reference offset', offset, n_joints=n_joints)
 
     def sample(self, t) -> ReferenceSample:
         """Return y, y', y'' at time(s) t."""
@@ -92,26 +99,28 @@ class SampledReference:
     Parameters
     ----------
     times : sequence of float, strictly increasing, at least 2
-    positions : array_like, shape (len(times), 4)
+    positions : array_like, shape (len(times), n_joints)
+    n_joints : int
+        Number of joints.
 
     """
 
     kind = 'sampled'
 
-    def __init__(self, times: Sequence[float], positions):
+    def __init__(self, times: Sequence[float], positions, n_joints: int = N_JOINTS):
         from scipy.interpolate import CubicSpline
         t = np.asarray(times, dtype=float)
         y = np.asarray(positions, dtype=float)
         if t.ndim != 1 or t.size < 2:
             raise ValueError('sampled reference needs at least 2 sample times')
-        if y.shape != (t.size, N_JOINTS):
-            raise ValueError(f'sampled reference positions must have shape ({t.size}, 4), '
-                             f'got {y.shape}')
+        if y.shape != (t.size, n_joints):
+            raise ValueError(f'sampled reference positions must have shape '
+                             f'({t.size}, {n_joints}), got {y.shape}')
         if not (np.isfinite(t).all() and np.isfinite(y).all()):
             raise ValueError('sampled reference contains non-finite values')
         if np.any(np.diff(t) <= 0.0):
             raise ValueError('sampled reference times must be strictly increasing')
-        self.times, self.positions = t, y
+        self.times, self.positions, self.n_joints = t, y, n_joints
         self._spline = CubicSpline(t, y, axis=0, bc_type='clamped')
 
     def sample(self, t) -> ReferenceSample:
@@ -139,20 +148,20 @@ def make_reference(settings: ReferenceSettings, n_joints: int = N_JOINTS):
 
     """
     if settings.type == 'constant':
-        return ConstantReference(settings.value)
+        return ConstantReference(settings.value, n_joints)
     if settings.type == 'sinusoid':
         return SinusoidReference(settings.amplitude, settings.frequency, settings.phase,
-                                 settings.offset)
+                                 settings.offset, n_joints)
     times, positions = settings.times, settings.positions
     if not times or len(positions) != len(times) * n_joints:
         raise ValueError(f'a sampled reference needs positions with {n_joints} entries per '
                          f'sample time: {len(times)} times, {len(positions)} positions')
-    return SampledReference(times, np.reshape(positions, (len(times), n_joints)))
+    return SampledReference(times, np.reshape(positions, (len(times), n_joints)), n_joints)
 
 
-def reference_from_mapping(settings: Mapping):
+def reference_from_mapping(settings: Mapping, n_joints: int = N_JOINTS):
     """
-    Rebuild a reference from its ``describe()`` data (as a bag's metadata holds it).
+    Rebuild a reference of ``n_joints`` joints from its ``describe()`` data (a bag's metadata).
 
     ``{'type': 'constant', 'value': ...}``, ``{'type': 'sinusoid', 'amplitude': ...,
     'frequency': ..., 'phase': ..., 'offset': ...}`` or ``{'type': 'sampled',
@@ -170,7 +179,7 @@ def reference_from_mapping(settings: Mapping):
     builder = {'constant': ConstantReference, 'sinusoid': SinusoidReference,
                'sampled': SampledReference}[kind]
     try:
-        return builder(**options)
+        return builder(**options, n_joints=n_joints)
     except TypeError as err:
         raise ValueError(f'bad settings for a {kind} reference: {err}') from err
 
