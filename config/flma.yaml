@@ -22,7 +22,8 @@
     # -- plant and controller -----------------------------------------------
     # Control and integration rate [Hz]: the control period is 1 / rate.
     rate: 1000.0
-    # Torques are clipped to +-effort_limit [N m] per joint (0: no limit).
+    # Torques are clipped to +-effort_limit [N m] per joint (0: the URDF's
+    # <limit effort>, none where it has none).
     effort_limit: [0.0]
     # A joint speed [rad/s] or position [rad, m] beyond these is not physical.
     max_speed: 1000.0
@@ -94,6 +95,15 @@
     safe_torque: [0.0]
 
     # -- plant --------------------------------------------------------------
+    # model: the controller's own kind of model (closed form, or Pinocchio for a
+    # URDF); mujoco: MuJoCo on the same URDF, with the effects below.
+    engine: model
+    mujoco:
+      integrator: RK4
+      damping: []
+      friction: []
+      armature: [0.0]
+      joint_limits: false
     mode: realtime
     duration: 0.0
     # eq. (160): x(0) = [1 0 1 0 1 0 1 0], in joint order (theta_i, theta_dot_i).

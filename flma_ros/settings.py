@@ -361,8 +361,9 @@ class RobotSettings(Group):
     """Which arm: the packaged FLMA, or any serial arm from its URDF."""
 
     robot_description: str = param(
-        'str', "the arm's URDF as an XML string (what robot_state_publisher takes); empty: "
-        'urdf_path', read_only=True)
+        'str', "the arm's URDF as an XML string (what robot_state_publisher takes; any "
+        'fixed-base tree of revolute, continuous and prismatic joints); empty: urdf_path',
+        read_only=True)
     urdf_path: str = param(
         'str', 'URDF file of the arm when robot_description is empty; both empty: the '
         'packaged FLMA and its closed-form model', read_only=True)
@@ -378,8 +379,9 @@ class LoopSettings(Group):
     rate: float = param('float', 'control and integration rate; the control period is 1 / rate',
                         'Hz', minimum=0.0, exclusive_minimum=True, read_only=True)
     effort_limit: tuple = param('floats', 'torques are clipped to +-limit, per joint (one value: '
-                                'every joint; 0: no limit): by the controller before it '
-                                'publishes, by the plant before it applies', 'N m', minimum=0.0)
+                                "every joint; 0: the URDF's <limit effort> for that joint, "
+                                'none if it has none): by the controller before it publishes, '
+                                'by the plant before it applies', 'N m', minimum=0.0)
     max_speed: float = param('float', 'a joint speed beyond this is not physical: the '
                              'controller refuses such a state, the plant stops as diverged',
                              'rad/s', minimum=0.0, exclusive_minimum=True)
@@ -602,6 +604,10 @@ class PlantSettings(Group):
                                       read_only=True)
     start_delay: float = param('float', 'then wait this long before state 0', 's',
                                minimum=0.0, read_only=True)
+    engine: str = param('str', "model: integrate the controller's own kind of model (the "
+                        "FLMA's closed form, or Pinocchio for a URDF); mujoco: the MuJoCo "
+                        'physics engine on the same URDF', choices=('model', 'mujoco'),
+                        read_only=True)
     command_deadline: float = param('float', 'realtime: period k is integrated with the command '
                                     'answering state k when it arrives this long after the '
                                     "state's publication, else with the newest earlier one (a "
@@ -614,6 +620,26 @@ class PlantSettings(Group):
     timeout_action: str = param('str', 'realtime: zero: apply zero torque; hold: keep the last '
                                 "command (as ros2_control's forward controllers do)",
                                 choices=('zero', 'hold'))
+
+
+@dataclass(frozen=True)
+class MujocoSettings(Group):
+    """The MuJoCo plant engine: its integrator, and effects the controller's model lacks."""
+
+    PREFIX: ClassVar[str] = 'mujoco.'
+
+    integrator: str = param('str', 'RK4 (for comparisons with the model engine) or '
+                            'implicitfast', choices=('RK4', 'implicitfast'), read_only=True)
+    damping: tuple = param('floats', "joint damping per joint (empty: the URDF's <dynamics "
+                           'damping>, 0 where it has none)', 'N m s/rad', minimum=0.0,
+                           read_only=True)
+    friction: tuple = param('floats', 'joint friction (MuJoCo frictionloss) per joint (empty: '
+                            "the URDF's <dynamics friction>)", 'N m', minimum=0.0,
+                            read_only=True)
+    armature: tuple = param('floats', 'reflected rotor inertia per joint', 'kg m^2',
+                            minimum=0.0, read_only=True)
+    joint_limits: bool = param('bool', "enforce the URDF's position limits (MuJoCo limit "
+                               'constraints)', read_only=True)
 
 
 @dataclass(frozen=True)
@@ -646,6 +672,7 @@ class PlantNodeSettings(Group):
     arm: ArmSettings = group(ArmSettings)
     disturbance: DisturbanceSettings = group(DisturbanceSettings)
     plant: PlantSettings = group(PlantSettings)
+    mujoco: MujocoSettings = group(MujocoSettings)
     scheduling: SchedulingSettings = group(SchedulingSettings)
     status: StatusSettings = group(StatusSettings)
 

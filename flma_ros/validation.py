@@ -1,7 +1,6 @@
 """Argument checks shared by the core: each raises ValueError naming the argument."""
 
 import math
-from typing import Optional
 
 import numpy as np
 
@@ -52,13 +51,3 @@ def per_joint(name: str, value, require_positive: bool = False,
     if require_positive and np.any(arr <= 0.0):
         raise ValueError(f'{name} must be positive, got {arr.tolist()}')
     return arr
-
-
-def limits(name: str, value, n_joints: int = N_JOINTS) -> Optional[np.ndarray]:
-    """Return per-joint limits >= 0 with 0 meaning none (inf), or None if no joint has one."""
-    arr = per_joint(name, value, n_joints=n_joints)
-    if np.any(arr < 0.0):
-        raise ValueError(f'{name} must be >= 0 (0: no limit), got {arr.tolist()}')
-    if not np.any(arr > 0.0):
-        return None
-    return np.where(arr > 0.0, arr, np.inf)

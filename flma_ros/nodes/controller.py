@@ -22,17 +22,20 @@ import time
 from typing import NamedTuple, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
+from flma_ros.arm import arm_description, arm_model
 from flma_ros.control import Controller, make_controller, make_reference
 from flma_ros.disturbance import Disturbance
-from flma_ros.model import ArmModel, JOINT_NAMES
+from flma_ros.dynamics import ArmDynamics
+from flma_ros.engines import effort_limits
 from flma_ros.nodes.base import FlmaNode, plant_ended, STATUS_QOS
 from flma_ros.nodes.common import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, run
-from flma_ros.nodes.messages import command_message, float_array, joint_arrays, joint_state
+from flma_ros.nodes.messages import (command_message, float_array, joint_arrays, joint_state,
+                                     positions_of)
 from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.settings import ControllerNodeSettings
 from flma_ros.theory import attractor_radius, flma_theorem
 from flma_ros.topics import COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES, REFERENCE
-from flma_ros.validation import limits, per_joint
+from flma_ros.validation import per_joint
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -42,6 +45,8 @@ class ControllerConfig(NamedTuple):
     """What the controller runs, built from its settings."""
 
     joint_names: tuple
+    locked_joint_names: tuple               # followed in the model from /joint_states
+    model: ArmDynamics
     controller: Controller
     reference: object
     effort_limit: Optional[np.ndarray]      # per joint, inf where unlimited; None: no limit
@@ -53,8 +58,10 @@ def describe(settings: ControllerNodeSettings, controller: Controller, reference
              joint_names) -> dict:
     """Return what the controller runs, with Theorem 1's verdict for it, as plain data."""
     law = settings.controller
-    disturbance = Disturbance.from_settings(settings.disturbance)
-    out = {'eps': law.eps, 'alpha': per_joint('alpha', law.alpha).tolist(),
+    n = len(joint_names)
+    disturbance = Disturbance.from_settings(settings.disturbance, n)
+    alpha = per_joint('alpha', law.alpha, n_joints=n)
+    out = {'eps': law.eps, 'alpha': alpha.tolist(),
            'k_gain': law.k_gain, 'discretization': law.discretization, 'target': law.target}
     out.update(controller.describe())
     out.update({'reference': reference.describe(), 'rate': settings.loop.rate,
@@ -64,9 +71,8 @@ def describe(settings: ControllerNodeSettings, controller: Controller, reference
                 'theorem_rate': None, 'conditions_met': None, 'verdict': None,
                 'settings': settings.as_dict()})
     if law.method == 'feedback_linearization':
-        alpha = float(min(law.alpha))
-        theorem = flma_theorem(law.eps, alpha, law.k_gain, disturbance)
-        radius, source = attractor_radius(law.eps, alpha, law.k_gain, disturbance)
+        theorem = flma_theorem(law.eps, alpha, law.k_gain, disturbance, n_joints=n)
+        radius, source = attractor_radius(law.eps, alpha, law.k_gain, disturbance, n_joints=n)
         out.update(radius=radius, radius_source=source, theorem_rate=theorem.rate,
                    conditions_met=theorem.conditions_met, verdict=theorem.verdict)
     return out
@@ -101,17 +107,19 @@ class ControllerNode(FlmaNode):
 
     def build(self, settings: ControllerNodeSettings) -> ControllerConfig:
         """Return the controller, reference and limits the settings describe."""
-        names = settings.robot.joint_names or JOINT_NAMES
-        n = len(names)
-        model = ArmModel(settings.arm)
+        description = arm_description(settings.robot)
+        names, n = description.joint_names, description.n_joints
+        model = arm_model(settings.robot, settings.arm, description)
         period = 1.0 / settings.loop.rate
         commanding = settings.commanding
         controller = make_controller(settings.controller, model, period, commanding.delay)
         reference = make_reference(settings.controller.reference, n)
-        safe = per_joint('safe_torque', commanding.safe_torque) \
+        safe = per_joint('safe_torque', commanding.safe_torque, n_joints=n) \
             if commanding.watchdog_action == 'safe_torque' else None
-        return ControllerConfig(names, controller, reference,
-                                limits('effort_limit', settings.loop.effort_limit), safe,
+        caps = effort_limits(n, per_joint('effort_limit', settings.loop.effort_limit,
+                                          n_joints=n), description.effort_limits())
+        return ControllerConfig(names, description.locked_joint_names, model, controller,
+                                reference, caps if np.isfinite(caps).any() else None, safe,
                                 describe(settings, controller, reference, names))
 
     def apply(self, config: ControllerConfig) -> None:
@@ -129,6 +137,8 @@ class ControllerNode(FlmaNode):
         try:
             stamp, q, qd = joint_arrays(msg, cfg.joint_names)
             self._check_physical(q, qd)
+            if cfg.locked_joint_names:
+                cfg.model.set_locked_positions(positions_of(msg, cfg.locked_joint_names))
         except ValueError as exc:
             self.states_rejected += 1
             self.last_problem = str(exc)

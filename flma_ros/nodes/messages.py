@@ -72,6 +72,17 @@ def joint_arrays(msg: JointState, joint_names: Sequence[str], need_velocity: boo
     return stamp_ns(msg.header.stamp), position, velocity
 
 
+def positions_of(msg: JointState, joint_names: Sequence[str]) -> dict:
+    """Return {name: position} of those of ``joint_names`` the message has (finite ones)."""
+    wanted = set(joint_names)
+    out = {}
+    if len(msg.position) == len(msg.name):
+        for name, value in zip(msg.name, msg.position):
+            if name in wanted and np.isfinite(value):
+                out[name] = float(value)
+    return out
+
+
 def _short(name: str, limit: int = 40) -> str:
     """Return a name quoted for a log line, cut at ``limit`` characters."""
     return repr(name) if len(name) <= limit else repr(name[:limit]) + '...'

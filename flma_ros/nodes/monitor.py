@@ -33,8 +33,8 @@ from typing import NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros import metrics
+from flma_ros.arm import arm_description
 from flma_ros.bag import BagRecorder
-from flma_ros.model import JOINT_NAMES
 from flma_ros.nodes.base import ConfigurationError, FlmaNode, plant_ended, STATUS_QOS
 from flma_ros.nodes.common import CLOCK_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS, run
 from flma_ros.nodes.messages import (command_array, float_array, joint_arrays, joint_state,
@@ -127,7 +127,7 @@ class MonitorNode(FlmaNode):
 
     def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
         """Return the joints and the membership tolerance."""
-        return MonitorConfig(settings.robot.joint_names or JOINT_NAMES,
+        return MonitorConfig(arm_description(settings.robot).joint_names,
                              settings.monitor.attractor_tolerance)
 
     @property

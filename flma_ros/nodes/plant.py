@@ -27,17 +27,17 @@ import json
 import time
 from typing import NamedTuple, Optional
 
+from flma_ros.arm import arm_description, arm_model
 from flma_ros.disturbance import Disturbance
-from flma_ros.model import ArmModel, JOINT_NAMES
+from flma_ros.engines import effort_limits, model_engine, MujocoEngine, PlantEngine
 from flma_ros.nodes.base import FlmaNode, PLANT_STATUS
 from flma_ros.nodes.common import CLOCK_QOS, LATCHED_QOS, LOOP_QOS, run
 from flma_ros.nodes.messages import command_array, to_stamp
 from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.settings import PlantNodeSettings
-from flma_ros.simulation import integrate_period
 from flma_ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
                              JOINT_STATES)
-from flma_ros.validation import limits, per_joint
+from flma_ros.validation import per_joint
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -89,13 +89,13 @@ class PlantConfig(NamedTuple):
     """What the plant integrates, built from its settings."""
 
     joint_names: tuple
+    locked_joint_names: tuple               # published at their (fixed) positions
+    locked_positions: np.ndarray
     period: float
     period_ns: int
     deadline_ns: int
     n_steps: Optional[int]                  # None: run until stopped
-    model: ArmModel
-    disturbance: Optional[Disturbance]
-    effort_limit: Optional[np.ndarray]      # per joint, inf where unlimited; None: no limit
+    engine: PlantEngine
     initial_position: np.ndarray
     initial_velocity: np.ndarray
 
@@ -131,6 +131,7 @@ class PlantNode(FlmaNode):
         self.wait_for = max(plant.wait_for_subscribers, readers)
         self.q = self.config.initial_position.copy()
         self.qd = self.config.initial_velocity.copy()
+        self.config.engine.reset(self.q, self.qd)
         n = len(self.config.joint_names)
         self.applied = np.zeros(n)       # torque applied over the last period
         self.k = 0                       # index of the last published state
@@ -156,7 +157,9 @@ class PlantNode(FlmaNode):
         self._published_ns = None
         self._started_ns = None
         self._ready_since = None
-        self.msg = JointState(name=list(self.config.joint_names))
+        self.msg = JointState(name=list(self.config.joint_names)
+                              + list(self.config.locked_joint_names))
+        self._locked = self.config.locked_positions.tolist()
         self.start_diagnostics(self.settings.status.diagnostics_period)
         self.state_pub = self.create_publisher(JointState, JOINT_STATES, LOOP_QOS)
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS)
@@ -166,21 +169,43 @@ class PlantNode(FlmaNode):
         self._start_timer = self.create_timer(0.01, self._try_start, clock=self.steady_clock)
 
     def build(self, settings: PlantNodeSettings) -> PlantConfig:
-        """Return the integrated model and the run's constants the settings describe."""
-        names = settings.robot.joint_names or JOINT_NAMES
+        """Return the plant engine and the run's constants the settings describe."""
         plant = settings.plant
         period = 1.0 / settings.loop.rate
         if plant.command_deadline > period:
             raise ValueError(f'command_deadline {plant.command_deadline:g} s is longer than the '
                              f'period {period:g} s (rate {settings.loop.rate:g} Hz)')
+        description = arm_description(settings.robot)
+        n = description.n_joints
+        caps = effort_limits(n, per_joint('effort_limit', settings.loop.effort_limit,
+                                          n_joints=n), description.effort_limits())
+        disturbance = Disturbance.from_settings(settings.disturbance, n)
+        if plant.engine == 'model':
+            model = arm_model(settings.robot, settings.arm, description)
+            if hasattr(model, 'frozen'):
+                model = model.frozen()           # the plant's locked joints stay where they are
+            engine = model_engine(model, plant.substeps, plant.uncertainty, disturbance, caps)
+        else:
+            mujoco = settings.mujoco
+            engine = MujocoEngine(description, gravity=settings.arm.gravity, period=period,
+                                  substeps=plant.substeps, integrator=mujoco.integrator,
+                                  joint_limits=mujoco.joint_limits,
+                                  damping=mujoco.damping or None,
+                                  friction=mujoco.friction or None, armature=mujoco.armature,
+                                  effort_limit=caps, uncertainty=plant.uncertainty,
+                                  disturbance=disturbance)
         return PlantConfig(
-            names, period, int(round(period * 1e9)), int(round(plant.command_deadline * 1e9)),
-            int(round(plant.duration / period)) if plant.duration > 0.0 else None,
-            ArmModel(settings.arm.scaled(plant.uncertainty)),
-            Disturbance.from_settings(settings.disturbance),
-            limits('effort_limit', settings.loop.effort_limit),
-            per_joint('initial_position', plant.initial_position),
-            per_joint('initial_velocity', plant.initial_velocity))
+            description.joint_names, description.locked_joint_names,
+            np.asarray(description.lock_positions(None), dtype=float),
+            period, int(round(period * 1e9)), int(round(plant.command_deadline * 1e9)),
+            int(round(plant.duration / period)) if plant.duration > 0.0 else None, engine,
+            per_joint('initial_position', plant.initial_position, n_joints=n),
+            per_joint('initial_velocity', plant.initial_velocity, n_joints=n))
+
+    def apply(self, config: PlantConfig) -> None:
+        """Take a new engine over from the current state (after an accepted change)."""
+        if hasattr(self, 'q'):
+            config.engine.reset(self.q, self.qd)
 
     @property
     def stamp(self) -> int:
@@ -193,8 +218,10 @@ class PlantNode(FlmaNode):
         """Publish state k on /joint_states and the simulation time on /clock."""
         msg = self.msg
         msg.header.stamp = to_stamp(self.stamp)
-        msg.position, msg.velocity, msg.effort = self.q.tolist(), self.qd.tolist(), \
-            self.applied.tolist()
+        locked, zeros = self._locked, [0.0] * len(self._locked)
+        msg.position = self.q.tolist() + locked
+        msg.velocity = self.qd.tolist() + zeros
+        msg.effort = self.applied.tolist() + zeros
         self.state_pub.publish(msg)
         if self.clock_pub.get_subscription_count():
             self.clock_pub.publish(Clock(clock=msg.header.stamp))
@@ -215,12 +242,9 @@ class PlantNode(FlmaNode):
             if command.answers is not None:
                 delay = self.k - command.answers // cfg.period_ns
                 self.delays[delay] = self.delays.get(delay, 0) + 1
-        if cfg.effort_limit is not None:
-            tau = np.clip(tau, -cfg.effort_limit, cfg.effort_limit)
         try:
             with np.errstate(all='ignore'):
-                q, qd = integrate_period(cfg.model, self.k * cfg.period, self.q, self.qd, tau,
-                                         cfg.period, settings.plant.substeps, cfg.disturbance)
+                q, qd, tau = cfg.engine.step(self.k * cfg.period, tau, cfg.period)
         except ValueError:                       # the model refuses non-finite intermediates
             q = qd = np.full_like(self.q, np.nan)
         loop = settings.loop
