@@ -1,6 +1,7 @@
 """Argument checks shared by the core: each raises ValueError naming the argument."""
 
 import math
+from typing import Optional
 
 import numpy as np
 
@@ -29,12 +30,14 @@ def non_negative(name: str, value) -> float:
     return value
 
 
-def per_joint(name: str, value, require_positive: bool = False,
-              n_joints: int = N_JOINTS) -> np.ndarray:
+def per_joint(name: str, value, require_positive: bool = False, n_joints: int = N_JOINTS,
+              allow_inf: bool = False, minimum: Optional[float] = None) -> np.ndarray:
     """
-    Broadcast one number (or a list of one), or check ``n_joints`` numbers, to a finite array.
+    Broadcast one number (or a list of one), or check ``n_joints`` numbers, to an array.
 
-    One value means every joint; a list must have one entry per controlled joint.
+    One value means every joint; a list must have one entry per controlled
+    joint. Entries must be finite (``allow_inf``: +inf too), positive with
+    ``require_positive``, and at least ``minimum`` when it is given.
     """
     try:
         arr = np.array(value, dtype=float)
@@ -44,10 +47,13 @@ def per_joint(name: str, value, require_positive: bool = False,
     if arr.ndim == 0 or arr.shape == (1,):
         arr = np.full(n_joints, float(arr.reshape(-1)[0]))
     if arr.shape != (n_joints,):
-        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
-                         f'got shape {arr.shape}')
-    if not np.isfinite(arr).all():
+        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers (one per '
+                         f'joint), got {arr.size}')
+    bad = np.isnan(arr) | (np.isneginf(arr) if allow_inf else np.isinf(arr))
+    if bad.any():
         raise ValueError(f'{name} must be finite, got {arr.tolist()}')
     if require_positive and np.any(arr <= 0.0):
         raise ValueError(f'{name} must be positive, got {arr.tolist()}')
+    if minimum is not None and np.any(arr < minimum):
+        raise ValueError(f'{name} must be >= {minimum:g}, got {arr.tolist()}')
     return arr

@@ -312,7 +312,7 @@ def test_implicitfast_and_substeps():
     ({'damping': [0.1, 0.2]}, r'mujoco.damping must be a number or a list of 4 numbers'),
     ({'friction': -1.0}, r'mujoco.friction must be >= 0'),
     ({'armature': math.nan}, 'mujoco.armature must be finite'),
-    ({'effort_limit': 0.0}, 'effort_limit must be > 0'),
+    ({'effort_limit': 0.0}, 'effort_limit must be positive'),
     ({'joint_limits': 'yes'}, 'joint_limits must be true or false'),
     ({'period': 0.0}, 'period must be a positive number'),
     ({'uncertainty': -1.0}, 'uncertainty must be a number > -1'),

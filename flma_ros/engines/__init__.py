@@ -7,11 +7,11 @@ limit). ``ModelEngine`` integrates a dynamics model (the FLMA closed form or
 Pinocchio); ``MujocoEngine`` runs MuJoCo on the URDF.
 """
 
-from flma_ros.engines.base import effort_limits, EngineStep, per_joint_values, PlantEngine
+from flma_ros.engines.base import effort_limits, EngineStep, PlantEngine
 from flma_ros.engines.model_engine import model_engine, ModelEngine
 from flma_ros.engines.mujoco_engine import INTEGRATORS as MUJOCO_INTEGRATORS, MujocoEngine
 
 ENGINES = ('model', 'mujoco')
 
 __all__ = ['EngineStep', 'PlantEngine', 'ModelEngine', 'MujocoEngine', 'model_engine',
-           'effort_limits', 'per_joint_values', 'ENGINES', 'MUJOCO_INTEGRATORS']
+           'effort_limits', 'ENGINES', 'MUJOCO_INTEGRATORS']

@@ -4,6 +4,7 @@ from abc import ABC, abstractmethod
 import math
 from typing import NamedTuple, Optional, Sequence
 
+from flma_ros.validation import per_joint
 import numpy as np
 
 
@@ -13,38 +14,6 @@ class EngineStep(NamedTuple):
     position: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
-
-
-def per_joint_values(name: str, value, n_joints: int, allow_inf: bool = False,
-                     minimum: Optional[float] = 0.0, strict: bool = False) -> np.ndarray:
-    """
-    Broadcast one number, or check a list of ``n_joints`` numbers, to a float array.
-
-    Raises
-    ------
-    ValueError
-        If the value is not numeric, has another length, is not finite (inf
-        is allowed with ``allow_inf``) or is below ``minimum`` (or equal to it
-        with ``strict``).
-
-    """
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers, '
-                         f'got {value!r}') from None
-    if arr.ndim == 0:
-        arr = np.full(n_joints, float(arr))
-    if arr.shape != (n_joints,):
-        raise ValueError(f'{name} must be a number or a list of {n_joints} numbers (one per '
-                         f'joint), got {arr.size}')
-    bad = np.isnan(arr) | (np.isinf(arr) if not allow_inf else np.isneginf(arr))
-    if bad.any():
-        raise ValueError(f'{name} must be finite, got {arr.tolist()}')
-    if minimum is not None and (np.any(arr <= minimum) if strict else np.any(arr < minimum)):
-        relation = '>' if strict else '>='
-        raise ValueError(f'{name} must be {relation} {minimum:g}, got {arr.tolist()}')
-    return arr
 
 
 def effort_limits(n_joints: int, override=None, urdf_limits: Optional[Sequence[float]] = None
@@ -57,11 +26,10 @@ def effort_limits(n_joints: int, override=None, urdf_limits: Optional[Sequence[f
     for that joint when ``urdf_limits`` has one, else no cap.
     """
     urdf = (np.full(n_joints, math.inf) if urdf_limits is None else
-            per_joint_values('URDF effort limits', urdf_limits, n_joints, allow_inf=True,
-                             strict=True))
+            per_joint('URDF effort limits', urdf_limits, True, n_joints, allow_inf=True))
     if override is None:
         return urdf
-    given = per_joint_values('effort_limit', override, n_joints, allow_inf=True)
+    given = per_joint('effort_limit', override, n_joints=n_joints, allow_inf=True, minimum=0.0)
     return np.where(given > 0.0, given, urdf)
 
 
@@ -82,8 +50,8 @@ class PlantEngine(ABC):
         self.n_joints = int(n_joints)
         self.joint_names = tuple(joint_names)
         self.effort_limit = (np.full(self.n_joints, math.inf) if effort_limit is None else
-                             per_joint_values('effort_limit', effort_limit, self.n_joints,
-                                              allow_inf=True, strict=True))
+                             per_joint('effort_limit', effort_limit, True, self.n_joints,
+                                       allow_inf=True))
         self._capped = bool(np.isfinite(self.effort_limit).any())
 
     def _vector(self, name: str, value) -> np.ndarray:

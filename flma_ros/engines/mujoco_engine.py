@@ -31,8 +31,9 @@ about 4e-7 rad at 1 kHz (test_engines.py), and the difference falls as h^2.
 
 import math
 
-from flma_ros.engines.base import EngineStep, per_joint_values, PlantEngine
+from flma_ros.engines.base import EngineStep, PlantEngine
 from flma_ros.urdf import ArmDescription
+from flma_ros.validation import per_joint
 import numpy as np
 
 INTEGRATORS = ('RK4', 'implicitfast')
@@ -109,11 +110,11 @@ class MujocoEngine(PlantEngine):
         self.description = description
         self.integrator, self.substeps = integrator, int(substeps)
         self.joint_limits, self.uncertainty, self.gravity = joint_limits, uncertainty, gravity
-        self.damping = per_joint_values('mujoco.damping', description.damping()
-                                        if damping is None else damping, n)
-        self.friction = per_joint_values('mujoco.friction', description.friction()
-                                         if friction is None else friction, n)
-        self.armature = per_joint_values('mujoco.armature', armature, n)
+        self.damping = per_joint('mujoco.damping', description.damping()
+                                 if damping is None else damping, n_joints=n, minimum=0.0)
+        self.friction = per_joint('mujoco.friction', description.friction()
+                                  if friction is None else friction, n_joints=n, minimum=0.0)
+        self.armature = per_joint('mujoco.armature', armature, n_joints=n, minimum=0.0)
         if disturbance is not None and disturbance.state_rate(0.0).shape != (2 * n,):
             raise ValueError(f'the disturbance acts on {disturbance.state_rate(0.0).size} '
                              f'states, the arm has {2 * n}')
