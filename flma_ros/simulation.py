@@ -15,6 +15,7 @@ from flma_ros.control.base import Controller
 from flma_ros.disturbance import Disturbance
 from flma_ros.dynamics import ArmDynamics
 from flma_ros.engines.base import PlantEngine
+from flma_ros.engines.model_engine import integrate_period
 from flma_ros.model import ArmModel
 from flma_ros.settings import PlantSettings
 from flma_ros.validation import per_joint, positive
@@ -48,48 +49,6 @@ class SimulationResult:
     def output(self) -> np.ndarray:
         """Return sigma = theta + theta' (eqs. 113-116)."""
         return self.q + self.qd
-
-
-def _rk4(rhs, t, q, qd, h, steps):
-    """Advance q, qd by ``steps`` RK4 steps of length h."""
-    for i in range(steps):
-        ti = t + i * h
-        k1q, k1v = rhs(ti, q, qd)
-        k2q, k2v = rhs(ti + 0.5 * h, q + 0.5 * h * k1q, qd + 0.5 * h * k1v)
-        k3q, k3v = rhs(ti + 0.5 * h, q + 0.5 * h * k2q, qd + 0.5 * h * k2v)
-        k4q, k4v = rhs(ti + h, q + h * k3q, qd + h * k3v)
-        q = q + h / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-        qd = qd + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-    return q, qd
-
-
-def integrate_period(plant: ArmDynamics, t: float, q, qd, tau, period: float,
-                     substeps: int = 1, disturbance: Optional[Disturbance] = None,
-                     integrator: str = 'rk4', rtol: float = 1e-10):
-    """
-    Advance the arm over one control period with the torque held at ``tau``.
-
-    Returns the new (q, qd). The plant node and ``simulate`` both step with this.
-    """
-    n = plant.n_joints
-    if disturbance is not None and disturbance.n_states != 2 * n:
-        raise ValueError(f'the disturbance acts on {disturbance.n_states} states, '
-                         f'the arm has {2 * n}')
-
-    def rhs(s, q_, qd_):
-        q_dot = qd_
-        qd_dot = plant.forward_dynamics(q_, qd_, tau)
-        if disturbance is not None:
-            w = disturbance.state_rate(s)
-            q_dot = q_dot + w[0::2]
-            qd_dot = qd_dot + w[1::2]
-        return q_dot, qd_dot
-
-    if integrator == 'solve_ivp':
-        sol = solve_ivp(lambda s, x: np.concatenate(rhs(s, x[:n], x[n:])), (t, t + period),
-                        np.concatenate([q, qd]), method='DOP853', rtol=rtol, atol=rtol)
-        return sol.y[:n, -1], sol.y[n:, -1]
-    return _rk4(rhs, t, q, qd, period / substeps, int(substeps))
 
 
 def simulate(controller: Controller, reference, q0, qd0, duration: float,

@@ -16,6 +16,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.bag_reader import read_run
 from flma_ros.nodes.common import LOOP_DEPTH
+from conftest import Peer
 from helpers import last_json, offline_fig2, read_bag, stamp
 import numpy as np
 import pytest
@@ -163,7 +164,7 @@ def test_a_stalled_lockstep_run_exits_non_zero(processes, peer):
     ('controller', 'effort_limit', [1.0, 2.0], 'effort_limit must be a number or a list of 4'),
     ('controller', 'joint_names', [1, 2, 3, 4], 'read-only'),
     ('controller', 'controller.eps', 'abc', 'Wrong parameter type'),
-    ('controller', 'controller.alpha', [50.0, True], 'Wrong parameter type'),
+    ('controller', 'controller.alpha', ['50', '60'], 'Wrong parameter type'),
     ('controller', 'controller.reference.value', [0.1, 0.2], 'a list of 4 numbers'),
     ('plant', 'uncertainty', [0.1, 0.2], 'Wrong parameter type'),
     ('plant', 'substeps', 0, 'out of range'),
@@ -277,14 +278,18 @@ def test_a_huge_joint_state_is_refused_at_once_with_a_short_line(processes, peer
 def test_absurd_states_get_no_torque(processes, peer):
     controller, pub = _controller_and_states(processes, peer)
     pub.publish(_state(NAMES, [1e300, 0.0, 0.0, 0.0], [0.0] * 4))
+    peer.spin(10, lambda: peer.status('flma_ros/controller')[1].get('states_rejected') == '1')
     pub.publish(_state(NAMES, [0.0] * 4, [2e3, 0.0, 0.0, 0.0], 1_000_000))
-    pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, 2_000_000))
     peer.spin(10, lambda: peer.status('flma_ros/controller')[1].get('states_rejected') == '2')
+    status, _ = peer.status('flma_ros/controller')
+    assert status.level == DiagnosticStatus.WARN and 'beyond max_speed 1000' in status.message
+    pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, 2_000_000))
+    peer.spin(10, lambda: len(peer.received['/effort_controller/commands']) >= 1)
     commands = peer.received['/effort_controller/commands']
     assert len(commands) == 1 and np.isfinite(commands[0].data).all()
     assert np.abs(commands[0].data).max() < 1e4
     code, _, err = processes.stop(controller)
-    assert 'beyond max_position' in err and 'beyond max_speed' in err
+    assert 'a joint position of 1e+300 is beyond max_position 1000' in err
 
 
 def test_a_huge_command_stops_the_plant_as_diverged(processes, peer):
@@ -339,16 +344,23 @@ def test_a_negative_clock_is_refused_and_the_run_goes_on(processes, peer, tmp_pa
     assert summary['messages']['/joint_states'] == 2001
 
 
-def test_the_plant_starts_only_with_a_command_publisher_of_the_right_type(processes, peer):
+def test_the_plant_starts_only_with_a_command_publisher_of_the_right_type(processes, peer,
+                                                                        ros_env):
     peer.listen('/joint_states', JointState)
-    wrong = peer.node.create_publisher(String, '/effort_controller/commands', 10)
     plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0')
-    peer.spin(30, lambda: wrong.get_subscription_count() > 0)
-    peer.spin(2.0)
-    assert peer.received['/joint_states'] == []
-    right = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
-    peer.spin(30, lambda: len(peer.received['/joint_states']) > 0)
-    assert peer.received['/joint_states'] and right is not None
+    other = Peer(ros_env)                 # a participant of its own: a topic has one type there
+    try:
+        other.node.create_publisher(String, '/effort_controller/commands', 10)
+        peer.spin(30, lambda: peer.node.count_subscribers('/joint_states') > 1 and
+                  len(peer.node.get_publishers_info_by_topic('/effort_controller/commands'))
+                  > 0)
+        peer.spin(2.0)
+        assert peer.received['/joint_states'] == []        # a String publisher is no controller
+        peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
+        peer.spin(30, lambda: len(peer.received['/joint_states']) > 0)
+        assert peer.received['/joint_states']
+    finally:
+        other.close()
     processes.stop(plant)
 
 
@@ -376,7 +388,8 @@ def test_a_full_disk_stops_recording_cleanly_and_the_loop_goes_on(processes, pee
     monitor = processes.start('monitor', f'bag_path:={bag}', f'storage:={storage}')
     plant = processes.start('plant', 'mode:=lockstep', 'duration:=12.0',
                             'wait_for_subscribers:=2')
-    out, err = plant.communicate(timeout=300)
+    peer.spin(300, lambda: plant.poll() is not None)
+    out, err = plant.communicate(timeout=60)
     assert plant.returncode == 0, err
     published = last_json(out)['plant']['states_published']
     code, monitor_out, err = processes.stop(monitor)

@@ -53,8 +53,9 @@ def test_disturbance_enters_the_position_rates():
 
 def test_delay_shifts_the_torque_by_whole_periods():
     q0, qd0 = initial_state()
-    prompt = simulate(_controller(), REFERENCE, q0, qd0, 0.01, 1e-3)
-    late = simulate(_controller(delay=2), REFERENCE, q0, qd0, 0.01, 1e-3, delay=2)
+    # eps = 1: the exact gain is stable with two periods of delay (0.01 is not)
+    prompt = simulate(_controller(eps=1.0), REFERENCE, q0, qd0, 0.01, 1e-3)
+    late = simulate(_controller(eps=1.0, delay=2), REFERENCE, q0, qd0, 0.01, 1e-3, delay=2)
     np.testing.assert_array_equal(late.tau[:2], 0.0)
     np.testing.assert_allclose(late.tau[2], prompt.tau[0])
 

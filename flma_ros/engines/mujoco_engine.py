@@ -74,7 +74,7 @@ class MujocoEngine(PlantEngine):
         Torque cap per joint (inf: none); none by default.
     uncertainty : float
         Every body's mass and inertia multiplied by 1 + uncertainty.
-    disturbance : flma_ros.simulation.Disturbance, optional
+    disturbance : flma_ros.disturbance.Disturbance, optional
         theta_noise added to the state rates (Strang splitting, see above).
     locked_positions : mapping or sequence, optional
         Positions of the joints that are not controlled; zero by default.

@@ -24,6 +24,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+import yaml
 
 ROS_TYPES = {
     'float': Parameter.Type.DOUBLE, 'int': Parameter.Type.INTEGER, 'bool': Parameter.Type.BOOL,
@@ -50,6 +51,38 @@ def plant_ended(msg: DiagnosticArray, previous: bool) -> bool:
 
 class ConfigurationError(ValueError):
     """A bad parameter at start-up: the process ends with this one line and exit code 2."""
+
+
+#: ``-p [node:]name:=value`` rules of this process's command line: (node, name, value)
+COMMAND_LINE: List[tuple] = []
+
+
+def command_line_parameters(argv) -> List[tuple]:
+    """
+    Return the ``-p`` rules of a ROS command line as (node or '', name, value).
+
+    rcl drops a ``-p`` whose type differs from a --params-file entry of the same
+    name (``-p nice:=abc`` after a file with ``nice: 5``) without a word; the
+    nodes read the rules themselves so that such a value is refused instead.
+    """
+    rules, ros, i = [], False, 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == '--ros-args':
+            ros = True
+        elif arg == '--':
+            ros = False
+        elif ros and arg in ('-p', '--param') and i + 1 < len(argv) and ':=' in argv[i + 1]:
+            target, raw = argv[i + 1].split(':=', 1)
+            node, _, name = target.rpartition(':')
+            try:
+                value = yaml.safe_load(raw) if raw else ''
+            except yaml.YAMLError:
+                value = raw
+            rules.append((node.lstrip('/'), name, value))
+            i += 1
+        i += 1
+    return rules
 
 
 def plain(value) -> Any:
@@ -107,6 +140,8 @@ class FlmaNode(Node):
         specs = layer.NODES[self.NODE].specs()
         overrides = {name: p.value for name, p in
                      getattr(self, '_parameter_overrides', {}).items()}
+        overrides.update({name: value for node, name, value in COMMAND_LINE
+                          if node in ('', self.NODE)})
         try:
             layer.check_names(self.NODE, overrides)
             self.settings = layer.node_defaults(self.NODE).with_values(

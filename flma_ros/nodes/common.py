@@ -8,6 +8,7 @@ import sys
 import time
 from typing import Callable, List, Optional, Sequence
 
+from flma_ros.nodes import base
 from flma_ros.nodes.base import ConfigurationError
 from flma_ros.settings import main_help
 import rclpy
@@ -148,6 +149,7 @@ def run(name: str, factories: List[Callable[[], object]], args: Optional[Sequenc
         print(f'{name}: unexpected argument(s) {" ".join(own)}; parameters go after --ros-args '
               '(see --help)', file=sys.stderr)
         return 2
+    base.COMMAND_LINE[:] = base.command_line_parameters(argv)
     problem = init(argv)
     if problem is not None:
         print(f'{name}: {problem}', file=sys.stderr)

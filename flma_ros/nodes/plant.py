@@ -24,6 +24,7 @@ of the right type exists, plus ``start_delay`` seconds.
 """
 
 import json
+import threading
 import time
 from typing import NamedTuple, Optional
 
@@ -157,6 +158,10 @@ class PlantNode(FlmaNode):
         self._published_ns = None
         self._started_ns = None
         self._ready_since = None
+        self._lock = threading.RLock()           # the cycle thread and the executor's callbacks
+        self._first_answer = threading.Event()
+        self._clock_start_ns = None
+        self._loop = None
         self.msg = JointState(name=list(self.config.joint_names)
                               + list(self.config.locked_joint_names))
         self._locked = self.config.locked_positions.tolist()
@@ -242,6 +247,9 @@ class PlantNode(FlmaNode):
             if command.answers is not None:
                 delay = self.k - command.answers // cfg.period_ns
                 self.delays[delay] = self.delays.get(delay, 0) + 1
+                # later than the mode's own delay (0 with a deadline, 1 without): time ran out
+                if delay > (0 if cfg.deadline_ns > 0 else 1) and self.first_missed_at is None:
+                    self.first_missed_at = self.stamp
         try:
             with np.errstate(all='ignore'):
                 q, qd, tau = cfg.engine.step(self.k * cfg.period, tau, cfg.period)
@@ -278,10 +286,13 @@ class PlantNode(FlmaNode):
             return
         self._start_timer.cancel()
         self.started = True
-        self.publish_state()
+        with self._lock:
+            self.publish_state()
         self._started_ns = self._published_ns
         if self.settings.plant.mode == 'realtime':
-            self.create_timer(self.config.period, self.on_tick, clock=self.steady_clock)
+            self._loop = threading.Thread(target=self._run_realtime, name='plant_cycle',
+                                          daemon=True)
+            self._loop.start()
         elif self.settings.plant.command_timeout > 0.0:
             self._stalled_since = time.monotonic()
             self.create_timer(self.settings.plant.command_timeout / 2.0, self.on_stall_check,
@@ -289,12 +300,41 @@ class PlantNode(FlmaNode):
 
     # -- realtime -----------------------------------------------------------
 
-    def on_tick(self):
-        """Realtime: finish period k (late: with the newest earlier command), publish k + 1."""
-        if self.finished:
-            return
+    def _run_realtime(self):
+        """
+        Realtime: one cycle per period on this thread, ticks due at absolute times.
+
+        The clock starts when the controller answers state 0 (a handshake:
+        state 0 goes out again every command_timeout / 2 until an answer
+        comes, since the first commands of a controller can leave before DDS
+        has matched it with the plant). Tick k is due at start + k T: a late
+        tick runs at once, and the next is still due on time (no drift).
+        """
+        period = self.config.period_ns
+        resend = max(self.settings.plant.command_timeout / 2.0, 0.01)
+        while not self._first_answer.wait(resend):
+            with self._lock:
+                if self.finished:
+                    return
+                self.counts['states_resent'] += 1
+                self.publish_state()
+        start = self._clock_start_ns
+        tick = 1
+        while not self.finished:
+            due = start + tick * period
+            wait = due - time.monotonic_ns()
+            if wait > 0:
+                time.sleep(wait * 1e-9)
+            with self._lock:
+                if self.finished:
+                    return
+                self.lateness.add(time.monotonic_ns() - due)
+                self._tick()
+            tick += 1
+
+    def _tick(self):
+        """Finish period k (late: with the newest earlier command), publish state k + 1."""
         now = time.monotonic_ns()
-        self.lateness.add(now - (self._started_ns + (self.k + 1) * self.config.period_ns))
         if not self._integrated:
             command = self._command_for_timeout(now)
             if self.config.deadline_ns > 0:
@@ -351,6 +391,10 @@ class PlantNode(FlmaNode):
 
     def on_command(self, msg: Float64MultiArray):
         """Take a command: match it to the state it answers, then use it as the mode says."""
+        with self._lock:
+            self._take_command(msg)
+
+    def _take_command(self, msg: Float64MultiArray):
         now = time.monotonic_ns()
         try:
             tau, answers = command_array(msg, len(self.config.joint_names))
@@ -381,6 +425,13 @@ class PlantNode(FlmaNode):
             if self.started and not self.finished and answers == self.stamp:
                 self._command = command
                 self._step_lockstep(command)
+            return
+        if self.started and answers == 0 and not self._first_answer.is_set():
+            # the handshake: the answer to state 0 starts the clock, and acts in period 0
+            self._command = command
+            self.integrate(command)
+            self._clock_start_ns = now
+            self._first_answer.set()
             return
         on_time = self._published_ns is not None and \
             now - self._published_ns <= self.config.deadline_ns
@@ -418,8 +469,12 @@ class PlantNode(FlmaNode):
 
     def stop(self):
         """Stop stepping: no state is published after this; announce it."""
-        if not self.finished:
+        with self._lock:
+            announce = not self.finished
             self.finished = True
+        if self._loop is not None:
+            self._loop.join(timeout=1.0)
+        if announce:
             self.publish_diagnostics()
 
     # -- status ---------------------------------------------------------------
@@ -428,6 +483,13 @@ class PlantNode(FlmaNode):
     def stalled(self) -> bool:
         """Return whether lockstep waits, past command_timeout, for an answer."""
         return self.settings.plant.mode == 'lockstep' and self._timed_out and not self.diverged
+
+    @property
+    def delay_beyond_assumed(self) -> Optional[bool]:
+        """Return whether commands acted later than the controller's stability check assumes."""
+        if self.controller_delay is None or not self.delays:
+            return None
+        return max(self.delays) > self.controller_delay
 
     def status(self):
         """Return the plant's level, message and counts."""
@@ -442,8 +504,7 @@ class PlantNode(FlmaNode):
             level, message = 'OK', 'finished' if self.statistics()['finished'] else 'stopped'
         elif self.command_publishers > 1:
             level, message = 'WARN', f'{self.command_publishers} command publishers'
-        elif self.controller_delay is not None and max_delay is not None \
-                and max_delay > self.controller_delay:
+        elif self.delay_beyond_assumed:
             level, message = 'WARN', (f'commands acted up to {max_delay} period(s) late; the '
                                       f'controller assumes {self.controller_delay}')
         elif self.last_problem:
@@ -462,13 +523,15 @@ class PlantNode(FlmaNode):
     def statistics(self) -> dict:
         """Return counts and timings for the summary and the benchmark."""
         wall = (self._published_ns - self._started_ns) * 1e-9 if self._started_ns else 0.0
+        n_steps = self.config.n_steps
         out = {'states_published': self.k + 1 if self._started_ns is not None else 0,
-               'diverged': self.diverged, 'finished': self.finished
-               and (self.config.n_steps is None or self.k >= self.config.n_steps),
+               'diverged': self.diverged,
+               'finished': n_steps is not None and self.k >= n_steps,   # the whole duration
                'wall_time_s': wall, 'steps_per_s': self.k / wall if wall > 0 else None}
         out.update(self.counts)
         out.update({'delay_periods': {str(k): v for k, v in sorted(self.delays.items())},
                     'controller_delay': self.controller_delay,
+                    'delay_beyond_assumed': self.delay_beyond_assumed,
                     'first_missed_at': None if self.first_missed_at is None
                     else self.first_missed_at * 1e-9,
                     'command_publishers': self.command_publishers})

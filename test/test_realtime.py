@@ -1,0 +1,87 @@
+"""
+Realtime that keeps its deadlines (issue 13): the synchronous cycle, the delay it really has.
+
+Each run gives the plant and the controller SCHED_FIFO (as root; elsewhere
+they warn and run on the default scheduler), so that the deadlines hold on
+a quiet machine; what the tests compare is exact up to the first period
+that ran late, which the plant reports.
+"""
+
+import os
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from helpers import last_json, offline_fig2, read_bag, stamp
+import numpy as np
+import pytest
+
+FIFO = 'realtime_priority:=50' if os.geteuid() == 0 else 'realtime_priority:=0'
+
+
+def _run(processes, bag, plant_parameters, controller_parameters=(), duration=2.0):
+    controller = processes.start('controller', FIFO, *controller_parameters)
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', f'duration:={duration}', 'wait_for_subscribers:=2', FIFO,
+                            *plant_parameters)
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    for proc in (controller, monitor):
+        code, _, err = processes.stop(proc)
+        assert code == 0, err
+    messages, _ = read_bag(bag)
+    return last_json(out)['plant'], [m for _, m in messages['/joint_states']]
+
+
+def _compare_until_late(stats, states, offline, periods=200):
+    """Compare with ``offline`` up to the first late period; demand at least ``periods``."""
+    late = stats['first_missed_at']
+    n = len(states) if late is None else int(round(late * 1e3)) + 1
+    assert n >= periods, f'the loop ran late after {n} periods: {stats}'
+    assert [stamp(m) for m in states[:n]] == [k * 1_000_000 for k in range(n)]
+    np.testing.assert_allclose([m.position for m in states[:n]], offline.q[:n], rtol=0, atol=1e-9)
+    np.testing.assert_allclose([m.velocity for m in states[:n]], offline.qd[:n], rtol=0,
+                               atol=1e-9)
+    return n
+
+
+def test_realtime_with_its_deadlines_met_equals_lockstep(processes, tmp_path):
+    stats, states = _run(processes, tmp_path / 'bag', [])
+    assert len(states) == stats['states_published'] == 2001
+    n = _compare_until_late(stats, states, offline_fig2(2.0))
+    # every command that came in time acted in its own period
+    assert stats['delay_periods'].get('0', 0) >= n - 1
+    assert stats['tick_lateness_ms_p50'] is not None and stats['latency_ms_p50'] is not None
+
+
+def test_deadline_zero_acts_one_period_late_and_the_plant_says_the_controller_assumed_none(
+        processes, peer, tmp_path):
+    peer.listen('/diagnostics', DiagnosticArray)
+    stats, states = _run(processes, tmp_path / 'bag', ['command_deadline:=0.0'])
+    # the result is the offline loop with one period of delay (eps = 0.01 is barely stable
+    # there: |z| = 0.997), as far as no command came later still
+    n = _compare_until_late(stats, states, offline_fig2(2.0, delay=1))
+    assert stats['delay_periods'].get('1', 0) >= n - 1 and stats['delay_periods'].get('0') is None
+    assert stats['controller_delay'] == 0 and stats['delay_beyond_assumed'] is True
+    warned = [s for m in peer.received['/diagnostics'] for s in m.status
+              if s.name == 'flma_ros/plant' and s.level == DiagnosticStatus.WARN]
+    assert any('the controller assumes 0' in s.message for s in warned)
+
+
+def test_a_controller_that_assumes_the_delay_is_not_warned_about(processes, peer, tmp_path):
+    peer.listen('/diagnostics', DiagnosticArray)
+    stats, _ = _run(processes, tmp_path / 'bag', ['command_deadline:=0.0'], ['delay:=1'],
+                    duration=1.0)
+    assert stats['controller_delay'] == 1
+    if stats['first_missed_at'] is None:          # nothing came later than one period
+        assert stats['delay_beyond_assumed'] is False
+        assert not [s for m in peer.received['/diagnostics'] for s in m.status
+                    if s.name == 'flma_ros/plant' and 'the controller assumes' in s.message]
+
+
+@pytest.mark.parametrize('parameters, message', [
+    (['realtime_priority:=-1'], 'realtime_priority must be >= 0, got -1'),
+    (['command_deadline:=-0.1'], 'command_deadline must be >= 0, got -0.1'),
+])
+def test_bad_scheduling_is_one_line_and_exit_2(processes, parameters, message):
+    proc = processes.start('plant', *parameters)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and message in err
