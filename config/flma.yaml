@@ -20,7 +20,7 @@
     # Control and integration rate [Hz]: the control period is 1 / rate.
     rate: 1000.0
     controller:
-      # feedback_linearization | fuzzy | lqr | pd
+      # feedback_linearization | fuzzy | lqr | pd | sliding_mode
       method: feedback_linearization
       # eqs. (161)-(165): u_v = y_dot - (alpha / eps) (sigma - y).
       eps: 0.01
@@ -30,8 +30,9 @@
       discretization: exact
       # sigma: sigma = theta + theta_dot tracks y (the paper); position: theta tracks y.
       target: sigma
-      # k(eps) = 2000 sqrt(eps) as in Section 4 (eq. 203 prints 20000 sqrt(eps)).
-      k_gain: 2000.0
+      # k(eps) = k_gain sqrt(eps): 20000 as eq. (203) prints it; Section 4's text says 2000,
+      # but its printed H12 = -0.1 eps^(-1/4) follows only from 20000 (docs/model.md).
+      k_gain: 20000.0
       reference:
         # constant | sinusoid (amplitude, frequency, phase, offset)
         type: constant
@@ -51,6 +52,11 @@
       pd:
         kp: 100.0
         kd: 20.0
+      # Chattering reference: u_v = y_dot - gain sign(sigma - y) on the paper's sigma
+      # (gain [rad/s] above the disturbance's bound 1 on sigma_dot); boundary_layer 0: pure sign.
+      sliding_mode:
+        gain: 5.0
+        boundary_layer: 0.0
     disturbance:
       # none | paper (theta_noise = amplitude sin(frequency t) on x1' and x3', eqs. 111-112)
       type: none

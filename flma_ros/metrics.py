@@ -135,3 +135,67 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
         slope = np.polyfit(t[start:stop], np.log(e[start:stop]), 1)[0]
         rates[j] = -slope
     return rates
+
+
+#: Chattering measures: the torque's content above this frequency [Hz] (see ``chattering``).
+CHATTER_CUTOFF_HZ = 50.0
+#: ... counted from this time on [s], after the transients of the paper's scenarios.
+CHATTER_START_S = 1.0
+
+
+def _uniform_step(t) -> float:
+    dt = np.diff(t)
+    if dt.size == 0 or not np.allclose(dt, dt[0], rtol=1e-6, atol=0.0):
+        raise ValueError('the record must be sampled uniformly')
+    return float(dt[0])
+
+
+def high_frequency_rms(t, signal, cutoff: float, start: float = 0.0, order: int = 4) -> np.ndarray:
+    """
+    Return, per joint, the RMS over t >= start of the signal's part above ``cutoff`` [Hz].
+
+    The part above the cutoff is the output of a zero-phase Butterworth
+    high-pass of the given order (``scipy.signal.sosfiltfilt``) applied to the
+    whole record, so that a window edge adds no spectral leakage. This is
+    the averaged power of the high-frequency oscillation (its square), the
+    chattering measure of Boiko and Fridman (IEEE TAC 50(9), 2005), applied
+    to the control signal.
+    """
+    from scipy.signal import butter, sosfiltfilt
+    t, signal = _check_time(t, signal)
+    signal = signal.reshape(t.size, -1)
+    dt = _uniform_step(t)
+    nyquist = 0.5 / dt
+    if not 0.0 < cutoff < nyquist:
+        raise ValueError(f'cutoff must lie between 0 and the Nyquist frequency {nyquist:g} Hz, '
+                         f'got {cutoff}')
+    sos = butter(order, cutoff, btype='highpass', fs=1.0 / dt, output='sos')
+    high = sosfiltfilt(sos, signal, axis=0)
+    window = high[t >= start]
+    if not window.size:
+        return np.full(signal.shape[1], math.nan)
+    return np.sqrt(np.mean(np.square(window), axis=0))
+
+
+def reversals_per_second(t, signal, start: float = 0.0, resolution: float = 0.0) -> np.ndarray:
+    """
+    Return, per joint, how often per second the signal's increments change sign (t >= start).
+
+    A torque that chatters reverses its direction of change at every switching;
+    a smooth torque reverses only at its extrema. Increments whose magnitude
+    is at most ``resolution`` are skipped, so that rounding noise of a
+    converged signal is not counted.
+    """
+    t, signal = _check_time(t, signal)
+    signal = signal.reshape(t.size, -1)
+    keep = t >= start
+    duration = t[keep][-1] - t[keep][0] if keep.sum() > 1 else 0.0
+    if duration <= 0.0:
+        return np.full(signal.shape[1], math.nan)
+    steps = np.diff(signal[keep], axis=0)
+    rates = np.empty(signal.shape[1])
+    for j in range(signal.shape[1]):
+        d = steps[:, j]
+        signs = np.sign(d[np.abs(d) > resolution])
+        rates[j] = np.count_nonzero(signs[1:] != signs[:-1]) / duration
+    return rates

@@ -279,3 +279,108 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
 def initial_state(position=(1.0, 1.0, 1.0, 1.0), velocity=(0.0, 0.0, 0.0, 0.0)):
     """Return (q0, qd0), by default x(0) = [1 0 1 0 1 0 1 0] of eq. (160)."""
     return per_joint('initial position', position), per_joint('initial velocity', velocity)
+
+
+CONTINUOUS_METHODS = ('Radau', 'BDF', 'LSODA', 'DOP853', 'RK45')
+
+
+def simulate_continuous(controller: Controller, reference, q0, qd0, duration: float,
+                        plant: Optional[ArmModel] = None,
+                        disturbance: Optional[Disturbance] = None,
+                        output_period: float = 1e-4, method: str = 'Radau',
+                        rtol: float = 1e-10, atol: float = 1e-12, max_step: float = math.inf,
+                        effort_limit: Optional[float] = None,
+                        max_speed: float = 1e3) -> SimulationResult:
+    """
+    Simulate the continuous-time closed loop: the law evaluated inside the integrator.
+
+    The paper's controller (eq. 163) is a continuous-time law and the paper
+    names no sampling rate; this is its closed loop without sampling. With
+    eps = 0.01 the sigma loop has the time constant eps / alpha = 0.2 ms, so
+    the default integrator is the implicit, stiffly stable Radau IIA.
+
+    Parameters
+    ----------
+    controller : Controller
+        Evaluated at every right-hand-side call of the integrator.
+    reference : object with ``sample(t)``
+        The reference (see ``flma_ros.control.reference``).
+    q0, qd0 : array_like, shape (4,)
+        Initial state (one run).
+    duration : float
+        Simulated time [s].
+    plant : ArmModel, optional
+        The simulated arm; the controller's model (or the paper's) by default.
+    disturbance : Disturbance, optional
+        theta_noise added to the state rates (eqs. 111-112).
+    output_period : float
+        Spacing of the recorded samples [s]; the torque is the law evaluated there.
+    method : {'Radau', 'BDF', 'LSODA', 'DOP853', 'RK45'}
+        ``scipy.integrate.solve_ivp`` method.
+    rtol, atol, max_step : float
+        Integrator tolerances and largest step.
+    effort_limit : float, optional
+        Torques are clipped to +-effort_limit [N m].
+    max_speed : float
+        The run stops as diverged when a joint speed exceeds this [rad/s].
+
+    """
+    duration = positive('duration', duration)
+    output_period = positive('output_period', output_period)
+    if method not in CONTINUOUS_METHODS:
+        raise ValueError(f'unknown method {method!r}; use one of {", ".join(CONTINUOUS_METHODS)}')
+    if effort_limit is not None:
+        effort_limit = positive('effort_limit', effort_limit)
+    plant = plant if plant is not None else getattr(controller, 'model', ArmModel.paper())
+    q0 = np.array(q0, dtype=float)
+    qd0 = np.array(qd0, dtype=float)
+    if q0.shape != (4,) or qd0.shape != (4,):
+        raise ValueError(f'q0 and qd0 must both have shape (4,), got {q0.shape} and {qd0.shape}')
+    if not (np.isfinite(q0).all() and np.isfinite(qd0).all()):
+        raise ValueError('initial state contains non-finite values')
+
+    def law(t, q, qd):
+        tau = controller.torque(t, q, qd, reference.sample(t))
+        return tau if effort_limit is None else np.clip(tau, -effort_limit, effort_limit)
+
+    def rhs(t, x):
+        q, qd = x[:4], x[4:]
+        q_dot, qd_dot = qd, plant.forward_dynamics(q, qd, law(t, q, qd))   # eqs. (92), (163)
+        if disturbance is not None:
+            w = disturbance.state_rate(t)                                  # eqs. (111)-(112)
+            q_dot, qd_dot = q_dot + w[0::2], qd_dot + w[1::2]
+        return np.concatenate([q_dot, qd_dot])
+
+    def too_fast(t, x):
+        return max_speed - np.max(np.abs(x[4:]))
+
+    too_fast.terminal = True
+    n = int(round(duration / output_period))
+    grid = np.arange(n + 1) * output_period
+    grid[-1] = min(grid[-1], duration)
+    diverged = False
+    try:
+        sol = solve_ivp(rhs, (0.0, float(grid[-1])), np.concatenate([q0, qd0]), method=method,
+                        t_eval=grid, rtol=rtol, atol=atol, max_step=max_step, events=too_fast)
+        diverged = sol.status != 0
+        t, x = sol.t, sol.y.T
+    except ValueError:                      # a non-finite state reached the model
+        diverged = True
+        t, x = grid[:1], np.concatenate([q0, qd0])[None, :]
+    if not np.isfinite(x).all():
+        diverged = True
+        good = np.isfinite(x).all(axis=1)
+        t, x = t[good], x[good]
+    q, qd = x[:, :4], x[:, 4:]
+    ref = reference.sample(t)
+    tau = controller.torque(t, q, qd, ref) if t.size else np.zeros((0, 4))
+    if effort_limit is not None:
+        tau = np.clip(tau, -effort_limit, effort_limit)
+    settings = {'controller': controller.describe(), 'period': None, 'delay': 0,
+                'integrator': f'solve_ivp:{method}', 'rtol': rtol, 'atol': atol,
+                'max_step': None if not math.isfinite(max_step) else max_step,
+                'output_period': output_period, 'duration': duration,
+                'disturbance': None if disturbance is None else disturbance.describe(),
+                'effort_limit': effort_limit}
+    return SimulationResult(t, q, qd, np.asarray(tau, dtype=float), np.asarray(ref.position),
+                            np.asarray(ref.velocity), bool(diverged), settings)

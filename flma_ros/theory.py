@@ -20,9 +20,13 @@ from flma_ros.validation import positive
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
-#: Section 4 uses k(eps) = 2000 sqrt(eps); eq. (203) prints 20000 sqrt(eps).
+#: Section 4's text says k(eps) = 2000 sqrt(eps); eq. (203) prints 20000 sqrt(eps).
 K_GAIN_SECTION_4 = 2000.0
 K_GAIN_EQ_203 = 20000.0
+#: The default: Section 4's printed H12 = -0.1 eps^(-1/4) follows from eq. (214) only with
+#: k = 20000 sqrt(eps) (H12 = -omega3 M / sqrt(2 k omega1 gamma) = -2 / sqrt(400 sqrt(eps))),
+#: so "2000" in Section 4 is the typo (docs/model.md).
+K_GAIN_PAPER = K_GAIN_EQ_203
 
 
 @dataclass(frozen=True)
@@ -168,7 +172,7 @@ def theorem1(eps: float, k: float, hurwitz: Sequence[Sequence[float]],
                          phi_xi_norms, positive_definite, met, verdict)
 
 
-def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_SECTION_4,
+def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_PAPER,
                  disturbance: Optional[Disturbance] = None,
                  uncertainty_bound: float = 0.0) -> TheoremResult:
     """
@@ -176,7 +180,7 @@ def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_
 
     phi_xi^i = eps (d sigma_i / dX) q_j* and phi_eta = (d eta_k / dX) q_j* with
     eta_k = x_(2k-1) - y_k (eqs. 135-138), built from the disturbance channels;
-    k = k_gain sqrt(eps) (Section 4: k_gain = 2000).
+    k = k_gain sqrt(eps) (eq. 203: k_gain = 20000).
     """
     eps = positive('eps', eps)
     alpha = positive('alpha', alpha)
@@ -196,7 +200,7 @@ def flma_theorem(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_
     return theorem1(eps, k, [[alpha]] * 4, phi_xi, phi_eta, bound)
 
 
-def attractor_radius(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_SECTION_4,
+def attractor_radius(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_GAIN_PAPER,
                      disturbance: Optional[Disturbance] = None):
     """
     Return (radius, source) of the attractor to test membership against.
@@ -215,3 +219,134 @@ def attractor_radius(eps: float = 0.01, alpha: float = 50.0, k_gain: float = K_G
 #: The constants Section 4 prints for eps = 0.01, to compare with the formulas.
 PAPER_SECTION_4 = {'eps': 0.01, 'k': 2000.0 * math.sqrt(0.01), 'alpha_s': 1.0, 'H11': 2.0,
                    'T': 2.0, 'T2': 1.0, 'H22': 100.0 / 0.01, 'H12': -0.1 * 0.01**-0.25}
+
+#: State indices of the FLMA's acceleration rows x2, x4, x6, x8 (eq. 97): the channels
+#: through which a model error (theta_un: masses and inertias) enters.
+ACCELERATION_CHANNELS = (1, 3, 5, 7)
+
+
+def channel_matrix(channels: Sequence[int]) -> np.ndarray:
+    """Return q_j* as columns (8, p): unit vectors on the given state indices."""
+    q_star = np.zeros((8, len(channels)))
+    q_star[list(channels), range(len(channels))] = 1.0
+    return q_star
+
+
+def flma_theorem_channels(q_star: np.ndarray, bound: float, eps: float = 0.01,
+                          alpha: float = 50.0, k_gain: float = K_GAIN_PAPER) -> TheoremResult:
+    """
+    Theorem 1 for the FLMA with arbitrary channels q_j* and sup ||theta|| = ``bound``.
+
+    As ``flma_theorem``, with phi_xi (eq. 194) and phi_eta (eq. 195) built from
+    the given q_j* (columns, shape (8, p)): for a model error on the
+    acceleration rows (``ACCELERATION_CHANNELS``), d sigma_i / dX q_j* = delta_ij
+    and d eta / dX q_j* = 0.
+    """
+    eps, alpha = positive('eps', eps), positive('alpha', alpha)
+    k = positive('k_gain', k_gain) * math.sqrt(eps)
+    q_star = np.asarray(q_star, dtype=float).reshape(8, -1)
+    sigma_gradient = np.zeros((4, 8))
+    eta_gradient = np.zeros((4, 8))
+    for i in range(4):
+        sigma_gradient[i, 2 * i:2 * i + 2] = 1.0                            # eqs. (131)-(134)
+        eta_gradient[i, 2 * i] = 1.0                                        # eqs. (135)-(138)
+    phi_xi = [eps * sigma_gradient[i:i + 1] @ q_star for i in range(4)]     # eq. (194)
+    return theorem1(eps, k, [[alpha]] * 4, phi_xi, eta_gradient @ q_star, bound)  # eq. (195)
+
+
+def flma_lyapunov(e, eta, k: float, alpha: float = 50.0) -> np.ndarray:
+    """
+    Return J_lin+non = J_non + k W_lin (eqs. 201, 204, 205) for the FLMA.
+
+    J_non = sum eta_k^2 and W_lin^i = P e_i^2 / 2 with P = 1 / (2 alpha) (eq. 178
+    for d_oi = 1; 0.01 for alpha = 50, eq. 183), e = sigma - y (eq. 173 with j = 1).
+    """
+    p = 1.0 / (2.0 * positive('alpha', alpha))
+    return (np.sum(np.square(eta), axis=-1)
+            + positive('k', k) * 0.5 * p * np.sum(np.square(e), axis=-1))
+
+
+@dataclass(frozen=True)
+class BoundConstants:
+    """
+    The constants the bounds of Appendix A need (eqs. 218-220, 255, 261, A.15-A.16).
+
+    ``source`` says where they come from: the formulas (when the theorem's
+    conditions hold) or the constants Section 4 prints (when they fail).
+    """
+
+    T: float
+    T2: float
+    T1: float
+    delta_max: float
+    delta_min: float
+    k: float
+    gamma_min: float
+    outputs: int
+    source: str
+
+    @classmethod
+    def from_theorem(cls, theorem: TheoremResult, outputs: int = 4) -> 'BoundConstants':
+        """Return the constants of a theorem evaluation whose conditions hold."""
+        if not theorem.conditions_met:
+            raise ValueError('the theorem conditions fail: its bounds do not apply')
+        return cls(theorem.T, theorem.T2, theorem.T1, theorem.delta_max, theorem.delta_min,
+                   theorem.k, theorem.gamma_min, outputs, 'formulas (conditions hold)')
+
+    @classmethod
+    def printed(cls, theorem: TheoremResult, outputs: int = 4) -> 'BoundConstants':
+        """Return Section 4's printed T = 2, T2 = 1 with the other constants of ``theorem``."""
+        return cls(PAPER_SECTION_4['T'], PAPER_SECTION_4['T2'], theorem.T1, theorem.delta_max,
+                   theorem.delta_min, theorem.k, theorem.gamma_min, outputs,
+                   'printed T = 2, T2 = 1 (conditions fail)')
+
+    def as_dict(self) -> dict:
+        """Return the constants as plain data."""
+        return asdict(self)
+
+
+def appendix_bounds(c: BoundConstants, t, j0: float, norm0_sq: float,
+                    noise_sq_integral=None) -> dict:
+    """
+    Return the right-hand sides of the bounds of Theorem 1's proof along the times t.
+
+    Parameters
+    ----------
+    c : BoundConstants
+        T, T2, T1, Dmax, Dmin, k, gamma_min and the number of outputs m.
+    t : array_like, shape (K,)
+        Times since t0 [s].
+    j0 : float
+        J_lin+non(t0) (``flma_lyapunov`` of the initial errors).
+    norm0_sq : float
+        ||[e(t0); eta(t0)]||^2.
+    noise_sq_integral : array_like, shape (K,), optional
+        int_t0^t ||theta_un + theta_noise||^2 dtau (0 without disturbance).
+
+    Returns
+    -------
+    dict of arrays, shape (K,)
+        ``lyapunov_216``: J(t) <= J0 e^(-T t) + T1 (1 - e^(-T t)) / T, from
+        eq. (216) with gamma_min(H) = T (eq. 221) and (m+1)/22 sup||theta||^2 = T1;
+        ``lyapunov_A19``: J(t) <= J0 e^(-T T2 t / Dmax) + Dmax T1 / (T T2);
+        ``pointwise_A20``: |y_oi - y_track^i| <= sqrt(2 J0 / (k gamma)) e^(-T T2 t / (2 Dmax))
+        + sqrt(2 Dmax T1 / (k gamma T T2)) (eqs. A.20-A.21, Definition 2's eq. 186);
+        ``integral_A5``: int (y_oi - y_track^i)^2 <= J0 / (T T2) + (m+1) / (22 T T2)
+        int ||theta||^2 (eqs. A.5-A.6, Definition 2's eq. 187);
+        ``norm_A26``: ||[e; eta]||^2 <= (Dmax / Dmin) ||.(t0)||^2 e^(-T T2 t / Dmax)
+        + (T1 / (T T2)) (Dmax / Dmin) (eq. A.26).
+
+    """
+    t = np.asarray(t, dtype=float)
+    tt2 = c.T * c.T2
+    rate = tt2 / c.delta_max                                                   # eq. (260)
+    noise = np.zeros_like(t) if noise_sq_integral is None else np.asarray(noise_sq_integral)
+    ratio = c.delta_max / c.delta_min
+    return {
+        'lyapunov_216': j0 * np.exp(-c.T * t) + c.T1 * -np.expm1(-c.T * t) / c.T,
+        'lyapunov_A19': j0 * np.exp(-rate * t) + c.delta_max * c.T1 / tt2,
+        'pointwise_A20': (math.sqrt(2.0 * j0 / (c.k * c.gamma_min)) * np.exp(-0.5 * rate * t)
+                          + math.sqrt(2.0 * c.delta_max * c.T1 / (c.k * c.gamma_min * tt2))),
+        'integral_A5': j0 / tt2 + (c.outputs + 1) / (22.0 * tt2) * noise,
+        'norm_A26': ratio * norm0_sq * np.exp(-rate * t) + c.T1 / tt2 * ratio,
+    }

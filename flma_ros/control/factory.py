@@ -8,9 +8,10 @@ from flma_ros.control.fuzzy import Fuzzy
 from flma_ros.control.lqr import LQR
 from flma_ros.control.pd import ComputedTorquePD
 from flma_ros.control.reference import reference_from_mapping
+from flma_ros.control.sliding_mode import SlidingMode
 from flma_ros.model import ArmModel
 
-METHODS = ('feedback_linearization', 'fuzzy', 'lqr', 'pd')
+METHODS = ('feedback_linearization', 'fuzzy', 'lqr', 'pd', 'sliding_mode')
 
 
 def _options(settings: Mapping, name: str, allowed) -> dict:
@@ -51,5 +52,8 @@ def make_controller(settings: Mapping, model: ArmModel, period: Optional[float] 
                                              'effort_weight'))
         reference = reference_from_mapping(settings.get('reference', {'type': 'constant'}))
         return LQR(model, reference.sample(0.0).position, **options)
+    if method == 'sliding_mode':
+        options = _options(settings, 'sliding_mode', ('gain', 'boundary_layer'))
+        return SlidingMode(model, **options)
     options = _options(settings, 'pd', ('kp', 'kd'))
     return ComputedTorquePD(model, **options)
