@@ -279,7 +279,122 @@ def test_bad_controller_settings_are_named(settings, message):
 def test_factory_builds_every_method_from_the_config():
     from flma_ros.config import load_parameters
     settings = load_parameters()['/**']['controller']
-    for method in ('feedback_linearization', 'fuzzy', 'lqr', 'pd'):
+    for method in ('feedback_linearization', 'fuzzy', 'lqr', 'pd', 'sliding_mode'):
         controller = make_controller(dict(settings, method=method), MODEL, period=1e-3)
         assert controller.method == method
         assert controller.describe()['method'] == method
+
+
+# -- the sliding-mode chattering reference --------------------------------------------------------
+
+def test_sliding_mode_reaches_in_finite_time_and_then_chatters_in_a_band_k_t():
+    from flma_ros.control.sliding_mode import SlidingMode
+    controller = SlidingMode(MODEL, gain=5.0)
+    q0, qd0 = initial_state()
+    e0 = 1.0 - PI_6
+    for period in (1e-3, 1e-4):
+        result = simulate(controller, ConstantReference(), q0, qd0, 0.5, period)
+        e, _ = _errors(result)
+        # e' = -K sign(e) on the exact model: e falls linearly and reaches 0 at e0 / K
+        reach = result.t[np.argmax(np.abs(e[:, 0]) <= 5.0 * period)]
+        assert reach == pytest.approx(e0 / 5.0 - period, abs=2 * period)
+        # then each held sign overshoots: |e| <= K T, and the sign of e flips every period
+        after = result.t >= 0.2
+        assert np.abs(e[after]).max() <= 5.0 * period * 1.01
+        assert np.abs(e[after]).max() >= 5.0 * period * 0.5
+        flips = np.mean(np.diff(np.sign(e[after, 0])) != 0)
+        assert flips == pytest.approx(1.0, abs=0.01)
+
+
+def test_sliding_mode_with_a_boundary_layer_is_linear_inside_it():
+    from flma_ros.control.sliding_mode import SlidingMode
+    # inside |e| < phi: u_v = -(K / phi) e, so the sampled error contracts by 1 - K T / phi
+    controller = SlidingMode(MODEL, gain=5.0, boundary_layer=0.05)
+    q0, qd0 = initial_state()
+    result = simulate(controller, ConstantReference(), q0, qd0, 0.3, 1e-3)
+    e, _ = _errors(result)
+    for j in range(4):
+        # inside the layer with e still large; the held torque misses the drift of the state
+        # within each period, a relative effect of order 1e-3 over 10 periods
+        k = np.argmax(np.abs(e[:, j]) < 0.04)
+        assert e[k + 10, j] / e[k, j] == pytest.approx((1.0 - 5.0 * 1e-3 / 0.05) ** 10,
+                                                         rel=5e-3)
+
+
+def test_factory_builds_the_sliding_mode_and_names_bad_settings():
+    controller = make_controller({'method': 'sliding_mode', 'sliding_mode': {'gain': 3.0}}, MODEL)
+    assert controller.describe() == {'method': 'sliding_mode', 'gain': [3.0] * 4,
+                                     'boundary_layer': 0.0}
+    with pytest.raises(ValueError, match='gain must be positive'):
+        make_controller({'method': 'sliding_mode', 'sliding_mode': {'gain': 0.0}}, MODEL)
+    with pytest.raises(ValueError, match='unknown sliding_mode setting'):
+        make_controller({'method': 'sliding_mode', 'sliding_mode': {'phi': 1}}, MODEL)
+
+
+# -- the fuzzy rule base against the paper's Table 1 ----------------------------------------------
+
+#: Table 1 of the paper, transcribed from its text: rows de/dt = NB..PB, columns e = NB..PB.
+TABLE_1 = """
+NB  PB PB PB PB PM PS ZE
+NM  PB PB PB PM PS ZE NS
+NS  PB PB PM PS ZE NS NM
+ZE  PB PM PS ZE NS NM NB
+PS  PM PS ZE NS NM NB NB
+PM  PS ZE NS NM NB NB NB
+PB  ZE NS NM NB NB NB NB
+"""
+PAPER_LABELS = ('NB', 'NM', 'NS', 'ZE', 'PS', 'PM', 'PB')
+
+
+def _table_1():
+    rows = [line.split() for line in TABLE_1.strip().splitlines()]
+    assert [row[0] for row in rows] == list(PAPER_LABELS)
+    return [row[1:] for row in rows]
+
+
+def test_rule_base_is_the_papers_table_1():
+    assert list(LABELS) == list(PAPER_LABELS)
+    assert [list(row) for row in RULES] == _table_1()
+
+
+def _mamdani(error, rate, points=40001):
+    """Mamdani min-max with centroid, on a fine grid, from the transcribed Table 1."""
+    u = np.linspace(-1.0, 1.0, points)
+    centres = np.linspace(-1.0, 1.0, 7)                 # seven evenly spaced triangles
+
+    def mu(x, i):
+        return max(0.0, 1.0 - abs(min(max(x, -1.0), 1.0) - centres[i]) * 3.0)
+
+    table = _table_1()
+    aggregated = np.zeros_like(u)
+    for i in range(7):
+        for j in range(7):
+            strength = min(mu(rate, i), mu(error, j))
+            if strength > 0.0:
+                out = PAPER_LABELS.index(table[i][j])
+                shape = np.maximum(0.0, 1.0 - np.abs(u - centres[out]) * 3.0)
+                aggregated = np.maximum(aggregated, np.minimum(strength, shape))
+    return float(np.sum(u * aggregated) / np.sum(aggregated))
+
+
+@pytest.mark.parametrize('error, rate, expected', [
+    # halfway between ZE and PS: ZE and NS fire at 0.5, symmetric about -1/6
+    (1 / 6, 0.0, -1 / 6), (0.0, 1 / 6, -1 / 6), (-1 / 6, 0.0, 1 / 6),
+    # ZE, NS, NS, NM at 0.5: symmetric about -1/3
+    (1 / 6, 1 / 6, -1 / 3),
+])
+def test_fuzzy_between_knots_hand_derived(error, rate, expected):
+    assert float(FuzzyInference(241)(np.array(error), np.array(rate))) == pytest.approx(
+        expected, abs=1e-12)
+    assert _mamdani(error, rate) == pytest.approx(expected, abs=1e-6)
+
+
+def test_fuzzy_between_knots_against_an_independent_inference():
+    rng = np.random.default_rng(7)
+    points = rng.uniform(-1.1, 1.1, (60, 2))
+    inference = FuzzyInference(241)
+    ours = inference(points[:, 0], points[:, 1])
+    # a set's kink between two samples of the 241-point universe moves the centroid by at
+    # most about (1/120)^2
+    expected = [_mamdani(e, r) for e, r in points]
+    np.testing.assert_allclose(ours, expected, atol=2e-4)

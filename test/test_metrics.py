@@ -47,3 +47,36 @@ def test_never_settling_is_nan():
 def test_mismatched_time_is_named():
     with pytest.raises(ValueError, match='do not match'):
         metrics.integral_abs_error(T[:10], np.zeros((11, 4)))
+
+
+def test_high_frequency_rms_keeps_only_the_part_above_the_cutoff():
+    t = np.arange(0.0, 10.0, 1e-4)                      # 10 kHz
+    low, high = 3.0 * np.sin(2 * math.pi * 1.0 * t), 0.5 * np.sin(2 * math.pi * 200.0 * t)
+    signal = np.stack([low + high, low, high + 7.0], axis=1)
+    rms = metrics.high_frequency_rms(t, signal, 50.0, start=1.0)
+    # the RMS of b sin is b / sqrt(2); a 1 Hz component and a constant carry none above 50 Hz
+    np.testing.assert_allclose(rms, [0.5 / math.sqrt(2), 0.0, 0.5 / math.sqrt(2)],
+                               rtol=1e-3, atol=1e-6)
+
+
+def test_reversals_per_second_count_the_extrema():
+    t = np.arange(0.0, 10.0 + 1e-9, 1e-3)
+    # sin(2 pi f t) has 2 f extrema per second: its increments change sign there
+    wave = np.sin(2 * math.pi * 3.0 * t)[:, None]
+    assert metrics.reversals_per_second(t, wave)[0] == pytest.approx(6.0, abs=0.11)
+    # a torque that switches every sample reverses at every sample
+    chatter = np.where(np.arange(t.size) % 2 == 0, 1.0, -1.0)[:, None]
+    assert metrics.reversals_per_second(t, chatter, start=1.0)[0] == pytest.approx(1000.0,
+                                                                                 rel=1e-3)
+    # a converged signal with rounding noise: none once the noise is below the resolution
+    noisy = 20.0 + 1e-14 * np.random.default_rng(0).standard_normal(t.size)
+    assert metrics.reversals_per_second(t, noisy[:, None])[0] > 100.0
+    assert metrics.reversals_per_second(t, noisy[:, None], resolution=1e-12)[0] == 0.0
+
+
+def test_chattering_measures_refuse_bad_records():
+    t = np.array([0.0, 0.1, 0.3, 0.4])
+    with pytest.raises(ValueError, match='uniformly'):
+        metrics.high_frequency_rms(t, np.zeros((4, 1)), 1.0)
+    with pytest.raises(ValueError, match='Nyquist'):
+        metrics.high_frequency_rms(T, np.zeros((T.size, 1)), 600.0)

@@ -3,8 +3,10 @@
 import math
 
 from flma_ros.simulation import Disturbance
-from flma_ros.theory import (companion, flma_theorem, K_GAIN_EQ_203, lyapunov_matrix,
-                             LyapunovConstants, theorem1)
+from flma_ros.theory import (ACCELERATION_CHANNELS, appendix_bounds, BoundConstants,
+                             channel_matrix, companion, flma_lyapunov, flma_theorem,
+                             flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4,
+                             lyapunov_matrix, LyapunovConstants, theorem1)
 import numpy as np
 import pytest
 
@@ -52,11 +54,85 @@ def test_flma_with_the_paper_disturbance_fails_the_conditions():
     assert th.as_dict()['radius'] is None
 
 
-def test_k_of_eps_is_a_parameter():
-    section4 = flma_theorem(eps=0.01)
-    eq203 = flma_theorem(eps=0.01, k_gain=K_GAIN_EQ_203)
-    assert section4.k == pytest.approx(200.0) and eq203.k == pytest.approx(2000.0)
-    assert eq203.H12 == pytest.approx(-2.0 / math.sqrt(2 * 2000.0 * 0.01))
+def test_k_of_eps_is_a_parameter_and_eq_203_by_default():
+    default = flma_theorem(eps=0.01)
+    section4 = flma_theorem(eps=0.01, k_gain=K_GAIN_SECTION_4)
+    assert default.k == pytest.approx(20000.0 * 0.1)          # eq. (203)
+    assert section4.k == pytest.approx(2000.0 * 0.1)
+    assert default.H12 == pytest.approx(-2.0 / math.sqrt(2 * 2000.0 * 0.01))
+
+
+@pytest.mark.parametrize('eps', [0.01, 0.1, 1.0])
+def test_printed_h12_follows_from_eq_203_only(eps):
+    # Section 4 prints H12 = -0.1 eps^(-1/4). By eq. (214) with omega3 = 2, M = omega1 = 1,
+    # gamma = 0.01 and k = K sqrt(eps): H12 = -2 / sqrt(0.02 K) eps^(-1/4), -0.1 iff K = 20000.
+    printed = -0.1 * eps ** -0.25
+    assert flma_theorem(eps=eps, k_gain=K_GAIN_EQ_203).H12 == pytest.approx(printed, rel=1e-12)
+    assert flma_theorem(eps=eps, k_gain=K_GAIN_SECTION_4).H12 == pytest.approx(
+        math.sqrt(10.0) * printed, rel=1e-12)
+    # the other printed constants do not depend on k: H11 = 2, H22 = 100 / eps, T2 = 1
+    th = flma_theorem(eps=eps)
+    assert (th.H11, th.H22, th.T2) == pytest.approx((2.0, 100.0 / eps, 1.0))
+
+
+def test_delta_max_and_rate_of_eq_260_for_both_k():
+    # Dmax = max(omega2, k gamma_max / 2) (eq. 261): 10 for k = 2000, 1 for k = 200
+    paper, section4 = flma_theorem(0.01), flma_theorem(0.01, k_gain=K_GAIN_SECTION_4)
+    assert (paper.delta_max, section4.delta_max) == pytest.approx((10.0, 1.0))
+    assert paper.rate == pytest.approx(paper.T * 1.0 / 10.0)
+    assert section4.rate == pytest.approx(section4.T)
+
+
+def test_acceleration_channels_keep_the_conditions():
+    # theta_un on x2, x4, x6, x8: d sigma_i / dX q_j* = delta_ij, d eta / dX q_j* = 0, so
+    # H11 = 16 alpha_x = 2 and H22 = 1 / (eps gamma) - 4 (121/22) k eps^2 P^2 / (eps^2 P / 2)
+    # = 1e4 - 44 k P = 1e4 - 880 for k = 2000, P = 0.01.
+    th = flma_theorem_channels(channel_matrix(ACCELERATION_CHANNELS), 3.0)
+    assert th.phi_eta_norm == 0.0
+    assert th.H11 == pytest.approx(2.0)
+    assert th.H22 == pytest.approx(1e4 - 880.0)
+    assert th.T1 == pytest.approx(5.0 / 22.0 * 9.0)              # eq. (255), m = 4
+    assert th.conditions_met
+    # the paper's channels give the same as flma_theorem with its disturbance
+    paper = flma_theorem(0.01, disturbance=Disturbance.paper())
+    same = flma_theorem_channels(Disturbance.paper().q_star, math.sqrt(2.0))
+    assert (same.H11, same.H22, same.T1) == pytest.approx((paper.H11, paper.H22, paper.T1))
+
+
+def test_lyapunov_function_of_eqs_201_204_205():
+    # J = sum eta^2 + k sum W, W = P e^2 / 2 = 0.005 e^2 for alpha = 50 (eq. 204)
+    e, eta = np.array([0.1, 0.2, 0.0, 0.0]), np.array([0.3, 0.0, 0.0, 0.4])
+    assert flma_lyapunov(e, eta, 2000.0) == pytest.approx(0.25 + 2000.0 * 0.005 * 0.05)
+
+
+def test_appendix_bounds_against_the_paper_formulas():
+    # printed T = 2, T2 = 1, T1 = 5/22 * 2, k = 2000, gamma = 0.01, Dmax = 10, Dmin = 1
+    c = BoundConstants(2.0, 1.0, 10.0 / 22.0, 10.0, 1.0, 2000.0, 0.01, 4, 'test')
+    j0, n0 = 9.975, 1.8136
+    b = appendix_bounds(c, np.array([0.0, 1.0]), j0, n0, np.array([0.0, 0.5]))
+    t1 = 10.0 / 22.0
+    # (A.19): J0 e^(-0.2 t) + 10 T1 / 2
+    np.testing.assert_allclose(b['lyapunov_A19'], [j0 + 5 * t1, j0 * math.exp(-0.2) + 5 * t1])
+    # (A.20): sqrt(2 J0 / 20) e^(-0.1 t) + sqrt(20 T1 / 40)
+    np.testing.assert_allclose(b['pointwise_A20'],
+                               [math.sqrt(j0 / 10) + math.sqrt(t1 / 2),
+                                math.sqrt(j0 / 10) * math.exp(-0.1) + math.sqrt(t1 / 2)])
+    # (A.5): J0 / 2 + 5 / 44 int ||theta||^2
+    np.testing.assert_allclose(b['integral_A5'], [j0 / 2, j0 / 2 + 5 / 44 * 0.5])
+    # (A.26): 10 n0 e^(-0.2 t) + 10 T1 / 2
+    np.testing.assert_allclose(b['norm_A26'], [10 * n0 + 5 * t1,
+                                               10 * n0 * math.exp(-0.2) + 5 * t1])
+    # (216) integrated: J0 e^(-2 t) + T1 (1 - e^(-2 t)) / 2
+    np.testing.assert_allclose(b['lyapunov_216'], [j0, j0 * math.exp(-2) + t1 * (1 - math.exp(-2))
+                                                   / 2])
+
+
+def test_bound_constants_refuse_failed_conditions():
+    failed = flma_theorem(0.01, disturbance=Disturbance.paper())
+    with pytest.raises(ValueError, match='conditions fail'):
+        BoundConstants.from_theorem(failed)
+    printed = BoundConstants.printed(failed)
+    assert (printed.T, printed.T2, printed.delta_max) == (2.0, 1.0, 10.0)
 
 
 def test_rate_product_below_one_fails():
