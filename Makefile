@@ -41,7 +41,7 @@ soak: $(STAMP)
 	$(BIN)/python bench/soak.py --minutes 10
 
 reproduce: $(STAMP)
-	$(BIN)/python -m flma_ros reproduce --out docs/results
+	$(BIN)/python -m flma_ros reproduce --out docs/results --readme README.md
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache
