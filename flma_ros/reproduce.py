@@ -191,7 +191,7 @@ def _integrator(method: str, continuous: bool, setup: Setup) -> str:
         return f'zero-order hold at {QUASI_CONTINUOUS_PERIOD * 1e3:g} ms, RK4 (quasi-continuous)'
     if continuous:
         return (f"solve_ivp {CONTINUOUS['method']}, rtol {CONTINUOUS['rtol']:g}, "
-                f"atol {CONTINUOUS['atol']:g}, law evaluated inside the integrator")
+                f"atol {CONTINUOUS['atol']:g}")
     return (f'zero-order hold at {setup.period * 1e3:g} ms, RK4 with {setup.substeps} '
             'substep(s) per period')
 
@@ -786,7 +786,8 @@ def claims(doc: dict) -> list:
         'Avoids torque chattering', 'smooth torques',
         f'torque content above {metrics.CHATTER_CUTOFF_HZ:g} Hz after 1 s (RMS, worst joint): '
         f"proposed {_e(ch['fig2', c]['hf_rms'])} N m (continuous), {_e(ch['fig2', d]['hf_rms'])}"
-        f" (1 kHz), under sin t {_e(ch['fig2_disturbed', c]['hf_rms'])}, "
+        f' (1 kHz): integration and rounding noise; under sin t '
+        f"{_e(ch['fig2_disturbed', c]['hf_rms'])}, "
         f"{_e(ch['fig2_disturbed', d]['hf_rms'])}; the sliding-mode reference "
         f"{_g(ch['sliding_mode', c]['hf_rms'])} N m (ZOH 0.1 ms), "
         f"{_g(ch['sliding_mode', d]['hf_rms'])} N m (1 kHz). Torque reversals per second: "
@@ -944,9 +945,13 @@ CHOICES = (
 )
 
 
+def _cell(value) -> str:
+    return str(value).replace('|', '\\|')        # a norm's bars must not split the cell
+
+
 def _table(header, rows) -> list:
     return (['| ' + ' | '.join(header) + ' |', '|' + ' --- |' * len(header)]
-            + ['| ' + ' | '.join(str(x) for x in row) + ' |' for row in rows])
+            + ['| ' + ' | '.join(_cell(x) for x in row) + ' |' for row in rows])
 
 
 def scenario_rows(doc: dict) -> list:
@@ -1218,17 +1223,18 @@ def write_figures(out: Path, scenarios: dict, ex2, radius_name='fig2_disturbed',
             if log:
                 ax.set_xscale('log')
                 ax.set_xlim(1e-6, 2.0)
-                ax.set_title('the same, log scale on ||e|| to show the motion after the\n'
-                             '1 ms sigma transient (the ball boundary is still '
-                             '||e||^2 + ||eta||^2 = r^2)', fontsize=9)
+                ax.set_title('the same with a log scale on ||e||, to show the motion\n'
+                             'after the 1 ms sigma transient (same ball boundaries)', fontsize=9)
             else:
                 ax.set_aspect('equal')
                 ax.set_xlim(0.0, 1.7)
-                ax.set_title('Figs. 4-6 in the space of the attractor (eq. A.23): the ball '
-                             '||e||^2 + ||eta||^2 <= r^2\nis a quarter disc; eps = 0.01, '
-                             'sin t, continuous', fontsize=9)
-        axes[1].legend(fontsize=8, loc='center left', bbox_to_anchor=(1.01, 0.5),
-                       markerscale=3)
+                ax.set_title("Figs. 4-6 in the attractor's space (eq. A.23): balls\n"
+                             '||e||^2 + ||eta||^2 <= r^2; eps = 0.01, sin t, continuous',
+                             fontsize=9)
+        legend = axes[1].legend(fontsize=8, loc='center left', bbox_to_anchor=(1.01, 0.5))
+        for handle in getattr(legend, 'legend_handles', None) or legend.legendHandles:
+            if hasattr(handle, 'set_markersize'):
+                handle.set_markersize(6)
         fig.tight_layout()
         save(fig, 'fig4_6_attractor.png')
 

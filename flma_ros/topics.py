@@ -1,5 +1,5 @@
 """
-Topic names and message types of the flma_ros loop (no rclpy: the nodes and the bag readers share them).
+Topic names and message types of the flma_ros loop (no rclpy: nodes and bag readers share them).
 
 The loop follows ros2_control's conventions: the arm's state on
 /joint_states, effort commands as a JointGroupEffortController takes them.

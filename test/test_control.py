@@ -317,8 +317,8 @@ def test_sliding_mode_with_a_boundary_layer_is_linear_inside_it():
         # inside the layer with e still large; the held torque misses the drift of the state
         # within each period, a relative effect of order 1e-3 over 10 periods
         k = np.argmax(np.abs(e[:, j]) < 0.04)
-        assert e[k + 10, j] / e[k, j] == pytest.approx((1.0 - 5.0 * 1e-3 / 0.05) ** 10,
-                                                         rel=5e-3)
+        expected = (1.0 - 5.0 * 1e-3 / 0.05) ** 10
+        assert e[k + 10, j] / e[k, j] == pytest.approx(expected, rel=5e-3)
 
 
 def test_factory_builds_the_sliding_mode_and_names_bad_settings():

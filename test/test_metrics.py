@@ -66,8 +66,8 @@ def test_reversals_per_second_count_the_extrema():
     assert metrics.reversals_per_second(t, wave)[0] == pytest.approx(6.0, abs=0.11)
     # a torque that switches every sample reverses at every sample
     chatter = np.where(np.arange(t.size) % 2 == 0, 1.0, -1.0)[:, None]
-    assert metrics.reversals_per_second(t, chatter, start=1.0)[0] == pytest.approx(1000.0,
-                                                                                 rel=1e-3)
+    rate = metrics.reversals_per_second(t, chatter, start=1.0)[0]
+    assert rate == pytest.approx(1000.0, rel=1e-3)
     # a converged signal with rounding noise: none once the noise is below the resolution
     noisy = 20.0 + 1e-14 * np.random.default_rng(0).standard_normal(t.size)
     assert metrics.reversals_per_second(t, noisy[:, None])[0] > 100.0

@@ -1,69 +1,441 @@
-"""``reproduce``: the JSON document, the report, the figures, and bad arguments."""
+"""
+``reproduce``: docs/results is what the current code produces, and every verdict holds up.
+
+The committed docs/results/results.json is checked three ways: REPORT.md and the
+README's results block must be generated from it; the cheap part of it is re-run
+with the current code and must agree; and each verdict row of REPORT.md is checked
+against numbers derived here independently of the code under test: closed-form
+solutions of the error dynamics, hand derivations from the paper's formulas, a
+Mamdani inference written from the paper's Table 1, and linear ODEs integrated on
+their own.
+"""
 
 import json
+import math
+from pathlib import Path
+import re
 import subprocess
 import sys
 
+from flma_ros import reproduce
+from flma_ros.model import ArmModel
+import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import fsolve
+import yaml
 
-KEYS_THEOREM = ('H11', 'H12', 'H22', 'alpha_s', 'T', 'T1', 'T2', 'rate', 'radius',
-                'conditions_met')
-KEYS_SCENARIO = ('controller', 'eps', 'disturbance', 'output_error_final',
-                 'output_error_peak_after_1s', 'eta_peak_after_5s', 'settling_time',
-                 'torque_total_variation', 'inside_attractor_fraction_after_5s')
-SCENARIOS = ('fig2', 'fig2_disturbed', 'fig3', 'fig3_disturbed', 'fuzzy', 'fuzzy_disturbed',
-             'lqr', 'pd')
+REPO = Path(__file__).resolve().parent.parent
+RESULTS = REPO / 'docs' / 'results'
+E0 = 1.0 - math.pi / 6               # sigma - y = theta - y at x(0) of eq. (160)
+Y = math.pi / 6
+T = 1e-3                              # the configured period
+ALPHA = 50.0
+MODEL = ArmModel.paper()
+#: the scenarios re-run by the tests (the rest, fuzzy + g(q) and the 10 s sliding-mode run at
+#: 0.1 ms, cost more; they are compared through REPORT.md, which is generated from results.json)
+RERUN = ('fig2', 'fig2_disturbed', 'fig3', 'fig3_disturbed', 'fuzzy_paper', 'pd')
 
 
 @pytest.fixture(scope='module')
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp('reproduce')
-    result = subprocess.run([sys.executable, '-m', 'flma_ros', 'reproduce', '--json',
-                             '--out', str(out), '--monte-carlo', '40'],
-                            capture_output=True, text=True, timeout=900)
-    assert result.returncode == 0, result.stderr
-    return json.loads(result.stdout), out
+def doc():
+    return json.loads((RESULTS / 'results.json').read_text())
 
 
-def test_json_document_has_every_key(run):
-    doc, _ = run
-    for case in ('paper_disturbance', 'no_disturbance'):
-        assert set(KEYS_THEOREM) <= set(doc['theorem'][case])
-    for name in SCENARIOS:
-        assert set(KEYS_SCENARIO) <= set(doc['scenarios'][name]), name
-    assert {'n', 'converged_fraction', 'worst_output_error_final'} <= set(doc['monte_carlo'])
-    assert doc['monte_carlo']['n'] == 40
-    assert 'tracking_error_final' in doc['example2']
+@pytest.fixture(scope='module')
+def report():
+    return (RESULTS / 'REPORT.md').read_text()
 
 
-def test_measured_results(run):
-    doc, _ = run
+@pytest.fixture(scope='module')
+def rows(report):
+    """Return {claim: (paper, measured, verdict)} from REPORT.md's verdict table."""
+    table = report.split('## Verdicts', 1)[1].split('\n## ', 1)[0]
+    out = {}
+    for line in table.splitlines()[4:]:
+        if line.startswith('| '):
+            cells = [c.strip() for c in line.strip('|').split(' | ')]
+            out[cells[0]] = tuple(cells[1:])
+    return out
+
+
+def verdict(rows, start):
+    (claim,) = [c for c in rows if c.startswith(start)]
+    return rows[claim][2]
+
+
+# -- docs/results is generated, current, and from a known commit -----------------------------
+
+def test_report_is_generated_from_the_committed_results(doc, report, tmp_path):
+    files = re.findall(r'!\[([^\]]+)\]\(\1\)', report)
+    reproduce.write_report(tmp_path, doc, files)
+    assert (tmp_path / 'REPORT.md').read_text() == report
+    assert len(files) >= 12
+    for name in files:
+        assert (RESULTS / name).stat().st_size > 10_000, name
+
+
+def test_readme_block_is_generated_from_the_committed_results(doc):
+    readme = (REPO / 'README.md').read_text()
+    assert reproduce.readme_table(doc) in readme, \
+        'README results block is stale: run make reproduce'
+
+
+def test_results_record_the_commit_they_were_made_from(doc):
+    prov = doc['provenance']
+    assert re.fullmatch(r'[0-9a-f]{40}', prov['commit'])
+    assert prov['code_modified'] is False
+    assert prov['monte_carlo'] == doc['monte_carlo']['n'] == 1000
+    try:
+        done = subprocess.run(['git', '-C', str(REPO), 'merge-base', '--is-ancestor',
+                               prov['commit'], 'HEAD'], capture_output=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        pytest.skip('git is not available')
+    if done.returncode == 128:
+        pytest.skip('not a git checkout')
+    assert done.returncode == 0, f"results were made from {prov['commit']}, not in HEAD's history"
+
+
+@pytest.fixture(scope='module')
+def rerun():
+    setup = reproduce.Setup()
+    scenarios = reproduce.run_scenarios(setup, RERUN)
+    uncertainty = reproduce.run_uncertainty(setup, (1.2,))
+    ex2_doc, ex2, family = reproduce.example2_results()
+    return setup, scenarios, uncertainty, ex2_doc, ex2, family
+
+
+def _compare(new, old, where):
+    if isinstance(old, dict):
+        assert set(new) == set(old), where
+        for key in old:
+            if key != 'wall_time_s':
+                _compare(new[key], old[key], f'{where}.{key}')
+    elif isinstance(old, list):
+        assert len(new) == len(old), where
+        for i, (a, b) in enumerate(zip(new, old)):
+            _compare(a, b, f'{where}[{i}]')
+    elif isinstance(old, float) and not isinstance(old, bool):
+        # deterministic runs; numerical-noise values (below 1e-6) agree to 1e-6 absolute
+        assert new == pytest.approx(old, rel=1e-6, abs=1e-9 if abs(old) > 1e-6 else 1e-6), where
+    else:
+        assert new == old, where
+
+
+def test_the_current_code_reproduces_the_committed_results(doc, rerun):
+    setup, scenarios, uncertainty, ex2_doc, _, _ = rerun
+    new = json.loads(json.dumps({name: s for name, (_, s) in scenarios.items()}))
+    for name in RERUN:
+        _compare(new[name], doc['scenarios'][name], name)
+    _compare(json.loads(json.dumps(reproduce.theorem_block(setup, 20000.0))),
+             doc['theorem']['paper_k'], 'theorem.paper_k')
+    _compare(json.loads(json.dumps(reproduce.theorem_block(setup, 2000.0))),
+             doc['theorem']['section4_k'], 'theorem.section4_k')
+    _compare(json.loads(json.dumps(reproduce.sampled_data_check(setup))), doc['sampled_data'],
+             'sampled_data')
+    _compare(json.loads(json.dumps(ex2_doc)), doc['example2'], 'example2')
+    _, entry = uncertainty['1.2']
+    for case in ('nominal', 'disturbed'):
+        _compare(json.loads(json.dumps(entry[case][1])), doc['uncertainty']['1.2'][case],
+                 f'uncertainty.1.2.{case}')
+    for name in ('fig2', 'fig2_disturbed', 'fig3'):
+        for block in ('continuous', 'sampled'):
+            _, eps, disturbed = reproduce.SCENARIOS[name]
+            check = reproduce.bounds_check(scenarios[name][0][block], eps, setup, disturbed)
+            _compare(json.loads(json.dumps(check)), doc['bounds'][name][block],
+                     f'bounds.{name}.{block}')
+    # the first 20 states of the committed Monte Carlo draw
+    first = reproduce.monte_carlo(setup, 'feedback_linearization', 20, doc['monte_carlo']['seed'])
+    assert first['converged_fraction'] == 1.0
+    assert first['worst_output_error_final'] <= doc['monte_carlo']['worst_output_error_final']
+
+
+def test_figures_are_written_with_labels(doc, rerun, tmp_path):
+    _, scenarios, uncertainty, _, ex2, family = rerun
+    files = reproduce.write_figures(tmp_path, scenarios, ex2, doc=doc, uncertainty=uncertainty,
+                                    ex2_family=family)
+    assert {'fig2_outputs_eps0.01.png', 'fig3_outputs_eps1.png', 'fig4_6_attractor.png',
+            'attractor_norm.png', 'fig11_error_output1.png', 'fig14_error_output4.png',
+            'uncertainty.png', 'bounds.png', 'fig15_example2.png'} <= set(files)
+    for name in files:
+        assert (tmp_path / name).stat().st_size > 10_000, name
+
+
+def test_every_verdict_row_is_checked_here(rows):
+    checked = ('Theorem 1 holds', 'The printed constants', 'k(eps)', "Theorem 1 with Section 4's",
+               'Outputs track', 'Smaller eps', 'Convergence rate formula', 'Almost disturbance',
+               "Bounds of Theorem 1's proof", 'Errors enter', 'Robust to model uncertainty',
+               'Proposed converges faster', 'Avoids torque chattering', '"Globally"',
+               'eps = 0.01 with the printed gain', 'Example 2', 'Superior to the singular',
+               'Takes the place of LQR', 'Takes the place of the posture-energy')
+    assert len(rows) == len(checked)
+    for claim in rows:
+        assert sum(claim.startswith(c) for c in checked) == 1, claim
+
+
+# -- each verdict against independent numbers --------------------------------------------------
+
+def test_theorem_1_under_the_disturbance(doc, rows):
+    # phi_eta = [[1, 0], [0, 1], 0, 0] (eqs. 111-112, 135-138): H11 = 2 - (121/22) 4 = -20;
+    # H22 = 1e4 - 2 (121/22) k eps^2 P^2 / (eps^2 P / 2) = 1e4 - 22 k P
+    for key, k in (('paper_k', 2000.0), ('section4_k', 200.0)):
+        th = doc['theorem'][key]['paper_disturbance']
+        assert th['H11'] == pytest.approx(-20.0)
+        assert th['H12'] == pytest.approx(-2.0 / math.sqrt(2.0 * k * 0.01))
+        assert th['H22'] == pytest.approx(1e4 - 22.0 * k * 0.01)
+        assert th['conditions_met'] is False
+    assert verdict(rows, 'Theorem 1 holds') == 'does not hold (for either k)'
+
+
+def test_printed_constants_need_k_of_eq_203(doc, rows):
+    config = yaml.safe_load((REPO / 'config' / 'flma.yaml').read_text())
+    assert config['/**']['ros__parameters']['controller']['k_gain'] == 20000.0 == doc['k_gain']
+    printed_h12 = -0.1 * 0.01 ** -0.25                      # Section 4
+    paper, section4 = doc['theorem']['paper_k'], doc['theorem']['section4_k']
+    assert paper['no_disturbance']['H12'] == pytest.approx(printed_h12, rel=1e-9)
+    assert section4['no_disturbance']['H12'] == pytest.approx(-1.0)
+    alpha_s = (2.0 + 1e4 - math.sqrt((1e4 - 2.0) ** 2 + 4.0 * 0.1)) / 4.0   # eq. (217)
+    assert paper['no_disturbance']['alpha_s'] == pytest.approx(alpha_s, rel=1e-12)
+    assert paper['no_disturbance']['delta_max'] == 10.0 and section4['no_disturbance'][
+        'delta_max'] == 1.0                                      # eq. (261)
+    assert verdict(rows, 'The printed constants') == \
+        "holds with eq. (203)'s k = 20000 sqrt(eps); not with 2000 sqrt(eps) (H12)"
+    assert verdict(rows, 'k(eps)') == "the paper prints two values; Section 4's 2000 is the typo"
+    assert verdict(rows, "Theorem 1 with Section 4's") == \
+        'conditions hold without disturbance, fail with it; H12 not reproduced'
+
+
+def _eta_nominal(t, gain):
+    """Return theta - y of the nominal continuous loop: eta' = -eta + e, e = e0 exp(-K t)."""
+    return E0 * math.exp(-t) + E0 * (math.exp(-t) - math.exp(-gain * t)) / (gain - 1.0)
+
+
+def test_outputs_track(doc, rows):
+    f2 = doc['scenarios']['fig2']
+    c, s = f2['continuous'], f2['sampled']
+    assert c['eta_peak_after_5s'] == pytest.approx(_eta_nominal(5.0, 5000.0), rel=1e-6)
+    # sampled: over the first period the held torque gives e = e0 (1 - K T t / T), so theta
+    # gains e0 T (1 - K T / 2) before sigma is at y: eta(5) = (e0 + e0 T (1 - K T / 2)) e^-5
+    k_exact = (1.0 - math.exp(-ALPHA * T / 0.01)) / T
+    assert s['eta_peak_after_5s'] == pytest.approx(
+        E0 * (1.0 + T * (1.0 - k_exact * T / 2.0)) * math.exp(-5.0), rel=1e-4)
+    for block in (c, s):
+        assert block['eta_rate_fit'] == pytest.approx(1.0, rel=1e-3)     # eta' = -eta
+        assert block['norm_rate_fit'] == pytest.approx(1.0, rel=1e-3)
+        assert block['output_error_final'] < 1e-9
+    assert verdict(rows, 'Outputs track') == 'holds (continuous and sampled)'
+
+
+def test_smaller_eps_is_faster_for_sigma_only(doc, rows):
     s = doc['scenarios']
-    assert doc['theorem']['no_disturbance']['conditions_met'] is True
-    assert doc['theorem']['paper_disturbance']['conditions_met'] is False
-    assert s['fig2']['output_error_final'] < 1e-6
-    assert s['fig2']['settling_time'] < s['fig3']['settling_time']
-    assert s['fig2_disturbed']['eta_peak_after_5s'] > 0.5       # theta is not decoupled
-    assert s['fig2_disturbed']['output_error_peak_after_1s'] < 1e-2
-    assert s['fig2']['disturbance'] is False and s['fig2_disturbed']['disturbance'] is True
-    assert doc['sampled_data']['continuous_diverged'] is True
-    assert doc['monte_carlo']['converged_fraction'] == 1.0
+    # continuous: |e| = e0 exp(-alpha t / eps) leaves 2 % at ln(50) eps / alpha (0.1 ms samples)
+    assert s['fig2']['continuous']['settling_time'] == pytest.approx(math.log(50) / 5000, abs=1e-4)
+    assert s['fig3']['continuous']['settling_time'] == pytest.approx(math.log(50) / 50, abs=1e-4)
+    # sampled with the exact gain: e[k] = exp(-alpha T k / eps) e0, the first k below 2 %
+    assert s['fig2']['sampled']['settling_time'] == pytest.approx(T)
+    assert s['fig3']['sampled']['settling_time'] == pytest.approx(
+        math.ceil(math.log(50) / (ALPHA * T)) * T)
+    # the error norm decays at eta's rate 1 for both eps; eq. (260): T T2 / Dmax with
+    # Dmax = k gamma / 2 = 10 (eps = 0.01) and 100 (eps = 1), T ~ 2, T2 = 1
+    conv = doc['convergence']
+    assert conv['fig2']['paper_k']['rate_260'] == pytest.approx(0.2, rel=1e-4)
+    assert conv['fig3']['paper_k']['rate_260'] == pytest.approx(0.02, rel=1e-4)
+    for name in ('fig2', 'fig3'):
+        for block in ('continuous', 'sampled'):
+            assert conv[name]['measured_norm_rate'][block] == pytest.approx(1.0, rel=1e-3)
+    assert verdict(rows, 'Smaller eps') == \
+        'holds for sigma, does not hold for theta and the error norm'
+    assert verdict(rows, 'Convergence rate formula') == \
+        'holds as a lower bound (10 times below the measured rate with k = 20000 sqrt(eps)); ' \
+        'not a prediction'
 
 
-def test_report_and_figures_are_written(run):
-    _, out = run
-    report = (out / 'REPORT.md').read_text()
-    assert '| claim | paper | measured | verdict |' in report
-    assert 'does not hold' in report
-    for name in ('fig2_outputs_eps0.01.png', 'fig3_outputs_eps1.png', 'fig4_6_attractor.png',
-                 'fig11_error_output1.png', 'fig14_error_output4.png', 'fig15_example2.png'):
-        assert (out / name).stat().st_size > 10_000, name
-        assert f'({name})' in report
+def _disturbed_joint(gain, t_end=10.0):
+    """Solve e' = -K e + sin t, eta' = -eta + e + sin t, e = eta = e0 at 0 (joints 1, 2)."""
+    t = np.arange(0.0, t_end + 1e-12, 1e-4)
+    sol = solve_ivp(lambda s, z: [-gain * z[0] + math.sin(s), -z[1] + z[0] + math.sin(s)],
+                    (0.0, t_end), [E0, E0], method='Radau', rtol=1e-12, atol=1e-14, t_eval=t)
+    return t, sol.y[0], sol.y[1]
+
+
+def test_almost_disturbance_decoupling_holds_for_sigma_not_theta(doc, rows):
+    s = doc['scenarios']
+    for name, gain in (('fig2_disturbed', 5000.0), ('fig3_disturbed', 50.0)):
+        t, e, eta = _disturbed_joint(gain)
+        late = t >= 5.0
+        block = s[name]['continuous']
+        # the forced response of e' = -K e + sin t has the amplitude 1 / sqrt(K^2 + 1)
+        assert block['output_error_peak_after_5s'] == pytest.approx(1 / math.hypot(gain, 1),
+                                                                    rel=1e-4)
+        assert block['eta_peak_after_5s'] == pytest.approx(np.abs(eta[late]).max(), rel=1e-5)
+    # sampled: each period adds int sin ~ T sin t and the exact gain removes 1 - exp(-5) of it
+    floor = T / (1.0 - math.exp(-ALPHA * T / 0.01))
+    assert s['fig2_disturbed']['sampled']['output_error_peak_after_5s'] == pytest.approx(
+        floor, rel=0.01)
+    assert verdict(rows, 'Almost disturbance') == \
+        'holds for sigma (amplitude proportional to eps), does not hold for theta'
+
+
+def test_bounds_of_the_proof(doc, rows):
+    b = doc['bounds']
+    # continuous, no disturbance: J0 = 4 e0^2 (1 + k / (4 alpha)) = 44 e0^2; at the first sample
+    # t1 = 0.1 ms the pointwise ratio is e0 e^(-K t1) / (sqrt(2 J0 / (k gamma)) e^(-0.1 t1))
+    t1 = 1e-4
+    pointwise = math.exp(-0.5) / math.sqrt(4.4) * math.exp(0.1 * t1)
+    ratios = b['fig2']['continuous']['max_ratio']
+    assert ratios['pointwise_A20'] == pytest.approx(pointwise, rel=1e-4)
+    j1 = 4 * E0 ** 2 * (_eta_nominal(t1, 5000.0) ** 2 / E0 ** 2 + 10.0 * math.exp(-1.0))
+    assert b['fig2']['continuous']['max_ratio']['lyapunov_216'] == pytest.approx(
+        j1 / (44 * E0 ** 2 * math.exp(-b['fig2']['continuous']['constants']['T'] * t1)),
+        rel=1e-4)
+    # under sin t with the printed constants: J -> 2 eta1^2 with amplitude ~1/sqrt(2), i.e. 1,
+    # against T1 / T = (5/22) 2 / 2 = 0.227 in eq. (216): a ratio of about 4.4
+    assert b['fig2_disturbed']['continuous']['max_ratio']['lyapunov_216'] == pytest.approx(
+        4.4, rel=0.005)
+    for name in ('fig2', 'fig3'):
+        for block in ('continuous', 'sampled'):
+            assert all(b[name][block]['holds'].values())
+    assert verdict(rows, "Bounds of Theorem 1's proof") == \
+        'hold without disturbance (eps = 0.01 and 1, continuous and sampled); under sin t all ' \
+        'hold except J (216)'
+
+
+def test_attractor(doc, rows):
+    d = doc['scenarios']['fig2_disturbed']['continuous']
+    r = math.sqrt(5.0 / 22.0 * 2.0 / 2.0)             # eq. (262) with T = 2, T2 = 1
+    assert d['attractor_radius'] == pytest.approx(r)
+    assert d['attractor_radius_A26'] == pytest.approx(r * math.sqrt(10.0))
+    t, e, eta = _disturbed_joint(5000.0)
+    late = t >= 5.0
+    quiet = np.array([_eta_nominal(x, 5000.0) for x in t[late]])     # joints 3, 4
+    norm = np.sqrt(2 * e[late] ** 2 + 2 * eta[late] ** 2 + 2 * quiet ** 2)
+    assert d['ultimate_bound_after_5s'] == pytest.approx(norm.max(), rel=1e-5)
+    assert verdict(rows, 'Errors enter') == \
+        "does not hold for eq. (262)'s radius, holds for eq. (A.26)'s"
+
+
+def test_model_uncertainty(doc, rows):
+    y = np.full(4, Y)
+    for factor in (0.8, 1.2):
+        entry = doc['uncertainty'][f'{factor:g}']['nominal']
+        for block, gain in (('continuous', 5000.0),
+                            ('sampled', (1.0 - math.exp(-ALPHA * T / 0.01)) / T)):
+            e = np.zeros(4)
+            for _ in range(20):       # rest: D(q) (-K e) + g(q) = c g(q), q = y + e
+                e = -(factor - 1.0) * np.linalg.solve(MODEL.inertia(y + e),
+                                                      MODEL.gravity(y + e)) / gain
+            assert entry[block]['output_error_final'] == pytest.approx(np.abs(e).max(), rel=2e-3)
+            # theta_un = (1/c - 1) D^-1 tau, largest at t = 0: D^-1 tau0 = -K e0 + D^-1 g(q0)
+            q0 = np.ones(4)
+            free = np.linalg.solve(MODEL.inertia(q0), MODEL.gravity(q0))
+            theta0 = (1.0 / factor - 1.0) * (-gain * E0 + free)
+            assert entry[block]['theta_un_sup'] == pytest.approx(np.linalg.norm(theta0),
+                                                                 rel=1e-6)
+    assert doc['theorem']['acceleration_channels']['H22'] == pytest.approx(1e4 - 880.0)
+    assert verdict(rows, 'Robust to model uncertainty') == \
+        "holds: bounded offset proportional to eps / alpha; the theorem's bound says nothing here"
+
+
+def _fuzzy(error, points=20001):
+    """Return u_fuzzy at de/dt = 0 from Table 1's ZE row PB PM PS ZE NS NM NB (centroid)."""
+    u = np.linspace(-1.0, 1.0, points)
+    centres = np.linspace(-1.0, 1.0, 7)
+    row = (6, 5, 4, 3, 2, 1, 0)         # the output set of each error set on the ZE row
+    error = min(max(error, -1.0), 1.0)
+    aggregated = np.zeros_like(u)
+    for j in range(7):
+        strength = max(0.0, 1.0 - 3.0 * abs(error - centres[j]))
+        if strength > 0.0:
+            shape = np.maximum(0.0, 1.0 - 3.0 * np.abs(u - centres[row[j]]))
+            aggregated = np.maximum(aggregated, np.minimum(strength, shape))
+    return float(np.sum(u * aggregated) / np.sum(aggregated))
+
+
+def test_faster_than_the_section_5_fuzzy(doc, rows):
+    # at rest the Section 5 fuzzy controller (no gravity term, scales 1 rad and 100 N m)
+    # balances gravity with its error: 100 u_fuzzy(e_j) = g_j(y + e)
+    def residual(e):
+        return [100.0 * _fuzzy(e[j]) - MODEL.gravity(np.full(4, Y) + e)[j] for j in range(4)]
+
+    e = fsolve(residual, np.full(4, -0.2), xtol=1e-12)
+    s = doc['scenarios']
+    assert s['fuzzy_paper']['continuous']['eta_final'] == pytest.approx(np.abs(e).max(), rel=2e-3)
+    assert s['fuzzy_paper']['continuous']['settling_time'] is None
+    assert s['fig2']['continuous']['settling_time'] < s['fuzzy']['continuous']['settling_time']
+    assert verdict(rows, 'Proposed converges faster') == \
+        'holds against the Section 5 fuzzy; against fuzzy + g(q): holds for sigma, does not ' \
+        'hold for theta'
+
+
+def test_chattering(doc, rows):
+    s = doc['scenarios']
+    # in the band |e| <= K T the switching term -K D sign(e) changes at every period: the
+    # torque reverses about 1/T times a second; its switching part is at most
+    # K max_i sum_j |D_ij| (u_v = -K sign e), which bounds its RMS above 50 Hz
+    assert s['sliding_mode']['sampled']['chattering']['reversals_per_s'] == pytest.approx(
+        1000.0, rel=0.01)
+    assert s['sliding_mode']['continuous']['chattering']['reversals_per_s'] == pytest.approx(
+        10000.0, rel=0.01)
+    switching = 5.0 * np.abs(MODEL.inertia(np.full(4, Y))).sum(axis=1).max()
+    for block in ('continuous', 'sampled'):
+        assert 0.1 * switching < s['sliding_mode'][block]['chattering']['hf_rms'] < switching
+    # the proposed torque: no reversal without disturbance; under sin t only at the extrema of
+    # sin t in [1, 10] s (pi/2, 3 pi/2, 5 pi/2): 3 in 9 s
+    for block in ('continuous', 'sampled'):
+        assert s['fig2'][block]['chattering']['reversals_per_s'] == 0.0
+        assert s['fig2_disturbed'][block]['chattering']['reversals_per_s'] == pytest.approx(3 / 9)
+        assert s['fig2_disturbed'][block]['chattering']['hf_rms'] < 1e-5
+    assert verdict(rows, 'Avoids torque chattering') == \
+        'holds: below the sliding-mode reference on both measures, continuous and sampled'
+
+
+def test_globally_means_the_box(doc, rows):
+    mc = doc['monte_carlo']
+    assert mc['box'] == {'theta': [-math.pi, math.pi], 'theta_dot': [-5.0, 5.0]}
+    assert mc['n'] == 1000 and mc['converged_fraction'] == 1.0 and mc['diverged'] == 0
+    assert doc['monte_carlo_continuous']['n'] == 20
+    assert doc['monte_carlo_continuous']['converged_fraction'] == 1.0
+    assert verdict(rows, '"Globally"') == \
+        'every sampled state in the box converged (a box, not "global")'
+
+
+def test_printed_gain_under_zero_order_hold(doc, rows):
+    sd = doc['sampled_data']
+    # e[k+1] = (1 - K T) e[k] is stable iff K T < 2: T < 2 eps / alpha; with one period of
+    # delay z^2 - z + K T needs K T < 1
+    assert sd['max_stable_period'] == pytest.approx(2 * 0.01 / ALPHA)
+    assert sd['max_stable_period_one_delay'] == pytest.approx(0.01 / ALPHA)
+    assert sd['continuous']['spectral_radius'] == pytest.approx(abs(1.0 - 5.0))
+    assert sd['exact']['gain'] == pytest.approx((1.0 - math.exp(-5.0)) / T)
+    assert sd['probes_at_limit']['0.9']['error_x100_after_s'] is None
+    assert sd['probes_at_limit']['1.1']['error_x100_after_s'] is not None
+    assert sd['continuous_diverged'] is True
+    assert verdict(rows, 'eps = 0.01 with the printed gain') == \
+        'fact: as printed the law needs a rate above 2.5 kHz'
+
+
+def test_example_2_and_its_eps_family(doc, rows):
+    # e1' = e2 + w, e2' = -k1 e1 - k2 e2: |E1 / W| at 1 rad/s = |(k2 + j) / (k1 - 1 + k2 j)|
+    for entry in doc['example2']['eps_family']:
+        k1, k2 = 52.0 / entry['eps'] ** 2, 52.0 / entry['eps']
+        assert entry['amplitude_after_10s'] == pytest.approx(
+            0.1 * abs((k2 + 1j) / (k1 - 1.0 + k2 * 1j)), rel=1e-3)
+    assert verdict(rows, 'Example 2') == \
+        'tracks: holds; decoupled by eq. (266): does not hold; by the eps family: holds ' \
+        '(amplitude proportional to eps)'
+
+
+def test_claims_out_of_reach_say_so(rows):
+    assert verdict(rows, 'Superior to the singular') == 'out of reach'
+    assert verdict(rows, 'Takes the place of LQR') == 'cannot be tested'
+    assert verdict(rows, 'Takes the place of the posture-energy') == 'out of reach'
 
 
 @pytest.mark.parametrize('args, message', [
     (['--monte-carlo', '0'], '--monte-carlo must be at least 1'),
+    (['--monte-carlo-continuous', '-1'], '--monte-carlo-continuous must be at least 0'),
     (['--params-file', '/nonexistent.yaml'], 'cannot read parameter file'),
+    (['--readme', str(REPO / 'package.xml')], 'has no results block'),
     (['--seed', 'x'], "invalid int value: 'x'"),
 ])
 def test_bad_arguments_get_one_clear_line(args, message):
