@@ -1251,7 +1251,8 @@ def write_figures(out: Path, scenarios: dict, ex2, radius_name='fig2_disturbed',
         ax.axhline(r262, color='k', ls='--', lw=0.8, label=f'radius of eq. (262): {r262:.3f}')
         ax.axhline(r26, color='k', ls=':', lw=0.8, label=f'radius of eq. (A.26): {r26:.3f}')
         ax.set_xlabel('t [s]')
-        ax.set_ylabel(r'$\|[\sigma - y;\ \theta - y]\|$')
+        ax.set_ylabel(r'$\|[\sigma - y;\ \theta - y]\|$ (rad and rad/s, mixed as in eq. A.23)',
+                      fontsize=8)
         ax.set_title('Distance to the attractor centre (eq. A.23), eps = 0.01', fontsize=10)
         ax.grid(alpha=0.3, which='both')
         ax.legend(fontsize=7, loc='center left', bbox_to_anchor=(1.01, 0.5))

@@ -1,6 +1,7 @@
 """Controllers: the paper's law, its sampled-data forms, and the baselines."""
 
 import math
+import os
 
 from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinearization, Fuzzy,
                               LQR, make_controller, reference_from_mapping, SampledReference,
@@ -129,7 +130,12 @@ def test_position_target_tracks_a_sinusoid_in_theta():
 
 
 def _skfuzzy_reference(universe, error, rate):
-    fuzz = pytest.importorskip('skfuzzy')
+    # scikit-fuzzy is a required test dependency (requirements-test.txt): on CI (CI set) a
+    # missing one fails the test instead of skipping it; elsewhere only this test is skipped
+    if os.environ.get('CI'):
+        import skfuzzy as fuzz
+    else:
+        fuzz = pytest.importorskip('skfuzzy')
     sets = {label: fuzz.trimf(universe, [c - 1 / 3, c, c + 1 / 3])
             for label, c in zip(LABELS, CENTRES)}
     error, rate = np.clip(error, -1, 1), np.clip(rate, -1, 1)
