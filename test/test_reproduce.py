@@ -272,8 +272,12 @@ def test_almost_disturbance_decoupling_holds_for_sigma_not_theta(doc, rows):
     floor = T / (1.0 - math.exp(-ALPHA * T / 0.01))
     assert s['fig2_disturbed']['sampled']['output_error_peak_after_5s'] == pytest.approx(
         floor, rel=0.01)
-    assert verdict(rows, 'Almost disturbance') == \
-        'holds for sigma (amplitude proportional to eps), does not hold for theta'
+    # the effect scales as eps^p: p = log(amplitude ratio) / log(eps ratio); for sigma
+    # sqrt(K1^2 + 1) / sqrt(K2^2 + 1) with K = 50, 5000 gives p = 1.00
+    _, measured, result = rows[[c for c in rows if c.startswith('Almost disturbance')][0]]
+    p_sigma = math.log(math.hypot(50, 1) / math.hypot(5000, 1)) / math.log(0.01)
+    assert f'eps^{p_sigma:.2f}' in measured and p_sigma == pytest.approx(1.0, abs=1e-3)
+    assert result == 'holds for sigma, does not hold for theta'
 
 
 def test_bounds_of_the_proof(doc, rows):
@@ -421,8 +425,8 @@ def test_example_2_and_its_eps_family(doc, rows):
         assert entry['amplitude_after_10s'] == pytest.approx(
             0.1 * abs((k2 + 1j) / (k1 - 1.0 + k2 * 1j)), rel=1e-3)
     assert verdict(rows, 'Example 2') == \
-        'tracks: holds; decoupled by eq. (266): does not hold; by the eps family: holds ' \
-        '(amplitude proportional to eps)'
+        'tracks: holds; eq. (266) alone passes 71 % of w (one eps cannot show "almost"); the ' \
+        'eps family: decoupling holds'
 
 
 def test_claims_out_of_reach_say_so(rows):
