@@ -544,13 +544,26 @@ class PdSettings(Group):
 
 
 @dataclass(frozen=True)
+class SlidingModeSettings(Group):
+    """The sliding-mode reference for chattering: sign switching on the paper's sigma."""
+
+    PREFIX: ClassVar[str] = 'controller.sliding_mode.'
+
+    gain: tuple = param('floats', 'switching gain K per joint: u_v = y_dot - K sign(sigma - y); '
+                        "above the disturbance's bound on sigma_dot", 'rad/s', minimum=0.0,
+                        exclusive_minimum=True)
+    boundary_layer: float = param('float', '0: the pure sign; phi > 0: sat(e / phi) instead',
+                                  'rad', minimum=0.0)
+
+
+@dataclass(frozen=True)
 class ControllerSettings(Group):
     """The control law: the paper's feedback linearization (eqs. 155-170) or a baseline."""
 
     PREFIX: ClassVar[str] = 'controller.'
 
     method: str = param('str', 'control law',
-                        choices=('feedback_linearization', 'fuzzy', 'lqr', 'pd'))
+                        choices=('feedback_linearization', 'fuzzy', 'lqr', 'pd', 'sliding_mode'))
     eps: float = param('float', 'epsilon of eq. (161): u_v = y_dot - (alpha / eps) (sigma - y)',
                        minimum=0.0, exclusive_minimum=True)
     alpha: tuple = param('floats', 'Hurwitz gain alpha_1 of eq. (162), per joint (one value: '
@@ -566,6 +579,7 @@ class ControllerSettings(Group):
     fuzzy: FuzzySettings = group(FuzzySettings)
     lqr: LqrSettings = group(LqrSettings)
     pd: PdSettings = group(PdSettings)
+    sliding_mode: SlidingModeSettings = group(SlidingModeSettings)
 
 
 @dataclass(frozen=True)

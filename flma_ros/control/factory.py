@@ -8,6 +8,7 @@ from flma_ros.control.fuzzy import Fuzzy
 from flma_ros.control.lqr import LQR
 from flma_ros.control.pd import ComputedTorquePD
 from flma_ros.control.reference import make_reference
+from flma_ros.control.sliding_mode import SlidingMode
 from flma_ros.dynamics import ArmDynamics
 from flma_ros.settings import ControllerSettings
 
@@ -41,4 +42,6 @@ def make_controller(settings: ControllerSettings, model: ArmDynamics,
                    lqr.effort_weight)
     if method == 'pd':
         return ComputedTorquePD(model, settings.pd.kp, settings.pd.kd)
+    if method == 'sliding_mode':
+        return SlidingMode(model, settings.sliding_mode.gain, settings.sliding_mode.boundary_layer)
     raise ValueError(f'unknown controller method {method!r}; use one of {", ".join(METHODS)}')
