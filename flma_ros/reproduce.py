@@ -29,7 +29,7 @@ from flma_ros.settings import flatten, node_settings
 from flma_ros.simulation import initial_state, simulate, simulate_continuous
 from flma_ros.theory import (ACCELERATION_CHANNELS, appendix_bounds, attractor_radius,
                              BoundConstants, channel_matrix, flma_lyapunov, flma_theorem,
-                             flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_PAPER,
+                             flma_theorem_channels, K_GAIN_EQ_203,
                              K_GAIN_SECTION_4, PAPER_SECTION_4)
 import numpy as np
 

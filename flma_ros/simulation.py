@@ -14,7 +14,6 @@ from typing import Optional
 
 from flma_ros.control.base import Controller
 from flma_ros.disturbance import Disturbance
-from flma_ros.dynamics import ArmDynamics
 from flma_ros.engines.base import PlantEngine
 from flma_ros.engines.model_engine import integrate_period
 from flma_ros.model import ArmModel

@@ -13,10 +13,10 @@ import signal
 import subprocess
 import time
 
+from conftest import Peer
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.bag_reader import read_run
 from flma_ros.nodes.common import LOOP_DEPTH
-from conftest import Peer
 from helpers import last_json, offline_fig2, read_bag, stamp
 import numpy as np
 import pytest
@@ -344,8 +344,8 @@ def test_a_negative_clock_is_refused_and_the_run_goes_on(processes, peer, tmp_pa
     assert summary['messages']['/joint_states'] == 2001
 
 
-def test_the_plant_starts_only_with_a_command_publisher_of_the_right_type(processes, peer,
-                                                                        ros_env):
+def test_the_plant_starts_only_with_a_command_publisher_of_the_right_type(
+        processes, peer, ros_env):
     peer.listen('/joint_states', JointState)
     plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0')
     other = Peer(ros_env)                 # a participant of its own: a topic has one type there

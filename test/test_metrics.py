@@ -89,6 +89,8 @@ def test_membership_report_wording():
     assert metrics.membership_report(0.25, 1e-3, None) == \
         'radius 0.25, inside within 0.25: never entered'
     assert metrics.membership_report(0.25, 0.0, math.nan).endswith('never entered')
+
+
 def test_high_frequency_rms_keeps_only_the_part_above_the_cutoff():
     t = np.arange(0.0, 10.0, 1e-4)                      # 10 kHz
     low, high = 3.0 * np.sin(2 * math.pi * 1.0 * t), 0.5 * np.sin(2 * math.pi * 200.0 * t)

@@ -58,7 +58,6 @@ def integrate_period(plant: ArmDynamics, t: float, q, qd, tau, period: float,
     return _rk4(rhs, t, q, qd, period / substeps, int(substeps))
 
 
-
 class ModelEngine(PlantEngine):
     """
     The arm integrated from ``model``.
