@@ -124,7 +124,7 @@
     # command_deadline [s] (0.8 of the 1 ms period); 0: always one period late.
     command_deadline: 0.0008
     command_timeout: 0.1
-    timeout_action: hold
+    timeout_action: brake
 
     # -- monitor ------------------------------------------------------------
     bag_path: ''

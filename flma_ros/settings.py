@@ -631,9 +631,11 @@ class PlantSettings(Group):
     command_timeout: float = param('float', 'no valid command for this long: timeout_action '
                                    '(realtime), or ERROR and the state sent again (lockstep); '
                                    '0: never', 's', minimum=0.0)
-    timeout_action: str = param('str', 'realtime: zero: apply zero torque; hold: keep the last '
-                                "command (as ros2_control's forward controllers do)",
-                                choices=('zero', 'hold'))
+    timeout_action: str = param('str', 'realtime, without commands: brake: the joints stop and '
+                                "hold their position (as a robot's brakes do); hold: keep the "
+                                "last torque (as ros2_control's forward controllers do: a joint "
+                                'without a restoring force then accelerates); zero: no torque '
+                                '(the arm falls)', choices=('brake', 'hold', 'zero'))
 
 
 @dataclass(frozen=True)

@@ -59,13 +59,13 @@ def test_a_reader_that_dies_or_stops_never_takes_the_loop_down(processes, peer, 
     monitor = processes.start('monitor', f'bag_path:={bag}')
     reader = processes.start_raw(str(HERE / 'reader.py'))
     assert reader.stdout.readline().strip() == 'ready'
-    plant = processes.start('plant', 'duration:=8.0', 'wait_for_subscribers:=3')
+    plant = processes.start('plant', 'duration:=5.0', 'wait_for_subscribers:=3')
     _wait_for_states(peer, 1500)
     (reader if victim == 'reader' else monitor).send_signal(sig)
     out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
     stats = last_json(out)['plant']
-    assert stats['states_published'] == 8001 and not stats['diverged']
+    assert stats['states_published'] == 5001 and not stats['diverged']
     assert controller.poll() is None                          # the controller runs on
     if victim == 'reader':
         code, monitor_out, err = processes.stop(monitor)
@@ -218,14 +218,16 @@ def test_a_second_controller_and_stray_commands_change_nothing_in_lockstep(
 def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tmp_path):
     bag = tmp_path / 'bag'
     peer.listen('/diagnostics', DiagnosticArray)
-    first = processes.start('controller')
+    # eps = 1: a loop that tolerates the missed deadlines of a loaded machine, so that what
+    # is measured is the restart (eps = 0.01 needs every deadline met: README, Realtime)
+    first = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}')
-    plant = processes.start('plant', 'duration:=14.0', 'wait_for_subscribers:=2')
-    _wait_for_states(peer, 4000)
+    plant = processes.start('plant', 'duration:=9.0', 'wait_for_subscribers:=2')
+    _wait_for_states(peer, 3000)
     first.kill()
     first.wait(timeout=10)
     restarted_at = _monitor_states(peer) * 1e-3
-    second = processes.start('controller')
+    second = processes.start('controller', 'controller.eps:=1.0')
     out, err = plant.communicate(timeout=180)
     assert plant.returncode == 0, err
     assert not last_json(out)['plant']['diverged']

@@ -132,6 +132,29 @@ def test_plant_rejects_bad_commands_and_times_out_to_zero_torque(processes, peer
     assert code == 0
 
 
+@pytest.mark.parametrize('action', ['hold', 'brake'])
+def test_plant_timeout_holds_the_last_torque_or_brakes(processes, peer, action):
+    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
+                            'command_timeout:=0.2', f'timeout_action:={action}')
+    peer.listen('/joint_states', JointState)
+    pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 100)
+    peer.spin(30, lambda: pub.get_subscription_count() > 0)
+    pub.publish(Float64MultiArray(data=[3.0, 2.0, 1.0, 0.5]))
+    peer.spin(30, lambda: len(peer.received['/joint_states']) > 10)
+    peer.spin(1.0)                                          # no more commands: timed out
+    last = peer.received['/joint_states'][-50:]
+    stamps = [m.header.stamp.nanosec + m.header.stamp.sec * 10**9 for m in last]
+    assert stamps == sorted(set(stamps)) and stamps[0] >= 500_000_000    # the loop runs
+    if action == 'hold':
+        assert all(np.allclose(m.effort, [3.0, 2.0, 1.0, 0.5]) for m in last)
+    else:
+        assert all(np.array_equal(m.position, last[0].position) for m in last)
+        assert all(np.array_equal(m.velocity, [0.0] * 4) for m in last)
+        assert all(np.array_equal(m.effort, [0.0] * 4) for m in last)
+    code, _, err = processes.stop(plant)
+    assert code == 0 and f'no valid command for 0.2 s' in err
+
+
 def test_plant_divergence_stops_cleanly(processes, peer):
     # no controller: the arm falls; past max_speed the plant stops and reports it
     plant = processes.start('plant', 'wait_for_subscribers:=0', 'start_delay:=0.0',

@@ -109,6 +109,13 @@ class Command(NamedTuple):
     received_ns: int                        # monotonic arrival time
 
 
+#: what the timeout actions do, for the log line
+TIMEOUT_ACTIONS = {'zero': 'applying zero torque', 'hold': 'holding the last command',
+                   'brake': 'braking: the joints stop and hold their position'}
+#: the timeout action ``brake`` in place of a command
+BRAKE = Command(np.zeros(0), None, 0)
+
+
 class PlantNode(FlmaNode):
     """
     The simulated arm.
@@ -156,6 +163,7 @@ class PlantNode(FlmaNode):
         self._timed_out = False
         self._stalled_since = None       # lockstep: monotonic time of the unanswered state
         self._published_ns = None
+        self._sent = {}                   # stamp -> monotonic publication time, the latest ones
         self._started_ns = None
         self._ready_since = None
         self._lock = threading.RLock()           # the cycle thread and the executor's callbacks
@@ -231,6 +239,9 @@ class PlantNode(FlmaNode):
         if self.clock_pub.get_subscription_count():
             self.clock_pub.publish(Clock(clock=msg.header.stamp))
         self._published_ns = time.monotonic_ns()
+        self._sent[self.stamp] = self._published_ns      # for the latency of its answer
+        if len(self._sent) > 64:
+            del self._sent[next(iter(self._sent))]
         self._integrated = False
         n_steps = self.config.n_steps
         if n_steps is not None and self.k >= n_steps:
@@ -240,6 +251,13 @@ class PlantNode(FlmaNode):
     def integrate(self, command: Optional[Command]) -> bool:
         """Integrate period k with ``command`` (or the timeout action); False if it diverged."""
         cfg, settings = self.config, self.settings
+        if command is BRAKE:                     # the joints stop and hold where they are
+            self.qd = np.zeros_like(self.qd)
+            self.applied = np.zeros_like(self.q)
+            cfg.engine.reset(self.q, self.qd)
+            self.k += 1
+            self._integrated = True
+            return True
         if command is None:
             tau = np.zeros_like(self.q)
         else:
@@ -290,6 +308,10 @@ class PlantNode(FlmaNode):
             self.publish_state()
         self._started_ns = self._published_ns
         if self.settings.plant.mode == 'realtime':
+            with self._lock:
+                early = self._command                # a controller that commanded before state 0
+                if early is not None and early.answers in (0, None):
+                    self._start_clock(early, time.monotonic_ns())
             self._loop = threading.Thread(target=self._run_realtime, name='plant_cycle',
                                           daemon=True)
             self._loop.start()
@@ -332,6 +354,11 @@ class PlantNode(FlmaNode):
                 self._tick()
             tick += 1
 
+    def _start_clock(self, command: Command, now_ns: int):
+        self.integrate(command)
+        self._clock_start_ns = now_ns
+        self._first_answer.set()
+
     def _tick(self):
         """Finish period k (late: with the newest earlier command), publish state k + 1."""
         now = time.monotonic_ns()
@@ -358,14 +385,16 @@ class PlantNode(FlmaNode):
         stale = timeout_ns > 0 and now_ns - since > timeout_ns
         if stale and not self._timed_out:
             self.counts['command_timeouts'] += 1
-            action = 'zero torque' if plant.timeout_action == 'zero' or command is None \
-                else 'the last command'
+            action = TIMEOUT_ACTIONS['zero' if command is None and plant.timeout_action == 'hold'
+                                     else plant.timeout_action]
             self.get_logger().warning(f'no valid command for {plant.command_timeout:g} s: '
-                                      f'applying {action}')
+                                      f'{action}')
         elif not stale and self._timed_out:
             self.get_logger().info('commands are back')
         self._timed_out = stale
-        return None if stale and plant.timeout_action == 'zero' else command
+        if not stale or plant.timeout_action == 'hold':
+            return command
+        return BRAKE if plant.timeout_action == 'brake' else None
 
     # -- lockstep ------------------------------------------------------------
 
@@ -419,19 +448,18 @@ class PlantNode(FlmaNode):
         else:
             self._answered = answers
         command = Command(tau, answers, now)
-        if answers == self.stamp and self._published_ns is not None:
-            self.latency.add(now - self._published_ns)
+        if answers in self._sent:
+            self.latency.add(now - self._sent[answers])
         if lockstep:
             if self.started and not self.finished and answers == self.stamp:
                 self._command = command
                 self._step_lockstep(command)
             return
-        if self.started and answers == 0 and not self._first_answer.is_set():
-            # the handshake: the answer to state 0 starts the clock, and acts in period 0
+        if self.started and answers in (0, None) and not self._first_answer.is_set():
+            # the handshake: the answer to state 0 (or a command that names no state, from a
+            # controller that does not) starts the clock, and acts in period 0
             self._command = command
-            self.integrate(command)
-            self._clock_start_ns = now
-            self._first_answer.set()
+            self._start_clock(command, now)
             return
         on_time = self._published_ns is not None and \
             now - self._published_ns <= self.config.deadline_ns
