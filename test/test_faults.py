@@ -191,10 +191,12 @@ def test_a_second_controller_and_stray_commands_change_nothing_in_lockstep(
     peer.listen('/diagnostics', DiagnosticArray)
     controllers = [processes.start('controller'), processes.start('controller')]
     monitor = processes.start('monitor', f'bag_path:={bag}')
-    plant = processes.start('plant', 'mode:=lockstep', 'duration:=2.0',
-                            'wait_for_subscribers:=3')
     stray = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
-    _wait_for_states(peer, 200)
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=4.0',
+                            'wait_for_subscribers:=3')
+    # the plant has seen all three command publishers (two controllers and this one)
+    peer.spin(60, lambda: peer.status('flma_ros/plant')[1].get('command_publishers') == '3')
+    assert _monitor_states(peer) < 3000               # the run is still going
     for _ in range(5):
         stray.publish(Float64MultiArray(data=[500.0, 0.0, 0.0, 0.0]))   # names no state
         peer.spin(0.05)
@@ -203,7 +205,7 @@ def test_a_second_controller_and_stray_commands_change_nothing_in_lockstep(
     stats = last_json(out)['plant']
     assert stats['commands_unmatched'] == 5
     # every state was answered twice: one answer acted, the other was dropped as a duplicate
-    assert stats['commands_stale'] >= 1500 and stats['command_publishers'] >= 2
+    assert stats['commands_stale'] >= 3500 and stats['command_publishers'] >= 2
     warned = [s for m in peer.received['/diagnostics'] for s in m.status
               if s.name == 'flma_ros/plant' and 'command publishers' in s.message]
     assert warned and warned[0].level == DiagnosticStatus.WARN
@@ -211,7 +213,7 @@ def test_a_second_controller_and_stray_commands_change_nothing_in_lockstep(
         processes.stop(proc)
     messages, _ = read_bag(bag)
     states = _unique_states(messages)
-    offline = offline_fig2(2.0)
+    offline = offline_fig2(4.0)
     np.testing.assert_allclose([m.position for m in states], offline.q, rtol=0, atol=1e-9)
 
 
@@ -407,7 +409,10 @@ def test_a_full_disk_stops_recording_cleanly_and_the_loop_goes_on(processes, pee
         assert len(messages.get(topic, [])) == count, topic
     states = summary['messages']['/joint_states']
     assert 0 < states < published
-    assert states + summary['not_written']['/joint_states'] == published
+    # every state the monitor received is either in the bag or counted as not written (a
+    # lockstep plant may send a state twice, so the monitor can receive more than published)
+    received = states + summary['not_written']['/joint_states']
+    assert published <= received <= published + last_json(out)['plant']['states_resent']
     processes.stop(controller)
 
 

@@ -1,10 +1,13 @@
 """
 Realtime that keeps its deadlines (issue 13): the synchronous cycle, the delay it really has.
 
-Each run gives the plant and the controller SCHED_FIFO (as root; elsewhere
-they warn and run on the default scheduler), so that the deadlines hold on
-a quiet machine; what the tests compare is exact up to the first period
-that ran late, which the plant reports.
+The runs are at 200 Hz (a 5 ms period, a 4 ms deadline) with eps = 0.05, so
+that alpha T / eps = 5 as at 1 kHz with eps = 0.01: deadlines are then met
+even on a loaded test machine, and the tests check the cycle's logic, not
+the machine's speed (README, Realtime, has the 1 kHz measurements). The
+plant and the controller run SCHED_FIFO where the OS allows it; what the
+tests compare is exact up to the first period that ran late, which the
+plant reports.
 """
 
 import os
@@ -17,11 +20,17 @@ import pytest
 FIFO = 'realtime_priority:=50' if os.geteuid() == 0 else 'realtime_priority:=0'
 
 
-def _run(processes, bag, plant_parameters, controller_parameters=(), duration=2.0):
-    controller = processes.start('controller', FIFO, *controller_parameters)
+RATE = ('rate:=200.0', 'controller.eps:=0.05')
+PERIOD, EPS = 0.005, 0.05
+
+
+def _run(processes, bag, plant_parameters, controller_parameters=(), duration=2.0, peer=None):
+    controller = processes.start('controller', FIFO, *RATE, *controller_parameters)
     monitor = processes.start('monitor', f'bag_path:={bag}')
     plant = processes.start('plant', f'duration:={duration}', 'wait_for_subscribers:=2', FIFO,
-                            *plant_parameters)
+                            *RATE, 'command_deadline:=0.004', *plant_parameters)
+    if peer is not None:                      # let it hear /diagnostics while the plant runs
+        peer.spin(120, lambda: plant.poll() is not None)
     out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
     for proc in (controller, monitor):
@@ -31,12 +40,12 @@ def _run(processes, bag, plant_parameters, controller_parameters=(), duration=2.
     return last_json(out)['plant'], [m for _, m in messages['/joint_states']]
 
 
-def _compare_until_late(stats, states, offline, periods=200):
+def _compare_until_late(stats, states, offline, periods=100):
     """Compare with ``offline`` up to the first late period; demand at least ``periods``."""
     late = stats['first_missed_at']
-    n = len(states) if late is None else int(round(late * 1e3)) + 1
+    n = len(states) if late is None else int(round(late / PERIOD)) + 1
     assert n >= periods, f'the loop ran late after {n} periods: {stats}'
-    assert [stamp(m) for m in states[:n]] == [k * 1_000_000 for k in range(n)]
+    assert [stamp(m) for m in states[:n]] == [k * 5_000_000 for k in range(n)]
     np.testing.assert_allclose([m.position for m in states[:n]], offline.q[:n], rtol=0, atol=1e-9)
     np.testing.assert_allclose([m.velocity for m in states[:n]], offline.qd[:n], rtol=0,
                                atol=1e-9)
@@ -45,8 +54,8 @@ def _compare_until_late(stats, states, offline, periods=200):
 
 def test_realtime_with_its_deadlines_met_equals_lockstep(processes, tmp_path):
     stats, states = _run(processes, tmp_path / 'bag', [])
-    assert len(states) == stats['states_published'] == 2001
-    n = _compare_until_late(stats, states, offline_fig2(2.0))
+    assert len(states) == stats['states_published'] == 401
+    n = _compare_until_late(stats, states, offline_fig2(2.0, PERIOD, eps=EPS))
     # every command that came in time acted in its own period
     assert stats['delay_periods'].get('0', 0) >= n - 1
     assert stats['tick_lateness_ms_p50'] is not None and stats['latency_ms_p50'] is not None
@@ -55,11 +64,12 @@ def test_realtime_with_its_deadlines_met_equals_lockstep(processes, tmp_path):
 def test_deadline_zero_acts_one_period_late_and_the_plant_says_the_controller_assumed_none(
         processes, peer, tmp_path):
     peer.listen('/diagnostics', DiagnosticArray)
-    stats, states = _run(processes, tmp_path / 'bag', ['command_deadline:=0.0'])
-    # the result is the offline loop with one period of delay (eps = 0.01 is barely stable
-    # there: |z| = 0.997), as far as no command came later still
-    n = _compare_until_late(stats, states, offline_fig2(2.0, delay=1))
-    assert stats['delay_periods'].get('1', 0) >= n - 1 and stats['delay_periods'].get('0') is None
+    stats, states = _run(processes, tmp_path / 'bag', ['command_deadline:=0.0'], peer=peer)
+    # the result is the offline loop with one period of delay (alpha T / eps = 5 is barely
+    # stable there: |z| = 0.997), as far as no command came later still
+    n = _compare_until_late(stats, states, offline_fig2(2.0, PERIOD, delay=1, eps=EPS))
+    # periods 1.. n - 2 act one period late (period 0 has no earlier command: zero torque)
+    assert stats['delay_periods'].get('1', 0) >= n - 2 and stats['delay_periods'].get('0') is None
     assert stats['controller_delay'] == 0 and stats['delay_beyond_assumed'] is True
     warned = [s for m in peer.received['/diagnostics'] for s in m.status
               if s.name == 'flma_ros/plant' and s.level == DiagnosticStatus.WARN]
@@ -69,7 +79,7 @@ def test_deadline_zero_acts_one_period_late_and_the_plant_says_the_controller_as
 def test_a_controller_that_assumes_the_delay_is_not_warned_about(processes, peer, tmp_path):
     peer.listen('/diagnostics', DiagnosticArray)
     stats, _ = _run(processes, tmp_path / 'bag', ['command_deadline:=0.0'], ['delay:=1'],
-                    duration=1.0)
+                    duration=1.0, peer=peer)
     assert stats['controller_delay'] == 1
     if stats['first_missed_at'] is None:          # nothing came later than one period
         assert stats['delay_beyond_assumed'] is False

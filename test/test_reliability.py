@@ -152,7 +152,7 @@ def test_plant_timeout_holds_the_last_torque_or_brakes(processes, peer, action):
         assert all(np.array_equal(m.velocity, [0.0] * 4) for m in last)
         assert all(np.array_equal(m.effort, [0.0] * 4) for m in last)
     code, _, err = processes.stop(plant)
-    assert code == 0 and f'no valid command for 0.2 s' in err
+    assert code == 0 and 'no valid command for 0.2 s' in err
 
 
 def test_plant_divergence_stops_cleanly(processes, peer):

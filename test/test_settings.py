@@ -167,7 +167,7 @@ def test_descriptors_carry_units_ranges_and_read_only(processes, peer):
     processes.stop(controller)
 
 
-def _radius(eps, alpha=50.0, k_gain=2000.0):
+def _radius(eps, alpha=50.0, k_gain=20000.0):
     """
     Theorem 1's radius by hand (eqs. 213-220, 255, 262) for sin t on x2' and x4'.
 

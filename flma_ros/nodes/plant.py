@@ -329,15 +329,20 @@ class PlantNode(FlmaNode):
         The clock starts when the controller answers state 0 (a handshake:
         state 0 goes out again every command_timeout / 2 until an answer
         comes, since the first commands of a controller can leave before DDS
-        has matched it with the plant). Tick k is due at start + k T: a late
-        tick runs at once, and the next is still due on time (no drift).
+        has matched it with the plant), or after max(1 s, 2 command_timeout)
+        without one. Tick k is due at start + k T: a late tick runs at once,
+        and the next is still due on time (no drift).
         """
         period = self.config.period_ns
         resend = max(self.settings.plant.command_timeout / 2.0, 0.01)
+        give_up = time.monotonic() + max(1.0, 2.0 * self.settings.plant.command_timeout)
         while not self._first_answer.wait(resend):
             with self._lock:
                 if self.finished:
                     return
+                if time.monotonic() > give_up:        # no controller: run on the timeout action
+                    self._clock_start_ns = time.monotonic_ns()
+                    break
                 self.counts['states_resent'] += 1
                 self.publish_state()
         start = self._clock_start_ns
@@ -355,7 +360,12 @@ class PlantNode(FlmaNode):
             tick += 1
 
     def _start_clock(self, command: Command, now_ns: int):
-        self.integrate(command)
+        """Start the realtime clock on the first command: it acts in period 0, or in period 1
+        with command_deadline 0 (one period late throughout)."""
+        if self.config.deadline_ns > 0:
+            self.integrate(command)
+        else:
+            self._command, self._late = None, command
         self._clock_start_ns = now_ns
         self._first_answer.set()
 
@@ -491,7 +501,7 @@ class PlantNode(FlmaNode):
     def on_controller_settings(self, msg: String):
         """Note the delay the controller's stability check assumes."""
         try:
-            self.controller_delay = int(json.loads(msg.data)['controller'].get('delay', 0))
+            self.controller_delay = int(json.loads(msg.data)['settings']['delay'])
         except (ValueError, KeyError, TypeError, AttributeError):
             self.controller_delay = None
 
