@@ -360,8 +360,12 @@ class PlantNode(FlmaNode):
             tick += 1
 
     def _start_clock(self, command: Command, now_ns: int):
-        """Start the realtime clock on the first command: it acts in period 0, or in period 1
-        with command_deadline 0 (one period late throughout)."""
+        """
+        Start the realtime clock on the first command.
+
+        It acts in period 0, or in period 1 with command_deadline 0 (one period
+        late throughout).
+        """
         if self.config.deadline_ns > 0:
             self.integrate(command)
         else:
