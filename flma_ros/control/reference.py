@@ -39,9 +39,16 @@ class ConstantReference:
     def __init__(self, value, n_joints: int = N_JOINTS):
         self.value = per_joint('reference value', value, n_joints=n_joints)
         self.n_joints = n_joints
+        zeros = np.zeros(n_joints)
+        # one sample serves every scalar time (read-only: a caller cannot change it for others)
+        self._sample = ReferenceSample(self.value.copy(), zeros, zeros.copy())
+        for array in self._sample:
+            array.setflags(write=False)
 
     def sample(self, t) -> ReferenceSample:
         """Return y, y', y'' at time(s) t."""
+        if np.ndim(t) == 0:
+            return self._sample
         shape = np.shape(t) + (self.n_joints,)
         zeros = np.zeros(shape)
         return ReferenceSample(np.broadcast_to(self.value, shape).copy(), zeros, zeros.copy())

@@ -1,6 +1,7 @@
 """QoS profiles, the executor and the ``main`` every node executable shares."""
 
 import gc
+import math
 import os
 import re
 import signal
@@ -33,6 +34,10 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: winding down: a node that received something less than QUIET seconds ago is still busy,
+#: and is given up to DRAIN_LIMIT seconds to work off what it had queued
+QUIET = 0.3
+DRAIN_LIMIT = 10.0
 #: callbacks that raised and were skipped in this process (the newest last)
 CALLBACK_ERRORS: List[str] = []
 
@@ -81,8 +86,16 @@ def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
                                             throttle_duration_sec=1.0)
         for node in nodes:
             getattr(node, 'stop', lambda: None)()
-        end = time.monotonic() + max(linger, 0.3)
-        while rclpy.ok() and time.monotonic() < end:
+        # handle what is in flight; a node still receiving (a monitor working off its
+        # backlog) is given up to DRAIN_LIMIT seconds, until it has been quiet for QUIET
+        start = time.monotonic()
+        end = start + max(linger, 0.3)
+        while rclpy.ok():
+            now = time.monotonic()
+            draining = any(getattr(node, 'quiet_for', lambda: math.inf)() < QUIET
+                           for node in nodes)
+            if now >= end and not (draining and now - start < DRAIN_LIMIT):
+                break
             executor.spin_once(timeout_sec=0.02)
         for node in nodes:
             for publisher in node.publishers:

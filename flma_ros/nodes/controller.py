@@ -29,7 +29,7 @@ from flma_ros.dynamics import ArmDynamics
 from flma_ros.engines import effort_limits
 from flma_ros.nodes.base import FlmaNode, plant_ended, STATUS_QOS
 from flma_ros.nodes.common import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, run
-from flma_ros.nodes.messages import (command_message, float_array, joint_arrays, joint_state,
+from flma_ros.nodes.messages import (CommandWriter, float_array, JointStateReader,
                                      positions_of)
 from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.settings import ControllerNodeSettings
@@ -124,6 +124,9 @@ class ControllerNode(FlmaNode):
 
     def apply(self, config: ControllerConfig) -> None:
         """Run the new configuration from the next state on, and say so."""
+        self._reader = JointStateReader(config.joint_names)
+        self._writer = CommandWriter(len(config.joint_names))
+        self._reference_msg = JointState(name=list(config.joint_names))
         if self.settings_pub is not None:
             self.publish_settings()
 
@@ -135,7 +138,7 @@ class ControllerNode(FlmaNode):
         """Compute and publish the torque answering one state."""
         cfg = self.config
         try:
-            stamp, q, qd = joint_arrays(msg, cfg.joint_names)
+            stamp, q, qd = self._reader.read(msg)
             self._check_physical(q, qd)
             if cfg.locked_joint_names:
                 cfg.model.set_locked_positions(positions_of(msg, cfg.locked_joint_names))
@@ -158,17 +161,20 @@ class ControllerNode(FlmaNode):
                                     throttle_duration_sec=1.0)
             return
         self._command(tau, stamp)
-        self.reference_pub.publish(joint_state(stamp, cfg.joint_names, reference.position,
-                                               reference.velocity))
+        ref = self._reference_msg
+        ref.header.stamp = msg.header.stamp
+        ref.position, ref.velocity = reference.position.tolist(), reference.velocity.tolist()
+        self.reference_pub.publish(ref)
         self.collector.tick()
 
     def _check_physical(self, q, qd):
         loop = self.settings.loop
-        if np.abs(qd).max() > loop.max_speed:
-            raise ValueError(f'a joint speed of {np.abs(qd).max():.3g} rad/s is beyond max_speed '
+        speed, position = float(np.abs(qd).max()), float(np.abs(q).max())
+        if speed > loop.max_speed:
+            raise ValueError(f'a joint speed of {speed:.3g} rad/s is beyond max_speed '
                              f'{loop.max_speed:g}')
-        if np.abs(q).max() > loop.max_position:
-            raise ValueError(f'a joint position of {np.abs(q).max():.3g} is beyond max_position '
+        if position > loop.max_position:
+            raise ValueError(f'a joint position of {position:.3g} is beyond max_position '
                              f'{loop.max_position:g}')
 
     def _command(self, tau, stamp=None):
@@ -177,7 +183,7 @@ class ControllerNode(FlmaNode):
         if limit is not None:
             tau = np.clip(tau, -limit, limit)
         self.command_pub.publish(float_array(tau) if stamp is None
-                                 else command_message(tau, stamp))
+                                 else self._writer.write(tau, stamp))
         self.commands_published += 1
 
     def on_diagnostics(self, msg: DiagnosticArray):

@@ -72,6 +72,56 @@ def joint_arrays(msg: JointState, joint_names: Sequence[str], need_velocity: boo
     return stamp_ns(msg.header.stamp), position, velocity
 
 
+class JointStateReader:
+    """
+    ``joint_arrays`` for a stream of states: the name order of the last message is kept.
+
+    A robot publishes the same names in the same order in every state, so the
+    mapping by name is worked out once, and again only when the names change.
+    """
+
+    def __init__(self, joint_names: Sequence[str], need_velocity: bool = True):
+        self.joint_names = tuple(joint_names)
+        self.need_velocity = need_velocity
+        self._names = None               # the names of the last message that mapped
+        self._order = None
+
+    def read(self, msg: JointState):
+        """Return (stamp_ns, position, velocity), or raise ValueError as ``joint_arrays``."""
+        if msg.name != self._names:
+            stamp, position, velocity = joint_arrays(msg, self.joint_names, self.need_velocity)
+            index = {name: i for i, name in enumerate(msg.name)}
+            self._names, self._order = list(msg.name), [index[n] for n in self.joint_names]
+            return stamp, position, velocity
+        n = len(self._names)
+        if len(msg.position) != n or (self.need_velocity and len(msg.velocity) != n):
+            return joint_arrays(msg, self.joint_names, self.need_velocity)   # says what is wrong
+        position = np.asarray(msg.position, dtype=float)[self._order]
+        velocity = np.asarray(msg.velocity, dtype=float)[self._order] if len(msg.velocity) \
+            else np.full(len(self._order), np.nan)
+        if not np.isfinite(position).all():
+            raise ValueError('position contains non-finite values')
+        if self.need_velocity and not np.isfinite(velocity).all():
+            raise ValueError('velocity contains non-finite values')
+        return stamp_ns(msg.header.stamp), position, velocity
+
+
+class CommandWriter:
+    """Effort commands (``command_message``) written into one reused message."""
+
+    def __init__(self, n_joints: int):
+        self.msg = Float64MultiArray()
+        self._dim = MultiArrayDimension(size=n_joints, stride=n_joints)
+        self.msg.layout.dim = [self._dim]
+
+    def write(self, tau, answers: int) -> Float64MultiArray:
+        """Return the message holding ``tau`` and the stamp of the state it answers."""
+        self.msg.data = tau.tolist() if isinstance(tau, np.ndarray) else [float(v) for v in tau]
+        self._dim.label = f'{ANSWERS}{int(answers)}'
+        self.msg.layout.dim = [self._dim]
+        return self.msg
+
+
 def positions_of(msg: JointState, joint_names: Sequence[str]) -> dict:
     """Return {name: position} of those of ``joint_names`` the message has (finite ones)."""
     wanted = set(joint_names)

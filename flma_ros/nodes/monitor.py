@@ -54,6 +54,8 @@ INPUTS = {JOINT_STATES: (JointState, LOOP_QOS), REFERENCE: (JointState, LOOP_QOS
           COMMANDS: (Float64MultiArray, LOOP_QOS),
           CONTROLLER_SETTINGS: (String, LATCHED_QOS),
           DIAGNOSTICS: (DiagnosticArray, STATUS_QOS), CLOCK: (Clock, CLOCK_QOS)}
+#: the loop's own topics, at its rate
+LOOP_TOPICS = (JOINT_STATES, REFERENCE, COMMANDS)
 #: what the monitor publishes, and records as published
 OUTPUTS = (TRACKING_ERROR, JOINT_TRACKING_ERROR)
 
@@ -124,6 +126,7 @@ class MonitorNode(FlmaNode):
         self.growing = False            # the error grew before it entered the attractor
         self.plant_ended = False        # the plant announced the end of its run
         self._last_input = None          # monotonic time of the last state
+        self._received_at = time.monotonic()
 
     def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
         """Return the joints and the membership tolerance."""
@@ -150,8 +153,14 @@ class MonitorNode(FlmaNode):
 
     # -- inputs -----------------------------------------------------------
 
+    def quiet_for(self) -> float:
+        """Return the seconds since the last loop message (winding down: nothing left behind)."""
+        return time.monotonic() - self._received_at
+
     def on_raw(self, topic: str, data: bytes):
         """Use one message, then record it with its log time."""
+        if topic in LOOP_TOPICS:
+            self._received_at = time.monotonic()
         self.received[topic] += 1
         msg = deserialize_message(data, INPUTS[topic][0])
         log_stamp = None
