@@ -552,17 +552,9 @@ def _positive(text: str) -> float:
 
 
 def _default_rate():
-    """Return (rate, source): the ``rate`` of the packaged parameter file, or (None, why)."""
-    import yaml
-    from flma_ros.config import default_config_path
-    path = default_config_path()
-    try:
-        rate = yaml.safe_load(path.read_text())['/**']['ros__parameters']['rate']
-    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
-        return None, f'no rate in {path} ({exc!r})'
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not rate > 0:
-        return None, f'no valid rate in {path}'
-    return float(rate), f'the rate in the packaged {path.parent.name}/{path.name}'
+    """Return (rate, source): the loop's ``rate`` of config/flma.yaml (the settings layer)."""
+    from flma_ros.settings import LoopSettings
+    return LoopSettings.default().rate, 'the rate of config/flma.yaml'
 
 
 def _parser():
