@@ -4,8 +4,14 @@ Benchmark the nodes over DDS (separate processes, localhost, a private domain).
 1. Baseline: a bare rclpy ping-pong between two processes (round trips/s).
 2. Lockstep: plant, controller and monitor (recording a bag) as three
    processes, and as ``bringup`` in one process: steps/s.
-3. Realtime at 1 kHz for ``--realtime`` seconds: state-to-command latency
-   (state stamp to command arrival at the plant) p50/p99, missed periods.
+3. Realtime at 1 kHz for ``--realtime`` seconds, three processes with the
+   monitor recording, side by side: the first version's settings (every
+   command one period late, the default scheduler) and the new ones (the
+   synchronous cycle with ``command_deadline`` 0.8 ms, SCHED_FIFO 50 for the
+   plant and the controller): state-to-command latency (from the publication
+   of a state to the arrival of the command that answers it) p50/p99, tick
+   lateness, and the periods whose command acted later than the mode's own
+   delay (0 with a deadline, 1 without).
 
 Usage: python bench/bench_nodes.py [--lockstep-seconds S] [--realtime S]
 """
@@ -107,13 +113,21 @@ def pingpong(seconds, env):
     return _last_json(out)['round_trips_per_s']
 
 
-def three_processes(mode, seconds, env, bag):
+#: the realtime settings compared: (name, parameters of the plant and the controller)
+REALTIME = (
+    ('first version: one period late, default scheduler', ('command_deadline:=0.0',)),
+    ('synchronous cycle, deadline 0.8 ms, default scheduler', ()),
+    ('synchronous cycle, deadline 0.8 ms, SCHED_FIFO 50', ('realtime_priority:=50',)),
+)
+
+
+def three_processes(mode, seconds, env, bag, loop=()):
     """Run plant, controller and monitor; return the plant's statistics."""
     controller = _start(_node('controller', 'controller.eps:=1.0' if mode == 'realtime'
-                              else 'controller.eps:=0.01'), env)
+                              else 'controller.eps:=0.01', *loop), env)
     monitor = _start(_node('monitor', f'bag_path:={bag}'), env)
     plant = _start(_node('plant', f'mode:={mode}', f'duration:={seconds}',
-                         'wait_for_subscribers:=2'), env)
+                         'wait_for_subscribers:=2', *loop), env)
     out, err = plant.communicate(timeout=seconds * 5 + 120)
     _stop([controller, monitor])
     if plant.returncode != 0:
@@ -148,7 +162,8 @@ def main(argv=None) -> int:
         baseline = pingpong(5.0, env)
         lock3 = three_processes('lockstep', args.lockstep_seconds, env, Path(tmp) / 'a')
         lock1 = bringup(args.lockstep_seconds, env, Path(tmp) / 'b')
-        real = three_processes('realtime', args.realtime, env, Path(tmp) / 'c')
+        real = [three_processes('realtime', args.realtime, env, Path(tmp) / f'c{i}', loop)
+                for i, (_, loop) in enumerate(REALTIME)]
     print('| run | result | target |')
     print('| --- | --- | --- |')
     print(f'| bare rclpy ping-pong, 2 processes | {baseline:.0f} round trips/s | (baseline) |')
@@ -157,12 +172,21 @@ def main(argv=None) -> int:
         rate = stats['steps_per_s']
         print(f'| {name} | {rate:.0f} steps/s = {rate / 1000:.2f}x real time, '
               f'{rate / baseline:.2f}x the ping-pong | >= 1500 steps/s |')
-    steps = max(real['states_published'] - 1, 1)
-    print(f'| realtime 1 kHz, {args.realtime:g} s: state-to-command latency | '
-          f"p50 {real['latency_ms_p50']:.3f} ms, p99 {real['latency_ms_p99']:.3f} ms | "
-          'p99 < 1 ms |')
-    print(f"| realtime 1 kHz: missed periods | {real['missed_periods']} of {steps} "
-          f"({100.0 * real['missed_periods'] / steps:.2f} %) | < 0.1 % |")
+    print()
+    print(f'Realtime at 1 kHz, {args.realtime:g} s, three processes, the monitor recording '
+          '(eps = 1):')
+    print()
+    print('| settings | latency p50 / p99 | tick lateness p50 / p99 / max | periods acting '
+          'late | targets |')
+    print('| --- | --- | --- | --- | --- |')
+    for (name, loop), stats in zip(REALTIME, real):
+        nominal = 1 if 'command_deadline:=0.0' in loop else 0
+        periods = max(sum(stats['delay_periods'].values()), 1)
+        late = sum(v for k, v in stats['delay_periods'].items() if int(k) > nominal)
+        print(f"| {name} | {stats['latency_ms_p50']:.2f} / {stats['latency_ms_p99']:.2f} ms | "
+              f"{stats['tick_lateness_ms_p50']:.2f} / {stats['tick_lateness_ms_p99']:.2f} / "
+              f"{stats['tick_lateness_ms_max']:.1f} ms | {late} of {periods} "
+              f'({100.0 * late / periods:.2f} %) | p99 < 0.7 ms, < 0.1 % |')
     return 0
 
 

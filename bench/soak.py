@@ -4,9 +4,11 @@ Soak: the loop at 1 kHz in realtime with the monitor recording, for ``--minutes`
 Prints the resident memory of each process at the start and the end, the
 state-to-command latency p99 per minute, and whether every state the plant
 published is in the bag. Targets: memory growth < 5 MB, no growth in
-latency, no message lost.
+latency, no message lost. With ``--faults``, every minute a third reader of
+/joint_states is killed (SIGKILL) and the controller is restarted (SIGKILL,
+then started again), as issue 11 asks.
 
-Usage: python bench/soak.py [--minutes 10]
+Usage: python bench/soak.py [--minutes 10] [--faults]
 """
 
 import json
@@ -43,6 +45,8 @@ def main(argv=None) -> int:
     """Run the soak and print the figures."""
     parser = ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--minutes', type=float, default=10.0)
+    parser.add_argument('--faults', action='store_true',
+                        help='every minute, kill a third reader and restart the controller')
     args = parser.parse_args(argv)
     seconds = args.minutes * 60.0
     env = dict(os.environ, ROS_DOMAIN_ID=str(180 + os.getpid() % 10),
@@ -56,9 +60,25 @@ def main(argv=None) -> int:
                                  env=env)}
         time.sleep(30.0)                       # after start-up and imports settle
         start = {name: rss_mb(p.pid) for name, p in procs.items()}
+        reader, faults, next_fault = None, 0, time.monotonic() + 30.0
         while procs['plant'].poll() is None:
             end = {name: rss_mb(p.pid) for name, p in procs.items() if p.poll() is None}
+            if args.faults and reader is None:
+                reader = subprocess.Popen([sys.executable, str(REPO / 'test' / 'reader.py')],
+                                          env=env, stdout=subprocess.DEVNULL)
+            if args.faults and time.monotonic() >= next_fault:
+                reader.kill()
+                reader.wait()
+                reader = None
+                procs['controller'].kill()
+                procs['controller'].wait()
+                procs['controller'] = _start('controller', 'controller.eps:=1.0', env=env)
+                faults += 1
+                next_fault += 60.0
             time.sleep(5.0)
+        if reader is not None:
+            reader.kill()
+            reader.wait()
         out, _ = procs['plant'].communicate()
         stats = json.loads([x for x in out.splitlines() if x.startswith('{')][-1])['plant']
         for name in ('controller', 'monitor'):
@@ -74,9 +94,12 @@ def main(argv=None) -> int:
     print()
     p99 = ', '.join(f'{v:.2f}' for v in stats['latency_ms_p99_per_minute'])
     print(f'latency p99 per minute [ms]: {p99}')
+    late = sum(v for k, v in stats['delay_periods'].items() if int(k) > 0)
     print(f"states published {stats['states_published']}, in the bag {recorded}, "
-          f"lost {stats['states_published'] - recorded}; missed periods "
-          f"{stats['missed_periods']}")
+          f"lost {stats['states_published'] - recorded}; missed deadlines "
+          f"{stats['missed_deadlines']}, periods acting late {late}, diverged "
+          f"{stats['diverged']}; faults injected {faults} (reader killed and controller "
+          'restarted each time)')
     return 0
 
 
