@@ -53,7 +53,8 @@ def test_ros2_run_finds_every_executable(colcon_workspace):
         '    path = os.path.join(prefix, "lib", "flma_ros", exe)\n'
         '    assert os.path.isfile(path) and os.access(path, os.X_OK), path\n'
         'share = get_package_share_directory("flma_ros")\n'
-        'for rel in ("package.xml", "config/flma.yaml", "urdf/flma.urdf"):\n'
+        'for rel in ("package.xml", "config/flma.yaml", "config/fastdds_loop.xml",\n'
+        '            "urdf/flma.urdf"):\n'
         '    assert os.path.isfile(os.path.join(share, rel)), rel\n'
         'print(prefix)\n'
     )

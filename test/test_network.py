@@ -1,0 +1,196 @@
+"""
+The loop across hosts: plant, controller and monitor in three network namespaces.
+
+Each node runs in its own namespace, joined to the others by veth links to a
+bridge (test/netlab.py), with subnet discovery and Fast DDS forced onto UDP
+(it would use shared memory between processes of one machine even across
+namespaces). The interface counters show that the loop's traffic crossed the
+links. Faults on the plant's link: packet loss (nftables, both directions)
+and latency (netem, where the kernel has it). Lockstep must equal the offline
+simulation to 1e-9 whatever the network loses (reliable delivery repairs it);
+the nodes load the package's Fast DDS profile (config/fastdds_loop.xml), without
+which a lost datagram stalls the loop for Fast DDS's 3 s heartbeat period
+(bench/bench_network.py measures both). Needs root; skips with the reason
+where namespaces, nft or netem are missing.
+"""
+
+import math
+import xml.etree.ElementTree as ElementTree
+
+from flma_ros.nodes.common import LOOP_DEPTH
+from helpers import offline_fig2, read_bag, stamp
+import netlab
+import numpy as np
+import pytest
+
+NS_REASON = netlab.namespaces_unavailable()
+pytestmark = pytest.mark.skipif(NS_REASON is not None, reason=str(NS_REASON))
+NFT_REASON = netlab.nft_unavailable()
+NETEM_REASON = netlab.netem_unavailable() if NS_REASON is None else NS_REASON
+DDS = '{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}'
+#: Lockstep runs stay shorter than the loop's keep-last history (LOOP_DEPTH states): in
+#: lockstep the monitor is not waited for, and on this shared 2-core machine it can fall
+#: more than a history behind in a longer run and lose (and count) states (test_faults).
+#: Within one history nothing can be lost that way: what is checked is the network path.
+DURATION = 0.9
+assert int(round(DURATION * 1e3)) + 1 < LOOP_DEPTH
+
+
+@pytest.fixture
+def lab():
+    """Three hosts on one switch; every namespace is deleted at teardown."""
+    with netlab.Lab(netlab.HOSTS) as made:
+        yield made
+
+
+@pytest.fixture
+def loop(lab, ros_env):
+    """Run the nodes in the lab (UDP, subnet discovery, the profile); kill them at teardown."""
+    run = netlab.LoopRun(lab, netlab.loop_environment(ros_env))
+    yield run
+    run.close()
+
+
+def _unique_states(messages):
+    """Return (log time, state) by stamp, once each: a lockstep plant may resend a state."""
+    seen = {}
+    for logged, msg in messages['/joint_states']:
+        seen.setdefault(stamp(msg), (logged, msg))
+    return [seen[s] for s in sorted(seen)]
+
+
+def _check_outputs(outputs):
+    """Check that every node ended cleanly and Fast DDS loaded the profile silently."""
+    for host, (code, _, err) in outputs.items():
+        assert code == 0, f'{host}: exit code {code}\n{err[-3000:]}'
+        assert 'XMLPARSER' not in err, f'{host}: Fast DDS could not load the profile\n{err}'
+
+
+def _check_lockstep(bag, duration, outputs):
+    """Check that the bag holds every state, once or more, equal to the offline simulation."""
+    messages, _ = read_bag(bag)
+    states = _unique_states(messages)
+    n = int(round(duration / 1e-3)) + 1
+    missing = sorted(set(range(n)) - {stamp(m) // 1_000_000 for _, m in states})
+    assert not missing, (f'{len(missing)} states never reached the monitor: {missing[:20]}',
+                         outputs['monitor'][1][-2000:])
+    assert [stamp(m) for _, m in states] == [k * 1_000_000 for k in range(n)]
+    offline = offline_fig2(duration)
+    np.testing.assert_allclose([m.position for _, m in states], offline.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose([m.velocity for _, m in states], offline.qd, rtol=0, atol=1e-9)
+    plant = netlab.last_json(outputs['plant'][1])['plant']
+    monitor = netlab.last_json(outputs['monitor'][1])['monitor']
+    assert plant['states_published'] == n and plant['finished']
+    assert monitor['states_lost'] == 0
+    # every command the controller sent for a new state reached the monitor as well
+    assert len({c.layout.dim[0].label for _, c in messages['/effort_controller/commands']}) == n
+    return messages, states, plant
+
+
+def _report(name, plant, lab):
+    print(f"{name}: {plant['steps_per_s']:.0f} steps/s, states resent "
+          f"{plant['states_resent']}, command timeouts {plant['command_timeouts']}, "
+          f"plant link {lab.counters('plant')}")
+
+
+def test_the_profile_tunes_every_writer_and_reader_within_one_period():
+    root = ElementTree.parse(netlab.PROFILE).getroot()
+    profiles = root.find(f'{DDS}profiles')
+    writer, reader = profiles.find(f'{DDS}data_writer'), profiles.find(f'{DDS}data_reader')
+    assert writer.get('is_default_profile') == reader.get('is_default_profile') == 'true'
+
+    def seconds(element, name):
+        node = element.find(f'{DDS}times/{DDS}{name}')
+        return int(node.find(f'{DDS}sec').text) + int(node.find(f'{DDS}nanosec').text) * 1e-9
+
+    import yaml
+    rate = yaml.safe_load(netlab.CONFIG.read_text())['/**']['ros__parameters']['rate']
+    # a lost sample is noticed (heartbeat) and repaired (no delays) within a control period
+    assert 0 < seconds(writer, 'heartbeatPeriod') <= 1.0 / rate
+    assert seconds(writer, 'nackResponseDelay') == 0.0
+    assert seconds(reader, 'heartbeatResponseDelay') == 0.0
+
+
+def test_lockstep_across_three_hosts_crosses_the_links_and_equals_offline(lab, loop, tmp_path):
+    bag, duration = tmp_path / 'bag', DURATION
+    before = {host: lab.counters(host) for host in netlab.HOSTS}
+    outputs = loop.run(plant=['mode:=lockstep', f'duration:={duration}'],
+                       monitor=[f'bag_path:={bag}', 'use_sim_time:=true'])
+    _check_outputs(outputs)
+    messages, states, plant = _check_lockstep(bag, duration, outputs)
+    n = plant['states_published']
+    sent = {host: {k: lab.counters(host)[k] - before[host][k] for k in before[host]}
+            for host in netlab.HOSTS}
+    # each state went to two other hosts (controller, monitor) as its own UDP datagram, each
+    # command came back over the plant's link; the controller sent each command to the plant
+    # and the monitor, and each reference to the monitor; the monitor took all of them
+    assert sent['plant']['tx_packets'] >= 2 * n and sent['plant']['rx_packets'] >= n
+    assert sent['controller']['rx_packets'] >= n and sent['controller']['tx_packets'] >= 3 * n
+    assert sent['monitor']['rx_packets'] >= 3 * n
+    assert sent['plant']['tx_bytes'] >= 2 * n * 100        # a JointState is > 100 bytes
+    # the monitor's clock is the plant's /clock across the link (use_sim_time): it logged
+    # every state at a simulation time, never at this machine's wall-clock time
+    logged = np.array([t for t, _ in states])
+    assert logged.min() >= 0 and logged.max() <= duration * 1e9
+    assert np.all(np.diff(np.array([t for t, _ in messages['/joint_states']])) >= 0)
+    _report('lossless', plant, lab)
+
+
+@pytest.mark.skipif(NFT_REASON is not None, reason=str(NFT_REASON))
+@pytest.mark.parametrize('percent', [1, 10])
+def test_lockstep_under_packet_loss_on_the_plants_link_equals_offline(lab, loop, tmp_path,
+                                                                      percent):
+    bag, duration = tmp_path / 'bag', DURATION
+    lab.loss('plant', percent)
+    outputs = loop.run(plant=['mode:=lockstep', f'duration:={duration}'],
+                       monitor=[f'bag_path:={bag}'])
+    _check_outputs(outputs)
+    _, _, plant = _check_lockstep(bag, duration, outputs)
+    # datagrams were really lost, in both directions, at about the rate asked for
+    counts = lab.loss_counts('plant')
+    for direction in ('from', 'to'):
+        dropped, passed = counts[direction]
+        total = dropped + passed
+        assert total > 1000
+        # binomial: mean p N, standard deviation sqrt(p (1 - p) N); 6 of them either side
+        p = percent / 100.0
+        spread = 6 * math.sqrt(p * (1 - p) * total)
+        assert p * total - spread < dropped < p * total + spread, (direction, counts)
+    _report(f'{percent} % loss', plant, lab)
+
+
+@pytest.mark.skipif(NETEM_REASON is not None, reason=str(NETEM_REASON))
+@pytest.mark.parametrize('milliseconds', [2, 10])
+def test_lockstep_with_latency_on_the_plants_link_equals_offline(lab, loop, tmp_path,
+                                                                 milliseconds):
+    bag, duration = tmp_path / 'bag', 0.3
+    lab.delay('plant', milliseconds)
+    outputs = loop.run(plant=['mode:=lockstep', f'duration:={duration}'],
+                       monitor=[f'bag_path:={bag}'])
+    _check_outputs(outputs)
+    _, _, plant = _check_lockstep(bag, duration, outputs)
+    # a round trip crosses the delayed link twice: the loop cannot beat the delay
+    assert plant['latency_ms_p50'] >= 2 * milliseconds
+    _report(f'{milliseconds} ms latency', plant, lab)
+
+
+def test_realtime_across_three_hosts_converges(lab, loop, tmp_path):
+    bag = tmp_path / 'bag'
+    outputs = loop.run(plant=['duration:=5.0'], controller=['controller.eps:=1.0'],
+                       monitor=[f'bag_path:={bag}', 'controller.eps:=1.0'])
+    _check_outputs(outputs)
+    messages, _ = read_bag(bag)
+    states = {stamp(m): m for _, m in messages['/joint_states']}
+    references = {stamp(m): m for _, m in messages['/flma/reference']}
+    late = [s for s in states if s >= 4_000_000_000 and s in references]
+    assert len(late) > 500
+    for s in late:
+        q, qd = np.array(states[s].position), np.array(states[s].velocity)
+        assert np.abs(q + qd - np.array(references[s].position)).max() < 1e-3
+    plant = netlab.last_json(outputs['plant'][1])['plant']
+    monitor = netlab.last_json(outputs['monitor'][1])['monitor']
+    assert plant['states_published'] == 5001 and not plant['diverged']
+    # realtime does not wait for the monitor: whatever it missed, it counted
+    assert monitor['states_lost'] == 5001 - len(states)
+    print(f"realtime: missed deadlines {plant['missed_deadlines']} of 5000, delays "
+          f"{plant['delay_periods']}, plant link {lab.counters('plant')}")
