@@ -64,6 +64,7 @@ def conditions() -> dict:
 
 def profile_variant(heartbeat_s: float, folder: Path) -> Path:
     """Return a copy of the package's profile with another heartbeat period."""
+    ElementTree.register_namespace('', DDS[1:-1])     # Fast DDS reads unprefixed names only
     tree = ElementTree.parse(netlab.PROFILE)
     period = tree.getroot().find(f'{DDS}profiles/{DDS}data_writer/{DDS}times/'
                                  f'{DDS}heartbeatPeriod')
@@ -355,6 +356,11 @@ def print_tables(results, args, netem):
           f"{results['wall_time_s'] / 60:.0f} min.")
     if netem:
         print(f'Latency rows not run: {netem}')
+    runs = [r for group in ('lockstep', 'realtime') for rows in results[group].values()
+            for r in rows] + list(results['paths'].values())
+    broken = [e for r in runs for e in r['errors']]
+    if broken:
+        print(f'WARNING: Fast DDS could not load a profile in {len(broken)} node(s): {broken[0]}')
     print()
     print("| lockstep | steps/s | dropped on the plant's link | states resent | "
           'command timeouts | state-to-command p50 / p99 [ms] | recorded states = offline '
