@@ -93,9 +93,14 @@ def _report(name, plant, lab):
           f"plant link {lab.counters('plant')}")
 
 
-def test_the_profile_tunes_every_writer_and_reader_within_one_period():
-    root = ElementTree.parse(netlab.PROFILE).getroot()
-    profiles = root.find(f'{DDS}profiles')
+def test_the_profile_is_a_default_profile_fast_dds_reads_and_repairs_within_a_period():
+    # Fast DDS matches unprefixed element names in its own namespace only, and applies a
+    # profile to every writer and reader only when it is a default profile; a profile
+    # that fails either way is ignored without a word (or with an XMLPARSER line, which
+    # the loop tests look for)
+    text = netlab.PROFILE.read_text()
+    assert '<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">' in text
+    profiles = ElementTree.parse(netlab.PROFILE).getroot().find(f'{DDS}profiles')
     writer, reader = profiles.find(f'{DDS}data_writer'), profiles.find(f'{DDS}data_reader')
     assert writer.get('is_default_profile') == reader.get('is_default_profile') == 'true'
 
@@ -104,9 +109,11 @@ def test_the_profile_tunes_every_writer_and_reader_within_one_period():
         return int(node.find(f'{DDS}sec').text) + int(node.find(f'{DDS}nanosec').text) * 1e-9
 
     import yaml
-    rate = yaml.safe_load(netlab.CONFIG.read_text())['/**']['ros__parameters']['rate']
-    # a lost sample is noticed (heartbeat) and repaired (no delays) within a control period
-    assert 0 < seconds(writer, 'heartbeatPeriod') <= 1.0 / rate
+    defaults = yaml.safe_load(netlab.CONFIG.read_text())['/**']['ros__parameters']
+    # a lost sample is noticed (heartbeat) within one control period and repaired at once,
+    # long before the plant's own fallback (it resends the state after command_timeout)
+    assert 0 < seconds(writer, 'heartbeatPeriod') <= 1.0 / defaults['rate']
+    assert seconds(writer, 'heartbeatPeriod') < defaults['command_timeout'] / 10
     assert seconds(writer, 'nackResponseDelay') == 0.0
     assert seconds(reader, 'heartbeatResponseDelay') == 0.0
 
