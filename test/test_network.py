@@ -3,10 +3,11 @@ The loop across hosts: plant, controller and monitor in three network namespaces
 
 Each node runs in its own namespace, joined to the others by veth links to a
 bridge (test/netlab.py), with subnet discovery and Fast DDS forced onto UDP
-(it would use shared memory between processes of one machine even across
-namespaces). The interface counters show that the loop's traffic crossed the
-links. Faults on the plant's link: packet loss (nftables, both directions)
-and latency (netem, where the kernel has it). Lockstep must equal the offline
+(Fast DDS shares memory between processes it takes for one host; it tells
+hosts apart by their IPv4 addresses, which these namespaces have of their
+own, but the test does not depend on that). The interface counters show that
+the loop's traffic crossed the links. Faults on the plant's link: packet loss
+(nftables, both directions) and latency (netem, where the kernel has it). Lockstep must equal the offline
 simulation to 1e-9 whatever the network loses (reliable delivery repairs it);
 the nodes load the package's Fast DDS profile (config/fastdds_loop.xml), without
 which a lost datagram stalls the loop for Fast DDS's 3 s heartbeat period
@@ -149,8 +150,9 @@ def test_lockstep_under_packet_loss_on_the_plants_link_equals_offline(lab, loop,
                                                                       percent):
     bag, duration = tmp_path / 'bag', DURATION
     lab.loss('plant', percent)
+    # with Fast DDS's defaults a lost datagram costs 3 s: this run would take many minutes
     outputs = loop.run(plant=['mode:=lockstep', f'duration:={duration}'],
-                       monitor=[f'bag_path:={bag}'])
+                       monitor=[f'bag_path:={bag}'], timeout=120.0)
     _check_outputs(outputs)
     _, _, plant = _check_lockstep(bag, duration, outputs)
     # datagrams were really lost, in both directions, at about the rate asked for
