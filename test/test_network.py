@@ -7,11 +7,12 @@ bridge (test/netlab.py), with subnet discovery and Fast DDS forced onto UDP
 hosts apart by their IPv4 addresses, which these namespaces have of their
 own, but the test does not depend on that). The interface counters show that
 the loop's traffic crossed the links. Faults on the plant's link: packet loss
-(nftables, both directions) and latency (netem, where the kernel has it). Lockstep must equal the offline
-simulation to 1e-9 whatever the network loses (reliable delivery repairs it);
-the nodes load the package's Fast DDS profile (config/fastdds_loop.xml), without
-which a lost datagram stalls the loop for Fast DDS's 3 s heartbeat period
-(bench/bench_network.py measures both). Needs root; skips with the reason
+(nftables, both directions) and latency (netem, where the kernel has it).
+Lockstep must equal the offline simulation to 1e-9 whatever the network
+loses (reliable delivery repairs it); the nodes load the package's Fast DDS
+profile (config/fastdds_loop.xml), without which a lost datagram stalls the
+loop for Fast DDS's 3 s heartbeat period (bench/bench_network.py measures
+both). Needs root; skips with the reason
 where namespaces, nft or netem are missing.
 """
 
