@@ -251,6 +251,219 @@ def run_uncertainty(setup: Setup, factors=MASS_FACTORS):
     return out
 
 
+# -- a plant the controller does not know: MuJoCo (issue 12) -------------------------------------
+
+#: The proposed controller's scenarios run on MuJoCo (eps = 0.01 and 1, with and without sin t).
+MUJOCO_SCENARIOS = ('fig2', 'fig2_disturbed', 'fig3', 'fig3_disturbed')
+#: Effects the controller's model lacks, on every joint of the MuJoCo FLMA (issue 12).
+MUJOCO_EFFECTS = {'damping': 0.5, 'friction': 0.5, 'armature': 0.05}
+#: Effort limit of the MuJoCo FLMA [N m] (issue 12); urdf/flma.urdf's own limits never act.
+MUJOCO_EFFORT_LIMIT = 100.0
+#: MuJoCo FLMA plants: name -> (label, effects, effort limit). ``effects_limit`` is the plant
+#: of issue 12; ``plain`` must equal the model plant (the check); the other two take it apart.
+MUJOCO_PLANTS = {
+    'plain': ('MuJoCo, no extra effect, no limit', {}, None),
+    'limit': ('MuJoCo, 100 N m limit only', {}, MUJOCO_EFFORT_LIMIT),
+    'effects': ('MuJoCo, damping + friction + armature', MUJOCO_EFFECTS, None),
+    'effects_limit': ('MuJoCo, effects + 100 N m limit', MUJOCO_EFFECTS, MUJOCO_EFFORT_LIMIT),
+}
+#: arm7 (urdf/arm7.urdf): the controlled joints; the two fingers are locked at these positions.
+ARM7_JOINTS = tuple(f'joint{i}' for i in range(1, 8))
+ARM7_FINGERS = {'finger_left_joint': 0.0, 'finger_right_joint': 0.0}
+#: arm7's reference y_i = offset_i - amplitude_i cos(frequency_i t) (phase -pi/2: it starts at
+#: rest, where the arm starts), inside every joint's position and velocity limits.
+ARM7_REFERENCE = {'amplitude': (1.0, 0.15, 0.6, 0.6, 1.2, 0.8, 2.0),
+                  'frequency': (0.5, 1.0, 0.8, 1.0, 1.2, 1.5, 1.0),
+                  'offset': (0.0, 0.2, 0.5, -0.8, 0.0, 0.3, 0.0)}
+ARM7_EPS = (0.01, 1.0)
+#: arm7's plants: MuJoCo with the URDF's <dynamics> and <limit> (the plant node's defaults for
+#: arm7), and the model engine on the controller's own Pinocchio model (no effect, no limit).
+ARM7_PLANTS = ('mujoco', 'model')
+
+
+def _finite_or_none(values) -> list:
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(values, dtype=float)]
+
+
+def _engine_integrator(engine) -> str:
+    return (f'zero-order hold at {engine.period * 1e3:g} ms, MuJoCo {engine.integrator} with '
+            f'{engine.substeps} step(s) per period')
+
+
+def flma_mujoco_engine(setup: Setup, disturbed: bool, effects=None, effort_limit=None):
+    """Return the MuJoCo FLMA (urdf/flma.urdf) with the given effects, limit and disturbance."""
+    from flma_ros.engines import MujocoEngine
+    from flma_ros.urdf import ArmDescription
+    effects = effects or {}
+    return MujocoEngine(ArmDescription.load(), gravity=setup.model.params.gravity,
+                        period=setup.period, substeps=setup.substeps, integrator='RK4',
+                        joint_limits=False, damping=effects.get('damping', 0.0),
+                        friction=effects.get('friction', 0.0),
+                        armature=effects.get('armature', 0.0), effort_limit=effort_limit,
+                        disturbance=Disturbance.paper() if disturbed else None)
+
+
+def saturation(result, limit) -> dict:
+    """Return the requested peak torque and how long the request exceeded the limit."""
+    limit = np.broadcast_to(np.asarray(limit, dtype=float), result.tau.shape[-1:])
+    over = np.any(np.abs(result.tau) > limit, axis=-1)
+    return {'requested_torque_peak': float(np.max(np.abs(result.tau))),
+            'requested_torque_peak_per_joint': np.max(np.abs(result.tau), axis=0).tolist(),
+            'saturated_fraction': float(np.mean(over)),
+            'last_saturated_s': float(result.t[over].max()) if over.any() else None}
+
+
+def capped_result(result, limit):
+    """Return ``result`` with the torque the engine applied (the request capped at ``limit``)."""
+    from dataclasses import replace
+    limit = np.asarray(limit, dtype=float)
+    return replace(result, tau=np.clip(result.tau, -limit, limit))
+
+
+def run_mujoco_flma(setup: Setup, plants=None, names=MUJOCO_SCENARIOS):
+    """
+    Run the proposed controller's scenarios on the MuJoCo FLMA, sampled at the configured rate.
+
+    The controller is the sampled one of the model plant's runs (exact gain); only the plant
+    changes. Returns {plant: {scenario: (result, metrics)}}; each result's ``tau`` is the
+    torque the engine applied, the metrics add the requested torque and its saturation.
+    """
+    out = {}
+    for plant in plants or MUJOCO_PLANTS:
+        _, effects, limit = MUJOCO_PLANTS[plant]
+        entry = {}
+        for name in names:
+            method, eps, disturbed = SCENARIOS[name]
+            engine = flma_mujoco_engine(setup, disturbed, effects, limit)
+            result = simulate(setup.controller_for(method, eps), setup.reference, setup.q0,
+                              setup.qd0, DURATION, setup.period, plant=engine)
+            capped = capped_result(result, engine.effort_limit)
+            summary = scenario_metrics(capped, eps, disturbed, setup)
+            summary.update(saturation(result, engine.effort_limit))
+            summary['effort_limit'] = limit
+            summary['integrator'] = _engine_integrator(engine)
+            entry[name] = (capped, summary)
+        out[plant] = entry
+    return out
+
+
+def arm7_setup(setup: Setup):
+    """Return arm7's description, the controller's Pinocchio model and the reference."""
+    from flma_ros.config import share_directory
+    from flma_ros.control import SinusoidReference
+    from flma_ros.pinocchio_model import PinocchioModel
+    from flma_ros.urdf import ArmDescription
+    description = ArmDescription.from_file(share_directory() / 'urdf' / 'arm7.urdf',
+                                           list(ARM7_JOINTS))
+    model = PinocchioModel(description, setup.model.params.gravity, ARM7_FINGERS)
+    reference = SinusoidReference(ARM7_REFERENCE['amplitude'], ARM7_REFERENCE['frequency'],
+                                  -math.pi / 2, ARM7_REFERENCE['offset'],
+                                  n_joints=len(ARM7_JOINTS))
+    return description, model, reference
+
+
+def arm7_engine(setup: Setup, description, model, plant: str):
+    """Return arm7's plant: MuJoCo with the URDF's effects and limits, or the model engine."""
+    from flma_ros.engines import effort_limits, ModelEngine, MujocoEngine
+    if plant == 'model':
+        return ModelEngine(model.frozen(), setup.substeps)
+    return MujocoEngine(description, gravity=setup.model.params.gravity, period=setup.period,
+                        substeps=setup.substeps, integrator='RK4', joint_limits=True,
+                        effort_limit=effort_limits(description.n_joints, None,
+                                                   description.effort_limits()),
+                        locked_positions=ARM7_FINGERS)
+
+
+def tracking_metrics(result, engine, description, amplitude) -> dict:
+    """Return per-joint tracking numbers of a run that tracks theta -> y."""
+    eta = result.q - result.reference_position
+    sigma_ref = result.reference_position + result.reference_velocity
+    lower, upper = description.position_limits()
+    margin = np.minimum(result.q - lower, upper - result.q).min(axis=0)
+    capped = np.clip(result.tau, -engine.effort_limit, engine.effort_limit)
+    eta_max = np.abs(eta).max(axis=0)
+    return {
+        'eta_max': eta_max.tolist(),
+        'eta_max_relative': (eta_max / np.asarray(amplitude)).tolist(),
+        'eta_rms': np.sqrt(np.mean(np.square(eta), axis=0)).tolist(),
+        'eta_final': np.abs(eta[-1]).tolist(),
+        'output_error_max': np.abs(result.q + result.qd - sigma_ref).max(axis=0).tolist(),
+        'velocity_peak': np.abs(result.qd).max(axis=0).tolist(),
+        'torque_peak': np.abs(capped).max(axis=0).tolist(),
+        'effort_limit': _finite_or_none(engine.effort_limit),
+        'position_margin_min': _finite_or_none(margin),
+        **saturation(result, engine.effort_limit),
+        'diverged': bool(result.diverged),
+        'samples': int(result.t.size),
+        'integrator': (_engine_integrator(engine) if engine.kind == 'mujoco' else
+                       f'zero-order hold at {result.settings["period"] * 1e3:g} ms, RK4 with '
+                       f'{engine.substeps} substep(s) per period'),
+    }
+
+
+def run_arm7(setup: Setup, plants=ARM7_PLANTS, eps_values=ARM7_EPS):
+    """
+    Run the proposed controller on arm7 tracking ``ARM7_REFERENCE`` from rest on it.
+
+    Feedback linearization with Pinocchio's model of arm7 (fingers locked), the configured
+    alpha, the exact gain and target ``position`` (sigma_ref = y + y': theta tracks y).
+    Returns (settings, {plant: {eps: (result, metrics)}}).
+    """
+    from flma_ros.control import FeedbackLinearization
+    description, model, reference = arm7_setup(setup)
+    start = reference.sample(0.0)
+    out = {}
+    for plant in plants:
+        out[plant] = {}
+        for eps in eps_values:
+            engine = arm7_engine(setup, description, model, plant)
+            controller = FeedbackLinearization(model, eps, setup.alpha, 'exact', setup.period,
+                                               target='position')
+            result = simulate(controller, reference, start.position, start.velocity, DURATION,
+                              setup.period, plant=engine)
+            out[plant][f'{eps:g}'] = (capped_result(result, engine.effort_limit), tracking_metrics(
+                result, engine, description, ARM7_REFERENCE['amplitude']))
+    t = np.linspace(0.0, DURATION, 10001)
+    ref = reference.sample(t)
+    lower, upper = description.position_limits()
+    settings = {
+        'urdf': 'urdf/arm7.urdf', 'joint_names': list(ARM7_JOINTS),
+        'joint_types': list(description.joint_types()),
+        'locked_positions': dict(ARM7_FINGERS),
+        'reference': reference.describe(),
+        'reference_range': [ref.position.min(axis=0).tolist(), ref.position.max(axis=0).tolist()],
+        'reference_velocity_peak': np.abs(ref.velocity).max(axis=0).tolist(),
+        'position_limits': [_finite_or_none(lower), _finite_or_none(upper)],
+        'velocity_limits': _finite_or_none(description.velocity_limits()),
+        'damping': description.damping().tolist(), 'friction': description.friction().tolist(),
+        'alpha': setup.alpha, 'period': setup.period, 'target': 'position',
+        'discretization': 'exact',
+        'inertia_diagonal_at_start': np.diag(model.inertia(start.position)).tolist(),
+    }
+    return settings, out
+
+
+def mujoco_block(setup: Setup, flma: dict, arm7: tuple) -> dict:
+    """Return the ``mujoco`` entry of the JSON document from the runs."""
+    import mujoco
+    import pinocchio
+    arm7_settings, arm7_runs = arm7
+    return {
+        'versions': {'mujoco': mujoco.__version__, 'pinocchio': pinocchio.__version__},
+        'flma': {
+            'urdf': 'urdf/flma.urdf', 'effects': dict(MUJOCO_EFFECTS),
+            'effort_limit': MUJOCO_EFFORT_LIMIT,
+            'plants': {name: {'label': label, 'effects': dict(effects), 'effort_limit': limit}
+                       for name, (label, effects, limit) in MUJOCO_PLANTS.items()},
+            'runs': {plant: {name: summary for name, (_, summary) in entry.items()}
+                     for plant, entry in flma.items()},
+        },
+        'arm7': dict(arm7_settings, runs={
+            plant: {eps: summary for eps, (_, summary) in entry.items()}
+            for plant, entry in arm7_runs.items()}),
+    }
+
+
 # -- Theorem 1 and the bounds of its proof -----------------------------------------------------
 
 def theorem_block(setup: Setup, k_gain: float) -> dict:
@@ -530,8 +743,10 @@ def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20):
         'disturbed': {block: doc['scenarios']['fig2_disturbed'][block]
                       for block in ('continuous', 'sampled')}}
     doc['convergence'] = convergence(doc)
+    mujoco_flma, arm7 = run_mujoco_flma(setup), run_arm7(setup)
+    doc['mujoco'] = mujoco_block(setup, mujoco_flma, arm7)
     raw = {'scenarios': scenarios, 'uncertainty': uncertainty, 'example2': ex2,
-           'example2_family': ex2_family}
+           'example2_family': ex2_family, 'mujoco': mujoco_flma, 'arm7': arm7[1]}
     return doc, raw
 
 
@@ -762,6 +977,51 @@ def claims(doc: dict) -> list:
         f"{'holds' if bounded else 'does not hold'}: bounded offset proportional to eps / alpha;"
         " the theorem's bound says nothing here"))
 
+    # Almost disturbance decoupling against a plant the controller does not know (issue 12).
+    mj = doc['mujoco']['flma']
+    ml = mj['runs']['effects_limit']
+
+    def exponent(runs, name_small, name_large, key):
+        """Return p of amplitude ~ eps^p from eps = 1 (name_large) to eps = 0.01 (name_small)."""
+        return math.log(runs[name_small][key] / runs[name_large][key]) / math.log(eps_ratio)
+
+    model_d = {name: s[name][d] for name in MUJOCO_SCENARIOS}
+    sig_key, eta_key = 'output_error_peak_after_5s', 'eta_peak_after_5s'
+    p_mj_sig, p_mj_eta, p_mj_free = (
+        exponent(ml, 'fig2_disturbed', 'fig3_disturbed', sig_key),
+        exponent(ml, 'fig2_disturbed', 'fig3_disturbed', eta_key),
+        exponent(ml, 'fig2', 'fig3', sig_key))
+    p_md_sig, p_md_eta = (exponent(model_d, 'fig2_disturbed', 'fig3_disturbed', sig_key),
+                          exponent(model_d, 'fig2_disturbed', 'fig3_disturbed', eta_key))
+    survives = (round(p_mj_sig, 2) > 0.0, round(p_mj_eta, 2) > 0.0)
+    on_model = (round(p_md_sig, 2) > 0.0, round(p_md_eta, 2) > 0.0)
+    s2, s1 = ml['fig2'], ml['fig3']
+    rows.append((
+        'Unmodelled dynamics: almost disturbance decoupling survives them (MuJoCo FLMA: damping'
+        f" {mj['effects']['damping']:g} N m s/rad, friction {mj['effects']['friction']:g} N m, "
+        f"armature {mj['effects']['armature']:g} kg m^2, torques capped at "
+        f"{mj['effort_limit']:g} N m)",
+        "the noise's effect on the outputs vanishes as eps -> 0 (Definition 2; the paper "
+        'derives it on its own model)',
+        f'the model-plant measure on the 1 kHz loop (MuJoCo steps under zero-order hold): max '
+        f"abs(sigma - y) after 5 s under sin t: {_e(ml['fig3_disturbed'][sig_key])} (eps = 1) "
+        f"-> {_e(ml['fig2_disturbed'][sig_key])} (eps = 0.01), proportional to "
+        f"eps^{p_mj_sig:.2f}; model plant at 1 kHz {_e(model_d['fig3_disturbed'][sig_key])} -> "
+        f"{_e(model_d['fig2_disturbed'][sig_key])}, eps^{p_md_sig:.2f}; without sin t the "
+        f"unmodelled effects alone leave {_e(s1[sig_key])} -> {_e(s2[sig_key])} "
+        f"(eps^{p_mj_free:.2f}; model plant {_e(model_d['fig3'][sig_key])}, "
+        f"{_e(model_d['fig2'][sig_key])}); max abs(theta - y) after 5 s: "
+        f"{_g(ml['fig3_disturbed'][eta_key])} -> {_g(ml['fig2_disturbed'][eta_key])} rad, "
+        f'eps^{p_mj_eta:.2f} (model plant eps^{p_md_eta:.2f}). Saturation is part of the run: '
+        f"eps = 0.01 asks {s2['requested_torque_peak']:.4g} N m at t = 0, capped at "
+        f"{mj['effort_limit']:g} N m until t = {_ms(s2['last_saturated_s'])} "
+        f"({s2['saturated_fraction'] * 100:.2g} % of the run); eps = 1 asks "
+        f"{s1['requested_torque_peak']:.4g} N m, capped until {_ms(s1['last_saturated_s'])}",
+        f'{_verdict(survives[0])} for sigma, {_verdict(survives[1])} for theta'
+        + (' (as on the model plant)' if survives == on_model else
+           f' (model plant at 1 kHz: {_verdict(on_model[0])} for sigma, '
+           f'{_verdict(on_model[1])} for theta)')))
+
     # Fuzzy.
     fp, fg = s['fuzzy_paper'], s['fuzzy']
     faster = (fp[c]['settling_time'] is None
@@ -948,6 +1208,26 @@ CHOICES = (
                'T2 = 1 where they fail (the paper prints constants for eps = 0.01 only); sup '
                'and integral of ||theta|| are taken along the run; ratios over t > 0 (at t0 the'
                ' Lyapunov bounds equal J(t0) by construction).'),
+    ('MuJoCo FLMA', 'issue 12 names the plant (damping 0.5 N m s/rad, friction 0.5 N m, armature '
+                    '0.05 kg m^2 on every joint, torques capped at 100 N m); the package runs it '
+                    'on urdf/flma.urdf (the Section 2 arm; contacts off, its placeholder '
+                    'position limits off) with MuJoCo RK4 at the control period, one step per '
+                    "period, against the sampled controller of the model plant's runs (exact "
+                    'gain, 1 kHz): an engine steps under zero-order hold, so MuJoCo has no '
+                    'continuous-time run and is compared with the sampled loop. The torque in '
+                    'the metrics is the applied one (the request capped); the request is '
+                    'reported beside it. The effects and the limit are also run one at a time, '
+                    'to tell their parts apart. "Survives" is the model-plant verdict\'s own '
+                    'measure (the exponent p of max abs(sigma - y) after 5 s under sin t ~ eps^p'
+                    ' from eps = 1 to 0.01, p > 0 at 2 decimals), computed on MuJoCo.'),
+    ('arm7', 'the second arm tracks y_i = offset_i - amplitude_i cos(frequency_i t) (chosen by the'
+             ' package inside every position and velocity limit; it starts at rest on y(0)) with'
+             " the same law on Pinocchio's model of arm7 (fingers locked at 0 in the model and in"
+             ' MuJoCo), alpha = 50, the exact gain at 1 kHz and target position (sigma_ref = y + '
+             "y': the paper's sigma target would make theta a first-order lag of y, not track "
+             "it). The MuJoCo plant has the URDF's <dynamics damping friction> (not in the "
+             "controller's model), its effort limits and position limits; the model engine on the"
+             " controller's own model is the reference without unmodelled effects."),
 )
 
 
@@ -1030,6 +1310,148 @@ def theorem_rows(doc: dict) -> list:
                    'rate (260)', 'radius (262)', 'conditions'), rows)
 
 
+def _pct(fraction) -> str:
+    if not fraction:
+        return '0'
+    return f'{fraction * 100:.2g} %' if fraction < 0.1 else f'{fraction * 100:.0f} %'
+
+
+def mujoco_rows(doc: dict) -> list:
+    """Return the MuJoCo FLMA runs beside the model plant's sampled runs, scenario by scenario."""
+    mj = doc['mujoco']['flma']
+    rows = []
+    for name in MUJOCO_SCENARIOS:
+        runs = [('model plant (1 kHz)', doc['scenarios'][name]['sampled'])]
+        runs += [(mj['plants'][plant]['label'], entry[name])
+                 for plant, entry in mj['runs'].items()]
+        for i, (label, m) in enumerate(runs):
+            requested = m.get('requested_torque_peak', m['torque_peak'])
+            rows.append((SCENARIO_LABELS[name] if i == 0 else '', label,
+                         _e(m['output_error_final']), _e(m['output_error_peak_after_5s']),
+                         _e(m['eta_peak_after_5s']), _e(m['eta_final']),
+                         _ms(m['settling_time']), _g(m['norm_rate_fit']),
+                         f'{requested:.4g}', f"{m['torque_peak']:.4g}",
+                         _pct(m.get('saturated_fraction')) + (
+                             f" (until {_ms(m['last_saturated_s'])})"
+                             if m.get('last_saturated_s') is not None else ''),
+                         _e(m['chattering']['hf_rms']),
+                         _g(m['chattering']['reversals_per_s'], 4)))
+    return _table(('scenario', 'plant', 'abs(sigma - y) at 10 s', 'after 5 s',
+                   'abs(theta - y) after 5 s', 'at 10 s', 'sigma settling', 'rate of norm [1/s]',
+                   'requested peak torque [N m]', 'applied peak [N m]', 'capped',
+                   'torque > 50 Hz [N m RMS]', 'reversals [1/s]'), rows)
+
+
+def decoupling_rows(doc: dict) -> list:
+    """Return the exponents of eps of the sigma and theta amplitudes on every plant."""
+    mj = doc['mujoco']['flma']
+    s = doc['scenarios']
+    plants = [('model plant, continuous', {n: s[n]['continuous'] for n in MUJOCO_SCENARIOS}),
+              ('model plant, 1 kHz', {n: s[n]['sampled'] for n in MUJOCO_SCENARIOS})]
+    plants += [(mj['plants'][p]['label'], entry) for p, entry in mj['runs'].items()]
+    sigma = 'output_error_peak_after_5s'
+    rows = []
+    for label, runs in plants:
+        cells = [label]
+        for small, large, key in (('fig2_disturbed', 'fig3_disturbed', sigma),
+                                  ('fig2_disturbed', 'fig3_disturbed', 'eta_peak_after_5s'),
+                                  ('fig2', 'fig3', sigma)):
+            a, b = runs[large][key], runs[small][key]
+            cells += [_e(a), _e(b), f'{math.log(b / a) / math.log(0.01):.2f}']
+        if label == plants[0][0]:
+            cells[-1] = 'noise (*)'      # e0 exp(-alpha t / eps) is below 1e-100 after 5 s
+        rows.append(tuple(cells))
+    return _table(('plant', 'sigma, sin t: eps = 1', 'eps = 0.01', 'p',
+                   'theta, sin t: eps = 1', 'eps = 0.01', 'p',
+                   'sigma, no disturbance: eps = 1', 'eps = 0.01', 'p'), rows)
+
+
+def arm7_rows(doc: dict) -> list:
+    """Return arm7's reference, limits and tracking errors, joint by joint."""
+    a = doc['mujoco']['arm7']
+    ref = a['reference']
+    runs = a['runs']
+    lower, upper = a['position_limits']
+    rows = []
+    for i, name in enumerate(a['joint_names']):
+        limits = ('none' if lower[i] is None else f'{lower[i]:g} .. {upper[i]:g}')
+        mj, mj1, mo = runs['mujoco']['0.01'], runs['mujoco']['1'], runs['model']['0.01']
+        rows.append((
+            name, a['joint_types'][i], limits,
+            f"{ref['offset'][i]:g} - {ref['amplitude'][i]:g} cos({ref['frequency'][i]:g} t)",
+            f"{a['reference_velocity_peak'][i]:.3g} / {a['velocity_limits'][i]:g}",
+            f"{a['damping'][i]:g}, {a['friction'][i]:g}",
+            f"{a['inertia_diagonal_at_start'][i]:.3g}",
+            f"{mj['eta_max'][i]:.3g} ({_pct(mj['eta_max_relative'][i])})",
+            f"{mj['eta_rms'][i]:.3g}", f"{mj['torque_peak'][i]:.3g} / {mj['effort_limit'][i]:g}",
+            f"{mj1['eta_max'][i]:.3g} ({_pct(mj1['eta_max_relative'][i])})",
+            f"{mo['eta_max'][i]:.2e}"))
+    return _table(('joint', 'type', 'limits [rad or m]', 'reference y(t)',
+                   "peak abs(y') / velocity limit", 'URDF damping, friction', 'D_ii at y(0)',
+                   'MuJoCo eps = 0.01: max abs(theta - y) (of amplitude)', 'RMS',
+                   'peak torque / limit', 'MuJoCo eps = 1: max abs(theta - y)',
+                   'model engine eps = 0.01: max abs(theta - y)'), rows)
+
+
+def mujoco_section(doc: dict) -> list:
+    """Return REPORT.md's section on the MuJoCo plants (issue 12, part 3)."""
+    mj, a = doc['mujoco']['flma'], doc['mujoco']['arm7']
+    fx = mj['effects']
+    lines = ['## Against a plant it does not know: MuJoCo (issue 12)', '',
+             "The proposed controller of the sampled scenarios (its model the FLMA's closed "
+             f"form, exact gain at {1e-3 / doc['period']:g} kHz) drives the FLMA simulated by "
+             f"MuJoCo {doc['mujoco']['versions']['mujoco']} from {mj['urdf']}: the plant of issue "
+             f"12 (damping {fx['damping']:g} N m s/rad, friction {fx['friction']:g} N m, armature "
+             f"{fx['armature']:g} kg m^2 on every joint, torques capped at "
+             f"{mj['effort_limit']:g} N m), and for comparison the same engine without them "
+             '(it must equal the model plant), with the limit only and with the effects only. '
+             "The metrics are the model plant's; the torque is the one MuJoCo applied, the "
+             "request (the controller's torque before the cap) beside it. Saturation is part "
+             'of what is measured.', '']
+    lines += mujoco_rows(doc)
+    lines += ['', '### Almost disturbance decoupling, measured as on the model plant', '']
+    lines += decoupling_rows(doc)
+    lines += ['', 'Max abs(sigma - y) and abs(theta - y) after 5 s (worst joint); p: the '
+              'amplitude scales as eps^p from eps = 1 to 0.01 (p > 0: it vanishes as eps -> 0, '
+              "the verdict's criterion). At 1 kHz the sampling floor T / (1 - exp(-alpha T / "
+              'eps)) caps the sigma amplitude at eps = 0.01, on either plant. (*) The nominal '
+              'continuous loop without disturbance has sigma - y = e0 exp(-alpha t / eps), below '
+              '1e-100 after 5 s: its numbers are integration noise.', '']
+    ref_runs = a['runs']
+    worst = sorted(range(len(a['joint_names'])),
+                   key=lambda i: -ref_runs['mujoco']['0.01']['eta_max_relative'][i])[:2]
+    mj1 = ref_runs['mujoco']['0.01']
+    gains = [(1.0 - math.exp(-a['alpha'] * a['period'] / eps)) / a['period'] for eps in (0.01, 1)]
+    margins = [(v, i) for i, v in enumerate(mj1['position_margin_min']) if v is not None]
+    closest = min(margins)
+    lines += ['### arm7 tracking a sinusoid on MuJoCo', '',
+              f"{a['urdf']}: {len(a['joint_names'])} controlled joints "
+              f"({', '.join(sorted(set(a['joint_types'])))}), fingers locked at "
+              f"{', '.join(f'{v:g}' for v in a['locked_positions'].values())} m. The same law "
+              "(eq. 163) on Pinocchio's model of arm7, alpha = "
+              f"{a['alpha']:g}, exact gain at {1e-3 / a['period']:g} kHz, target position; "
+              "MuJoCo with the URDF's damping, friction, effort and position limits. 10 s from "
+              'rest on y(0).', '']
+    lines += arm7_rows(doc)
+    lines += ['', 'On MuJoCo at eps = 0.01 the largest errors relative to the amplitude are on '
+              + ' and '.join(f"{a['joint_names'][i]} ({_pct(mj1['eta_max_relative'][i])}, "
+                             f"D_ii = {a['inertia_diagonal_at_start'][i]:.2g} "
+                             f"{'kg' if a['joint_types'][i] == 'prismatic' else 'kg m^2'})"
+                             for i in worst)
+              + ": the law's restoring torque per unit of sigma error is D K (K the sigma gain),"
+              " so unmodelled damping and friction of a given size move a joint of small "
+              "inertia furthest. The model engine (the controller's own model) shows what "
+              f'sampling alone leaves; eps = 1 what a {gains[0] / gains[1]:.3g} times smaller '
+              f'gain (K = {gains[1]:.3g} instead of {gains[0]:.4g} 1/s) leaves. '
+              + ('No torque request reached an effort limit'
+                 if not mj1['saturated_fraction'] else
+                 f"Torque requests exceeded an effort limit {_pct(mj1['saturated_fraction'])} "
+                 'of the time')
+              + f"; the closest approach to a position limit: {closest[0]:.3g} "
+              f"({a['joint_names'][closest[1]]}).", '']
+    return lines
+
+
 def write_report(out: Path, doc: dict, files: list):
     """Write REPORT.md (a function of ``doc`` and the figure names only)."""
     prov = doc.get('provenance', {})
@@ -1058,8 +1480,9 @@ def write_report(out: Path, doc: dict, files: list):
               '## Model uncertainty (proposed controller, eps = 0.01)', '']
     lines += uncertainty_rows(doc)
     lines += ['', 'Mass factor 1 is the nominal plant (scenarios fig2, fig2_disturbed). '
-              "theta_un = plant q'' - model q'' under the applied torque.", '',
-              "## Bounds of Theorem 1's proof: largest measured / bound over t > 0", '']
+              "theta_un = plant q'' - model q'' under the applied torque.", '']
+    lines += mujoco_section(doc)
+    lines += ["## Bounds of Theorem 1's proof: largest measured / bound over t > 0", '']
     lines += bounds_rows(doc)
     lines += ['', 'Pointwise: abs(sigma_i - y_i) against eqs. (A.20)-(A.21); integral: '
               'int (sigma_i - y_i)^2 against eqs. (A.5)-(A.6); norm: ||[e; eta]||^2 against '
@@ -1138,7 +1561,7 @@ def _coincide_note(values) -> str:
 
 
 def write_figures(out: Path, scenarios: dict, ex2, radius_name='fig2_disturbed', doc=None,
-                  uncertainty=None, ex2_family=None):
+                  uncertainty=None, ex2_family=None, mujoco=None, arm7=None):
     """Write the PNG figures of the scenarios given; return their file names."""
     import matplotlib
     matplotlib.use('Agg')
@@ -1415,6 +1838,117 @@ def write_figures(out: Path, scenarios: dict, ex2, radius_name='fig2_disturbed',
         axes[1].legend(fontsize=8)
     fig.tight_layout()
     save(fig, 'fig15_example2.png')
+    if mujoco:
+        styles = {'model': ('model plant (1 kHz)', 'k', '-', 4.0, 0.3),
+                  'plain': (MUJOCO_PLANTS['plain'][0] + ' (coincides)', 'tab:gray', '--', 1.2, 1),
+                  'limit': (MUJOCO_PLANTS['limit'][0], 'tab:blue', '-', 1.0, 1),
+                  'effects': (MUJOCO_PLANTS['effects'][0], 'tab:orange', '-', 2.5, 0.6),
+                  'effects_limit': (MUJOCO_PLANTS['effects_limit'][0], 'tab:red', ':', 1.6, 1)}
+        runs = {plant: {name: res for name, (res, _) in entry.items()}
+                for plant, entry in mujoco.items()}
+        runs['model'] = {name: entry[0]['sampled'] for name, entry in scenarios.items()
+                         if name in MUJOCO_SCENARIOS}
+        fig, axes = plt.subplots(2, 2, figsize=(13, 8), sharex=True)
+        for ax, name in zip(axes.flat, MUJOCO_SCENARIOS):
+            for plant in ('model', *MUJOCO_PLANTS):
+                res = runs.get(plant, {}).get(name)
+                if res is None:
+                    continue
+                label, color, ls, lw, alpha = styles[plant]
+                err = np.abs(res.output - res.reference_position).max(axis=1)
+                ax.semilogy(res.t, np.maximum(err, 1e-17), color=color, ls=ls, lw=lw,
+                            alpha=alpha, label=label)
+            ax.set_ylim(1e-13, 10.0)
+            ax.set_title(SCENARIO_LABELS[name], fontsize=9)
+            ax.set_ylabel(r'$\max_i |\sigma_i - y_i|$ [rad + rad/s]', fontsize=8)
+            ax.grid(alpha=0.3, which='both')
+        for ax in axes[1]:
+            ax.set_xlabel('t [s]')
+        handles, labels = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc='lower center', ncol=3, fontsize=8,
+                   bbox_to_anchor=(0.5, -0.04))
+        fig.suptitle('The proposed controller (exact gain, 1 kHz) against MuJoCo: damping 0.5, '
+                     'friction 0.5 N m, armature 0.05, torques capped at 100 N m', fontsize=10)
+        fig.tight_layout()
+        save(fig, 'mujoco_flma.png')
+
+        fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+        for ax, name in zip(axes[:2], ('fig2', 'fig3')):
+            res = runs.get('effects_limit', {}).get(name)
+            if res is None:
+                continue
+            window = res.t <= (0.1 if name == 'fig2' else 0.2)
+            summary = mujoco['effects_limit'][name][1]
+            for j in range(4):
+                ax.step(res.t[window] * 1e3, res.tau[window, j], where='post',
+                        color=JOINT_COLORS[j], label=fr'$\tau_{j + 1}$ applied (requested peak '
+                        f"{summary['requested_torque_peak_per_joint'][j]:.4g})")
+            ax.axhline(MUJOCO_EFFORT_LIMIT, color='k', ls='--', lw=0.8, label='limit')
+            ax.axhline(-MUJOCO_EFFORT_LIMIT, color='k', ls='--', lw=0.8)
+            ax.set_xlabel('t [ms]')
+            ax.set_ylabel('[N m]')
+            ax.set_title(f'{SCENARIO_LABELS[name]}: applied torque, effects + limit', fontsize=9)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc='center right')
+        ax = axes[2]
+        for plant in ('model', 'effects', 'effects_limit'):
+            for name, ls in (('fig2', '-'), ('fig3', '--')):
+                res = runs.get(plant, {}).get(name)
+                if res is None:
+                    continue
+                label, color, _, lw, alpha = styles[plant]
+                eta = np.abs(res.q - res.reference_position).max(axis=1)
+                ax.semilogy(res.t, np.maximum(eta, 1e-17), color=color, ls=ls,
+                            lw=min(lw, 2.0), alpha=alpha,
+                            label=f"{label}, eps = {SCENARIOS[name][1]:g}")
+        ax.set_xlabel('t [s]')
+        ax.set_ylabel(r'$\max_i |\theta_i - y_i|$ [rad]')
+        ax.set_title('no disturbance: friction holds theta off y (eps = 1 most)', fontsize=9)
+        ax.grid(alpha=0.3, which='both')
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        save(fig, 'mujoco_flma_torque.png')
+
+    if arm7:
+        names = ARM7_JOINTS
+        fig, axes = plt.subplots(2, 4, figsize=(16, 7.5))
+        lines = (('mujoco', '0.01', 'MuJoCo, eps = 0.01', 'tab:red', '-', 1.4),
+                 ('mujoco', '1', 'MuJoCo, eps = 1', 'tab:blue', '-', 1.0),
+                 ('model', '0.01', 'model engine, eps = 0.01', 'tab:gray', '--', 1.0))
+        for j, ax in enumerate(axes.flat[:len(names)]):
+            shown = False
+            for plant, eps, label, color, ls, lw in lines:
+                if eps not in arm7.get(plant, {}):
+                    continue
+                res = arm7[plant][eps][0]
+                if not shown:
+                    ax.plot(res.t, res.reference_position[:, j], 'k', lw=3.5, alpha=0.25,
+                            label='reference y')
+                    shown = True
+                ax.plot(res.t, res.q[:, j], color=color, ls=ls, lw=lw, label=label)
+            ax.set_title(names[j], fontsize=9)
+            ax.set_xlabel('t [s]')
+            ax.set_ylabel('[m]' if j == 1 else '[rad]')
+            ax.grid(alpha=0.3)
+        ax = axes.flat[len(names)]
+        if '0.01' in arm7.get('mujoco', {}):
+            res = arm7['mujoco']['0.01'][0]
+            for j in range(len(names)):
+                ax.semilogy(res.t, np.maximum(np.abs(res.q[:, j] - res.reference_position[:, j]),
+                                              1e-12), lw=0.9, label=names[j])
+            ax.set_ylim(1e-7, 1.0)
+            ax.set_title('MuJoCo, eps = 0.01: abs(theta - y)', fontsize=9)
+            ax.set_xlabel('t [s]')
+            ax.grid(alpha=0.3, which='both')
+            ax.legend(fontsize=6, ncol=2)
+        handles, labels = axes.flat[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc='lower center', ncol=4, fontsize=8,
+                   bbox_to_anchor=(0.5, -0.03))
+        fig.suptitle("arm7 (7 joints, fingers locked) on MuJoCo with the URDF's damping and "
+                     "friction: the proposed law on Pinocchio's model, target position, exact "
+                     'gain at 1 kHz', fontsize=10)
+        fig.tight_layout()
+        save(fig, 'mujoco_arm7.png')
     return files
 
 
@@ -1459,7 +1993,7 @@ def main(argv=None) -> int:
     doc, raw = build(setup, args.monte_carlo, args.seed, args.monte_carlo_continuous)
     files = [] if args.no_figures else write_figures(
         out, raw['scenarios'], raw['example2'], doc=doc, uncertainty=raw['uncertainty'],
-        ex2_family=raw['example2_family'])
+        ex2_family=raw['example2_family'], mujoco=raw['mujoco'], arm7=raw['arm7'])
     write_report(out, doc, files)
     (out / 'results.json').write_text(json.dumps(doc, indent=2) + '\n')
     if args.readme is not None:

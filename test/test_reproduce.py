@@ -35,6 +35,10 @@ MODEL = ArmModel.paper()
 #: the scenarios re-run by the tests (the rest, fuzzy + g(q) and the 10 s sliding-mode run at
 #: 0.1 ms, cost more; they are compared through REPORT.md, which is generated from results.json)
 RERUN = ('fig2', 'fig2_disturbed', 'fig3', 'fig3_disturbed', 'fuzzy_paper', 'pd')
+#: the MuJoCo FLMA runs re-run: the plant of issue 12 in every scenario, and the plain engine in
+#: two (the rest are compared through REPORT.md)
+RERUN_MUJOCO = {'effects_limit': ('fig2', 'fig2_disturbed', 'fig3', 'fig3_disturbed'),
+                'plain': ('fig2', 'fig3_disturbed')}
 
 
 @pytest.fixture(scope='module')
@@ -102,7 +106,11 @@ def rerun():
     scenarios = reproduce.run_scenarios(setup, RERUN)
     uncertainty = reproduce.run_uncertainty(setup, (1.2,))
     ex2_doc, ex2, family = reproduce.example2_results()
-    return setup, scenarios, uncertainty, ex2_doc, ex2, family
+    mujoco = {}
+    for plant, names in RERUN_MUJOCO.items():
+        mujoco.update(reproduce.run_mujoco_flma(setup, (plant,), names))
+    arm7 = reproduce.run_arm7(setup, ('mujoco',), (0.01,))
+    return setup, scenarios, uncertainty, ex2_doc, ex2, family, mujoco, arm7
 
 
 def _compare(new, old, where):
@@ -123,7 +131,7 @@ def _compare(new, old, where):
 
 
 def test_the_current_code_reproduces_the_committed_results(doc, rerun):
-    setup, scenarios, uncertainty, ex2_doc, _, _ = rerun
+    setup, scenarios, uncertainty, ex2_doc, _, _, mujoco, arm7 = rerun
     new = json.loads(json.dumps({name: s for name, (_, s) in scenarios.items()}))
     for name in RERUN:
         _compare(new[name], doc['scenarios'][name], name)
@@ -144,6 +152,16 @@ def test_the_current_code_reproduces_the_committed_results(doc, rerun):
             check = reproduce.bounds_check(scenarios[name][0][block], eps, setup, disturbed)
             _compare(json.loads(json.dumps(check)), doc['bounds'][name][block],
                      f'bounds.{name}.{block}')
+    for plant, entry in mujoco.items():
+        for name, (_, summary) in entry.items():
+            _compare(json.loads(json.dumps(summary)), doc['mujoco']['flma']['runs'][plant][name],
+                     f'mujoco.flma.{plant}.{name}')
+    settings, runs = arm7
+    committed = doc['mujoco']['arm7']
+    _compare(json.loads(json.dumps(dict(settings, runs=committed['runs']))), committed,
+             'mujoco.arm7')
+    _compare(json.loads(json.dumps(runs['mujoco']['0.01'][1])),
+             committed['runs']['mujoco']['0.01'], 'mujoco.arm7.runs.mujoco.0.01')
     # the first 20 states of the committed Monte Carlo draw
     first = reproduce.monte_carlo(setup, 'feedback_linearization', 20, doc['monte_carlo']['seed'])
     assert first['converged_fraction'] == 1.0
@@ -151,12 +169,13 @@ def test_the_current_code_reproduces_the_committed_results(doc, rerun):
 
 
 def test_figures_are_written_with_labels(doc, rerun, tmp_path):
-    _, scenarios, uncertainty, _, ex2, family = rerun
+    _, scenarios, uncertainty, _, ex2, family, mujoco, arm7 = rerun
     files = reproduce.write_figures(tmp_path, scenarios, ex2, doc=doc, uncertainty=uncertainty,
-                                    ex2_family=family)
+                                    ex2_family=family, mujoco=mujoco, arm7=arm7[1])
     assert {'fig2_outputs_eps0.01.png', 'fig3_outputs_eps1.png', 'fig4_6_attractor.png',
             'attractor_norm.png', 'fig11_error_output1.png', 'fig14_error_output4.png',
-            'uncertainty.png', 'bounds.png', 'fig15_example2.png'} <= set(files)
+            'uncertainty.png', 'bounds.png', 'fig15_example2.png', 'mujoco_flma.png',
+            'mujoco_flma_torque.png', 'mujoco_arm7.png'} <= set(files)
     for name in files:
         assert (tmp_path / name).stat().st_size > 10_000, name
 
@@ -165,6 +184,7 @@ def test_every_verdict_row_is_checked_here(rows):
     checked = ('Theorem 1 holds', 'The printed constants', 'k(eps)', "Theorem 1 with Section 4's",
                'Outputs track', 'Smaller eps', 'Convergence rate formula', 'Almost disturbance',
                "Bounds of Theorem 1's proof", 'Errors enter', 'Robust to model uncertainty',
+               'Unmodelled dynamics',
                'Proposed converges faster', 'Avoids torque chattering', '"Globally"',
                'eps = 0.01 with the printed gain', 'Example 2', 'Superior to the singular',
                'Takes the place of LQR', 'Takes the place of the posture-energy')
@@ -338,6 +358,137 @@ def test_model_uncertainty(doc, rows):
     assert doc['theorem']['acceleration_channels']['H22'] == pytest.approx(1e4 - 880.0)
     assert verdict(rows, 'Robust to model uncertainty') == \
         "holds: bounded offset proportional to eps / alpha; the theorem's bound says nothing here"
+
+
+# -- the MuJoCo plants (issue 12, part 3) -----------------------------------------------------
+
+#: metrics that are physics, not integration noise, in every scenario on the plain engine
+SAME_AS_MODEL = ('output_error_final', 'output_error_peak_after_5s', 'eta_peak_after_5s',
+                 'eta_final', 'settling_time', 'torque_peak', 'torque_total_variation',
+                 'ultimate_bound_after_5s', 'norm_rate_fit')
+
+
+def test_mujoco_without_effects_is_the_model_plant(doc):
+    # the same arm on another integrator: the RK4 of MuJoCo and of the model engine agree to
+    # 1e-16 rad without disturbance, 4e-7 rad with it (Strang splitting): so do the metrics
+    runs = doc['mujoco']['flma']['runs']['plain']
+    for name in reproduce.MUJOCO_SCENARIOS:
+        model = doc['scenarios'][name]['sampled']
+        for key in SAME_AS_MODEL:
+            if model[key] is None:
+                assert runs[name][key] is None, (name, key)
+            else:
+                assert runs[name][key] == pytest.approx(model[key], rel=1e-4), (name, key)
+        assert runs[name]['saturated_fraction'] == 0.0
+
+
+def _tau0(eps):
+    """Return the torque eq. (163) asks at x(0) = [1 0 1 0 1 0 1 0] (exact gain, 1 kHz)."""
+    gain = (1.0 - math.exp(-ALPHA * T / eps)) / T
+    q0 = np.ones(4)
+    return MODEL.inertia(q0) @ (-gain * (q0 - Y)) + MODEL.gravity(q0)     # q' = 0: no C q'
+
+
+def test_mujoco_saturation_is_measured(doc):
+    mj = doc['mujoco']['flma']
+    assert mj['effort_limit'] == 100.0
+    assert mj['effects'] == {'damping': 0.5, 'friction': 0.5, 'armature': 0.05}
+    for plant, entry in mj['runs'].items():
+        limit = mj['plants'][plant]['effort_limit']
+        for name in reproduce.MUJOCO_SCENARIOS:
+            m = entry[name]
+            tau0 = np.abs(_tau0(reproduce.SCENARIOS[name][1]))
+            # the first sample: the controller sees x(0) whatever the plant
+            np.testing.assert_allclose(m['requested_torque_peak_per_joint'], tau0, rtol=1e-9)
+            assert m['requested_torque_peak'] == pytest.approx(tau0.max(), rel=1e-9)
+            if limit is None:
+                assert m['torque_peak'] == m['requested_torque_peak']
+                assert m['last_saturated_s'] is None
+            else:
+                assert m['torque_peak'] == limit                 # the cap acted, exactly
+                assert 0.0 < m['saturated_fraction'] < 0.01
+                assert m['last_saturated_s'] < 0.1
+    # eps = 0.01 asks about 6000 N m, eps = 1 about 290
+    assert 5900 < mj['runs']['effects_limit']['fig2']['requested_torque_peak'] < 6100
+    assert 280 < mj['runs']['effects_limit']['fig3']['requested_torque_peak'] < 300
+
+
+def test_mujoco_friction_holds_the_arm_within_its_band(doc):
+    # at rest the law's torque is D (-K e) + g, the plant's friction holds up to F per joint:
+    # D K e = f with |f_i| <= F, so |e| <= max_i sum_j |D^-1_ij| F / K (D at q = y)
+    runs = doc['mujoco']['flma']['runs']
+    band = np.abs(np.linalg.inv(MODEL.inertia(np.full(4, Y)))).sum(axis=1).max() * 0.5
+    for name, eps in (('fig2', 0.01), ('fig3', 1.0)):
+        gain = (1.0 - math.exp(-ALPHA * T / eps)) / T
+        for plant in ('effects', 'effects_limit'):
+            final = runs[plant][name]['output_error_final']
+            assert 1e-6 < final <= band / gain, (plant, name)
+            # and far above the model plant's: the friction offset is not a transient
+            assert final > 1e3 * doc['scenarios'][name]['sampled']['output_error_final']
+
+
+def test_decoupling_survives_is_the_model_plant_measure(doc, rows):
+    ml = doc['mujoco']['flma']['runs']['effects_limit']
+    model = {name: doc['scenarios'][name]['sampled'] for name in reproduce.MUJOCO_SCENARIOS}
+
+    def p(runs, key):
+        return math.log(runs['fig2_disturbed'][key] / runs['fig3_disturbed'][key]) / math.log(0.01)
+
+    p_sigma, p_theta = p(ml, 'output_error_peak_after_5s'), p(ml, 'eta_peak_after_5s')
+    _, measured, result = rows[[c for c in rows if c.startswith('Unmodelled dynamics')][0]]
+    assert f'eps^{p_sigma:.2f}' in measured and f'eps^{p_theta:.2f}' in measured
+    assert f"eps^{p(model, 'output_error_peak_after_5s'):.2f}" in measured
+    # sigma's amplitude shrinks with eps on MuJoCo (p > 0); theta's does not (1/sqrt(2) limit)
+    assert round(p_sigma, 2) > 0.0 and round(p_theta, 2) == 0.0
+    # at eps = 0.01 the 1 kHz floor T / (1 - exp(-alpha T / eps)) binds on the model plant;
+    # the unmodelled effects add to it
+    floor = T / (1.0 - math.exp(-ALPHA * T / 0.01))
+    assert ml['fig2_disturbed']['output_error_peak_after_5s'] > floor
+    assert result == 'holds for sigma, does not hold for theta (as on the model plant)'
+
+
+def _urdf_joints():
+    """Return {joint: (type, lower, upper, velocity)} read from urdf/arm7.urdf here."""
+    import xml.etree.ElementTree as ET
+    out = {}
+    for joint in ET.parse(REPO / 'urdf' / 'arm7.urdf').getroot().iter('joint'):
+        limit = joint.find('limit')
+        attributes = {} if limit is None else limit.attrib
+        out[joint.get('name')] = (joint.get('type'),
+                                  float(attributes.get('lower', -math.inf)),
+                                  float(attributes.get('upper', math.inf)),
+                                  float(attributes.get('velocity', math.inf)))
+    return out
+
+
+def test_arm7_tracks_a_sinusoid_inside_its_limits(doc):
+    a = doc['mujoco']['arm7']
+    urdf = _urdf_joints()
+    ref = a['reference']
+    assert a['joint_names'] == [f'joint{i}' for i in range(1, 8)]
+    types = [urdf[n][0] for n in a['joint_names']]
+    assert 'prismatic' in types and 'continuous' in types and len(types) >= 5
+    assert a['joint_types'] == types
+    assert set(a['locked_positions']) == {'finger_left_joint', 'finger_right_joint'}
+    runs = a['runs']
+    for i, name in enumerate(a['joint_names']):
+        kind, lower, upper, velocity = urdf[name]
+        amp, w, off = ref['amplitude'][i], ref['frequency'][i], ref['offset'][i]
+        if kind != 'continuous':
+            assert lower < off - amp and off + amp < upper, name
+        assert amp * w < velocity, name
+        # y = off - amp cos(w t): the arm starts at rest on y(0)
+        assert ref['phase'][i] == pytest.approx(-math.pi / 2)
+        model, mj, mj1 = runs['model']['0.01'], runs['mujoco']['0.01'], runs['mujoco']['1']
+        # the controller's own model leaves sampling errors only; MuJoCo's damping and
+        # friction (not in the model) leave more, and more with the 20 times smaller gain
+        assert model['eta_max'][i] < 1e-3
+        assert model['eta_max'][i] < mj['eta_max'][i] < mj1['eta_max'][i]
+        assert mj['eta_max_relative'][i] == pytest.approx(mj['eta_max'][i] / amp)
+        assert mj['torque_peak'][i] < mj['effort_limit'][i]
+        assert mj['position_margin_min'][i] is None or mj['position_margin_min'][i] > 0.0
+    for entry in (runs['mujoco']['0.01'], runs['mujoco']['1'], runs['model']['0.01']):
+        assert entry['diverged'] is False and entry['saturated_fraction'] == 0.0
 
 
 def _fuzzy(error, points=20001):
