@@ -1387,7 +1387,8 @@ def arm7_rows(doc: dict) -> list:
             f"{mj1['eta_max'][i]:.3g} ({_pct(mj1['eta_max_relative'][i])})",
             f"{mo['eta_max'][i]:.2e}"))
     return _table(('joint', 'type', 'limits [rad or m]', 'reference y(t)',
-                   "peak abs(y') / velocity limit", 'URDF damping, friction', 'D_ii at y(0)',
+                   "peak abs(y') / velocity limit", 'URDF damping, friction',
+                   'D_ii at y(0) [kg m^2, kg]',
                    'MuJoCo eps = 0.01: max abs(theta - y) (of amplitude)', 'RMS',
                    'peak torque / limit', 'MuJoCo eps = 1: max abs(theta - y)',
                    'model engine eps = 0.01: max abs(theta - y)'), rows)
