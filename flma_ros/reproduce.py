@@ -1008,7 +1008,7 @@ def claims(doc: dict) -> list:
         f"-> {_e(ml['fig2_disturbed'][sig_key])} (eps = 0.01), proportional to "
         f"eps^{p_mj_sig:.2f}; model plant at 1 kHz {_e(model_d['fig3_disturbed'][sig_key])} -> "
         f"{_e(model_d['fig2_disturbed'][sig_key])}, eps^{p_md_sig:.2f}; without sin t the "
-        f"unmodelled effects alone leave {_e(s1[sig_key])} -> {_e(s2[sig_key])} "
+        f'unmodelled effects alone leave {_e(s1[sig_key])} -> {_e(s2[sig_key])} '
         f"(eps^{p_mj_free:.2f}; model plant {_e(model_d['fig3'][sig_key])}, "
         f"{_e(model_d['fig2'][sig_key])}); max abs(theta - y) after 5 s: "
         f"{_g(ml['fig3_disturbed'][eta_key])} -> {_g(ml['fig2_disturbed'][eta_key])} rad, "
@@ -1440,7 +1440,7 @@ def mujoco_section(doc: dict) -> list:
                              f"{'kg' if a['joint_types'][i] == 'prismatic' else 'kg m^2'})"
                              for i in worst)
               + ": the law's restoring torque per unit of sigma error is D K (K the sigma gain),"
-              " so unmodelled damping and friction of a given size move a joint of small "
+              ' so unmodelled damping and friction of a given size move a joint of small '
               "inertia furthest. The model engine (the controller's own model) shows what "
               f'sampling alone leaves; eps = 1 what a {gains[0] / gains[1]:.3g} times smaller '
               f'gain (K = {gains[1]:.3g} instead of {gains[0]:.4g} 1/s) leaves. '
@@ -1448,7 +1448,7 @@ def mujoco_section(doc: dict) -> list:
                  if not mj1['saturated_fraction'] else
                  f"Torque requests exceeded an effort limit {_pct(mj1['saturated_fraction'])} "
                  'of the time')
-              + f"; the closest approach to a position limit: {closest[0]:.3g} "
+              + f'; the closest approach to a position limit: {closest[0]:.3g} '
               f"({a['joint_names'][closest[1]]}).", '']
     return lines
 
@@ -1901,7 +1901,7 @@ def write_figures(out: Path, scenarios: dict, ex2, radius_name='fig2_disturbed',
                 eta = np.abs(res.q - res.reference_position).max(axis=1)
                 ax.semilogy(res.t, np.maximum(eta, 1e-17), color=color, ls=ls,
                             lw=min(lw, 2.0), alpha=alpha,
-                            label=f"{label}, eps = {SCENARIOS[name][1]:g}")
+                            label=f'{label}, eps = {SCENARIOS[name][1]:g}')
         ax.set_xlabel('t [s]')
         ax.set_ylabel(r'$\max_i |\theta_i - y_i|$ [rad]')
         ax.set_title('no disturbance: friction holds theta off y (eps = 1 most)', fontsize=9)
