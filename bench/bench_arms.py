@@ -120,23 +120,28 @@ def bringup_table(seconds: float, repeat: int, domain_id: int) -> list:
     env = _bringup_env(domain_id)
     before = _conditions()
     results = {key: [] for key in BRINGUP_RUNS}
+    loads = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(repeat):
+            loads.append(os.getloadavg()[0])
             for key, parameters in BRINGUP_RUNS.items():
                 bag = os.path.join(tmp, f'{key[0]}_{key[1]}_{r}')
                 results[key].append(bringup_lockstep(parameters, seconds, bag, env))
     after = os.getloadavg()
-    lines = ['| bringup, lockstep, monitor recording | engine | steps/s (median) | range | '
-             'command timeouts (0.1 s each) | target |', '| --- | --- | --- | --- | --- | --- |']
+    lines = ['| bringup, lockstep, monitor recording | engine | steps/s (median) | each run, '
+             'in order | command timeouts (0.1 s each) | target |',
+             '| --- | --- | --- | --- | --- | --- |']
     for (arm, engine), runs in results.items():
         rates = [run['steps_per_s'] for run in runs]
         timeouts = [run['command_timeouts'] for run in runs]
         lines.append(f'| {arm}{" (7 joints, fingers locked)" if arm == "arm7" else ""} | '
-                     f'{engine} | {statistics.median(rates):.0f} | {min(rates):.0f} - '
-                     f'{max(rates):.0f} | {", ".join(str(t) for t in timeouts)} | '
+                     f'{engine} | {statistics.median(rates):.0f} | '
+                     f'{", ".join(f"{x:.0f}" for x in rates)} | '
+                     f'{", ".join(str(t) for t in timeouts)} | '
                      f'{">= 1500 steps/s" if arm == "FLMA" else ""} |')
     lines += ['', f"Conditions: {before['date']}, {before['cpu']}, {before['cores']} cores, load "
-              f"average {before['load'][0]:.2f} before and {after[0]:.2f} after (1 min); "
+              f"average (1 min) {', '.join(f'{x:.2f}' for x in loads)} at the start of each "
+              f'round, {after[0]:.2f} after; '
               f"Python {before['python']}, MuJoCo {before['mujoco']}, Pinocchio "
               f"{before['pinocchio']}, RMW {before['rmw']}; {repeat} interleaved runs of "
               f'{seconds:g} s of simulation each, ROS_DOMAIN_ID {domain_id}, localhost only.']
