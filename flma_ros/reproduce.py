@@ -8,8 +8,11 @@ zero-order hold (the printed gain in its exact sampled-data form). Also:
 Example 2 (Fig. 15) and its eps family, model uncertainty (theta_un), the
 bounds of Theorem 1's proof, a sliding-mode chattering reference, Monte Carlo
 runs over a box of initial states and Theorem 1 from its formulas for both of
-the paper's k(eps). Writes PNG figures, REPORT.md ("paper claims vs measured")
-and results.json to ``--out``; ``--json`` prints the JSON document to stdout.
+the paper's k(eps). Against plants the controller does not know (MuJoCo): the
+FLMA with damping, friction, armature and a 100 N m torque cap (key ``mujoco``
+of results.json), and arm7 tracking a sinusoid. Writes PNG figures, REPORT.md
+("paper claims vs measured") and results.json to ``--out``; ``--json`` prints
+the JSON document to stdout.
 """
 
 import json
