@@ -601,7 +601,8 @@ class PlantSettings(Group):
     """The simulated arm: how it runs and what it tolerates."""
 
     mode: str = param('str', 'realtime: a wall-clock timer at rate; lockstep: publish state k, '
-                      'wait for its command, integrate (deterministic)',
+                      'wait for its command, integrate (deterministic; it also waits for a '
+                      'monitor more than 500 states behind)',
                       choices=('realtime', 'lockstep'), read_only=True)
     duration: float = param('float', 'stop after this much simulation time (0: run until '
                             'stopped)', 's', minimum=0.0)
@@ -620,7 +621,8 @@ class PlantSettings(Group):
                                minimum=0.0, read_only=True)
     engine: str = param('str', "model: integrate the controller's own kind of model (the "
                         "FLMA's closed form, or Pinocchio for a URDF); mujoco: the MuJoCo "
-                        'physics engine on the same URDF', choices=('model', 'mujoco'),
+                        'physics engine on the same URDF (for the packaged FLMA, '
+                        'urdf/flma.urdf: arm.* keep their defaults)', choices=('model', 'mujoco'),
                         read_only=True)
     command_deadline: float = param('float', 'realtime: period k is integrated with the command '
                                     'answering state k when it arrives this long after the '

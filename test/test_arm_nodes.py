@@ -96,6 +96,8 @@ def test_a_bad_robot_description_is_one_line_and_exit_2(processes, urdf, message
     ('plant', ['urdf_path:=/nonexistent.urdf'], 'cannot read urdf_path /nonexistent.urdf'),
     ('plant', ['engine:=bullet'], 'engine must be one of model, mujoco'),
     ('plant', ['engine:=mujoco', 'mujoco.integrator:=euler'], 'mujoco.integrator must be one of'),
+    ('plant', ['engine:=mujoco', 'arm.masses:=[2.0,1.0,1.0,1.0]'],
+     'engine mujoco simulates urdf/flma.urdf, not the arm.* parameters'),
 ])
 def test_bad_arm_parameters_are_one_line_and_exit_2(processes, exe, parameters, message):
     proc = processes.start(exe, *parameters)

@@ -103,6 +103,63 @@ def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_pa
     processes.stop(controller)
 
 
+def _held(peer, quiet=0.3, timeout=20.0):
+    """Spin until no state has arrived for ``quiet`` seconds; return whether that happened."""
+    states = peer.received['/joint_states']
+    end, count, since = time.monotonic() + timeout, len(states), time.monotonic()
+    while time.monotonic() < end:
+        peer.spin(0.05)
+        if len(states) != count:
+            count, since = len(states), time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            return True
+    return False
+
+
+def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_path):
+    bag = tmp_path / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray)
+    controller = processes.start('controller', 'controller.eps:=1.0')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=6.0',
+                            'wait_for_subscribers:=2')
+    _wait_for_states(peer, 500)
+    peer.listen('/joint_states', JointState, qos=LOOP_DEPTH)
+    monitor.send_signal(signal.SIGSTOP)
+    held = _held(peer)                            # the plant stops: its lead is used up
+    monitor.send_signal(signal.SIGCONT)
+    states = peer.received['/joint_states']
+    assert held and states and stamp(states[-1]) < 6_000_000_000, \
+        'the plant ran on while the monitor was stopped'
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    stats = last_json(out)['plant']
+    assert stats['monitor_waits'] >= 1 and stats['monitor_waits_abandoned'] == 0
+    code, monitor_out, err = processes.stop(monitor)
+    assert code == 0, err
+    assert last_json(monitor_out)['monitor']['states_lost'] == 0
+    recorded = _unique_states(read_bag(bag)[0])
+    assert [stamp(m) for m in recorded] == [k * 1_000_000 for k in range(6001)]
+    processes.stop(controller)
+
+
+def test_lockstep_stops_waiting_for_a_dead_monitor(processes, peer, tmp_path):
+    peer.listen('/diagnostics', DiagnosticArray)
+    controller = processes.start('controller', 'controller.eps:=1.0')
+    monitor = processes.start('monitor', f'bag_path:={tmp_path / "bag"}')
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=4.0',
+                            'wait_for_subscribers:=2')
+    _wait_for_states(peer, 500)
+    monitor.kill()
+    monitor.wait(timeout=10)
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    stats = last_json(out)['plant']
+    assert stats['finished'] and stats['monitor_waits_abandoned'] == 1
+    assert 'the monitor made no progress for 1 s' in err
+    processes.stop(controller)
+
+
 # -- 2. lockstep: a lost controller ----------------------------------------------------------
 
 def test_lockstep_resumes_with_a_restarted_controller_and_the_same_result(

@@ -49,6 +49,16 @@ def plant_ended(msg: DiagnosticArray, previous: bool) -> bool:
     return previous
 
 
+def plant_published(msg: DiagnosticArray, previous=None):
+    """Return the states a plant that announces its end in ``msg`` published (else previous)."""
+    for status in msg.status:
+        if status.name == PLANT_STATUS and status.message in PLANT_ENDED:
+            for kv in status.values:
+                if kv.key == 'states_published' and kv.value.isdigit():
+                    previous = int(kv.value)
+    return previous
+
+
 class ConfigurationError(ValueError):
     """A bad parameter at start-up: the process ends with this one line and exit code 2."""
 

@@ -27,7 +27,6 @@ published.
 from datetime import datetime, timezone
 import json
 import math
-import os
 import time
 from typing import NamedTuple
 
@@ -35,10 +34,12 @@ from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros import metrics
 from flma_ros.arm import arm_description
 from flma_ros.bag import BagRecorder
-from flma_ros.nodes.base import ConfigurationError, FlmaNode, plant_ended, STATUS_QOS
+from flma_ros.nodes.base import (ConfigurationError, FlmaNode, plant_ended, plant_published,
+                                 STATUS_QOS)
 from flma_ros.nodes.common import CLOCK_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS, run
 from flma_ros.nodes.messages import (command_array, float_array, joint_arrays, joint_state,
                                      stamp_ns, tracking_error_labels)
+from flma_ros.nodes.scheduling import lower_priority
 from flma_ros.settings import MonitorNodeSettings
 from flma_ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS,
                              JOINT_STATES, JOINT_TRACKING_ERROR, REFERENCE, TRACKING_ERROR,
@@ -98,8 +99,7 @@ class MonitorNode(FlmaNode):
             raise ConfigurationError(f'cannot create the bag: {err}') from err
         # recording is less urgent than control: on a busy machine the loop gets the CPU
         # first; nothing is lost while the monitor keeps within the loop's history depth
-        if monitor.nice > 0:
-            os.nice(monitor.nice)
+        lower_priority(self, monitor.nice)
         inputs = {topic: spec for topic, spec in INPUTS.items()
                   if topic != CLOCK or monitor.record_clock}
         for topic in list(inputs) + list(OUTPUTS):
@@ -125,6 +125,7 @@ class MonitorNode(FlmaNode):
         self.entry_stamp = None
         self.growing = False            # the error grew before it entered the attractor
         self.plant_ended = False        # the plant announced the end of its run
+        self.plant_published = None     # states that plant published in all
         self._last_input = None          # monotonic time of the last state
         self._received_at = time.monotonic()
 
@@ -207,6 +208,7 @@ class MonitorNode(FlmaNode):
 
     def _take_diagnostics(self, msg: DiagnosticArray):
         self.plant_ended = plant_ended(msg, self.plant_ended)
+        self.plant_published = plant_published(msg, self.plant_published)
 
     def _count_gap(self, stamp: int):
         """Count the states missing between this one and the previous (by the loop's period)."""
@@ -220,6 +222,15 @@ class MonitorNode(FlmaNode):
         missing = round((stamp - last) * rate * 1e-9) - 1
         if missing > 0:
             self.states_lost += missing
+
+    @property
+    def lost(self) -> int:
+        """Return the states never received: gaps, and the end of the run that never came."""
+        rate = (self.controller_settings or {}).get('rate')
+        if self.plant_published is None or not rate or self._last_stamp is None:
+            return self.states_lost
+        last = round(self._last_stamp * rate * 1e-9)
+        return self.states_lost + max(0, self.plant_published - 1 - last)
 
     def _pair(self, stamp: int, state=None, reference=None):
         """Match a state and the reference with the same stamp, whichever comes first."""
@@ -291,8 +302,8 @@ class MonitorNode(FlmaNode):
             level, message = 'ERROR', 'inputs stale' if stale else 'non-finite tracking error'
         elif self.last_problem and self.invalid and not self.last_error:
             level, message = 'ERROR', f'invalid input: {self.last_problem}'
-        elif self.states_lost:
-            level, message = 'WARN', (f'{self.states_lost} states never arrived (the monitor '
+        elif self.lost:
+            level, message = 'WARN', (f'{self.lost} states never arrived (the monitor '
                                       'fell behind the loop)')
         elif self.last_error is None:
             level, message = 'OK', 'waiting for states'
@@ -314,7 +325,7 @@ class MonitorNode(FlmaNode):
                   'states': self.received[JOINT_STATES],
                   'references': self.received[REFERENCE],
                   'commands': self.received[COMMANDS], 'invalid_inputs': self.invalid,
-                  'states_lost': self.states_lost, 'unpaired': self.unpaired,
+                  'states_lost': self.lost, 'unpaired': self.unpaired,
                   'pending': len(self._states) + len(self._references),
                   'written': sum(self.recorder.counts.values()),
                   'not_written': sum(self.recorder.not_written.values())}
@@ -329,7 +340,7 @@ class MonitorNode(FlmaNode):
                'radius': None if math.isnan(radius) else radius,
                'attractor_tolerance': self.config.tolerance,
                'inside_radius': self.inside_radius, 'invalid_inputs': self.invalid,
-               'states_lost': self.states_lost, 'states_repeated': self.states_repeated,
+               'states_lost': self.lost, 'states_repeated': self.states_repeated,
                'unpaired': self.unpaired}
         if self.last_error:
             stamp, e, eta, norm = self.last_error

@@ -17,6 +17,12 @@ k + 1. ``mode: lockstep`` publishes state k, waits for the command that
 answers it, then integrates: deterministic, and as fast as the loop allows;
 without an answer for ``command_timeout`` it reports ERROR and sends state k
 again, so that a restarted controller picks the run up where it stopped.
+Lockstep also waits for a monitor that falls behind: while a monitor reports
+progress on /flma/joint_tracking_error, the plant holds the next state when
+it is more than ``MONITOR_LEAD`` states ahead (half the loop's history
+depth, so that the monitor's reader never loses one) and goes on when the
+monitor has caught up half of that, or after ``MONITOR_PATIENCE`` seconds
+without progress (WARN, counted: a monitor that died is not waited for).
 Commands answering an older state, duplicates and (in lockstep) commands
 that name no state are dropped and counted. Both modes start once
 /joint_states has ``wait_for_subscribers`` readers and a command publisher
@@ -28,21 +34,28 @@ import threading
 import time
 from typing import NamedTuple, Optional
 
-from flma_ros.arm import arm_description, arm_model
+from flma_ros.arm import arm_description, arm_model, packaged_flma
 from flma_ros.disturbance import Disturbance
 from flma_ros.engines import effort_limits, model_engine, MujocoEngine, PlantEngine
 from flma_ros.nodes.base import FlmaNode, PLANT_STATUS
-from flma_ros.nodes.common import CLOCK_QOS, LATCHED_QOS, LOOP_QOS, run
-from flma_ros.nodes.messages import command_array, to_stamp
+from flma_ros.nodes.common import CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, \
+    LOOP_QOS, run
+from flma_ros.nodes.messages import command_array, header_stamp_ns, to_stamp
 from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
-from flma_ros.settings import PlantNodeSettings
+from flma_ros.settings import ArmSettings, PlantNodeSettings
 from flma_ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
-                             JOINT_STATES)
+                             JOINT_STATES, JOINT_TRACKING_ERROR)
 from flma_ros.validation import per_joint
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
+
+
+#: lockstep: states the plant may run ahead of the monitor's newest tracking error
+MONITOR_LEAD = LOOP_DEPTH // 2
+#: lockstep: seconds without the monitor's progress before the plant stops waiting for it
+MONITOR_PATIENCE = 1.0
 
 
 class Histogram:
@@ -148,7 +161,8 @@ class PlantNode(FlmaNode):
         self.started = False
         self.counts = dict.fromkeys(('commands_received', 'commands_rejected', 'commands_stale',
                                      'commands_unmatched', 'commands_late', 'missed_deadlines',
-                                     'command_timeouts', 'states_resent'), 0)
+                                     'command_timeouts', 'states_resent', 'monitor_waits',
+                                     'monitor_waits_abandoned'), 0)
         self.delays = {}                 # periods between a state and when its command acts
         self.controller_delay = None     # periods the controller's stability check assumes
         self.command_publishers = 0
@@ -162,6 +176,9 @@ class PlantNode(FlmaNode):
         self._integrated = False         # period k has been integrated
         self._timed_out = False
         self._stalled_since = None       # lockstep: monotonic time of the unanswered state
+        self._monitor_stamp = None       # lockstep: newest stamp [ns] the monitor has judged
+        self._monitor_seen = None        # monotonic time of the monitor's last progress
+        self._held_since = None          # lockstep: the next state waits for the monitor
         self._published_ns = None
         self._sent = {}                   # stamp -> monotonic publication time, the latest ones
         self._started_ns = None
@@ -199,6 +216,11 @@ class PlantNode(FlmaNode):
                 model = model.frozen()           # the plant's locked joints stay where they are
             engine = model_engine(model, plant.substeps, plant.uncertainty, disturbance, caps)
         else:
+            flma = ArmSettings.default()
+            if packaged_flma(settings.robot) and \
+                    settings.arm.replace(gravity=flma.gravity) != flma:
+                raise ValueError('engine mujoco simulates urdf/flma.urdf, not the arm.* '
+                                 'parameters: give the changed arm as a URDF (urdf_path)')
             mujoco = settings.mujoco
             engine = MujocoEngine(description, gravity=settings.arm.gravity, period=period,
                                   substeps=plant.substeps, integrator=mujoco.integrator,
@@ -315,10 +337,15 @@ class PlantNode(FlmaNode):
             self._loop = threading.Thread(target=self._run_realtime, name='plant_cycle',
                                           daemon=True)
             self._loop.start()
-        elif self.settings.plant.command_timeout > 0.0:
-            self._stalled_since = time.monotonic()
-            self.create_timer(self.settings.plant.command_timeout / 2.0, self.on_stall_check,
+        else:
+            self.create_subscription(JointState, JOINT_TRACKING_ERROR, self.on_monitor_progress,
+                                     CONTROL_INPUT_QOS, raw=True)
+            self.create_timer(MONITOR_PATIENCE / 10.0, self.on_monitor_check,
                               clock=self.steady_clock)
+            if self.settings.plant.command_timeout > 0.0:
+                self._stalled_since = time.monotonic()
+                self.create_timer(self.settings.plant.command_timeout / 2.0,
+                                  self.on_stall_check, clock=self.steady_clock)
 
     # -- realtime -----------------------------------------------------------
 
@@ -491,10 +518,54 @@ class PlantNode(FlmaNode):
             self._timed_out = False
             self.get_logger().info(f'a command answered t = {self.stamp * 1e-9:.3f} s: '
                                    'running again')
-        if self.integrate(command):
-            self._stalled_since = time.monotonic()
-            self.publish_state()
-            self.collector.tick()
+        if not self.integrate(command):
+            return
+        if self._monitor_behind(MONITOR_LEAD):
+            self.counts['monitor_waits'] += 1
+            self._held_since = time.monotonic()
+            self._stalled_since = None           # nobody is to answer a state not yet sent
+            return
+        self._stalled_since = time.monotonic()
+        self.publish_state()
+        self.collector.tick()
+
+    def _monitor_behind(self, lead: int) -> bool:
+        """Return whether a monitor that reports progress is more than ``lead`` states behind."""
+        if self._monitor_stamp is None or \
+                time.monotonic() - self._monitor_seen > MONITOR_PATIENCE:
+            return False
+        return self.stamp - self._monitor_stamp > lead * self.config.period_ns
+
+    def on_monitor_progress(self, raw: bytes):
+        """Note the newest state the monitor has judged; send a held state once it caught up."""
+        try:
+            stamp = header_stamp_ns(raw)
+        except ValueError:
+            return
+        with self._lock:
+            if self._monitor_stamp is None or stamp > self._monitor_stamp:
+                self._monitor_stamp, self._monitor_seen = stamp, time.monotonic()
+            if self._held_since is not None and not self._monitor_behind(MONITOR_LEAD // 2):
+                self._release()
+
+    def on_monitor_check(self):
+        """Stop waiting for a monitor that has made no progress for MONITOR_PATIENCE."""
+        with self._lock:
+            if self._held_since is None or self.finished:
+                return
+            if time.monotonic() - max(self._held_since, self._monitor_seen) > MONITOR_PATIENCE:
+                behind = self.k - self._monitor_stamp // self.config.period_ns
+                self._refuse('monitor_waits_abandoned', f'the monitor made no progress for '
+                             f'{MONITOR_PATIENCE:g} s, {behind} states behind: not waiting '
+                             'for it')
+                self._monitor_stamp = None
+                self._release()
+
+    def _release(self):
+        self._held_since = None
+        self._stalled_since = time.monotonic()
+        self.publish_state()
+        self.collector.tick()
 
     def _refuse(self, counter: str, problem: str, warn: bool = True):
         self.counts[counter] += 1

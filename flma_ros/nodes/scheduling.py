@@ -47,6 +47,17 @@ def apply_scheduling(node, settings: SchedulingSettings) -> dict:
     return applied
 
 
+def lower_priority(node, nice: int) -> None:
+    """Raise every thread's nice value by ``nice`` (Linux keeps one per thread)."""
+    if nice <= 0:
+        return
+    try:
+        for tid in _threads():
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + nice)
+    except (OSError, AttributeError) as err:
+        node.get_logger().warning(f'nice {nice} refused by the operating system ({err})')
+
+
 class CollectorSchedule:
     """
     Run the garbage collector at moments the loop chooses, never on its own.
