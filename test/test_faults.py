@@ -81,9 +81,12 @@ def test_a_reader_that_dies_or_stops_never_takes_the_loop_down(processes, peer, 
 
 def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_path):
     bag = tmp_path / 'bag'
-    controller = processes.start('controller', 'controller.eps:=1.0')
+    # a monitor working off 3 s of backlog takes a core: the loop keeps its deadlines on
+    # real-time priority, as a user would run it
+    controller = processes.start('controller', 'controller.eps:=1.0', 'realtime_priority:=50')
     monitor = processes.start('monitor', f'bag_path:={bag}')
-    plant = processes.start('plant', 'duration:=9.0', 'wait_for_subscribers:=2')
+    plant = processes.start('plant', 'duration:=9.0', 'wait_for_subscribers:=2',
+                            'realtime_priority:=50')
     peer.listen('/diagnostics', DiagnosticArray)
     _wait_for_states(peer, 1000)
     monitor.send_signal(signal.SIGSTOP)           # 3 s at 1 kHz: more than its history holds
@@ -125,6 +128,7 @@ def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_pat
                             'wait_for_subscribers:=2')
     _wait_for_states(peer, 500)
     peer.listen('/joint_states', JointState, qos=LOOP_DEPTH)
+    peer.spin(30, lambda: peer.received['/joint_states'])
     monitor.send_signal(signal.SIGSTOP)
     held = _held(peer)                            # the plant stops: its lead is used up
     monitor.send_signal(signal.SIGCONT)
@@ -156,7 +160,7 @@ def test_lockstep_stops_waiting_for_a_dead_monitor(processes, peer, tmp_path):
     assert plant.returncode == 0, err
     stats = last_json(out)['plant']
     assert stats['finished'] and stats['monitor_waits_abandoned'] == 1
-    assert 'the monitor made no progress for 1 s' in err
+    assert 'the monitor made no progress for 5 s' in err
     processes.stop(controller)
 
 

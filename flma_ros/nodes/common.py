@@ -18,6 +18,11 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+#: Fast DDS's transport for this package's processes unless FASTDDS_BUILTIN_TRANSPORTS
+#: says otherwise: its shared-memory transport blocks a writer for about 2 s in the
+#: publishing thread when a reader's process stops or dies (see README, "Reliability").
+BUILTIN_TRANSPORTS = 'UDPv4'
+
 #: History of the loop's writers and of the monitor's readers: one second at 1 kHz.
 LOOP_DEPTH = 1000
 #: The closed loop's topics: reliable, but keep-last, so that no reader (slow, stopped or
@@ -38,6 +43,10 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 #: and is given up to DRAIN_LIMIT seconds to work off what it had queued
 QUIET = 0.3
 DRAIN_LIMIT = 10.0
+#: winding down: seconds a node waits for its readers to acknowledge what it sent; longer
+#: than Fast DDS's heartbeat period (3 s), after which a reader that lost a datagram asks
+#: for it again
+ACK_WAIT = 4.0
 #: callbacks that raised and were skipped in this process (the newest last)
 CALLBACK_ERRORS: List[str] = []
 
@@ -97,10 +106,12 @@ def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
             if now >= end and not (draining and now - start < DRAIN_LIMIT):
                 break
             executor.spin_once(timeout_sec=0.02)
+        deadline = time.monotonic() + ACK_WAIT
         for node in nodes:
             for publisher in node.publishers:
                 try:
-                    publisher.wait_for_all_acked(Duration(seconds=1.0))
+                    left = max(deadline - time.monotonic(), 0.0)
+                    publisher.wait_for_all_acked(Duration(seconds=left))
                 except Exception:  # noqa: B902 - best effort while shutting down
                     pass
     finally:
@@ -124,8 +135,10 @@ def init(argv: Sequence[str]) -> Optional[str]:
     Initialise rclpy with ``argv``; return None, or what is wrong with the ROS arguments.
 
     rcl reports a malformed argument itself on stderr as well; that line is
-    held back so that the user reads one line, ours.
+    held back so that the user reads one line, ours. Fast DDS's transport is
+    ``BUILTIN_TRANSPORTS`` unless the environment chose one.
     """
+    os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', BUILTIN_TRANSPORTS)
     saved = os.dup(2)
     try:
         with open(os.devnull, 'w') as devnull:

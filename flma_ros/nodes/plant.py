@@ -54,8 +54,10 @@ from std_msgs.msg import Float64MultiArray, String
 
 #: lockstep: states the plant may run ahead of the monitor's newest tracking error
 MONITOR_LEAD = LOOP_DEPTH // 2
-#: lockstep: seconds without the monitor's progress before the plant stops waiting for it
-MONITOR_PATIENCE = 1.0
+#: lockstep: seconds without the monitor's progress before the plant stops waiting for it;
+#: longer than Fast DDS's heartbeat period (3 s), after which a reader that lost a
+#: datagram over UDP asks for it again
+MONITOR_PATIENCE = 5.0
 
 
 class Histogram:
