@@ -4,9 +4,12 @@ import json
 import math
 from pathlib import Path
 
+from flma_ros.config import share_directory
 from flma_ros.control import ConstantReference, FeedbackLinearization
 from flma_ros.model import ArmModel
 from flma_ros.simulation import initial_state, simulate
+import numpy as np
+import pinocchio as pin
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import get_typestore, Stores
 import yaml
@@ -43,3 +46,77 @@ def offline_fig2(duration: float, period: float = 1e-3, delay: int = 0, eps: flo
     controller = FeedbackLinearization(model, eps, 50.0, 'exact', period=period, delay=delay)
     return simulate(controller, ConstantReference(math.pi / 6), q0, qd0, duration, period,
                     delay=delay)
+
+
+# -- independent references: Pinocchio on the packaged URDF, and a plain RK4 --------------
+
+def pinocchio_arm(uncertainty: float = 0.0):
+    """
+    Return Pinocchio's model of urdf/flma.urdf (and its data), gravity 9.8 along -z.
+
+    ``uncertainty`` scales every link's mass and rotational inertia by 1 + uncertainty,
+    as the README says the plant's ``uncertainty`` does; the centres of mass stay.
+    """
+    model = pin.buildModelFromUrdf(str(share_directory() / 'urdf' / 'flma.urdf'))
+    model.gravity.linear[:] = [0.0, 0.0, -9.8]
+    factor = 1.0 + uncertainty
+    for i in range(1, model.njoints):
+        old = model.inertias[i]
+        model.inertias[i] = pin.Inertia(old.mass * factor, old.lever, old.inertia * factor)
+    return model, model.createData()
+
+
+def pinocchio_period(arm, q, qd, tau, t, period, substeps=1, disturbance=None):
+    """
+    Advance the arm over one period with ``tau`` held: classic RK4, ``substeps`` steps.
+
+    The accelerations are Pinocchio's ABA; ``disturbance(t)`` (optional) returns the
+    rates added to [theta_1', theta_1'', theta_2', ...] (the paper's x', eqs. 111-112).
+    Written here from the textbook, not from flma_ros.
+    """
+    model, data = arm
+    n = len(q)
+
+    def rhs(s, x):
+        dx = np.empty(2 * n)
+        dx[0::2] = x[1::2]
+        dx[1::2] = pin.aba(model, data, x[0::2], x[1::2], np.asarray(tau, dtype=float))
+        if disturbance is not None:
+            dx += disturbance(s)
+        return dx
+
+    x = np.empty(2 * n)
+    x[0::2], x[1::2] = q, qd
+    h = period / substeps
+    for i in range(substeps):
+        s = t + i * h
+        k1 = rhs(s, x)
+        k2 = rhs(s + h / 2, x + h / 2 * k1)
+        k3 = rhs(s + h / 2, x + h / 2 * k2)
+        k4 = rhs(s + h, x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x[0::2], x[1::2]
+
+
+def pinocchio_fl_torque(arm, q, qd, y, y_dot=0.0, gain=(1 - math.exp(-5.0)) / 1e-3):
+    """
+    Return the paper's feedback-linearization torque from Pinocchio's RNEA.
+
+    tau = D (u_v - q') + C q' + g with u_v = y' - K (sigma - y), sigma = q + q'
+    (eqs. 161-166); K = (1 - exp(-alpha T / eps)) / T, the exact sampled gain of the
+    defaults (alpha 50, eps 0.01, T 1 ms). RNEA(q, q', a) is D a + C q' + g.
+    """
+    model, data = arm
+    q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+    u_v = y_dot - gain * (q + qd - y)
+    return pin.rnea(model, data, q, qd, u_v - qd)
+
+
+def bag_statuses(messages, name=None):
+    """Return [(log time ns, header stamp ns, status)] of a read_bag's /diagnostics."""
+    out = []
+    for log_time, msg in messages.get('/diagnostics', []):
+        for status in msg.status:
+            if name is None or status.name == name:
+                out.append((log_time, stamp(msg), status))
+    return out

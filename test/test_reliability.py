@@ -2,11 +2,16 @@
 
 import json
 import math
+import re
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flma_ros.bag_reader import decode_joint_states
+from flma_ros.bag_cdr import decode_joint_states, Status
+from flma_ros.control import ConstantReference, make_controller
+from flma_ros.model import ArmModel
 from flma_ros.nodes.messages import command_array, joint_arrays
+from flma_ros.settings import node_defaults
+from helpers import pinocchio_arm, pinocchio_fl_torque, stamp, TYPESTORE
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
@@ -65,14 +70,31 @@ def _controller_and_states(processes, peer, *params):
     return controller, pub
 
 
+#: a state that passes every check, joints in an order of their own and a gripper's beside
+#: them; sigma is close to y on each joint, so that the torque stays inside the effort limit
+SHUFFLED_Q = {'joint1': 0.3, 'joint2': 0.45, 'joint3': 0.6, 'joint4': 0.75}
+SHUFFLED_QD = {name: math.pi / 6 - SHUFFLED_Q[name] + offset
+               for name, offset in zip(NAMES, (0.004, -0.006, 0.008, -0.002))}
+SHUFFLED_ORDER = ['joint3', 'finger', 'joint1', 'joint4', 'joint2']
+
+
+def _offline_torque(q, qd, t=0.0, limit=None):
+    """Return the torque of an offline controller built from the packaged defaults."""
+    controller = make_controller(node_defaults('controller').controller, ArmModel.paper(), 1e-3)
+    tau = controller.torque(t, np.array(q), np.array(qd), ConstantReference(math.pi / 6).sample(t))
+    return tau if limit is None else np.clip(tau, -limit, limit)
+
+
 def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes, peer):
     controller, pub = _controller_and_states(processes, peer, 'effort_limit:=50.0')
-    shuffled = {'name': NAMES[::-1], 'position': [1.0] * 4, 'velocity': [0.0] * 4}
+    shuffled = {'name': SHUFFLED_ORDER,
+                'position': [SHUFFLED_Q.get(n, 0.02) for n in SHUFFLED_ORDER],
+                'velocity': [SHUFFLED_QD.get(n, -5.0) for n in SHUFFLED_ORDER]}
     pub.publish(_state(GOOD))
     for _, fields in BAD_STATES:
         pub.publish(_state(fields))
     pub.publish(_state(shuffled, 1_000_000))
-    peer.spin(5, lambda: len(peer.received['/effort_controller/commands']) >= 2
+    peer.spin(20, lambda: len(peer.received['/effort_controller/commands']) >= 2
               and _diagnostic(peer, 'flma_ros/controller')[1].get('states_rejected')
               == str(len(BAD_STATES)))
     commands = peer.received['/effort_controller/commands']
@@ -80,7 +102,16 @@ def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes,
     for cmd in commands:
         values = np.array(cmd.data)
         assert values.shape == (4,) and np.isfinite(values).all() and np.abs(values).max() <= 50
-    np.testing.assert_allclose(commands[0].data, commands[1].data, rtol=1e-12)
+    # joints mapped by name: the torques of an offline controller on the same settings,
+    # and (independently of flma_ros) of Pinocchio's RNEA on the URDF
+    q = [SHUFFLED_Q[n] for n in NAMES]
+    qd = [SHUFFLED_QD[n] for n in NAMES]
+    np.testing.assert_allclose(commands[0].data, _offline_torque([1.0] * 4, [0.0] * 4, 0.0, 50),
+                               rtol=1e-12)
+    np.testing.assert_allclose(commands[1].data, _offline_torque(q, qd, 1e-3), rtol=1e-12)
+    np.testing.assert_allclose(commands[1].data, pinocchio_fl_torque(pinocchio_arm(), q, qd,
+                                                                     math.pi / 6), rtol=1e-8)
+    assert np.abs(commands[1].data).max() < 50           # not clipped: every joint counts
     status, values = _diagnostic(peer, 'flma_ros/controller')
     assert values['states_rejected'] == str(len(BAD_STATES))
     assert status.level == status.WARN
@@ -90,43 +121,124 @@ def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes,
     assert 'rejected joint state: missing joint(s): joint4' in err
 
 
+def _wait_for_ticks(peer, level, ticks, deadline=30.0):
+    """Wait for ``ticks`` more controller statuses at ``level``; return the count before."""
+    def count():
+        return sum(1 for m in peer.received['/diagnostics'] for s in m.status
+                   if s.name == 'flma_ros/controller' and s.level == level)
+    before = count()
+    peer.spin(deadline, lambda: count() >= before + ticks)
+    assert count() >= before + ticks, f'fewer than {ticks} watchdog ticks at level {level}'
+    return before
+
+
+def _safe_commands(peer):
+    """Return the commands that answer no state (the watchdog's safe torque)."""
+    return [m for m in peer.received['/effort_controller/commands'] if not m.layout.dim]
+
+
 def test_watchdog_stops_commanding_and_recovers(processes, peer):
-    controller, pub = _controller_and_states(processes, peer, 'watchdog_timeout:=0.3')
+    controller, pub = _controller_and_states(processes, peer, 'watchdog_timeout:=0.3',
+                                             'watchdog_action:=stop')
     pub.publish(_state(GOOD))
-    peer.spin(3, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.ERROR)
+    peer.spin(10, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.ERROR)
     status, _ = _diagnostic(peer, 'flma_ros/controller')
     assert status.level == status.ERROR and status.message == 'joint states stale'
-    before = len(peer.received['/effort_controller/commands'])
-    peer.spin(0.5)
-    assert len(peer.received['/effort_controller/commands']) == before   # stopped commanding
+    assert len(peer.received['/effort_controller/commands']) == 1     # the answer to GOOD
+    # four more stale watchdog ticks: with safe_torque, each would have sent a command
+    _wait_for_ticks(peer, DiagnosticStatus.ERROR, 4)
+    assert len(peer.received['/effort_controller/commands']) == 1     # stopped commanding
     pub.publish(_state(GOOD, 5_000_000))
-    peer.spin(3, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.OK)
+    peer.spin(10, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.OK)
     status, _ = _diagnostic(peer, 'flma_ros/controller')
     assert status.level == status.OK
-    assert len(peer.received['/effort_controller/commands']) == before + 1
+    commands = peer.received['/effort_controller/commands']
+    assert len(commands) == 2 and commands[1].layout.dim[0].label == 'answers=5000000'
     processes.stop(controller)
+
+
+SAFE = [1.5, -2.0, 0.5, 3.0]
+
+
+def test_watchdog_sends_the_safe_torque_each_tick_while_states_are_stale(processes, peer):
+    controller, pub = _controller_and_states(
+        processes, peer, 'watchdog_timeout:=0.5', 'watchdog_action:=safe_torque',
+        f'safe_torque:=[{",".join(map(str, SAFE))}]')
+    pub.publish(_state(GOOD))
+    peer.spin(10, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.ERROR)
+    status, _ = _diagnostic(peer, 'flma_ros/controller')
+    assert status.level == status.ERROR and status.message == 'joint states stale'
+    _wait_for_ticks(peer, DiagnosticStatus.ERROR, 3)
+    # the states return, and keep coming (one every 20 ms) for three OK watchdog ticks
+    commands = peer.received['/effort_controller/commands']
+    returned = len(commands)
+    ok = _level_count(peer, DiagnosticStatus.OK)
+    k = 1
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and _level_count(peer, DiagnosticStatus.OK) < ok + 3:
+        pub.publish(_state(GOOD, k * 1_000_000))
+        k += 1
+        peer.spin(0.02)
+    assert _level_count(peer, DiagnosticStatus.OK) >= ok + 3
+    errors = _level_count(peer, DiagnosticStatus.ERROR)
+    peer.spin(5, lambda: len(_safe_commands(peer)) >= errors)
+    safe = _safe_commands(peer)
+    # one safe command per stale tick (the tick that reports ERROR sends it first), each
+    # exactly the configured torque
+    assert len(safe) == errors >= 4
+    assert all(list(m.data) == SAFE for m in safe)
+    # none once the states were back: from then on every command answers a state
+    assert commands[0].layout.dim[0].label == 'answers=0'
+    assert all(not m.layout.dim for m in commands[1:returned])
+    answers = [int(m.layout.dim[0].label[len('answers='):]) if m.layout.dim else None
+               for m in commands[returned:]]
+    assert answers and None not in answers and answers == sorted(set(answers))
+    processes.stop(controller)
+
+
+def _level_count(peer, level):
+    return sum(1 for m in peer.received['/diagnostics'] for s in m.status
+               if s.name == 'flma_ros/controller' and s.level == level)
+
+
+VALID = [3.0, 2.0, 1.0, 0.5]
+
+
+def _plant_status(peer):
+    return _diagnostic(peer, 'flma_ros/plant')
 
 
 def test_plant_rejects_bad_commands_and_times_out_to_zero_torque(processes, peer):
     plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
                             'command_timeout:=0.2', 'timeout_action:=zero')
-    peer.listen('/joint_states', JointState)
+    peer.listen('/joint_states', JointState, 100_000)
     peer.listen('/diagnostics', DiagnosticArray)
+    states = peer.received['/joint_states']
     pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 100)
-    peer.spin(20, lambda: len(peer.received['/joint_states']) > 10)
+    peer.spin(30, lambda: len(states) > 10)
     for bad in ([1.0, 2.0], [1.0, math.nan, 0.0, 0.0], [math.inf] * 4, [0.0] * 5):
         pub.publish(Float64MultiArray(data=bad))
-    pub.publish(Float64MultiArray(data=[3.0, 2.0, 1.0, 0.5]))
-    peer.spin(0.1)
-    applied = [np.array(m.effort) for m in peer.received['/joint_states'][-20:]]
-    assert any(np.allclose(e, [3.0, 2.0, 1.0, 0.5]) for e in applied)    # the valid one held
-    peer.spin(1.0)                                                        # no more commands
-    assert np.allclose(peer.received['/joint_states'][-1].effort, 0.0)   # zero after timeout
-    peer.spin(1, lambda: _diagnostic(peer, 'flma_ros/plant')[1].get('commands_rejected') == '4')
-    status, values = _diagnostic(peer, 'flma_ros/plant')
+    pub.publish(Float64MultiArray(data=VALID))
+
+    def first(effort, start=0):
+        return next((i for i in range(start, len(states))
+                     if np.array_equal(states[i].effort, effort)), None)
+
+    peer.spin(30, lambda: first(VALID) is not None)
+    held = first(VALID)
+    assert held is not None, 'the valid command was never applied'
+    # then, without commands, zero torque from the timeout on, for 100 states at least
+    peer.spin(30, lambda: first([0.0] * 4, held) is not None
+              and len(states) > first([0.0] * 4, held) + 100
+              and _plant_status(peer)[1].get('commands_rejected') == '4')
+    zero = first([0.0] * 4, held)
+    assert zero is not None, 'the plant never timed out to zero torque'
+    assert all(np.array_equal(m.effort, VALID) for m in states[held:zero])
+    assert all(np.array_equal(m.effort, [0.0] * 4) for m in states[zero:])
+    status, values = _plant_status(peer)
     assert values['commands_rejected'] == '4' and int(values['command_timeouts']) >= 1
     assert status.message == 'command timeout'
-    for msg in peer.received['/joint_states']:
+    for msg in states:
         assert np.isfinite(msg.position).all() and np.isfinite(msg.velocity).all()
     code, out, _ = processes.stop(plant)
     assert code == 0
@@ -136,17 +248,24 @@ def test_plant_rejects_bad_commands_and_times_out_to_zero_torque(processes, peer
 def test_plant_timeout_holds_the_last_torque_or_brakes(processes, peer, action):
     plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
                             'command_timeout:=0.2', f'timeout_action:={action}')
-    peer.listen('/joint_states', JointState)
+    peer.listen('/joint_states', JointState, 100_000)
+    peer.listen('/diagnostics', DiagnosticArray)
+    states = peer.received['/joint_states']
     pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 100)
     peer.spin(30, lambda: pub.get_subscription_count() > 0)
-    pub.publish(Float64MultiArray(data=[3.0, 2.0, 1.0, 0.5]))
-    peer.spin(30, lambda: len(peer.received['/joint_states']) > 10)
-    peer.spin(1.0)                                          # no more commands: timed out
-    last = peer.received['/joint_states'][-50:]
-    stamps = [m.header.stamp.nanosec + m.header.stamp.sec * 10**9 for m in last]
-    assert stamps == sorted(set(stamps)) and stamps[0] >= 500_000_000    # the loop runs
+    pub.publish(Float64MultiArray(data=VALID))
+    # no more commands: wait for the plant to report the timeout, then for 50 more states
+    peer.spin(30, lambda: (_plant_status(peer)[0] or DiagnosticStatus()).message
+              == 'command timeout')
+    assert _plant_status(peer)[0].message == 'command timeout'
+    timed_out = len(states)
+    peer.spin(30, lambda: len(states) >= timed_out + 50)
+    last = states[timed_out:timed_out + 50]
+    assert len(last) == 50
+    stamps = [stamp(m) for m in last]
+    assert np.array_equal(np.diff(stamps), [1_000_000] * 49)            # the loop runs
     if action == 'hold':
-        assert all(np.allclose(m.effort, [3.0, 2.0, 1.0, 0.5]) for m in last)
+        assert all(np.array_equal(m.effort, VALID) for m in last)
     else:
         assert all(np.array_equal(m.position, last[0].position) for m in last)
         assert all(np.array_equal(m.velocity, [0.0] * 4) for m in last)
@@ -157,15 +276,37 @@ def test_plant_timeout_holds_the_last_torque_or_brakes(processes, peer, action):
 
 def test_plant_divergence_stops_cleanly(processes, peer):
     # no controller: the arm falls; past max_speed the plant stops and reports it
-    plant = processes.start('plant', 'wait_for_subscribers:=0', 'start_delay:=0.0',
+    peer.listen('/joint_states', JointState, 100_000)
+    peer.listen('/diagnostics', DiagnosticArray)
+    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
                             'max_speed:=2.0', 'command_timeout:=0.0')
-    peer.listen('/joint_states', JointState)
-    pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
-    assert pub is not None
+    peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
+    peer.spin(60, lambda: plant.poll() is not None)
     out, err = plant.communicate(timeout=60)
     assert plant.returncode == 1
-    assert 'integration diverged' in err and 'Traceback' not in err
-    assert json.loads(out.splitlines()[-1])['plant']['diverged'] is True
+    stats = json.loads(out.splitlines()[-1])['plant']
+    # what it sent before it exited (acknowledged, so delivered) may still wait in the queue
+    # (state 0 goes out again every 10 ms while the plant waits for a first command)
+    sent = stats['states_published'] + stats['states_resent']
+    peer.spin(10, lambda: len(peer.received['/joint_states']) >= sent)
+    assert 'Traceback' not in err
+    diverged_at = re.search(r'integration diverged at t = (\d+\.\d{3}) s', err)
+    assert diverged_at, err
+    assert stats['diverged'] is True
+    # its last report is the ERROR, and it published nothing after the state whose period
+    # diverged: every state it sent is here, none faster than max_speed
+    statuses = [s for m in peer.received['/diagnostics'] for s in m.status
+                if s.name == 'flma_ros/plant']
+    assert statuses[-1].level == DiagnosticStatus.ERROR
+    assert statuses[-1].message == 'integration diverged: stopped'
+    states = peer.received['/joint_states']
+    assert len(states) == sent and stats['states_resent'] > 0
+    assert all(stamp(m) == 0 for m in states[:stats['states_resent'] + 1])
+    states = states[stats['states_resent']:]
+    assert [stamp(m) for m in states] == [k * 1_000_000 for k in range(len(states))]
+    assert stamp(states[-1]) == round(float(diverged_at.group(1)) * 1e9)
+    assert max(np.abs(m.velocity).max() for m in states) <= 2.0
+    assert np.abs(states[-1].velocity).max() > 1.9             # it stopped right at the limit
 
 
 @pytest.mark.parametrize('arg, message', [
@@ -268,24 +409,50 @@ def test_command_handler_never_lets_bad_values_through(data):
     assert values.shape == (4,) and np.isfinite(values).all() and answers is None
 
 
+def _joint_state_bytes(k):
+    """Return the CDR bytes of state k (distinct values everywhere) and those values."""
+    ts = TYPESTORE
+    cls = ts.types['sensor_msgs/msg/JointState']
+    header = ts.types['std_msgs/msg/Header']
+    time_cls = ts.types['builtin_interfaces/msg/Time']
+    values = {'stamp': k * 1_000_000_000 + 1000 * k + 7,
+              'position': k + np.array([0.1, 0.2, 0.3, 0.4]),
+              'velocity': -k - np.array([0.5, 0.25, 0.125, 0.0625]),
+              'effort': 10.0 * k + np.array([1.0, -2.0, 3.0, -4.0])}
+    msg = cls(header=header(stamp=time_cls(sec=k, nanosec=1000 * k + 7), frame_id=''),
+              name=NAMES, position=values['position'], velocity=values['velocity'],
+              effort=values['effort'])
+    return bytes(ts.serialize_cdr(msg, cls.__msgtype__)), values
+
+
+ORIGINALS = [_joint_state_bytes(k) for k in range(8)]
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.data())
 def test_bag_decoder_survives_corrupted_bytes(data):
-    from rosbags.typesys import get_typestore, Stores
-    ts = get_typestore(Stores.ROS2_JAZZY)
-    cls = ts.types['sensor_msgs/msg/JointState']
-    header = ts.types['std_msgs/msg/Header']
-    stamp = ts.types['builtin_interfaces/msg/Time']
-    raws = []
-    for k in range(5):
-        msg = cls(header=header(stamp=stamp(sec=k, nanosec=0), frame_id=''), name=NAMES,
-                  position=np.full(4, float(k)), velocity=np.zeros(4), effort=np.zeros(4))
-        raw = bytearray(ts.serialize_cdr(msg, cls.__msgtype__))
-        for _ in range(data.draw(st.integers(0, 4))):
-            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
-        cut = data.draw(st.integers(1, len(raw)))
-        raws.append(bytes(raw[:cut]))
-    stamps, decoded_names, arrays = decode_joint_states(raws)
-    assert stamps.shape == (5,)
-    for values in arrays.values():
-        assert values.shape[0] == 5
+    originals = ORIGINALS
+    raws, intact = [], []
+    for raw, _ in originals:
+        raw = bytearray(raw)
+        if data.draw(st.booleans()):                     # corrupt this one
+            for _ in range(data.draw(st.integers(1, 4))):
+                raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+            raw = raw[:data.draw(st.integers(1, len(raw)))]
+        raws.append(bytes(raw))
+    intact = [raw == original for raw, (original, _) in zip(raws, originals)]
+    decoded = decode_joint_states(raws, NAMES)
+    assert decoded.stamps.shape == decoded.status.shape == (len(raws),)
+    assert decoded.joints == NAMES
+    for name in ('position', 'velocity', 'effort'):
+        assert getattr(decoded, name).shape == (len(raws), 4)
+    # every message that came through intact decodes to its own values, whatever its
+    # neighbours became
+    for k, ok in enumerate(intact):
+        if not ok:
+            continue
+        values = originals[k][1]
+        assert decoded.status[k] == Status.USED
+        assert decoded.stamps[k] == values['stamp']
+        for name in ('position', 'velocity', 'effort'):
+            np.testing.assert_array_equal(getattr(decoded, name)[k], values[name])
