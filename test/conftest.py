@@ -126,3 +126,24 @@ def peer(ros_env):
     p = Peer(ros_env)
     yield p
     p.close()
+
+
+def wait_until_the_monitor_hears_the_controller(peer, deadline=60.0):
+    """
+    Wait until the monitor's /diagnostics show the controller's settings (it has matched it).
+
+    The plant starts once /joint_states has its readers and a command publisher exists;
+    it cannot see whether the monitor has matched the controller's publishers yet, and on
+    a loaded machine that match can come seconds later (the monitor then misses the
+    first references and commands: see the report on issue 16). Tests that count what
+    a separately started monitor records start the plant after this.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    if '/diagnostics' not in peer.received:
+        peer.listen('/diagnostics', DiagnosticArray, 10_000)
+
+    def heard():
+        return peer.status('flma_ros/monitor')[1].get('method', 'None') != 'None'
+
+    peer.spin(deadline, heard)
+    assert heard(), 'the monitor never received the controller settings'

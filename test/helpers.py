@@ -112,6 +112,16 @@ def pinocchio_fl_torque(arm, q, qd, y, y_dot=0.0, gain=(1 - math.exp(-5.0)) / 1e
     return pin.rnea(model, data, q, qd, u_v - qd)
 
 
+#: diagnostic_msgs/DiagnosticStatus levels as numbers (rclpy gives bytes, rosbags ints)
+OK, WARN, ERROR = 0, 1, 2
+
+
+def level(status) -> int:
+    """Return a DiagnosticStatus level as a number, from rclpy's message or rosbags'."""
+    value = status.level
+    return value[0] if isinstance(value, (bytes, bytearray)) else int(value)
+
+
 def bag_statuses(messages, name=None):
     """Return [(log time ns, header stamp ns, status)] of a read_bag's /diagnostics."""
     out = []

@@ -6,9 +6,11 @@ import math
 from pathlib import Path
 import signal
 
+from conftest import wait_until_the_monitor_hears_the_controller
+from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros.executables import EXECUTABLES
 from flma_ros.nodes.messages import tracking_error_labels
-from helpers import last_json, offline_fig2, read_bag, stamp
+from helpers import bag_statuses, last_json, level, offline_fig2, OK, read_bag, stamp
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
@@ -114,11 +116,66 @@ def test_signal_to_the_monitor_leaves_a_complete_bag(processes, tmp_path, sig):
 
 def test_bad_parameter_ends_the_node_with_one_line(processes):
     proc = processes.start('controller', 'controller.eps:=-1.0')
-    code, _, err = processes.stop(proc, timeout=30) if proc.wait(timeout=30) is None else \
-        (proc.returncode, *proc.communicate())
-    assert code == 2
-    assert 'controller: controller.eps must be > 0, got -1' in err
-    assert 'Traceback' not in err
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert err.splitlines() == ['controller: controller.eps must be > 0, got -1']
+
+
+def test_a_converged_lockstep_run_reports_ok_and_its_bag_holds_no_warn_or_error(
+        processes, peer, tmp_path):
+    # x(0) 2 mrad above the reference: sigma - y dies within a few periods, and
+    # theta - y = 0.002 exp(-t) on each joint (theta' = sigma - theta, exactly), so the norm
+    # ||[e; eta]|| = 0.004 exp(-t) enters the tolerance 1e-3 at t = ln 4 = 1.386 s
+    bag = tmp_path / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray, 10_000)
+    controller = processes.start('controller')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    wait_until_the_monitor_hears_the_controller(peer)
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=2.0', 'wait_for_subscribers:=2',
+                            f'initial_position:=[{math.pi / 6 + 0.002!r}]')
+    peer.spin(180, lambda: plant.poll() is not None)
+    _, err = plant.communicate(timeout=60)
+    assert plant.returncode == 0, err
+
+    def monitor_said(message):
+        return any(s.name == 'flma_ros/monitor' and s.message == message
+                   for m in peer.received['/diagnostics'] for s in m.status)
+
+    peer.spin(30, lambda: monitor_said('the plant finished its run'))
+    assert monitor_said('the plant finished its run')
+    results = {}
+    for name, proc in (('controller', controller), ('monitor', monitor)):
+        code, out, err = processes.stop(proc)
+        assert code == 0, err
+        results[name] = last_json(out)[name]
+    # from the topic: every report of the monitor OK, converging until it entered, then inside
+    heard = [s for m in peer.received['/diagnostics'] for s in m.status
+             if s.name == 'flma_ros/monitor']
+    assert heard and {level(s) for s in heard} == {OK}
+    values = [{kv.key: kv.value for kv in s.values} for s in heard]
+    for status, value in zip(heard, values):
+        if value['inside'] == 'False':
+            assert status.message in ('waiting for states', 'converging'), status.message
+        else:
+            assert status.message in ('inside the attractor', 'the plant finished its run')
+    assert values[-1]['inside'] == 'True'
+    # from the bag: every node's reports, none WARN or ERROR
+    messages, _ = read_bag(bag)
+    for topic in ('/joint_states', '/effort_controller/commands', '/flma/reference',
+                  '/flma/tracking_error'):
+        assert len(messages[topic]) == 2001, topic
+    recorded = bag_statuses(messages)
+    nodes = {'flma_ros/plant', 'flma_ros/controller', 'flma_ros/monitor'}
+    assert {s.name for _, _, s in recorded} == nodes
+    assert [(s.name, s.message) for _, _, s in recorded if level(s) != OK] == []
+    assert 'the plant finished its run' in {s.message for _, _, s in recorded
+                                            if s.name == 'flma_ros/monitor'}
+    # the entry time: the closed form, the bag's tracking errors and the monitor agree
+    norms = [(stamp_of_error, msg.data[8]) for stamp_of_error, msg in
+             messages['/flma/tracking_error']]
+    entry = next(t for t, norm in norms if norm <= 1e-3) * 1e-9
+    assert entry == pytest.approx(math.log(4.0), abs=2e-3)
+    assert results['monitor']['attractor_entry_time'] == pytest.approx(entry, abs=1e-12)
 
 
 def test_bringup_runs_the_demo(processes, tmp_path):

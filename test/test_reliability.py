@@ -345,12 +345,14 @@ def test_run_time_parameter_change_is_validated(processes, peer):
     processes.stop(controller)
 
 
-def test_existing_bag_path_is_never_overwritten(processes, tmp_path):
+def test_existing_bag_path_is_never_overwritten(processes, peer, tmp_path):
     bag = tmp_path / 'bag'
     bag.mkdir()
     (bag / 'keep.txt').write_text('mine')
+    peer.listen('/diagnostics', DiagnosticArray)
     monitor = processes.start('monitor', f'bag_path:={bag}')
-    time.sleep(3.0)
+    peer.spin(30, lambda: _diagnostic(peer, 'flma_ros/monitor')[0] is not None)   # it runs
+    assert _diagnostic(peer, 'flma_ros/monitor')[0] is not None
     code, out, err = processes.stop(monitor)
     assert code == 0, err
     assert json.loads(out.splitlines()[-1])['monitor']['bag'] == str(bag) + '_1'
@@ -456,3 +458,53 @@ def test_bag_decoder_survives_corrupted_bytes(data):
         assert decoded.stamps[k] == values['stamp']
         for name in ('position', 'velocity', 'effort'):
             np.testing.assert_array_equal(getattr(decoded, name)[k], values[name])
+
+
+class _Recorder:
+    """Stands in for a publisher: keeps what is published."""
+
+    def __init__(self):
+        self.published = []
+
+    def publish(self, msg):
+        self.published.append(msg)
+
+
+class _StubController:
+    """A controller object that returns a given torque, whatever the state."""
+
+    def __init__(self, tau):
+        self.tau = np.array(tau, dtype=float)
+
+    def torque(self, t, q, qd, reference):
+        return self.tau.copy()
+
+
+def test_the_controller_node_never_publishes_a_non_finite_torque(ros_env):
+    import rclpy
+    from rclpy.context import Context
+    from flma_ros.nodes.controller import ControllerNode
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    try:
+        node = ControllerNode(context=context)
+        node.command_pub, node.reference_pub = _Recorder(), _Recorder()
+        state = _state(GOOD)
+        for k, tau in enumerate(([1.0, math.nan, 0.0, 0.0], [0.0, 0.0, -math.inf, 0.0])):
+            node.config = node.config._replace(controller=_StubController(tau))
+            state.header.stamp.nanosec = k * 1_000_000
+            node.on_state(state)
+            assert node.command_pub.published == [] and node.reference_pub.published == []
+            assert node.last_problem == 'controller produced a non-finite torque'
+        assert node.commands_published == 0 and node.states_received == 2
+        # the same path with a finite torque publishes it, answering the state
+        node.config = node.config._replace(controller=_StubController([1.0, 2.0, 3.0, 4.0]))
+        state.header.stamp.nanosec = 2_000_000
+        node.on_state(state)
+        [command] = node.command_pub.published
+        assert list(command.data) == [1.0, 2.0, 3.0, 4.0]
+        assert command.layout.dim[0].label == 'answers=2000000'
+        assert len(node.reference_pub.published) == 1 and node.commands_published == 1
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
