@@ -1,17 +1,27 @@
 """
 Promises of the README that had no test (issue 16), each over real DDS.
 
-The monitor's /diagnostics levels, read from the topic and from its bag.
+The monitor's /diagnostics levels, read from the topic and from its bag; the plant's
+parameters, /clock and use_sim_time.
 """
 
 import json
 import math
 import time
 
+from conftest import wait_until_the_monitor_hears_the_controller
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from helpers import bag_statuses, ERROR, level, OK, read_bag, WARN
+from flma_ros.control import ConstantReference, make_controller
+from flma_ros.disturbance import Disturbance
+from flma_ros.model import ArmModel
+from flma_ros.settings import ArmSettings, node_defaults
+from flma_ros.simulation import simulate
+from helpers import (bag_statuses, ERROR, last_json, level, OK, pinocchio_arm, pinocchio_period,
+                     read_bag, stamp, WARN)
+import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
@@ -160,3 +170,99 @@ def test_the_monitor_levels_on_the_topic_and_in_its_bag(processes, peer, tmp_pat
     others = {(level(s), s.message) for s in loop.heard() + recorded
               if not any(level(s) == lvl and s.message.startswith(m) for lvl, m in expected)}
     assert others <= {(OK, 'waiting for states')}
+
+
+# -- plant parameters over DDS, /clock and use_sim_time ---------------------------------------
+
+Q0 = [0.9, 1.1, 0.8, 1.2]
+QD0 = [0.1, -0.2, 0.3, 0.0]
+UNCERTAINTY, SUBSTEPS, LIMIT = 0.2, 3, 40.0
+#: a 20 Hz loop: RK4 with 3 substeps differs from 1 substep by about 1e-7 rad per period
+#: there (by 1e-12 at 1 kHz, below what the comparison resolves)
+RATE, PERIOD = 20.0, 0.05
+
+
+def _paper_noise(t):
+    """theta_noise of eqs. (111)-(112) with config/flma.yaml's values: sin t on x1' and x3'."""
+    rate = np.zeros(8)
+    rate[[0, 2]] = math.sin(t)
+    return rate
+
+
+def test_plant_parameters_reach_the_plant_and_the_controller_runs_on_sim_time(
+        processes, peer, tmp_path):
+    bag = tmp_path / 'bag'
+    duration = 1.0
+    peer.listen('/clock', Clock, 100_000)
+    controller = processes.start('controller', 'use_sim_time:=true', f'rate:={RATE}')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    wait_until_the_monitor_hears_the_controller(peer)
+    plant = processes.start(
+        'plant', 'mode:=lockstep', f'duration:={duration}', 'wait_for_subscribers:=2',
+        f'rate:={RATE}', 'disturbance.type:=paper', f'uncertainty:={UNCERTAINTY}',
+        f'substeps:={SUBSTEPS}', f'effort_limit:={LIMIT}', f'initial_position:={Q0}',
+        f'initial_velocity:={QD0}')
+    peer.spin(180, lambda: plant.poll() is not None)
+    out, err = plant.communicate(timeout=60)
+    assert plant.returncode == 0, err
+    n = last_json(out)['plant']['states_published']
+    assert n == 21
+    # the controller's diagnostics after the end carry the last simulation time
+    peer.spin(10, lambda: any(stamp(m) == 1_000_000_000 for m in peer.received['/diagnostics']
+                              for s in m.status if s.name == 'flma_ros/controller'))
+    for proc in (controller, monitor):
+        code, _, err = processes.stop(proc)
+        assert code == 0, err
+    messages, _ = read_bag(bag)
+    # once each (a lockstep plant sends a state again when its answer is late, and the
+    # controller answers it again: the plant uses the first answer)
+    states = list({stamp(m): m for _, m in reversed(messages['/joint_states'])}.values())[::-1]
+    answers = {}
+    for _, m in messages['/effort_controller/commands']:
+        answers.setdefault(int(m.layout.dim[0].label[len('answers='):]), m.data)
+    stamps = [k * 50_000_000 for k in range(n)]
+    assert [stamp(m) for m in states] == sorted(answers) == stamps
+    commands = np.array([answers[s] for s in stamps])
+    q = np.array([m.position for m in states])
+    qd = np.array([m.velocity for m in states])
+    effort = np.array([m.effort for m in states])
+    # initial_position, initial_velocity: state 0
+    assert q[0].tolist() == Q0 and qd[0].tolist() == QD0
+    # effort_limit: the torque applied over each period is the command clipped, never beyond
+    assert np.abs(commands).max() > 2 * LIMIT                # the limit is reached
+    assert np.abs(effort).max() <= LIMIT
+    np.testing.assert_array_equal(effort[1:], np.clip(commands[:-1], -LIMIT, LIMIT))
+    # every period, independently of flma_ros: Pinocchio's ABA on the URDF with masses and
+    # inertias x (1 + uncertainty), SUBSTEPS RK4 steps, the paper's noise, the applied torque
+    arm = pinocchio_arm(UNCERTAINTY)
+    for k in range(n - 1):
+        q1, qd1 = pinocchio_period(arm, q[k], qd[k], effort[k + 1], k * PERIOD, PERIOD, SUBSTEPS,
+                                   _paper_noise)
+        np.testing.assert_allclose(q[k + 1], q1, rtol=0, atol=1e-9, err_msg=f'period {k}')
+        np.testing.assert_allclose(qd[k + 1], qd1, rtol=0, atol=1e-9, err_msg=f'period {k}')
+    # (which resolves the substeps: one RK4 step per period is off by far more)
+    one_step = [pinocchio_period(arm, q[k], qd[k], effort[k + 1], k * PERIOD, PERIOD, 1,
+                                 _paper_noise)[0] for k in range(n - 1)]
+    assert np.abs(np.array(one_step) - q[1:]).max() > 1e-7
+    # the whole run: the offline simulation of the same loop
+    controller_law = make_controller(node_defaults('controller').controller, ArmModel.paper(),
+                                     PERIOD)
+    offline = simulate(controller_law, ConstantReference(math.pi / 6), Q0, QD0, duration, PERIOD,
+                       plant=ArmModel(ArmSettings.default().scaled(UNCERTAINTY)),
+                       disturbance=Disturbance.paper(), substeps=SUBSTEPS, effort_limit=LIMIT)
+    np.testing.assert_allclose(q, offline.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(qd, offline.qd, rtol=0, atol=1e-9)
+    # /clock: the states' stamps, in order
+    clock = [m.clock.sec * 10**9 + m.clock.nanosec for m in peer.received['/clock']]
+    assert clock and clock == sorted(set(clock)) and clock[-1] == 1_000_000_000
+    assert set(clock) <= {stamp(m) for m in states}
+    # use_sim_time: the controller stamps its /diagnostics in simulation time (0 before the
+    # first /clock), the plant and the monitor in wall-clock time
+    recorded = bag_statuses(messages)
+    controller_stamps = [t for _, t, s in recorded if s.name == 'flma_ros/controller']
+    assert controller_stamps and max(controller_stamps) == 1_000_000_000
+    assert all(t in {0} | set(clock) for t in controller_stamps)
+    wall = time.time_ns()
+    for name in ('flma_ros/plant', 'flma_ros/monitor'):
+        stamps = [t for _, t, s in recorded if s.name == name]
+        assert stamps and all(abs(t - wall) < 3600 * 10**9 for t in stamps), name
