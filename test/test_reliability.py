@@ -94,11 +94,15 @@ def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes,
     for _, fields in BAD_STATES:
         pub.publish(_state(fields))
     pub.publish(_state(shuffled, 1_000_000))
-    peer.spin(20, lambda: len(peer.received['/effort_controller/commands']) >= 2
+    # the same joints in yet another order (a reader that kept the last order would misread)
+    again = {'name': NAMES[::-1], 'position': [SHUFFLED_Q[n] + 0.01 for n in NAMES[::-1]],
+             'velocity': [SHUFFLED_QD[n] - 0.01 for n in NAMES[::-1]]}
+    pub.publish(_state(again, 2_000_000))
+    peer.spin(20, lambda: len(peer.received['/effort_controller/commands']) >= 3
               and _diagnostic(peer, 'flma_ros/controller')[1].get('states_rejected')
               == str(len(BAD_STATES)))
     commands = peer.received['/effort_controller/commands']
-    assert len(commands) == 2
+    assert len(commands) == 3
     for cmd in commands:
         values = np.array(cmd.data)
         assert values.shape == (4,) and np.isfinite(values).all() and np.abs(values).max() <= 50
@@ -112,6 +116,9 @@ def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes,
     np.testing.assert_allclose(commands[1].data, pinocchio_fl_torque(pinocchio_arm(), q, qd,
                                                                      math.pi / 6), rtol=1e-8)
     assert np.abs(commands[1].data).max() < 50           # not clipped: every joint counts
+    q2, qd2 = [v + 0.01 for v in q], [v - 0.01 for v in qd]
+    np.testing.assert_allclose(commands[2].data, _offline_torque(q2, qd2, 2e-3, 50), rtol=1e-12)
+    assert np.abs(commands[2].data).max() < 50
     status, values = _diagnostic(peer, 'flma_ros/controller')
     assert values['states_rejected'] == str(len(BAD_STATES))
     assert status.level == status.WARN
