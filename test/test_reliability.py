@@ -95,8 +95,9 @@ def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes,
         pub.publish(_state(fields))
     pub.publish(_state(shuffled, 1_000_000))
     # the same joints in yet another order (a reader that kept the last order would misread)
-    again = {'name': NAMES[::-1], 'position': [SHUFFLED_Q[n] + 0.01 for n in NAMES[::-1]],
-             'velocity': [SHUFFLED_QD[n] - 0.01 for n in NAMES[::-1]]}
+    order = SHUFFLED_ORDER[::-1]
+    again = {'name': order, 'position': [SHUFFLED_Q.get(n, 0.0) + 0.01 for n in order],
+             'velocity': [SHUFFLED_QD.get(n, 0.0) - 0.01 for n in order]}
     pub.publish(_state(again, 2_000_000))
     peer.spin(20, lambda: len(peer.received['/effort_controller/commands']) >= 3
               and _diagnostic(peer, 'flma_ros/controller')[1].get('states_rejected')
