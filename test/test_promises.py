@@ -2,14 +2,18 @@
 Promises of the README that had no test (issue 16), each over real DDS.
 
 The monitor's /diagnostics levels, read from the topic and from its bag; the plant's
-parameters, /clock and use_sim_time.
+parameters, /clock and use_sim_time; read-only parameters; signals to bringup; the
+demo's summary against the README and analyze.
 """
 
 import json
 import math
+import signal
+import subprocess
+import sys
 import time
 
-from conftest import wait_until_the_monitor_hears_the_controller
+from conftest import CONFIG, REPO, wait_until_the_monitor_hears_the_controller
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.control import ConstantReference, make_controller
 from flma_ros.disturbance import Disturbance
@@ -20,10 +24,13 @@ from helpers import (bag_statuses, ERROR, last_json, level, OK, pinocchio_arm, p
                      read_bag, stamp, WARN)
 import numpy as np
 import pytest
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
+import yaml
 
 NAMES = ['joint1', 'joint2', 'joint3', 'joint4']
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -266,3 +273,92 @@ def test_plant_parameters_reach_the_plant_and_the_controller_runs_on_sim_time(
     for name in ('flma_ros/plant', 'flma_ros/monitor'):
         stamps = [t for _, t, s in recorded if s.name == name]
         assert stamps and all(abs(t - wall) < 3600 * 10**9 for t in stamps), name
+
+
+# -- parameters that cannot change at run time ------------------------------------------------
+
+def test_read_only_parameters_are_refused_at_run_time_and_keep_their_value(
+        processes, peer, tmp_path):
+    bag, other = tmp_path / 'bag', tmp_path / 'other_bag'
+    plant = processes.start('plant', 'wait_for_subscribers:=5')     # declared, never running
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    for node, name, new, old in (('plant', 'rate', 500.0, 1000.0),
+                                 ('monitor', 'bag_path', str(other), str(bag))):
+        request = SetParameters.Request(parameters=[Parameter(name, value=new).to_parameter_msg()])
+        result = peer.call(SetParameters, f'/{node}/set_parameters', request, timeout=30)
+        assert result.results[0].successful is False, (node, name)
+        assert 'read-only' in result.results[0].reason and name in result.results[0].reason
+        got = peer.call(GetParameters, f'/{node}/get_parameters',
+                        GetParameters.Request(names=[name])).values[0]
+        assert (got.double_value if node == 'plant' else got.string_value) == old
+    for proc in (plant, monitor):
+        code, out, err = processes.stop(proc)
+        assert code == 0, err
+    # the monitor recorded where it was told at start, and nowhere else
+    assert last_json(out)['monitor']['bag'] == str(bag)
+    assert (bag / 'metadata.yaml').is_file() and not other.exists()
+
+
+# -- bringup: signals, its summary against analyze, the README's demo line -------------------
+
+def _summary(out):
+    """Return bringup's summary: the first line, and the JSON object after 'bag: ...'."""
+    return out.splitlines()[0], json.loads(out[out.index('{'):])
+
+
+def _bag_counts(bag):
+    """Return {topic: message count} as the bag's metadata.yaml says and as rosbags reads it."""
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    listed = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count']}
+    messages, _ = read_bag(bag)
+    return listed, {topic: len(m) for topic, m in messages.items()}
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_bringup_mid_run_leaves_a_closed_bag(processes, peer, tmp_path, sig):
+    bag = tmp_path / 'bag'
+    peer.listen('/diagnostics', DiagnosticArray, 10_000)
+    proc = processes.start('bringup', f'bag_path:={bag}', 'mode:=lockstep', 'duration:=0.0')
+    # mid-run: the monitor has recorded 500 states (duration 0: the plant never ends itself)
+    peer.spin(120, lambda: int(peer.status('flma_ros/monitor')[1].get('states', 0)) >= 500)
+    assert int(peer.status('flma_ros/monitor')[1].get('states', 0)) >= 500
+    code, out, err = processes.stop(proc, sig)
+    assert code == 0, err
+    assert 'Traceback' not in err
+    _, summary = _summary(out)
+    assert summary['bag'] == str(bag) and summary['plant']['finished'] is False
+    assert (bag / 'metadata.yaml').is_file()
+    listed, read = _bag_counts(bag)
+    assert listed == summary['messages']
+    assert read == {topic: count for topic, count in listed.items() if count}
+    # and nothing the plant published is missing
+    assert read['/joint_states'] == summary['plant']['states_published'] >= 500
+
+
+def test_the_demo_prints_the_readme_line_and_analyze_agrees_on_the_entry_time(
+        processes, tmp_path):
+    bag = tmp_path / 'bag'
+    proc = processes.start_raw('bringup', '--ros-args', '--params-file', str(CONFIG),
+                               '--params-file', str(REPO / 'config' / 'demo.yaml'),
+                               '-p', f'bag_path:={bag}')
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    line, summary = _summary(out)
+    # lockstep is deterministic: the README's line is exactly what the demo prints
+    readme = [text for text in (REPO / 'README.md').read_text().splitlines()
+              if text.startswith('t = 10.000 s: max |sigma - y| = ')]
+    assert readme == [line]
+    # the entry time: the closed form, bringup's summary and analyze on the same bag.
+    # theta - y = eta0 exp(-t) per joint (theta' = sigma - theta; sigma - y dies within
+    # milliseconds), eta0 = 1 - pi/6, so ||[e; eta]|| = 2 eta0 exp(-t) reaches 1e-3 at
+    # t = ln(2 eta0 / 1e-3)
+    entry = summary['attractor_entry_time']
+    assert entry == pytest.approx(math.log(2 * (1 - math.pi / 6) / 1e-3), abs=2e-3)
+    assert f'entered at t = {entry:.3f} s' in line
+    analysis = subprocess.run([sys.executable, '-m', 'flma_ros', 'analyze', str(bag), '--json'],
+                              capture_output=True, text=True, timeout=300)
+    assert analysis.returncode == 0, analysis.stderr
+    [analyzed] = json.loads(analysis.stdout)['bags']
+    assert analyzed['attractor']['entry_time'] == pytest.approx(entry, abs=1e-9)
+    assert analyzed['states'] == summary['messages']['/joint_states'] == 10001
