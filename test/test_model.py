@@ -6,10 +6,10 @@ from flma_ros.config import share_directory
 from flma_ros.model import ArmModel
 from flma_ros.settings import ArmSettings, node_settings
 import numpy as np
+# a run-time requirement (requirements.txt): missing, this file fails to import, loudly
+import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
-
-pin = pytest.importorskip('pinocchio')
 
 URDF = share_directory() / 'urdf' / 'flma.urdf'
 N_STATES = 1000

@@ -3,15 +3,18 @@
 from importlib import metadata
 import os
 from pathlib import Path
+import re
 import shutil
 import subprocess
 import sys
 
-from flma_ros.executables import EXECUTABLES
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
+#: the executables of the README's table, as a user types them (not read from setup.py)
+README_EXECUTABLES = ('model_demo', 'plant', 'controller', 'monitor', 'bringup', 'analyze',
+                      'design', 'reproduce')
 
 
 def _run(cmd, **kwargs):
@@ -49,7 +52,7 @@ def test_ros2_run_finds_every_executable(colcon_workspace):
         'import os, sys\n'
         'from ament_index_python.packages import get_package_prefix, get_package_share_directory\n'
         'prefix = get_package_prefix("flma_ros")\n'
-        f'for exe in {sorted(EXECUTABLES)!r}:\n'
+        f'for exe in {sorted(README_EXECUTABLES)!r}:\n'
         '    path = os.path.join(prefix, "lib", "flma_ros", exe)\n'
         '    assert os.path.isfile(path) and os.access(path, os.X_OK), path\n'
         'share = get_package_share_directory("flma_ros")\n'
@@ -62,6 +65,13 @@ def test_ros2_run_finds_every_executable(colcon_workspace):
     result = _in_workspace(colcon_workspace, f'{sys.executable} {script}')
     assert result.returncode == 0, result.stdout + result.stderr
     assert Path(result.stdout.strip()) == colcon_workspace / 'install' / 'flma_ros'
+    # and each one is that executable: it prints its own usage
+    lib = colcon_workspace / 'install' / 'flma_ros' / 'lib' / 'flma_ros'
+    assert sorted(p.name for p in lib.iterdir()) == sorted(README_EXECUTABLES)
+    for exe in README_EXECUTABLES:
+        run = _in_workspace(colcon_workspace, f'{lib / exe} --help')
+        assert run.returncode == 0, (exe, run.stderr)
+        assert run.stdout.startswith(f'usage: {exe} '), (exe, run.stdout[:200])
 
 
 def test_installed_executable_runs_from_the_install(colcon_workspace):
@@ -77,17 +87,32 @@ def test_installed_executable_runs_from_the_install(colcon_workspace):
     assert 'max relative energy drift' in run.stdout
 
 
-def test_declared_entry_points_match_the_executables():
+def test_the_readme_lists_these_executables():
+    text = (REPO / 'README.md').read_text()
+    table = text[text.index('## Executables'):].split('\n\n')[2]
+    listed = [row.split('|')[1].strip().strip('`') for row in table.splitlines()[2:]]
+    assert listed == list(README_EXECUTABLES)
+
+
+def test_the_installed_console_scripts_are_the_executables():
+    # the files pip installed in the environment's bin/, one per executable, each one that
+    # executable (its own usage), and no other console script of the distribution
     entry_points = metadata.distribution('flma_ros').entry_points
-    declared = {ep.name: ep.value for ep in entry_points if ep.group == 'console_scripts'}
-    assert declared == EXECUTABLES
+    assert sorted(ep.name for ep in entry_points if ep.group == 'console_scripts') == \
+        sorted(README_EXECUTABLES)
+    for exe in README_EXECUTABLES:
+        script = BIN / exe
+        assert script.is_file() and os.access(script, os.X_OK), script
+        result = _run([str(script), '--help'])
+        assert result.returncode == 0, (exe, result.stderr)
+        assert result.stdout.startswith(f'usage: {exe} '), (exe, result.stdout[:200])
 
 
-@pytest.mark.parametrize('exe', sorted(EXECUTABLES))
+@pytest.mark.parametrize('exe', README_EXECUTABLES)
 def test_every_executable_is_reachable_with_python_m(exe):
     result = _run([sys.executable, '-m', 'flma_ros', exe, '--help'])
     assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith('usage:')
+    assert result.stdout.startswith(f'usage: {exe} ')
 
 
 def test_console_script_in_the_environment():
@@ -108,3 +133,40 @@ def test_bad_arguments_get_one_clear_line(args, message):
     assert message in result.stderr
     assert 'Traceback' not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def _requirements(name):
+    """Return the distribution names a requirements file lists (``name[extra]==version``)."""
+    names = []
+    for line in (REPO / name).read_text().splitlines():
+        line = line.split('#')[0].strip()
+        if line:
+            names.append(re.split(r'[\[=<>!~ ;]', line, maxsplit=1)[0])
+    return names
+
+
+def _missing(names):
+    out = []
+    for name in names:
+        try:
+            metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out.append(name)
+    return out
+
+
+def test_every_run_time_requirement_is_installed():
+    names = _requirements('requirements.txt')
+    assert {'pin', 'mujoco', 'rosbags'} <= set(names)
+    assert _missing(names) == []
+
+
+def test_every_test_requirement_is_installed():
+    # on CI (CI set) a missing test dependency fails here, instead of a test skipping
+    # silently; elsewhere this test is skipped, naming what is missing
+    names = _requirements('requirements-test.txt')
+    assert {'scikit-fuzzy', 'hypothesis', 'pytest'} <= set(names)
+    missing = _missing(names)
+    if missing and not os.environ.get('CI'):
+        pytest.skip(f'test dependencies not installed: {", ".join(missing)}')
+    assert missing == []
