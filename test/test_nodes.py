@@ -43,11 +43,12 @@ def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
     assert stats['states_published'] == len(messages['/joint_states'])
 
 
-def test_lockstep_equals_the_offline_simulation(processes, tmp_path):
+def test_lockstep_equals_the_offline_simulation(processes, peer, tmp_path):
     bag = tmp_path / 'bag'
     duration = 2.0
     controller = processes.start('controller')
     monitor = processes.start('monitor', f'bag_path:={bag}', 'storage:=sqlite3')
+    wait_until_the_monitor_hears_the_controller(peer)       # it counts the commands too
     plant = processes.start('plant', 'mode:=lockstep', f'duration:={duration}',
                             'wait_for_subscribers:=2')
     plant_out, plant_err = plant.communicate(timeout=120)
