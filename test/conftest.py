@@ -1,11 +1,13 @@
 """Shared fixtures: an isolated DDS domain per test, and processes that are always stopped."""
 
+import fcntl
 import itertools
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -22,14 +24,39 @@ _DOMAINS = itertools.count(os.getpid() % 50)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
+def claim_domain():
+    """
+    Return (domain, lock): a ROS_DOMAIN_ID in 1..100 no other test run on this machine holds.
+
+    Every test run on the machine (other worktrees, other engineers) cycles through the
+    same 100 domains; two runs that meet on one domain see each other's plants and
+    controllers (foreign states, commands and publishers). The claim is an exclusive
+    lock on a file per domain, held until ``lock`` is closed (or the process ends; the
+    nodes it starts do not inherit it).
+    """
+    start = next(_DOMAINS)
+    for i in range(100):
+        domain = 1 + (start + i) % 100
+        lock = open(Path(tempfile.gettempdir()) / f'flma_ros_test_domain_{domain}.lock', 'w')
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        return domain, lock
+    raise RuntimeError('every ROS_DOMAIN_ID 1..100 is in use by a test run on this machine')
+
+
 @pytest.fixture
 def ros_env():
     """Return an environment with a fresh ROS_DOMAIN_ID and localhost-only discovery."""
+    domain, lock = claim_domain()
     env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(1 + next(_DOMAINS) % 100)
+    env['ROS_DOMAIN_ID'] = str(domain)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.pop('ROS_STATIC_PEERS', None)
-    return env
+    yield env
+    lock.close()
 
 
 class Processes:

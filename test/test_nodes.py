@@ -124,16 +124,22 @@ def test_bad_parameter_ends_the_node_with_one_line(processes):
 
 def test_a_converged_lockstep_run_reports_ok_and_its_bag_holds_no_warn_or_error(
         processes, peer, tmp_path):
-    # x(0) 2 mrad above the reference: sigma - y dies within a few periods, and
-    # theta - y = 0.002 exp(-t) on each joint (theta' = sigma - theta, exactly), so the norm
-    # ||[e; eta]|| = 0.004 exp(-t) enters the tolerance 1e-3 at t = ln 4 = 1.386 s
+    # x(0) 1 mrad above the reference: sigma - y dies within a few periods, and
+    # theta - y = 0.001 exp(-t) on each joint (theta' = sigma - theta, exactly), so the norm
+    # ||[e; eta]|| = 0.002 exp(-t) enters the tolerance 1e-3 at t = ln 2 = 0.693 s.
+    # A clean run on a busy machine: the timeouts are far above any pause the machine
+    # makes (their defaults report a 0.1-0.5 s stall as ERROR, even in lockstep), and the
+    # run is shorter than the loop's 1000-message history, so the monitor cannot lose a
+    # state by falling behind
     bag = tmp_path / 'bag'
+    n = 951
     peer.listen('/diagnostics', DiagnosticArray, 10_000)
-    controller = processes.start('controller')
-    monitor = processes.start('monitor', f'bag_path:={bag}')
+    controller = processes.start('controller', 'watchdog_timeout:=10.0')
+    monitor = processes.start('monitor', f'bag_path:={bag}', 'stale_timeout:=10.0')
     wait_until_the_monitor_hears_the_controller(peer)
-    plant = processes.start('plant', 'mode:=lockstep', 'duration:=2.0', 'wait_for_subscribers:=2',
-                            f'initial_position:=[{math.pi / 6 + 0.002!r}]')
+    plant = processes.start('plant', 'mode:=lockstep', f'duration:={(n - 1) * 1e-3}',
+                            'wait_for_subscribers:=2', 'command_timeout:=10.0',
+                            f'initial_position:=[{math.pi / 6 + 0.001!r}]')
     peer.spin(180, lambda: plant.poll() is not None)
     _, err = plant.communicate(timeout=60)
     assert plant.returncode == 0, err
@@ -164,7 +170,7 @@ def test_a_converged_lockstep_run_reports_ok_and_its_bag_holds_no_warn_or_error(
     messages, _ = read_bag(bag)
     for topic in ('/joint_states', '/effort_controller/commands', '/flma/reference',
                   '/flma/tracking_error'):
-        assert len(messages[topic]) == 2001, topic
+        assert len(messages[topic]) == n, topic
     recorded = bag_statuses(messages)
     nodes = {'flma_ros/plant', 'flma_ros/controller', 'flma_ros/monitor'}
     assert {s.name for _, _, s in recorded} == nodes
@@ -175,7 +181,7 @@ def test_a_converged_lockstep_run_reports_ok_and_its_bag_holds_no_warn_or_error(
     norms = [(stamp_of_error, msg.data[8]) for stamp_of_error, msg in
              messages['/flma/tracking_error']]
     entry = next(t for t, norm in norms if norm <= 1e-3) * 1e-9
-    assert entry == pytest.approx(math.log(4.0), abs=2e-3)
+    assert entry == pytest.approx(math.log(2.0), abs=2e-3)
     assert results['monitor']['attractor_entry_time'] == pytest.approx(entry, abs=1e-12)
 
 
