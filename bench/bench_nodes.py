@@ -13,6 +13,9 @@ Benchmark the nodes over DDS (separate processes, localhost, a private domain).
    lateness, and the periods whose command acted later than the mode's own
    delay (0 with a deadline, 1 without).
 
+Every process uses the nodes' Fast DDS transport (UDPv4) unless
+FASTDDS_BUILTIN_TRANSPORTS is set (DEFAULT: shared memory and UDPv4).
+
 Usage: python bench/bench_nodes.py [--lockstep-seconds S] [--realtime S]
 """
 
@@ -26,6 +29,7 @@ import tempfile
 import time
 
 from flma_ros.cli import ArgumentParser
+from flma_ros.nodes.common import BUILTIN_TRANSPORTS
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config' / 'flma.yaml'
@@ -72,8 +76,10 @@ def _pingpong(role: str, seconds: float) -> int:
 
 
 def _env():
+    """Return the runs' environment; the ping-pong gets the nodes' transport too."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(190 + os.getpid() % 10),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.setdefault('FASTDDS_BUILTIN_TRANSPORTS', BUILTIN_TRANSPORTS)
     return env
 
 
@@ -164,6 +170,8 @@ def main(argv=None) -> int:
         lock1 = bringup(args.lockstep_seconds, env, Path(tmp) / 'b')
         real = [three_processes('realtime', args.realtime, env, Path(tmp) / f'c{i}', loop)
                 for i, (_, loop) in enumerate(REALTIME)]
+    print(f"Fast DDS transport: FASTDDS_BUILTIN_TRANSPORTS={env['FASTDDS_BUILTIN_TRANSPORTS']}")
+    print()
     print('| run | result | target |')
     print('| --- | --- | --- |')
     print(f'| bare rclpy ping-pong, 2 processes | {baseline:.0f} round trips/s | (baseline) |')

@@ -47,7 +47,7 @@ def _on_time(stats, states) -> int:
 
 
 def _run_on_time(processes, tmp_path, *args, periods=100, attempts=3, **kwargs):
-    """Run up to ``attempts`` times until one stays on time for ``periods`` (a stall may hit one)."""
+    """Run up to ``attempts`` times until one stays on time for ``periods`` (a stall hits some)."""
     for attempt in range(attempts):
         stats, states = _run(processes, tmp_path / f'bag{attempt}', *args, **kwargs)
         if _on_time(stats, states) >= periods:
