@@ -135,12 +135,23 @@ class Peer:
         while time.monotonic() < end and not until():
             self.executor.spin_once(timeout_sec=0.02)
 
-    def call(self, service_type, name, request, timeout=10.0):
+    def call(self, service_type, name, request, timeout=10.0, attempt=2.0):
+        """
+        Call a service; return its response, or None after ``timeout``.
+
+        A request sent just after discovery can go before the server's reader has
+        matched the client (DDS does not keep it): unanswered, it is sent again
+        every ``attempt`` seconds.
+        """
         client = self.node.create_client(service_type, name)
         assert client.wait_for_service(timeout_sec=timeout), name
-        future = client.call_async(request)
-        self.spin(timeout, future.done)
-        return future.result()
+        end = time.monotonic() + timeout
+        while True:
+            future = client.call_async(request)
+            self.spin(min(attempt, max(end - time.monotonic(), 0.0)), future.done)
+            if future.done() or time.monotonic() >= end:
+                return future.result() if future.done() else None
+            client.remove_pending_request(future)
 
     def close(self):
         self.executor.shutdown()
