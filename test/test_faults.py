@@ -382,7 +382,7 @@ def test_the_monitor_stays_bounded_without_references(processes, peer):
     n = 3 * LOOP_DEPTH
     for k in range(n):
         pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, k * 1_000_000))
-        if k % 100 == 0:
+        if k % 10 == 0:                       # about the loop's 1 kHz, as a plant sends them
             peer.spin(0.01)
     peer.spin(20, lambda: _monitor_states(peer) >= n)
     _, values = peer.status('flma_ros/monitor')
@@ -394,8 +394,9 @@ def test_the_monitor_stays_bounded_without_references(processes, peer):
 def test_a_negative_clock_is_refused_and_the_run_goes_on(processes, peer, tmp_path):
     bag = tmp_path / 'bag'
     clock = peer.node.create_publisher(Clock, '/clock', 10)
+    # start_delay: the peer's /clock is discovered (over UDP) before the short run ends
     proc = processes.start('bringup', f'bag_path:={bag}', 'mode:=lockstep', 'duration:=2.0',
-                           'use_sim_time:=true')
+                           'use_sim_time:=true', 'start_delay:=3.0')
     end = time.monotonic() + 120
     while proc.poll() is None and time.monotonic() < end:
         msg = Clock()
