@@ -238,6 +238,10 @@ def last_json(text):
     return json.loads(lines[-1]) if lines else {}
 
 
+#: seconds the plant of a LoopRun waits once it could start (discovery across the hosts)
+START_DELAY = 3.0
+
+
 class LoopRun:
     """Plant, controller and monitor, one per host of a lab; ``close()`` kills what runs."""
 
@@ -259,11 +263,15 @@ class LoopRun:
         Start controller, monitor and plant; wait for the plant; stop the others (SIGINT).
 
         Returns {host: (returncode, stdout, stderr)}; the plant gets ``timeout``
-        seconds (then it is killed: returncode -9).
+        seconds (then it is killed: returncode -9). The plant waits ``START_DELAY``
+        after its readers and a command publisher appear: it cannot see whether the
+        monitor has matched the controller yet (a fresh-clone run once recorded no
+        command of a 1.5 s run).
         """
         self.start('controller', 'controller', *controller)
         self.start('monitor', 'monitor', *monitor)
-        self.start('plant', 'plant', 'wait_for_subscribers:=2', *plant)
+        self.start('plant', 'plant', 'wait_for_subscribers:=2', f'start_delay:={START_DELAY}',
+                   *plant)
         try:
             out, err = self.procs['plant'].communicate(timeout=timeout)
         except subprocess.TimeoutExpired:

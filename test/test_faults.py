@@ -101,6 +101,7 @@ def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_pa
     messages, _ = read_bag(bag)
     recorded = len(messages['/joint_states'])
     assert recorded < published
+    assert summary['plant_published'] == published              # its final count arrived
     assert summary['states_lost'] == published - recorded       # counted exactly
     assert summary['messages']['/joint_states'] == recorded
     processes.stop(controller)

@@ -341,7 +341,7 @@ class MonitorNode(FlmaNode):
                'attractor_tolerance': self.config.tolerance,
                'inside_radius': self.inside_radius, 'invalid_inputs': self.invalid,
                'states_lost': self.lost, 'states_repeated': self.states_repeated,
-               'unpaired': self.unpaired}
+               'plant_published': self.plant_published, 'unpaired': self.unpaired}
         if self.last_error:
             stamp, e, eta, norm = self.last_error
             out.update({'t_final': stamp * 1e-9,
