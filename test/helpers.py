@@ -116,6 +116,15 @@ def pinocchio_fl_torque(arm, q, qd, y, y_dot=0.0, gain=(1 - math.exp(-5.0)) / 1e
 OK, WARN, ERROR = 0, 1, 2
 
 
+def assert_reference_derivatives(reference, t: float, h: float = 1e-5):
+    """Check a reference's velocity and acceleration at ``t`` by central differences."""
+    plus, minus, mid = reference.sample(t + h), reference.sample(t - h), reference.sample(t)
+    np.testing.assert_allclose((plus.position - minus.position) / (2 * h), mid.velocity,
+                               rtol=1e-8)
+    np.testing.assert_allclose((plus.velocity - minus.velocity) / (2 * h), mid.acceleration,
+                               rtol=1e-7)
+
+
 def level(status) -> int:
     """Return a DiagnosticStatus level as a number, from rclpy's message or rosbags'."""
     value = status.level

@@ -13,6 +13,7 @@ from flma_ros.control.sampling import max_stable_loop_gain, sigma_gain, stabilit
 from flma_ros.model import ArmModel
 from flma_ros.settings import ControllerSettings, ReferenceSettings
 from flma_ros.simulation import initial_state, simulate
+from helpers import assert_reference_derivatives
 import numpy as np
 import pytest
 
@@ -238,12 +239,7 @@ def test_controllers_accept_batches():
 def test_sinusoid_reference_derivatives():
     reference = SinusoidReference(amplitude=[0.1, 0.2, 0.3, 0.4], frequency=[1, 2, 3, 4],
                                   phase=0.3, offset=0.5)
-    t, h = 0.7, 1e-5
-    plus, minus, mid = reference.sample(t + h), reference.sample(t - h), reference.sample(t)
-    np.testing.assert_allclose((plus.position - minus.position) / (2 * h), mid.velocity,
-                               rtol=1e-8)
-    np.testing.assert_allclose((plus.velocity - minus.velocity) / (2 * h), mid.acceleration,
-                               rtol=1e-7)
+    assert_reference_derivatives(reference, 0.7)
     assert reference.sample(np.zeros(3)).position.shape == (3, 4)
 
 

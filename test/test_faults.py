@@ -120,14 +120,20 @@ def _held(peer, quiet=0.3, timeout=20.0):
     return False
 
 
-def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_path):
-    bag = tmp_path / 'bag'
+def _lockstep_loop(processes, peer, bag, duration):
+    """Start controller (eps = 1), monitor and a lockstep plant; wait for 500 states."""
     peer.listen('/diagnostics', DiagnosticArray)
     controller = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}')
-    plant = processes.start('plant', 'mode:=lockstep', 'duration:=6.0',
+    plant = processes.start('plant', 'mode:=lockstep', f'duration:={duration}',
                             'wait_for_subscribers:=2')
     _wait_for_states(peer, 500)
+    return controller, monitor, plant
+
+
+def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_path):
+    bag = tmp_path / 'bag'
+    controller, monitor, plant = _lockstep_loop(processes, peer, bag, 6.0)
     peer.listen('/joint_states', JointState, qos=LOOP_DEPTH)
     peer.spin(30, lambda: peer.received['/joint_states'])
     monitor.send_signal(signal.SIGSTOP)
@@ -149,12 +155,7 @@ def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_pat
 
 
 def test_lockstep_stops_waiting_for_a_dead_monitor(processes, peer, tmp_path):
-    peer.listen('/diagnostics', DiagnosticArray)
-    controller = processes.start('controller', 'controller.eps:=1.0')
-    monitor = processes.start('monitor', f'bag_path:={tmp_path / "bag"}')
-    plant = processes.start('plant', 'mode:=lockstep', 'duration:=4.0',
-                            'wait_for_subscribers:=2')
-    _wait_for_states(peer, 500)
+    controller, monitor, plant = _lockstep_loop(processes, peer, tmp_path / 'bag', 4.0)
     monitor.kill()
     monitor.wait(timeout=10)
     out, err = plant.communicate(timeout=120)

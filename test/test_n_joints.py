@@ -15,6 +15,7 @@ from flma_ros.simulation import initial_state, integrate_period, simulate
 from flma_ros.theory import flma_theorem
 from flma_ros.urdf import ArmDescription
 from flma_ros.validation import per_joint
+from helpers import assert_reference_derivatives
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -73,12 +74,7 @@ def test_references_for_seven_joints():
     assert constant.sample(np.zeros(5)).position.shape == (5, N)
     sinusoid = SinusoidReference(amplitude=np.linspace(0.1, 0.7, N), frequency=2.0,
                                  phase=0.3, offset=0.1, n_joints=N)
-    t, h = 0.4, 1e-5
-    plus, minus, mid = sinusoid.sample(t + h), sinusoid.sample(t - h), sinusoid.sample(t)
-    np.testing.assert_allclose((plus.position - minus.position) / (2 * h), mid.velocity,
-                               rtol=1e-8)
-    np.testing.assert_allclose((plus.velocity - minus.velocity) / (2 * h), mid.acceleration,
-                               rtol=1e-7)
+    assert_reference_derivatives(sinusoid, 0.4)
     sampled = SampledReference([0.0, 1.0, 2.0], np.outer([0.0, 1.0, 0.5], np.arange(N)),
                                n_joints=N)
     np.testing.assert_allclose(sampled.sample(1.0).position, np.arange(N))
