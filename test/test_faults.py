@@ -49,17 +49,22 @@ def _unique_states(messages):
 
 # -- 1. readers that die or stop ---------------------------------------------------------
 
-@pytest.mark.parametrize('victim, sig', [('reader', signal.SIGKILL), ('reader', signal.SIGSTOP),
-                                         ('monitor', signal.SIGKILL)])
+# A reader's fault must cost the monitor nothing. In realtime a monitor short of CPU loses
+# states by itself (and counts them: see the next test), so the monitor's bag is checked
+# in lockstep, where the plant waits for it; the monitor's own death, in realtime.
+@pytest.mark.parametrize('victim, sig, mode', [('reader', signal.SIGKILL, 'lockstep'),
+                                               ('reader', signal.SIGSTOP, 'lockstep'),
+                                               ('monitor', signal.SIGKILL, 'realtime')])
 def test_a_reader_that_dies_or_stops_never_takes_the_loop_down(processes, peer, tmp_path,
-                                                               victim, sig):
+                                                               victim, sig, mode):
     bag = tmp_path / 'bag'
     peer.listen('/diagnostics', DiagnosticArray)
     controller = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}')
     reader = processes.start_raw(str(HERE / 'reader.py'))
     assert reader.stdout.readline().strip() == 'ready'
-    plant = processes.start('plant', 'duration:=5.0', 'wait_for_subscribers:=3')
+    plant = processes.start('plant', f'mode:={mode}', 'duration:=5.0',
+                            'wait_for_subscribers:=3')
     _wait_for_states(peer, 1500)
     (reader if victim == 'reader' else monitor).send_signal(sig)
     out, err = plant.communicate(timeout=120)
@@ -71,8 +76,9 @@ def test_a_reader_that_dies_or_stops_never_takes_the_loop_down(processes, peer, 
         code, monitor_out, err = processes.stop(monitor)
         assert code == 0, err
         # the monitor kept up: every state the plant published is in its bag
-        messages, _ = read_bag(bag)
-        assert len(messages['/joint_states']) == stats['states_published']
+        assert stats['monitor_waits_abandoned'] == 0
+        recorded = _unique_states(read_bag(bag)[0])
+        assert [stamp(m) for m in recorded] == [k * 1_000_000 for k in range(5001)]
         assert last_json(monitor_out)['monitor']['states_lost'] == 0
     reader.send_signal(signal.SIGCONT)
     code, _, err = processes.stop(controller)
@@ -89,9 +95,15 @@ def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_pa
                             'realtime_priority:=50')
     peer.listen('/diagnostics', DiagnosticArray)
     _wait_for_states(peer, 1000)
-    monitor.send_signal(signal.SIGSTOP)           # 3 s at 1 kHz: more than its history holds
-    time.sleep(3.0)
-    monitor.send_signal(signal.SIGCONT)
+    # 2.8 s at 1 kHz, more than its history holds, in stops shorter than 1 s: with localhost
+    # discovery rmw_fastrtps always uses shared memory, where Fast DDS breaks for good the
+    # port of a reader that waited 1 s without progress (a stop of 3 s at once over UDP:
+    # test_network.py)
+    for _ in range(4):
+        monitor.send_signal(signal.SIGSTOP)
+        time.sleep(0.7)
+        monitor.send_signal(signal.SIGCONT)
+        time.sleep(0.02)
     out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
     published = last_json(out)['plant']['states_published']
@@ -211,9 +223,21 @@ def test_a_stalled_lockstep_run_exits_non_zero(processes, peer):
     plant = processes.start('plant', 'mode:=lockstep', 'wait_for_subscribers:=2',
                             'command_timeout:=0.3')
     _wait_for_states(peer, 300)
+    killed_ns = time.time_ns()
     controller.kill()
-    peer.spin(30, lambda: (peer.status('flma_ros/plant')[0] or DiagnosticStatus()).level
-              == DiagnosticStatus.ERROR)
+
+    def stalled_since_the_kill():
+        # a status published before the kill may report an earlier stall that a command ended
+        for msg in reversed(peer.received['/diagnostics']):
+            if stamp(msg) < killed_ns:
+                return False
+            for status in msg.status:
+                if status.name == 'flma_ros/plant':
+                    return status.level == DiagnosticStatus.ERROR
+        return False
+
+    peer.spin(30, stalled_since_the_kill)
+    assert stalled_since_the_kill(), 'the plant did not report the stall'
     code, out, err = processes.stop(plant)
     assert code == 1
     assert 'the run did not finish: stopped at t =' in err

@@ -16,7 +16,11 @@ both). Needs root; skips with the reason
 where namespaces, nft or netem are missing.
 """
 
+import json
 import math
+import signal
+import subprocess
+import time
 import xml.etree.ElementTree as ElementTree
 
 from flma_ros.nodes.common import LOOP_DEPTH
@@ -204,3 +208,68 @@ def test_realtime_across_three_hosts_converges(lab, loop, tmp_path):
     assert monitor['states_lost'] == 5001 - len(states)
     print(f"realtime: missed deadlines {plant['missed_deadlines']} of 5000, delays "
           f"{plant['delay_periods']}, plant link {lab.counters('plant')}")
+
+
+def _loopback_packets(lab, host):
+    out = subprocess.run(lab.command(host, ['ip', '-s', '-j', 'link', 'show', 'lo']),
+                         capture_output=True, text=True, check=True).stdout
+    return json.loads(out)[0]['stats64']['rx']['packets']
+
+
+def _fast_dds_shared_memory(procs):
+    """Return {node: Fast DDS shared-memory files it maps} for the nodes that map any."""
+    found = {}
+    for exe, proc in procs.items():
+        with open(f'/proc/{proc.pid}/maps') as maps:
+            files = {line.split()[-1] for line in maps if '/dev/shm/fastrtps' in line}
+        if files:
+            found[exe] = sorted(files)
+    return found
+
+
+def test_on_one_host_the_nodes_keep_off_shared_memory_and_outlast_a_stopped_monitor(
+        ros_env, tmp_path):
+    # Subnet discovery (ROS 2's default): rmw_fastrtps leaves the transports to Fast DDS,
+    # and the nodes choose UDPv4 (common.BUILTIN_TRANSPORTS). Over shared memory Fast DDS
+    # marks the port of a reader that waited 1 s without progress as broken, for good, and
+    # its writers block re-opening it (README, "Reliability"); over UDP a monitor stopped
+    # for 3 s only falls behind, and counts what it lost.
+    env = netlab.loop_environment(ros_env, profile=None, udp=False)
+    bag = tmp_path / 'bag'
+    with netlab.Lab(['arm']) as lab:
+        run = netlab.LoopRun(lab, env)              # its handles, stop() and close()
+        try:
+            for exe, parameters in (('controller', ['controller.eps:=1.0']),
+                                    ('monitor', [f'bag_path:={bag}']),
+                                    ('plant', ['duration:=12.0', 'wait_for_subscribers:=2'])):
+                run.procs[exe] = lab.popen('arm', netlab.node_command(exe, *parameters), env,
+                                           stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                           text=True)
+            end, running, shared = time.monotonic() + 60.0, False, {}
+            while not (running or shared) and time.monotonic() < end:
+                before = _loopback_packets(lab, 'arm')
+                time.sleep(0.5)
+                running = _loopback_packets(lab, 'arm') - before > 500   # the loop's datagrams
+                shared = _fast_dds_shared_memory(run.procs)
+            assert not shared, f'Fast DDS shared memory in use: {shared}'
+            assert running, 'the loop did not start'
+            run.procs['monitor'].send_signal(signal.SIGSTOP)
+            time.sleep(3.0)
+            run.procs['monitor'].send_signal(signal.SIGCONT)
+            out, err = run.procs['plant'].communicate(timeout=120)
+            run.outputs['plant'] = (run.procs['plant'].returncode, out, err)
+            for exe in ('controller', 'monitor'):
+                run.stop(exe)
+        finally:
+            run.close()
+    _check_outputs(run.outputs)
+    plant = netlab.last_json(run.outputs['plant'][1])['plant']
+    monitor = netlab.last_json(run.outputs['monitor'][1])['monitor']
+    published, recorded = plant['states_published'], monitor['messages']['/joint_states']
+    assert published == 12001 and not plant['diverged']
+    assert recorded < published                                  # it fell behind, and lost
+    assert monitor['plant_published'] == published               # the final count arrived
+    assert monitor['states_lost'] == published - recorded        # counted exactly
+    assert len(read_bag(bag)[0]['/joint_states']) == recorded
+    print(f"one host, UDP: monitor stopped 3 s, lost {monitor['states_lost']}, plant tick "
+          f"lateness max {plant['tick_lateness_ms_max']:.1f} ms")

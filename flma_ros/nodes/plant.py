@@ -520,6 +520,7 @@ class PlantNode(FlmaNode):
             self._timed_out = False
             self.get_logger().info(f'a command answered t = {self.stamp * 1e-9:.3f} s: '
                                    'running again')
+            self.publish_diagnostics()           # the ERROR of the stall ends now, not later
         if not self.integrate(command):
             return
         if self._monitor_behind(MONITOR_LEAD):
