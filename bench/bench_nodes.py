@@ -13,8 +13,9 @@ Benchmark the nodes over DDS (separate processes, localhost, a private domain).
    lateness, and the periods whose command acted later than the mode's own
    delay (0 with a deadline, 1 without).
 
-Every process uses the nodes' Fast DDS transport (UDPv4) unless
-FASTDDS_BUILTIN_TRANSPORTS is set (DEFAULT: shared memory and UDPv4).
+The runs use localhost discovery, with which rmw_fastrtps (Jazzy) sets Fast
+DDS's transports itself, shared memory and UDPv4, whatever
+FASTDDS_BUILTIN_TRANSPORTS says.
 
 Usage: python bench/bench_nodes.py [--lockstep-seconds S] [--realtime S]
 """
@@ -29,7 +30,6 @@ import tempfile
 import time
 
 from flma_ros.cli import ArgumentParser
-from flma_ros.nodes.common import BUILTIN_TRANSPORTS
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config' / 'flma.yaml'
@@ -76,11 +76,9 @@ def _pingpong(role: str, seconds: float) -> int:
 
 
 def _env():
-    """Return the runs' environment; the ping-pong gets the nodes' transport too."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(190 + os.getpid() % 10),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    env.setdefault('FASTDDS_BUILTIN_TRANSPORTS', BUILTIN_TRANSPORTS)
-    return env
+    """Return the runs' environment: a private domain, localhost discovery."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(190 + os.getpid() % 10),
+                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
 
 
 def _start(args, env):
@@ -170,7 +168,7 @@ def main(argv=None) -> int:
         lock1 = bringup(args.lockstep_seconds, env, Path(tmp) / 'b')
         real = [three_processes('realtime', args.realtime, env, Path(tmp) / f'c{i}', loop)
                 for i, (_, loop) in enumerate(REALTIME)]
-    print(f"Fast DDS transport: FASTDDS_BUILTIN_TRANSPORTS={env['FASTDDS_BUILTIN_TRANSPORTS']}")
+    print('Fast DDS transports: shared memory and UDPv4 (rmw_fastrtps, localhost discovery)')
     print()
     print('| run | result | target |')
     print('| --- | --- | --- |')

@@ -12,8 +12,10 @@ Lockstep must equal the offline simulation to 1e-9 whatever the network
 loses (reliable delivery repairs it); the nodes load the package's Fast DDS
 profile (config/fastdds_loop.xml), without which a lost datagram stalls the
 loop for Fast DDS's 3 s heartbeat period (bench/bench_network.py measures
-both). Needs root; skips with the reason
-where namespaces, nft or netem are missing.
+both). One more test runs the three nodes in one namespace with subnet
+discovery: there the nodes' own transport choice (UDPv4) takes effect, and a
+monitor stopped for 3 s costs the loop nothing. Needs root; skips with the
+reason where namespaces, nft or netem are missing.
 """
 
 import json

@@ -16,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from helpers import last_json, offline_fig2, read_bag, stamp
 import numpy as np
 import pytest
+from sensor_msgs.msg import JointState
 
 FIFO = 'realtime_priority:=50' if os.geteuid() == 0 else 'realtime_priority:=0'
 
@@ -27,8 +28,12 @@ PERIOD, EPS = 0.005, 0.05
 def _run(processes, bag, plant_parameters, controller_parameters=(), duration=2.0, peer=None):
     controller = processes.start('controller', FIFO, *RATE, *controller_parameters)
     monitor = processes.start('monitor', f'bag_path:={bag}')
-    plant = processes.start('plant', f'duration:={duration}', 'wait_for_subscribers:=2', FIFO,
-                            *RATE, 'command_deadline:=0.004', *plant_parameters)
+    readers = 2
+    if peer is not None:              # the plant starts once the peer is a reader too
+        peer.listen('/joint_states', JointState)
+        readers = 3
+    plant = processes.start('plant', f'duration:={duration}', f'wait_for_subscribers:={readers}',
+                            FIFO, *RATE, 'command_deadline:=0.004', *plant_parameters)
     if peer is not None:                      # let it hear /diagnostics while the plant runs
         peer.spin(120, lambda: plant.poll() is not None)
     out, err = plant.communicate(timeout=120)
@@ -95,10 +100,13 @@ def test_a_controller_that_assumes_the_delay_is_not_warned_about(processes, peer
     stats, _ = _run(processes, tmp_path / 'bag', ['command_deadline:=0.0'], ['delay:=1'],
                     duration=1.0, peer=peer)
     assert stats['controller_delay'] == 1
+    statuses = [s for m in peer.received['/diagnostics'] for s in m.status
+                if s.name == 'flma_ros/plant']
+    assert [s for s in statuses if s.message not in ('waiting for readers', 'finished')], \
+        'the peer heard no status of the running plant'
     if stats['first_missed_at'] is None:          # nothing came later than one period
         assert stats['delay_beyond_assumed'] is False
-        assert not [s for m in peer.received['/diagnostics'] for s in m.status
-                    if s.name == 'flma_ros/plant' and 'the controller assumes' in s.message]
+        assert not [s for s in statuses if 'the controller assumes' in s.message]
 
 
 @pytest.mark.parametrize('parameters, message', [
