@@ -111,7 +111,8 @@ class OneMachine:
         self.close()
 
 
-def run_loop(where, loss, profile, plant, controller=(), monitor=(), udp=True, timeout=900.0):
+def run_loop(where, loss, profile, plant, controller=(), monitor=(), transports='UDPv4',
+             timeout=900.0):
     """Run one loop (``where``: 'hosts' or 'one machine'); return the raw results."""
     base = dict(os.environ, ROS_DOMAIN_ID=DOMAIN)
     with tempfile.TemporaryDirectory() as tmp:
@@ -120,7 +121,8 @@ def run_loop(where, loss, profile, plant, controller=(), monitor=(), udp=True, t
         with lab:
             if loss:
                 lab.loss('plant', loss)
-            env = netlab.loop_environment(base, profile, udp) if where == 'hosts' else lab.env
+            env = netlab.loop_environment(base, profile, transports) if where == 'hosts' \
+                else lab.env
             before = lab.counters('plant')
             run = netlab.LoopRun(lab, env)
             try:
@@ -147,10 +149,11 @@ def _unique_states(messages):
     return [seen[s] for s in sorted(seen)]
 
 
-def lockstep(where, loss, profile, duration, command_timeout=0.1, udp=True):
+def lockstep(where, loss, profile, duration, command_timeout=0.1, transports='UDPv4'):
     """Run lockstep; return steps/s, resends, losses, and the agreement with offline."""
     raw = run_loop(where, loss, profile, ['mode:=lockstep', f'duration:={duration}',
-                                          f'command_timeout:={command_timeout}'], udp=udp)
+                                          f'command_timeout:={command_timeout}'],
+                   transports=transports)
     plant = raw['plant']
     states = _unique_states(raw['messages'])
     offline = _offline(duration)
@@ -281,10 +284,11 @@ def main(argv=None) -> int:
                     result = lockstep(where, loss, prof, duration, timeout)
                 results['lockstep'].setdefault(name, []).append(result)
         # which path the data took
-        for name, udp in (('UDPv4 forced', True), ('Fast DDS default transports', False)):
+        for name, transports in (('UDPv4 forced', 'UDPv4'),
+                                 ('Fast DDS default transports', 'DEFAULT')):
             print(f'[{time.monotonic() - started:6.0f} s] path: {name}', file=sys.stderr,
                   flush=True)
-            results['paths'][name] = lockstep('hosts', 0, profile, 1.0, udp=udp)
+            results['paths'][name] = lockstep('hosts', 0, profile, 1.0, transports=transports)
         # realtime
         rt = args.realtime
         rows = []

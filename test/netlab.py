@@ -204,12 +204,14 @@ table bridge flma_loss_{port} {{
         self.close()
 
 
-def loop_environment(env, profile=PROFILE, udp=True):
+def loop_environment(env, profile=PROFILE, transports='UDPv4'):
     """
-    Return ``env`` for nodes on separate hosts: subnet discovery, UDP, and the profile.
+    Return ``env`` for nodes on separate hosts: subnet discovery, the transports, the profile.
 
-    ``udp``: force Fast DDS's UDPv4 transport (it would otherwise use shared
-    memory between processes of one machine, even across namespaces).
+    ``transports``: FASTDDS_BUILTIN_TRANSPORTS for the nodes: 'UDPv4' (forced),
+    'DEFAULT' (Fast DDS's own choice: shared memory between processes it takes
+    for one host, even across namespaces), or None (the nodes' own default,
+    UDPv4: flma_ros.nodes.common.BUILTIN_TRANSPORTS).
     ``profile``: the Fast DDS XML profile to load (None: Fast DDS's defaults).
     """
     env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
@@ -217,8 +219,8 @@ def loop_environment(env, profile=PROFILE, udp=True):
                  'FASTDDS_DEFAULT_PROFILES_FILE', 'FASTDDS_BUILTIN_TRANSPORTS',
                  'RMW_FASTRTPS_USE_QOS_FROM_XML'):
         env.pop(name, None)
-    if udp:
-        env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
+    if transports is not None:
+        env['FASTDDS_BUILTIN_TRANSPORTS'] = transports
     if profile is not None:
         env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
     return env

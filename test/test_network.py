@@ -236,7 +236,7 @@ def test_on_one_host_the_nodes_keep_off_shared_memory_and_outlast_a_stopped_moni
     # marks the port of a reader that waited 1 s without progress as broken, for good, and
     # its writers block re-opening it (README, "Reliability"); over UDP a monitor stopped
     # for 3 s only falls behind, and counts what it lost.
-    env = netlab.loop_environment(ros_env, profile=None, udp=False)
+    env = netlab.loop_environment(ros_env, profile=None, transports=None)
     bag = tmp_path / 'bag'
     with netlab.Lab(['arm']) as lab:
         run = netlab.LoopRun(lab, env)              # its handles, stop() and close()

@@ -19,8 +19,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 #: Fast DDS's transport for this package's processes unless FASTDDS_BUILTIN_TRANSPORTS
-#: says otherwise: its shared-memory transport blocks a writer for about 2 s in the
-#: publishing thread when a reader's process stops or dies (see README, "Reliability").
+#: says otherwise: over its shared memory a reader stalled for 1 s is cut off, and its
+#: writers block for about 2 s re-opening its port (see README, "Reliability"). rmw_fastrtps
+#: takes the variable with subnet discovery only: with LOCALHOST it sets shared memory and
+#: UDPv4 itself.
 BUILTIN_TRANSPORTS = 'UDPv4'
 
 #: History of the loop's writers and of the monitor's readers: one second at 1 kHz.
@@ -136,7 +138,8 @@ def init(argv: Sequence[str]) -> Optional[str]:
 
     rcl reports a malformed argument itself on stderr as well; that line is
     held back so that the user reads one line, ours. Fast DDS's transport is
-    ``BUILTIN_TRANSPORTS`` unless the environment chose one.
+    ``BUILTIN_TRANSPORTS`` unless the environment chose one (with subnet
+    discovery; rmw_fastrtps chooses itself with LOCALHOST).
     """
     os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', BUILTIN_TRANSPORTS)
     saved = os.dup(2)
