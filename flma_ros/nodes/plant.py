@@ -426,18 +426,25 @@ class PlantNode(FlmaNode):
         # counted from the start of the run at the earliest: a start-up grace
         since = max(self._started_ns, command.received_ns if command else 0)
         stale = timeout_ns > 0 and now_ns - since > timeout_ns
-        if stale and not self._timed_out:
+        if stale != self._timed_out:
+            self._timeout_changed(stale, command)
+        if not stale or plant.timeout_action == 'hold':
+            return command
+        return BRAKE if plant.timeout_action == 'brake' else None
+
+    def _timeout_changed(self, stale: bool, command: Optional[Command] = None):
+        """Realtime: log a command timeout that starts (``stale``) or ends, and publish it."""
+        plant = self.settings.plant
+        if stale:
             self.counts['command_timeouts'] += 1
             action = TIMEOUT_ACTIONS['zero' if command is None and plant.timeout_action == 'hold'
                                      else plant.timeout_action]
             self.get_logger().warning(f'no valid command for {plant.command_timeout:g} s: '
                                       f'{action}')
-        elif not stale and self._timed_out:
+        else:
             self.get_logger().info('commands are back')
         self._timed_out = stale
-        if not stale or plant.timeout_action == 'hold':
-            return command
-        return BRAKE if plant.timeout_action == 'brake' else None
+        self.publish_diagnostics()               # at once, not at the next period
 
     # -- lockstep ------------------------------------------------------------
 
@@ -508,6 +515,8 @@ class PlantNode(FlmaNode):
             now - self._published_ns <= self.config.deadline_ns
         if on_time or self._published_ns is None:
             self._command = command
+            if self._timed_out:                  # it may act in its period: no tick asks
+                self._timeout_changed(False)
             if self.config.deadline_ns > 0 and answers == self.stamp and not self._integrated \
                     and self.started and not self.finished:
                 self.integrate(command)
