@@ -18,7 +18,7 @@ import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 NAMES = ['joint1', 'joint2', 'joint3', 'joint4']
 #: (name, message fields) of malformed joint states; every one must be rejected.
@@ -250,6 +250,49 @@ def test_plant_rejects_bad_commands_and_times_out_to_zero_torque(processes, peer
         assert np.isfinite(msg.position).all() and np.isfinite(msg.velocity).all()
     code, out, _ = processes.stop(plant)
     assert code == 0
+
+
+def test_commands_on_time_after_a_timeout_end_it_at_once(processes, peer):
+    # 50 Hz with a 16 ms deadline: the peer answers each state within its period, so that
+    # ticks rarely find a period without a command; the answers themselves must end the
+    # timeout, within a few periods of the first of them
+    period = 0.02
+    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
+                            f'rate:={1 / period}', 'command_deadline:=0.016',
+                            'command_timeout:=0.2', 'timeout_action:=zero')
+    peer.listen('/diagnostics', DiagnosticArray)
+    pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 100)
+    answering, newest = [True], [0]
+
+    def answer(state):
+        newest[0] = max(newest[0], stamp(state))
+        if answering[0]:
+            command = Float64MultiArray(data=VALID)
+            command.layout.dim = [MultiArrayDimension(label=f'answers={stamp(state)}', size=4,
+                                                      stride=4)]
+            pub.publish(command)
+
+    peer.node.create_subscription(JointState, '/joint_states', answer, 100)
+
+    def message():
+        return (_plant_status(peer)[0] or DiagnosticStatus()).message
+
+    peer.spin(30, lambda: newest[0] >= 10 * period * 1e9 and message() == 'running')
+    assert message() == 'running'
+    answering[0] = False
+    peer.spin(30, lambda: message() == 'command timeout')
+    assert message() == 'command timeout'
+    resumed = newest[0] * 1e-9
+    answering[0] = True
+    peer.spin(30, lambda: message() != 'command timeout')
+    status, values = _plant_status(peer)
+    assert status.message == 'running'
+    assert float(values['t']) <= resumed + 3 * period, \
+        f'the timeout ended at t = {values["t"]} s, answers came from t = {resumed:.2f} s'
+    code, out, err = processes.stop(plant)
+    assert code == 0, err
+    stats = json.loads(out.strip().splitlines()[-1])['plant']
+    assert stats['command_timeouts'] == 1 and 'commands are back' in err
 
 
 @pytest.mark.parametrize('action', ['hold', 'brake'])
