@@ -30,7 +30,8 @@ def _run(processes, bag, plant_parameters, controller_parameters=(), duration=2.
     monitor = processes.start('monitor', f'bag_path:={bag}')
     readers = 2
     if peer is not None:              # the plant starts once the peer is a reader too
-        peer.listen('/joint_states', JointState)
+        if '/joint_states' not in peer.received:       # once, if the run is repeated
+            peer.listen('/joint_states', JointState)
         readers = 3
     plant = processes.start('plant', f'duration:={duration}', f'wait_for_subscribers:={readers}',
                             FIFO, *RATE, 'command_deadline:=0.004', *plant_parameters)

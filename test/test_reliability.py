@@ -1,6 +1,5 @@
 """Bad input, faults and interrupted recordings: nothing crashes, nothing is lost."""
 
-import json
 import math
 import re
 import time
@@ -9,16 +8,16 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.bag_cdr import decode_joint_states, Status
 from flma_ros.control import ConstantReference, make_controller
 from flma_ros.model import ArmModel
-from flma_ros.nodes.messages import command_array, joint_arrays
+from flma_ros.nodes.messages import command_array, command_message, joint_arrays
 from flma_ros.settings import node_defaults
-from helpers import pinocchio_arm, pinocchio_fl_torque, stamp, TYPESTORE
+from helpers import last_json, pinocchio_arm, pinocchio_fl_torque, stamp, TYPESTORE
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 NAMES = ['joint1', 'joint2', 'joint3', 'joint4']
 #: (name, message fields) of malformed joint states; every one must be rejected.
@@ -267,10 +266,7 @@ def test_commands_on_time_after_a_timeout_end_it_at_once(processes, peer):
     def answer(state):
         newest[0] = max(newest[0], stamp(state))
         if answering[0]:
-            command = Float64MultiArray(data=VALID)
-            command.layout.dim = [MultiArrayDimension(label=f'answers={stamp(state)}', size=4,
-                                                      stride=4)]
-            pub.publish(command)
+            pub.publish(command_message(VALID, stamp(state)))
 
     peer.node.create_subscription(JointState, '/joint_states', answer, 100)
 
@@ -291,7 +287,7 @@ def test_commands_on_time_after_a_timeout_end_it_at_once(processes, peer):
         f'the timeout ended at t = {values["t"]} s, answers came from t = {resumed:.2f} s'
     code, out, err = processes.stop(plant)
     assert code == 0, err
-    stats = json.loads(out.strip().splitlines()[-1])['plant']
+    stats = last_json(out)['plant']
     assert stats['command_timeouts'] == 1 and 'commands are back' in err
 
 
@@ -335,7 +331,7 @@ def test_plant_divergence_stops_cleanly(processes, peer):
     peer.spin(60, lambda: plant.poll() is not None)
     out, err = plant.communicate(timeout=60)
     assert plant.returncode == 1
-    stats = json.loads(out.splitlines()[-1])['plant']
+    stats = last_json(out)['plant']
     # what it sent before it exited (acknowledged, so delivered) may still wait in the queue
     # (state 0 goes out again every 10 ms while the plant waits for a first command)
     sent = stats['states_published'] + stats['states_resent']
@@ -406,7 +402,7 @@ def test_existing_bag_path_is_never_overwritten(processes, peer, tmp_path):
     assert _diagnostic(peer, 'flma_ros/monitor')[0] is not None
     code, out, err = processes.stop(monitor)
     assert code == 0, err
-    assert json.loads(out.splitlines()[-1])['monitor']['bag'] == str(bag) + '_1'
+    assert last_json(out)['monitor']['bag'] == str(bag) + '_1'
     assert (bag / 'keep.txt').read_text() == 'mine'
     assert (tmp_path / 'bag_1' / 'metadata.yaml').is_file()
 
