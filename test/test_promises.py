@@ -201,11 +201,12 @@ def test_plant_parameters_reach_the_plant_and_the_controller_runs_on_sim_time(
     bag = tmp_path / 'bag'
     duration = 1.0
     peer.listen('/clock', Clock, 100_000)
+    peer.listen('/joint_states', JointState, 100_000)   # the plant waits for the peer too
     controller = processes.start('controller', 'use_sim_time:=true', f'rate:={RATE}')
     monitor = processes.start('monitor', f'bag_path:={bag}')
     wait_until_the_monitor_hears_the_controller(peer)
     plant = processes.start(
-        'plant', 'mode:=lockstep', f'duration:={duration}', 'wait_for_subscribers:=2',
+        'plant', 'mode:=lockstep', f'duration:={duration}', 'wait_for_subscribers:=3',
         f'rate:={RATE}', 'disturbance.type:=paper', f'uncertainty:={UNCERTAINTY}',
         f'substeps:={SUBSTEPS}', f'effort_limit:={LIMIT}', f'initial_position:={Q0}',
         f'initial_velocity:={QD0}')
