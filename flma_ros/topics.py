@@ -16,6 +16,10 @@ TRACKING_ERROR = '/flma/tracking_error'
 JOINT_TRACKING_ERROR = '/flma/joint_tracking_error'
 #: what the controller runs (std_msgs/String, JSON), latched (transient local)
 CONTROLLER_SETTINGS = '/flma/controller_settings'
+#: the stamp of the newest state the monitor has received (std_msgs/Header), every
+#: PROGRESS_EVERY states: a lockstep plant holds its states while the monitor falls behind
+MONITOR_PROGRESS = '/flma/monitor_progress'
+PROGRESS_EVERY = 10
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 FLOAT64_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'

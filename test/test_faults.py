@@ -132,20 +132,34 @@ def _held(peer, quiet=0.3, timeout=20.0):
     return False
 
 
-def _lockstep_loop(processes, peer, bag, duration):
-    """Start controller (eps = 1), monitor and a lockstep plant; wait for 500 states."""
+def _lockstep_loop(processes, peer, bag, duration, monitor_remaps=()):
+    """
+    Start controller (eps = 1), monitor and a lockstep plant; wait for 500 states.
+
+    The plant waits only for a monitor whose progress it has heard: on a loaded machine
+    that publisher can match seconds after the monitor's reader, so wait for it too.
+    """
     peer.listen('/diagnostics', DiagnosticArray)
     controller = processes.start('controller', 'controller.eps:=1.0')
-    monitor = processes.start('monitor', f'bag_path:={bag}')
+    monitor = processes.start('monitor', f'bag_path:={bag}', remaps=monitor_remaps)
     plant = processes.start('plant', 'mode:=lockstep', f'duration:={duration}',
                             'wait_for_subscribers:=2')
     _wait_for_states(peer, 500)
+
+    def heard():
+        return peer.status('flma_ros/plant')[1].get('monitor_progress', 'None') != 'None'
+    peer.spin(60, heard)
+    assert heard(), 'the plant never heard the monitor\'s progress'
     return controller, monitor, plant
 
 
-def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_path):
+# deaf: a monitor that has not (yet) matched the controller's reference judges nothing,
+# and records the states all the same: the plant must wait for it too
+@pytest.mark.parametrize('remaps', [(), ('/flma/reference:=/flma/not_the_reference',)],
+                         ids=['judging', 'deaf'])
+def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_path, remaps):
     bag = tmp_path / 'bag'
-    controller, monitor, plant = _lockstep_loop(processes, peer, bag, 6.0)
+    controller, monitor, plant = _lockstep_loop(processes, peer, bag, 6.0, remaps)
     peer.listen('/joint_states', JointState, qos=LOOP_DEPTH)
     peer.spin(30, lambda: peer.received['/joint_states'])
     monitor.send_signal(signal.SIGSTOP)
@@ -161,7 +175,9 @@ def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_pat
     code, monitor_out, err = processes.stop(monitor)
     assert code == 0, err
     assert last_json(monitor_out)['monitor']['states_lost'] == 0
-    recorded = _unique_states(read_bag(bag)[0])
+    messages = read_bag(bag)[0]
+    assert bool(messages.get('/flma/reference')) == (not remaps)
+    recorded = _unique_states(messages)
     assert [stamp(m) for m in recorded] == [k * 1_000_000 for k in range(6001)]
     processes.stop(controller)
 

@@ -26,8 +26,9 @@ def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
     plant = processes.start('plant', 'duration:=6.0', 'wait_for_subscribers:=2')
     plant_out, plant_err = plant.communicate(timeout=60)
     assert plant.returncode == 0, plant_err
-    for proc in (controller, monitor):
-        code, _, err = processes.stop(proc)
+    outputs = {}
+    for name, proc in (('controller', controller), ('monitor', monitor)):
+        code, outputs[name], err = processes.stop(proc)
         assert code == 0, err
     messages, custom = read_bag(bag)
     states = {stamp(m): m for _, m in messages['/joint_states']}
@@ -39,8 +40,12 @@ def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
         y = np.array(references[s].position)
         assert np.abs(q + qd - y).max() < 1e-3
     assert json.loads(custom['flma_ros'])['eps'] == 1.0
-    stats = last_json(plant_out)['plant']
-    assert stats['states_published'] == len(messages['/joint_states'])
+    # realtime does not wait for the monitor (nice 5): on a busy machine it can lose states,
+    # and then counts every one (README, Reliability); lockstep tests check a complete bag
+    published = last_json(plant_out)['plant']['states_published']
+    summary = last_json(outputs['monitor'])['monitor']
+    assert published == 6001 and summary['plant_published'] == published
+    assert summary['states_lost'] == published - len(messages['/joint_states'])
 
 
 def test_lockstep_equals_the_offline_simulation(processes, peer, tmp_path):

@@ -36,19 +36,20 @@ from flma_ros.arm import arm_description
 from flma_ros.bag import BagRecorder
 from flma_ros.nodes.base import (ConfigurationError, FlmaNode, plant_ended, plant_published,
                                  STATUS_QOS)
-from flma_ros.nodes.common import CLOCK_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS, run
+from flma_ros.nodes.common import (CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH,
+                                   LOOP_QOS, run)
 from flma_ros.nodes.messages import (command_array, float_array, joint_arrays, joint_state,
                                      stamp_ns, tracking_error_labels)
 from flma_ros.nodes.scheduling import lower_priority
 from flma_ros.settings import MonitorNodeSettings
 from flma_ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS,
-                             JOINT_STATES, JOINT_TRACKING_ERROR, REFERENCE, TRACKING_ERROR,
-                             TYPES)
+                             JOINT_STATES, JOINT_TRACKING_ERROR, MONITOR_PROGRESS,
+                             PROGRESS_EVERY, REFERENCE, TRACKING_ERROR, TYPES)
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, Header, String
 
 #: what the monitor subscribes to (and records as received): message class and QoS
 INPUTS = {JOINT_STATES: (JointState, LOOP_QOS), REFERENCE: (JointState, LOOP_QOS),
@@ -106,6 +107,9 @@ class MonitorNode(FlmaNode):
             self.recorder.add_topic(topic, TYPES[topic])
         self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, LOOP_QOS)
         self.joint_error_pub = self.create_publisher(JointState, JOINT_TRACKING_ERROR, LOOP_QOS)
+        # before the subscriptions: a plant that sees this monitor's reader sees it too
+        self.progress_pub = self.create_publisher(Header, MONITOR_PROGRESS, CONTROL_INPUT_QOS)
+        self._progress = Header()
         for topic, (msg_class, qos) in inputs.items():
             self.create_subscription(msg_class, topic,
                                      lambda data, topic=topic: self.on_raw(topic, data),
@@ -173,6 +177,7 @@ class MonitorNode(FlmaNode):
                 self._last_input = time.monotonic()
                 self.plant_ended = False
                 self._count_gap(stamp)
+                self._report_progress(msg)
                 self._pair(stamp, state=(q, qd))
             elif topic == REFERENCE:
                 stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
@@ -191,6 +196,12 @@ class MonitorNode(FlmaNode):
             self.last_problem = f'{topic}: {exc}'
             self.get_logger().warning(f'invalid {topic}: {exc}', throttle_duration_sec=1.0)
         self._record(topic, data, log_stamp)
+
+    def _report_progress(self, state: JointState):
+        """Publish the stamp of every PROGRESS_EVERY-th state received (paired or not)."""
+        if (self.received[JOINT_STATES] - 1) % PROGRESS_EVERY == 0:
+            self._progress.stamp = state.header.stamp
+            self.progress_pub.publish(self._progress)
 
     def _take_settings(self, text: str):
         try:

@@ -18,11 +18,13 @@ answers it, then integrates: deterministic, and as fast as the loop allows;
 without an answer for ``command_timeout`` it reports ERROR and sends state k
 again, so that a restarted controller picks the run up where it stopped.
 Lockstep also waits for a monitor that falls behind: while a monitor reports
-progress on /flma/joint_tracking_error, the plant holds the next state when
-it is more than ``MONITOR_LEAD`` states ahead (half the loop's history
-depth, so that the monitor's reader never loses one) and goes on when the
-monitor has caught up half of that, or after ``MONITOR_PATIENCE`` seconds
-without progress (WARN, counted: a monitor that died is not waited for).
+the states it has received on /flma/monitor_progress, the plant holds the
+next state when it is more than ``MONITOR_LEAD`` states ahead (half the
+loop's history depth, so that the monitor's reader never loses one) and
+goes on when the monitor has caught up half of that, or after
+``MONITOR_PATIENCE`` seconds without progress (WARN, counted: a monitor
+that died is not waited for). Before the plant has heard a monitor's
+progress (discovery), the monitor's reader history is the only buffer.
 Commands answering an older state, duplicates and (in lockstep) commands
 that name no state are dropped and counted. Both modes start once
 /joint_states has ``wait_for_subscribers`` readers and a command publisher
@@ -44,12 +46,12 @@ from flma_ros.nodes.messages import command_array, header_stamp_ns, to_stamp
 from flma_ros.nodes.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.settings import ArmSettings, PlantNodeSettings
 from flma_ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
-                             JOINT_STATES, JOINT_TRACKING_ERROR)
+                             JOINT_STATES, MONITOR_PROGRESS)
 from flma_ros.validation import per_joint
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, Header, String
 
 
 #: lockstep: states the plant may run ahead of the monitor's newest tracking error
@@ -340,7 +342,7 @@ class PlantNode(FlmaNode):
                                           daemon=True)
             self._loop.start()
         else:
-            self.create_subscription(JointState, JOINT_TRACKING_ERROR, self.on_monitor_progress,
+            self.create_subscription(Header, MONITOR_PROGRESS, self.on_monitor_progress,
                                      CONTROL_INPUT_QOS, raw=True)
             self.create_timer(MONITOR_PATIENCE / 10.0, self.on_monitor_check,
                               clock=self.steady_clock)
@@ -659,7 +661,9 @@ class PlantNode(FlmaNode):
                     'delay_beyond_assumed': self.delay_beyond_assumed,
                     'first_missed_at': None if self.first_missed_at is None
                     else self.first_missed_at * 1e-9,
-                    'command_publishers': self.command_publishers})
+                    'command_publishers': self.command_publishers,
+                    'monitor_progress': None if self._monitor_stamp is None
+                    else self._monitor_stamp * 1e-9})
         out.update(self.latency.summary('latency'))
         out.update(self.lateness.summary('tick_lateness'))
         out['latency_ms_p99_per_minute'] = [self.latency.percentile(99, w)
