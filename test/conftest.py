@@ -66,13 +66,11 @@ class Processes:
         self.env = env
         self.started = []
 
-    def start(self, exe, *parameters, params_file=CONFIG, remaps=()):
-        """Start ``exe`` with the packaged parameter file, ``-p`` per parameter, ``-r`` per remap."""
+    def start(self, exe, *parameters, params_file=CONFIG):
+        """Start ``exe`` with the packaged parameter file and ``-p`` for each parameter."""
         args = ['--params-file', str(params_file)] if params_file is not None else []
         for parameter in parameters:
             args += ['-p', parameter]
-        for remap in remaps:
-            args += ['-r', remap]
         return self.start_raw(exe, '--ros-args', *args)
 
     def start_raw(self, exe, *args):

@@ -226,11 +226,13 @@ def loop_environment(env, profile=PROFILE, transports='UDPv4'):
     return env
 
 
-def node_command(exe, *parameters):
-    """Return the command line of a flma_ros node with the packaged parameters."""
+def node_command(exe, *parameters, remaps=()):
+    """Return the command line of a flma_ros node with the packaged parameters (and remaps)."""
     cmd = [sys.executable, '-m', 'flma_ros', exe, '--ros-args', '--params-file', str(CONFIG)]
     for parameter in parameters:
         cmd += ['-p', parameter]
+    for remap in remaps:
+        cmd += ['-r', remap]
     return cmd
 
 

@@ -39,6 +39,19 @@ def _wait_for_states(peer, n, timeout=120.0):
     assert _monitor_states(peer) >= n, f'the loop did not reach {n} states'
 
 
+def _wait_until_the_plant_hears_the_monitor(peer, timeout=60.0):
+    """
+    Wait until the plant's /diagnostics show the monitor's progress.
+
+    A lockstep plant waits only for a monitor it has heard: on a loaded machine the
+    progress publisher can match seconds after the monitor's reader of /joint_states.
+    """
+    def heard():
+        return peer.status('flma_ros/plant')[1].get('monitor_progress', 'None') != 'None'
+    peer.spin(timeout, heard)
+    assert heard(), "the plant never heard the monitor's progress"
+
+
 def _unique_states(messages):
     """Return the states of a bag by stamp, once each (a lockstep plant may resend one)."""
     seen = {}
@@ -66,6 +79,8 @@ def test_a_reader_that_dies_or_stops_never_takes_the_loop_down(processes, peer, 
     plant = processes.start('plant', f'mode:={mode}', 'duration:=5.0',
                             'wait_for_subscribers:=3')
     _wait_for_states(peer, 1500)
+    if mode == 'lockstep':
+        _wait_until_the_plant_hears_the_monitor(peer)
     (reader if victim == 'reader' else monitor).send_signal(sig)
     out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
@@ -119,67 +134,16 @@ def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_pa
     processes.stop(controller)
 
 
-def _held(peer, quiet=0.3, timeout=20.0):
-    """Spin until no state has arrived for ``quiet`` seconds; return whether that happened."""
-    states = peer.received['/joint_states']
-    end, count, since = time.monotonic() + timeout, len(states), time.monotonic()
-    while time.monotonic() < end:
-        peer.spin(0.05)
-        if len(states) != count:
-            count, since = len(states), time.monotonic()
-        elif time.monotonic() - since >= quiet:
-            return True
-    return False
-
-
-def _lockstep_loop(processes, peer, bag, duration, monitor_remaps=()):
-    """
-    Start controller (eps = 1), monitor and a lockstep plant; wait for 500 states.
-
-    The plant waits only for a monitor whose progress it has heard: on a loaded machine
-    that publisher can match seconds after the monitor's reader, so wait for it too.
-    """
+def _lockstep_loop(processes, peer, bag, duration):
+    """Start controller (eps = 1), monitor and a lockstep plant; wait for 500 states."""
     peer.listen('/diagnostics', DiagnosticArray)
     controller = processes.start('controller', 'controller.eps:=1.0')
-    monitor = processes.start('monitor', f'bag_path:={bag}', remaps=monitor_remaps)
+    monitor = processes.start('monitor', f'bag_path:={bag}')
     plant = processes.start('plant', 'mode:=lockstep', f'duration:={duration}',
                             'wait_for_subscribers:=2')
     _wait_for_states(peer, 500)
-
-    def heard():
-        return peer.status('flma_ros/plant')[1].get('monitor_progress', 'None') != 'None'
-    peer.spin(60, heard)
-    assert heard(), 'the plant never heard the monitor\'s progress'
+    _wait_until_the_plant_hears_the_monitor(peer)
     return controller, monitor, plant
-
-
-# deaf: a monitor that has not (yet) matched the controller's reference judges nothing,
-# and records the states all the same: the plant must wait for it too
-@pytest.mark.parametrize('remaps', [(), ('/flma/reference:=/flma/not_the_reference',)],
-                         ids=['judging', 'deaf'])
-def test_lockstep_waits_for_a_monitor_that_falls_behind(processes, peer, tmp_path, remaps):
-    bag = tmp_path / 'bag'
-    controller, monitor, plant = _lockstep_loop(processes, peer, bag, 6.0, remaps)
-    peer.listen('/joint_states', JointState, qos=LOOP_DEPTH)
-    peer.spin(30, lambda: peer.received['/joint_states'])
-    monitor.send_signal(signal.SIGSTOP)
-    held = _held(peer)                            # the plant stops: its lead is used up
-    monitor.send_signal(signal.SIGCONT)
-    states = peer.received['/joint_states']
-    assert held and states and stamp(states[-1]) < 6_000_000_000, \
-        'the plant ran on while the monitor was stopped'
-    out, err = plant.communicate(timeout=120)
-    assert plant.returncode == 0, err
-    stats = last_json(out)['plant']
-    assert stats['monitor_waits'] >= 1 and stats['monitor_waits_abandoned'] == 0
-    code, monitor_out, err = processes.stop(monitor)
-    assert code == 0, err
-    assert last_json(monitor_out)['monitor']['states_lost'] == 0
-    messages = read_bag(bag)[0]
-    assert bool(messages.get('/flma/reference')) == (not remaps)
-    recorded = _unique_states(messages)
-    assert [stamp(m) for m in recorded] == [k * 1_000_000 for k in range(6001)]
-    processes.stop(controller)
 
 
 def test_lockstep_stops_waiting_for_a_dead_monitor(processes, peer, tmp_path):

@@ -20,8 +20,10 @@ reason where namespaces, nft or netem are missing.
 
 import json
 import math
+from pathlib import Path
 import signal
 import subprocess
+import sys
 import time
 import xml.etree.ElementTree as ElementTree
 
@@ -31,6 +33,7 @@ import netlab
 import numpy as np
 import pytest
 
+HERE = Path(__file__).resolve().parent
 NS_REASON = netlab.namespaces_unavailable()
 pytestmark = pytest.mark.skipif(NS_REASON is not None, reason=str(NS_REASON))
 NFT_REASON = netlab.nft_unavailable()
@@ -275,3 +278,54 @@ def test_on_one_host_the_nodes_keep_off_shared_memory_and_outlast_a_stopped_moni
     assert len(read_bag(bag)[0]['/joint_states']) == recorded
     print(f"one host, UDP: monitor stopped 3 s, lost {monitor['states_lost']}, plant tick "
           f"lateness max {plant['tick_lateness_ms_max']:.1f} ms")
+
+
+# deaf: a monitor that has not (yet) matched the controller's reference judges nothing, and
+# records the states all the same: the plant must wait for it too
+@pytest.mark.parametrize('remaps', [(), ('/flma/reference:=/flma/not_the_reference',)],
+                         ids=['judging', 'deaf'])
+def test_on_one_host_lockstep_waits_for_a_monitor_that_falls_behind(ros_env, tmp_path, remaps):
+    # Over UDP (subnet discovery, the nodes' own transport). With localhost discovery
+    # rmw_fastrtps adds shared memory, and there a SIGSTOPped monitor froze the loop's
+    # delivery at once in some runs, before the plant could hold a state for it
+    # (README, "Reliability"): that would test Fast DDS, not the plant's waiting.
+    env = netlab.loop_environment(ros_env, profile=None, transports=None)
+    bag = tmp_path / 'bag'
+    with netlab.Lab(['arm']) as lab:
+        run = netlab.LoopRun(lab, env)              # its handles, stop() and close()
+        try:
+            run.procs['watch'] = lab.popen(
+                'arm', [sys.executable, str(HERE / 'plant_watch.py')],
+                dict(env, FASTDDS_BUILTIN_TRANSPORTS='UDPv4'),
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for exe, parameters, remap in (
+                    ('controller', ['controller.eps:=1.0'], ()),
+                    ('monitor', [f'bag_path:={bag}'], remaps),
+                    ('plant', ['mode:=lockstep', 'duration:=10.0', 'wait_for_subscribers:=2'],
+                     ())):
+                run.procs[exe] = lab.popen('arm', netlab.node_command(exe, *parameters,
+                                                                      remaps=remap),
+                                           env, stdout=subprocess.PIPE,
+                                           stderr=subprocess.PIPE, text=True)
+            heard = run.procs['watch'].stdout.readline().strip()
+            assert heard == 'heard', "the plant never heard the monitor's progress"
+            nodes = {exe: run.procs[exe] for exe in ('controller', 'monitor', 'plant')}
+            assert not _fast_dds_shared_memory(nodes)
+            run.procs['monitor'].send_signal(signal.SIGSTOP)
+            time.sleep(1.5)                         # the plant's lead of 500 states is used up
+            run.procs['monitor'].send_signal(signal.SIGCONT)
+            out, err = run.procs['plant'].communicate(timeout=120)
+            run.outputs['plant'] = (run.procs['plant'].returncode, out, err)
+            for exe in ('controller', 'monitor'):
+                run.stop(exe)
+        finally:
+            run.close()
+    _check_outputs(run.outputs)
+    plant = netlab.last_json(run.outputs['plant'][1])['plant']
+    assert plant['finished'] and plant['states_published'] == 10001
+    assert plant['monitor_waits'] >= 1 and plant['monitor_waits_abandoned'] == 0
+    assert netlab.last_json(run.outputs['monitor'][1])['monitor']['states_lost'] == 0
+    messages, _ = read_bag(bag)
+    assert bool(messages.get('/flma/reference')) == (not remaps)
+    assert [stamp(m) for _, m in _unique_states(messages)] == \
+        [k * 1_000_000 for k in range(10001)]
