@@ -39,10 +39,11 @@ pytestmark = pytest.mark.skipif(NS_REASON is not None, reason=str(NS_REASON))
 NFT_REASON = netlab.nft_unavailable()
 NETEM_REASON = netlab.netem_unavailable() if NS_REASON is None else NS_REASON
 DDS = '{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}'
-#: Lockstep runs stay shorter than the loop's keep-last history (LOOP_DEPTH states): in
-#: lockstep the monitor is not waited for, and on this shared 2-core machine it can fall
-#: more than a history behind in a longer run and lose (and count) states (test_faults).
-#: Within one history nothing can be lost that way: what is checked is the network path.
+#: Lockstep runs stay shorter than the loop's keep-last history (LOOP_DEPTH states): the
+#: plant waits for the monitor only once it has heard the monitor's progress, which across
+#: the hosts can come late, and on this shared 2-core machine the monitor can fall more than
+#: a history behind before that. Within one history nothing can be lost that way: what is
+#: checked is the network path (the waiting: the last test).
 DURATION = 0.9
 assert int(round(DURATION * 1e3)) + 1 < LOOP_DEPTH
 

@@ -54,7 +54,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, String
 
 
-#: lockstep: states the plant may run ahead of the monitor's newest tracking error
+#: lockstep: states the plant may run ahead of the newest state the monitor received
 MONITOR_LEAD = LOOP_DEPTH // 2
 #: lockstep: seconds without the monitor's progress before the plant stops waiting for it;
 #: longer than Fast DDS's heartbeat period (3 s), after which a reader that lost a
