@@ -233,6 +233,17 @@ def _fast_dds_shared_memory(procs):
     return found
 
 
+def _stop_the_monitor_then_finish(run, seconds):
+    """SIGSTOP the monitor for ``seconds``, wait for the plant, then stop the other nodes."""
+    run.procs['monitor'].send_signal(signal.SIGSTOP)
+    time.sleep(seconds)
+    run.procs['monitor'].send_signal(signal.SIGCONT)
+    out, err = run.procs['plant'].communicate(timeout=120)
+    run.outputs['plant'] = (run.procs['plant'].returncode, out, err)
+    for exe in ('controller', 'monitor'):
+        run.stop(exe)
+
+
 def test_on_one_host_the_nodes_keep_off_shared_memory_and_outlast_a_stopped_monitor(
         ros_env, tmp_path):
     # Subnet discovery (ROS 2's default): rmw_fastrtps leaves the transports to Fast DDS,
@@ -259,13 +270,7 @@ def test_on_one_host_the_nodes_keep_off_shared_memory_and_outlast_a_stopped_moni
                 shared = _fast_dds_shared_memory(run.procs)
             assert not shared, f'Fast DDS shared memory in use: {shared}'
             assert running, 'the loop did not start'
-            run.procs['monitor'].send_signal(signal.SIGSTOP)
-            time.sleep(3.0)
-            run.procs['monitor'].send_signal(signal.SIGCONT)
-            out, err = run.procs['plant'].communicate(timeout=120)
-            run.outputs['plant'] = (run.procs['plant'].returncode, out, err)
-            for exe in ('controller', 'monitor'):
-                run.stop(exe)
+            _stop_the_monitor_then_finish(run, 3.0)
         finally:
             run.close()
     _check_outputs(run.outputs)
@@ -312,13 +317,7 @@ def test_on_one_host_lockstep_waits_for_a_monitor_that_falls_behind(ros_env, tmp
             assert heard == 'heard', "the plant never heard the monitor's progress"
             nodes = {exe: run.procs[exe] for exe in ('controller', 'monitor', 'plant')}
             assert not _fast_dds_shared_memory(nodes)
-            run.procs['monitor'].send_signal(signal.SIGSTOP)
-            time.sleep(1.5)                         # the plant's lead of 500 states is used up
-            run.procs['monitor'].send_signal(signal.SIGCONT)
-            out, err = run.procs['plant'].communicate(timeout=120)
-            run.outputs['plant'] = (run.procs['plant'].returncode, out, err)
-            for exe in ('controller', 'monitor'):
-                run.stop(exe)
+            _stop_the_monitor_then_finish(run, 1.5)     # the plant's lead of 500 is used up
         finally:
             run.close()
     _check_outputs(run.outputs)
