@@ -176,12 +176,29 @@ def wait_until_the_monitor_hears_the_controller(peer, deadline=60.0):
     first references and commands: see the report on issue 16). Tests that count what
     a separately started monitor records start the plant after this.
     """
+    _wait_for_status_value(peer, 'flma_ros/monitor', 'method', deadline,
+                           'the monitor never received the controller settings')
+
+
+def wait_until_the_plant_hears_the_monitor(peer, deadline=60.0):
+    """
+    Wait until the plant's /diagnostics show the monitor's progress.
+
+    A lockstep plant waits only for a monitor it has heard: on a loaded machine the
+    progress publisher can match seconds after the monitor's reader of /joint_states.
+    """
+    _wait_for_status_value(peer, 'flma_ros/plant', 'monitor_progress', deadline,
+                           "the plant never heard the monitor's progress")
+
+
+def _wait_for_status_value(peer, name, key, deadline, failure):
+    """Spin until the newest status ``name`` on /diagnostics has a ``key`` other than None."""
     from diagnostic_msgs.msg import DiagnosticArray
     if '/diagnostics' not in peer.received:
         peer.listen('/diagnostics', DiagnosticArray, 10_000)
 
     def heard():
-        return peer.status('flma_ros/monitor')[1].get('method', 'None') != 'None'
+        return peer.status(name)[1].get(key, 'None') != 'None'
 
     peer.spin(deadline, heard)
-    assert heard(), 'the monitor never received the controller settings'
+    assert heard(), failure

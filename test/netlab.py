@@ -255,12 +255,13 @@ class LoopRun:
         self.procs = {}
         self.outputs = {}                # host -> (returncode, stdout, stderr)
 
-    def start(self, host, exe, *parameters):
-        """Start ``exe`` on ``host``."""
-        self.procs[host] = self.lab.popen(host, node_command(exe, *parameters), self.env,
-                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                          text=True)
-        return self.procs[host]
+    def start(self, host, exe, *parameters, name=None, remaps=()):
+        """Start ``exe`` on ``host``, known as ``name`` (default: the host) in ``procs``."""
+        name = name or host
+        self.procs[name] = self.lab.popen(host, node_command(exe, *parameters, remaps=remaps),
+                                          self.env, stdout=subprocess.PIPE,
+                                          stderr=subprocess.PIPE, text=True)
+        return self.procs[name]
 
     def run(self, plant=(), controller=(), monitor=(), timeout=300.0):
         """

@@ -13,7 +13,7 @@ import signal
 import subprocess
 import time
 
-from conftest import Peer
+from conftest import Peer, wait_until_the_plant_hears_the_monitor
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.bag_reader import read_run
 from flma_ros.nodes.common import LOOP_DEPTH
@@ -37,19 +37,6 @@ def _monitor_states(peer) -> int:
 def _wait_for_states(peer, n, timeout=120.0):
     peer.spin(timeout, lambda: _monitor_states(peer) >= n)
     assert _monitor_states(peer) >= n, f'the loop did not reach {n} states'
-
-
-def _wait_until_the_plant_hears_the_monitor(peer, timeout=60.0):
-    """
-    Wait until the plant's /diagnostics show the monitor's progress.
-
-    A lockstep plant waits only for a monitor it has heard: on a loaded machine the
-    progress publisher can match seconds after the monitor's reader of /joint_states.
-    """
-    def heard():
-        return peer.status('flma_ros/plant')[1].get('monitor_progress', 'None') != 'None'
-    peer.spin(timeout, heard)
-    assert heard(), "the plant never heard the monitor's progress"
 
 
 def _unique_states(messages):
@@ -80,7 +67,7 @@ def test_a_reader_that_dies_or_stops_never_takes_the_loop_down(processes, peer, 
                             'wait_for_subscribers:=3')
     _wait_for_states(peer, 1500)
     if mode == 'lockstep':
-        _wait_until_the_plant_hears_the_monitor(peer)
+        wait_until_the_plant_hears_the_monitor(peer)
     (reader if victim == 'reader' else monitor).send_signal(sig)
     out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
@@ -142,7 +129,7 @@ def _lockstep_loop(processes, peer, bag, duration):
     plant = processes.start('plant', 'mode:=lockstep', f'duration:={duration}',
                             'wait_for_subscribers:=2')
     _wait_for_states(peer, 500)
-    _wait_until_the_plant_hears_the_monitor(peer)
+    wait_until_the_plant_hears_the_monitor(peer)
     return controller, monitor, plant
 
 

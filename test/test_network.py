@@ -259,9 +259,7 @@ def test_on_one_host_the_nodes_keep_off_shared_memory_and_outlast_a_stopped_moni
             for exe, parameters in (('controller', ['controller.eps:=1.0']),
                                     ('monitor', [f'bag_path:={bag}']),
                                     ('plant', ['duration:=12.0', 'wait_for_subscribers:=2'])):
-                run.procs[exe] = lab.popen('arm', netlab.node_command(exe, *parameters), env,
-                                           stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                           text=True)
+                run.start('arm', exe, *parameters, name=exe)
             end, running, shared = time.monotonic() + 60.0, False, {}
             while not (running or shared) and time.monotonic() < end:
                 before = _loopback_packets(lab, 'arm')
@@ -304,15 +302,10 @@ def test_on_one_host_lockstep_waits_for_a_monitor_that_falls_behind(ros_env, tmp
                 'arm', [sys.executable, str(HERE / 'plant_watch.py')],
                 dict(env, FASTDDS_BUILTIN_TRANSPORTS='UDPv4'),
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            for exe, parameters, remap in (
-                    ('controller', ['controller.eps:=1.0'], ()),
-                    ('monitor', [f'bag_path:={bag}'], remaps),
-                    ('plant', ['mode:=lockstep', 'duration:=10.0', 'wait_for_subscribers:=2'],
-                     ())):
-                run.procs[exe] = lab.popen('arm', netlab.node_command(exe, *parameters,
-                                                                      remaps=remap),
-                                           env, stdout=subprocess.PIPE,
-                                           stderr=subprocess.PIPE, text=True)
+            run.start('arm', 'controller', 'controller.eps:=1.0', name='controller')
+            run.start('arm', 'monitor', f'bag_path:={bag}', name='monitor', remaps=remaps)
+            run.start('arm', 'plant', 'mode:=lockstep', 'duration:=10.0',
+                      'wait_for_subscribers:=2', name='plant')
             heard = run.procs['watch'].stdout.readline().strip()
             assert heard == 'heard', "the plant never heard the monitor's progress"
             nodes = {exe: run.procs[exe] for exe in ('controller', 'monitor', 'plant')}
