@@ -200,7 +200,12 @@ def test_a_run_time_eps_change_reaches_the_monitor_and_the_bag(processes, peer, 
     def monitor_says(key, value):
         return lambda: peer.status('flma_ros/monitor')[1].get(key) == value
 
-    peer.spin(30, monitor_says('eps', '0.01'))
+    def the_peer_has_the_latched_settings():
+        return bool(peer.received['/flma/controller_settings'])
+
+    # the peer's own match with the controller can come after the monitor's: a
+    # change before it would leave the peer only the newest latched message
+    peer.spin(30, lambda: monitor_says('eps', '0.01')() and the_peer_has_the_latched_settings())
     _, values = peer.status('flma_ros/monitor')
     radius, holds = _radius(0.01)
     assert holds and values['theorem_conditions_met'] == 'True'
