@@ -120,7 +120,7 @@ class Peer:
 
     def listen(self, topic, msg_type, qos=100):
         self.received[topic] = []
-        self.node.create_subscription(msg_type, topic, self.received[topic].append, qos)
+        return self.node.create_subscription(msg_type, topic, self.received[topic].append, qos)
 
     def status(self, name):
         """Return the newest /diagnostics status called ``name`` and its values (or None, {})."""
@@ -164,6 +164,32 @@ def peer(ros_env):
     p = Peer(ros_env)
     yield p
     p.close()
+
+
+def controller_and_states(processes, peer, *params):
+    """
+    Start a controller; return it and a /joint_states publisher, matched both ways.
+
+    The controller's commands and /diagnostics are volatile: what it sends before the
+    peer's readers have matched its writers is lost, so the peer waits for those matches
+    too, not only for the controller's reader of its states.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    controller = processes.start('controller', *params)
+    readers = (peer.listen('/effort_controller/commands', Float64MultiArray),
+               peer.listen('/diagnostics', DiagnosticArray))
+    pub = peer.node.create_publisher(JointState, '/joint_states', 100)
+
+    def matched():
+        return pub.get_subscription_count() > 0 and all(r.get_publisher_count() > 0
+                                                        for r in readers)
+
+    peer.spin(30, matched)
+    assert matched(), 'the controller and the test peer never matched'
+    peer.spin(1.0)
+    return controller, pub
 
 
 def wait_until_the_monitor_hears_the_controller(peer, deadline=60.0):

@@ -13,7 +13,8 @@ import signal
 import subprocess
 import time
 
-from conftest import Peer, wait_until_the_plant_hears_the_monitor
+from conftest import (controller_and_states, Peer, wait_until_the_monitor_hears_the_controller,
+                      wait_until_the_plant_hears_the_monitor)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.bag_reader import read_run
 from flma_ros.nodes.common import LOOP_DEPTH
@@ -91,11 +92,12 @@ def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_pa
     bag = tmp_path / 'bag'
     # a monitor working off 3 s of backlog takes a core: the loop keeps its deadlines on
     # real-time priority, as a user would run it
+    peer.listen('/diagnostics', DiagnosticArray)
     controller = processes.start('controller', 'controller.eps:=1.0', 'realtime_priority:=50')
     monitor = processes.start('monitor', f'bag_path:={bag}')
+    wait_until_the_monitor_hears_the_controller(peer)
     plant = processes.start('plant', 'duration:=9.0', 'wait_for_subscribers:=2',
                             'realtime_priority:=50')
-    peer.listen('/diagnostics', DiagnosticArray)
     _wait_for_states(peer, 1000)
     # 2.8 s at 1 kHz, more than its history holds, in stops shorter than 1 s: with localhost
     # discovery rmw_fastrtps always uses shared memory, where Fast DDS breaks for good the
@@ -126,6 +128,7 @@ def _lockstep_loop(processes, peer, bag, duration):
     peer.listen('/diagnostics', DiagnosticArray)
     controller = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}')
+    wait_until_the_monitor_hears_the_controller(peer)
     plant = processes.start('plant', 'mode:=lockstep', f'duration:={duration}',
                             'wait_for_subscribers:=2')
     _wait_for_states(peer, 500)
@@ -135,6 +138,9 @@ def _lockstep_loop(processes, peer, bag, duration):
 
 def test_lockstep_stops_waiting_for_a_dead_monitor(processes, peer, tmp_path):
     controller, monitor, plant = _lockstep_loop(processes, peer, tmp_path / 'bag', 4.0)
+    # the plant must have a monitor's patience (500 states, 5 s) left to show it
+    t = float(peer.status('flma_ros/plant')[1]['t'])
+    assert t < 2.0, f'the monitor would die at t = {t} s of a 4 s run: too late'
     monitor.kill()
     monitor.wait(timeout=10)
     out, err = plant.communicate(timeout=120)
@@ -153,6 +159,7 @@ def test_lockstep_resumes_with_a_restarted_controller_and_the_same_result(
     peer.listen('/diagnostics', DiagnosticArray)
     first = processes.start('controller')
     monitor = processes.start('monitor', f'bag_path:={bag}')
+    wait_until_the_monitor_hears_the_controller(peer)
     plant = processes.start('plant', 'mode:=lockstep', 'duration:=3.0',
                             'wait_for_subscribers:=2', 'command_timeout:=0.3')
     _wait_for_states(peer, 800)
@@ -278,6 +285,7 @@ def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tm
     # is measured is the restart (eps = 0.01 needs every deadline met: README, Realtime)
     first = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}')
+    wait_until_the_monitor_hears_the_controller(peer)
     plant = processes.start('plant', 'duration:=9.0', 'wait_for_subscribers:=2')
     _wait_for_states(peer, 3000)
     first.kill()
@@ -303,16 +311,6 @@ def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tm
 
 # -- 5. hostile messages ---------------------------------------------------------------------
 
-def _controller_and_states(processes, peer, *params):
-    controller = processes.start('controller', *params)
-    peer.listen('/effort_controller/commands', Float64MultiArray)
-    peer.listen('/diagnostics', DiagnosticArray)
-    pub = peer.node.create_publisher(JointState, '/joint_states', 100)
-    peer.spin(30, lambda: pub.get_subscription_count() > 0)
-    peer.spin(1.0)
-    return controller, pub
-
-
 def _state(names, position, velocity, stamp_ns=0):
     msg = JointState(name=names, position=position, velocity=velocity)
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
@@ -320,7 +318,7 @@ def _state(names, position, velocity, stamp_ns=0):
 
 
 def test_a_huge_joint_state_is_refused_at_once_with_a_short_line(processes, peer):
-    controller, pub = _controller_and_states(processes, peer)
+    controller, pub = controller_and_states(processes, peer)
     pub.publish(_state(['joint1'] * 100_000, [0.1] * 100_000, [0.0] * 100_000))
     sent = time.monotonic()
     pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, 1_000_000))
@@ -334,7 +332,7 @@ def test_a_huge_joint_state_is_refused_at_once_with_a_short_line(processes, peer
 
 
 def test_absurd_states_get_no_torque(processes, peer):
-    controller, pub = _controller_and_states(processes, peer)
+    controller, pub = controller_and_states(processes, peer)
     pub.publish(_state(NAMES, [1e300, 0.0, 0.0, 0.0], [0.0] * 4))
     peer.spin(10, lambda: peer.status('flma_ros/controller')[1].get('states_rejected') == '1')
     pub.publish(_state(NAMES, [0.0] * 4, [2e3, 0.0, 0.0, 0.0], 1_000_000))
@@ -355,7 +353,9 @@ def test_a_huge_command_stops_the_plant_as_diverged(processes, peer):
     pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
     peer.listen('/joint_states', JointState)
     plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0')
-    peer.spin(30, lambda: len(peer.received['/joint_states']) > 5)
+    peer.spin(30, lambda: len(peer.received['/joint_states']) > 5
+              and pub.get_subscription_count() > 0)
+    assert pub.get_subscription_count() > 0
     pub.publish(Float64MultiArray(data=[1e300, 0.0, 0.0, 0.0]))
     peer.spin(10, lambda: plant.poll() is not None)
     out, err = plant.communicate(timeout=60)
@@ -373,11 +373,15 @@ def test_the_monitor_stays_bounded_without_references(processes, peer):
     pub = peer.node.create_publisher(JointState, '/joint_states', 1000)
     peer.spin(30, lambda: pub.get_subscription_count() > 0)
     n = 3 * LOOP_DEPTH
-    for k in range(n):
+    # state 0 first, until the monitor counts it: its reader has matched the peer's writer
+    pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, 0))
+    peer.spin(30, lambda: _monitor_states(peer) >= 1)
+    for k in range(1, n):
         pub.publish(_state(NAMES, [1.0] * 4, [0.0] * 4, k * 1_000_000))
         if k % 10 == 0:                       # about the loop's 1 kHz, as a plant sends them
             peer.spin(0.01)
     peer.spin(20, lambda: _monitor_states(peer) >= n)
+    assert _monitor_states(peer) == n
     _, values = peer.status('flma_ros/monitor')
     assert int(values['pending']) <= LOOP_DEPTH
     assert int(values['unpaired']) == n - LOOP_DEPTH
@@ -410,9 +414,13 @@ def test_the_plant_starts_only_with_a_command_publisher_of_the_right_type(
     other = Peer(ros_env)                 # a participant of its own: a topic has one type there
     try:
         other.node.create_publisher(String, '/effort_controller/commands', 10)
-        peer.spin(30, lambda: peer.node.count_subscribers('/joint_states') > 1 and
-                  len(peer.node.get_publishers_info_by_topic('/effort_controller/commands'))
-                  > 0)
+
+        def the_graph_has_both():        # the plant, and the String publisher
+            return peer.node.count_publishers('/joint_states') > 0 and \
+                len(peer.node.get_publishers_info_by_topic('/effort_controller/commands')) > 0
+
+        peer.spin(30, the_graph_has_both)
+        assert the_graph_has_both()
         peer.spin(2.0)
         assert peer.received['/joint_states'] == []        # a String publisher is no controller
         peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)

@@ -94,9 +94,17 @@ class _FakeLoop:
         """Keep the error at ``norm`` (a pair every 20 ms) until the monitor reports it."""
         start = len(self.heard())
 
+        def judged(s):
+            # a phase with the message of the one before ends only on a status that judged
+            # its own norm, not on one sent before the monitor handled its first pair
+            if norm is None:
+                return True
+            value = next((kv.value for kv in s.values if kv.key == 'norm'), 'None')
+            return value != 'None' and float(value) == pytest.approx(norm, rel=1e-12)
+
         def reported():
             return any(level(s) == want_level and s.message.startswith(want_message)
-                       for s in self.heard()[start:])
+                       and judged(s) for s in self.heard()[start:])
 
         end = time.monotonic() + deadline
         while time.monotonic() < end and not reported():

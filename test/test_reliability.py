@@ -4,6 +4,7 @@ import math
 import re
 import time
 
+from conftest import controller_and_states
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.bag_cdr import decode_joint_states, Status
 from flma_ros.control import ConstantReference, make_controller
@@ -58,17 +59,6 @@ def _level(peer, name):
 GOOD = {'name': NAMES, 'position': [1.0] * 4, 'velocity': [0.0] * 4}
 
 
-def _controller_and_states(processes, peer, *params):
-    """Start a controller; return it and a /joint_states publisher that it hears."""
-    controller = processes.start('controller', *params)
-    peer.listen('/effort_controller/commands', Float64MultiArray)
-    peer.listen('/diagnostics', DiagnosticArray)
-    pub = peer.node.create_publisher(JointState, '/joint_states', 100)
-    peer.spin(20, lambda: pub.get_subscription_count() > 0)
-    peer.spin(1.0)
-    return controller, pub
-
-
 #: a state that passes every check, joints in an order of their own and a gripper's beside
 #: them; sigma is close to y on each joint, so that the torque stays inside the effort limit
 SHUFFLED_Q = {'joint1': 0.3, 'joint2': 0.45, 'joint3': 0.6, 'joint4': 0.75}
@@ -85,7 +75,7 @@ def _offline_torque(q, qd, t=0.0, limit=None):
 
 
 def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes, peer):
-    controller, pub = _controller_and_states(processes, peer, 'effort_limit:=50.0')
+    controller, pub = controller_and_states(processes, peer, 'effort_limit:=50.0')
     shuffled = {'name': SHUFFLED_ORDER,
                 'position': [SHUFFLED_Q.get(n, 0.02) for n in SHUFFLED_ORDER],
                 'velocity': [SHUFFLED_QD.get(n, -5.0) for n in SHUFFLED_ORDER]}
@@ -145,8 +135,8 @@ def _safe_commands(peer):
 
 
 def test_watchdog_stops_commanding_and_recovers(processes, peer):
-    controller, pub = _controller_and_states(processes, peer, 'watchdog_timeout:=0.3',
-                                             'watchdog_action:=stop')
+    controller, pub = controller_and_states(processes, peer, 'watchdog_timeout:=0.3',
+                                            'watchdog_action:=stop')
     pub.publish(_state(GOOD))
     peer.spin(10, lambda: _level(peer, 'flma_ros/controller') == DiagnosticStatus.ERROR)
     status, _ = _diagnostic(peer, 'flma_ros/controller')
@@ -168,7 +158,7 @@ SAFE = [1.5, -2.0, 0.5, 3.0]
 
 
 def test_watchdog_sends_the_safe_torque_each_tick_while_states_are_stale(processes, peer):
-    controller, pub = _controller_and_states(
+    controller, pub = controller_and_states(
         processes, peer, 'watchdog_timeout:=0.5', 'watchdog_action:=safe_torque',
         f'safe_torque:=[{",".join(map(str, SAFE))}]')
     pub.publish(_state(GOOD))
@@ -222,7 +212,8 @@ def test_plant_rejects_bad_commands_and_times_out_to_zero_torque(processes, peer
     peer.listen('/diagnostics', DiagnosticArray)
     states = peer.received['/joint_states']
     pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 100)
-    peer.spin(30, lambda: len(states) > 10)
+    peer.spin(30, lambda: len(states) > 10 and pub.get_subscription_count() > 0)
+    assert pub.get_subscription_count() > 0
     for bad in ([1.0, 2.0], [1.0, math.nan, 0.0, 0.0], [math.inf] * 4, [0.0] * 5):
         pub.publish(Float64MultiArray(data=bad))
     pub.publish(Float64MultiArray(data=VALID))
@@ -304,10 +295,14 @@ def test_plant_timeout_holds_the_last_torque_or_brakes(processes, peer, action):
     # no more commands: wait for the plant to report the timeout, then for 50 more states
     peer.spin(30, lambda: (_plant_status(peer)[0] or DiagnosticStatus()).message
               == 'command timeout')
-    assert _plant_status(peer)[0].message == 'command timeout'
-    timed_out = len(states)
-    peer.spin(30, lambda: len(states) >= timed_out + 50)
-    last = states[timed_out:timed_out + 50]
+    status, values = _plant_status(peer)
+    assert status.message == 'command timeout'
+    # the 50 states after the status's time t, the last state before the timeout (the
+    # peer may not have received them all yet when it hears the status); half a period
+    # past t, clear of rounding
+    after = round(float(values['t']) * 1e9) + 500_000
+    peer.spin(30, lambda: states and stamp(states[-1]) > after + 50 * 1_000_000)
+    last = [m for m in states if stamp(m) > after][:50]
     assert len(last) == 50
     stamps = [stamp(m) for m in last]
     assert np.array_equal(np.diff(stamps), [1_000_000] * 49)            # the loop runs
