@@ -286,14 +286,26 @@ def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tm
     first = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}')
     wait_until_the_monitor_hears_the_controller(peer)
-    plant = processes.start('plant', 'duration:=9.0', 'wait_for_subscribers:=2')
+    plant = processes.start('plant', 'wait_for_subscribers:=2')       # until stopped
     _wait_for_states(peer, 3000)
     first.kill()
     first.wait(timeout=10)
     restarted_at = _monitor_states(peer) * 1e-3
+
+    def plant_message():
+        status, _ = peer.status('flma_ros/plant')
+        return None if status is None else status.message
+
+    # the plant brakes; a new controller can take seconds to start on a loaded machine, so
+    # the run goes on until 3 s of states after its commands are back
+    peer.spin(30, lambda: plant_message() == 'command timeout')
+    assert plant_message() == 'command timeout'
     second = processes.start('controller', 'controller.eps:=1.0')
-    out, err = plant.communicate(timeout=180)
-    assert plant.returncode == 0, err
+    peer.spin(60, lambda: plant_message() != 'command timeout')
+    assert plant_message() != 'command timeout', 'the restarted controller was never heard'
+    _wait_for_states(peer, _monitor_states(peer) + 3000)
+    code, out, err = processes.stop(plant)
+    assert code == 0, err
     assert not last_json(out)['plant']['diverged']
     for proc in (second, monitor):
         processes.stop(proc)
