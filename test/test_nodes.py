@@ -26,10 +26,10 @@ def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
     plant = processes.start('plant', 'duration:=6.0', 'wait_for_subscribers:=2')
     plant_out, plant_err = plant.communicate(timeout=60)
     assert plant.returncode == 0, plant_err
-    outputs = {}
-    for name, proc in (('controller', controller), ('monitor', monitor)):
-        code, outputs[name], err = processes.stop(proc)
-        assert code == 0, err
+    code, _, err = processes.stop(controller)
+    assert code == 0, err
+    code, monitor_out, err = processes.stop(monitor)
+    assert code == 0, err
     messages, custom = read_bag(bag)
     states = {stamp(m): m for _, m in messages['/joint_states']}
     references = {stamp(m): m for _, m in messages['/flma/reference']}
@@ -43,7 +43,7 @@ def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
     # realtime does not wait for the monitor (nice 5): on a busy machine it can lose states,
     # and then counts every one (README, Reliability); lockstep tests check a complete bag
     published = last_json(plant_out)['plant']['states_published']
-    summary = last_json(outputs['monitor'])['monitor']
+    summary = last_json(monitor_out)['monitor']
     assert published == 6001 and summary['plant_published'] == published
     assert summary['states_lost'] == published - len(messages['/joint_states'])
 

@@ -180,7 +180,7 @@ class PlantNode(FlmaNode):
         self._integrated = False         # period k has been integrated
         self._timed_out = False
         self._stalled_since = None       # lockstep: monotonic time of the unanswered state
-        self._monitor_stamp = None       # lockstep: newest stamp [ns] the monitor has judged
+        self._monitor_stamp = None       # lockstep: newest stamp [ns] the monitor has received
         self._monitor_seen = None        # monotonic time of the monitor's last progress
         self._held_since = None          # lockstep: the next state waits for the monitor
         self._published_ns = None
@@ -551,7 +551,7 @@ class PlantNode(FlmaNode):
         return self.stamp - self._monitor_stamp > lead * self.config.period_ns
 
     def on_monitor_progress(self, raw: bytes):
-        """Note the newest state the monitor has judged; send a held state once it caught up."""
+        """Note the newest state the monitor has received; send a held state once it caught up."""
         try:
             stamp = header_stamp_ns(raw)
         except ValueError:
