@@ -18,10 +18,10 @@ import sys
 import tempfile
 import time
 
-from flma_ros.analysis import analyze_run, Options
-from flma_ros.bag_cdr import float_array_layout, joint_state_layout
-from flma_ros.bag_reader import read_run
-from flma_ros.cli import ArgumentParser
+from flma_ros.bag.cdr import float_array_layout, joint_state_layout
+from flma_ros.bag.reader import read_run
+from flma_ros.tools.analyze import analyze_run, Options
+from flma_ros.tools.cli import ArgumentParser
 import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer

@@ -27,13 +27,13 @@ import sys
 import tempfile
 import timeit
 
-from flma_ros.cli import ArgumentParser
-from flma_ros.config import share_directory
+from flma_ros.arm.flma import ArmModel
+from flma_ros.arm.urdf import ArmDescription
+from flma_ros.arm.urdf_model import PinocchioModel
 from flma_ros.control import ConstantReference, FeedbackLinearization
-from flma_ros.engines import ModelEngine, MujocoEngine
-from flma_ros.model import ArmModel
-from flma_ros.pinocchio_model import PinocchioModel
-from flma_ros.urdf import ArmDescription
+from flma_ros.params.files import share_directory
+from flma_ros.sim import ModelEngine, MujocoEngine
+from flma_ros.tools.cli import ArgumentParser
 import numpy as np
 
 GRAVITY = 9.8

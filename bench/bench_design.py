@@ -3,7 +3,7 @@ Benchmark the controller that ``design`` generates against the hand-written one.
 
 Measures, side by side in one run, one call of the FLMA controller generated
 from examples/flma_spec.py and of flma_ros.control.FeedbackLinearization, and
-the generated Example 2 controller against flma_ros.example2.control.
+the generated Example 2 controller against flma_ros.theory.example2.control.
 
 Usage: python bench/bench_design.py
 """
@@ -13,10 +13,10 @@ from pathlib import Path
 import sys
 import timeit
 
-from flma_ros import example2
+from flma_ros.arm.flma import ArmModel
 from flma_ros.control import ConstantReference, FeedbackLinearization
-from flma_ros.design import design, load_spec
-from flma_ros.model import ArmModel
+from flma_ros.theory import example2
+from flma_ros.theory.design import design, load_spec
 import numpy as np
 
 EXAMPLES = Path(__file__).resolve().parent.parent / 'examples'

@@ -11,9 +11,9 @@ Usage: python bench/bench_model.py [--batch N] [--repeat R]
 import sys
 import timeit
 
-from flma_ros.cli import ArgumentParser
-from flma_ros.config import share_directory
-from flma_ros.model import ArmModel
+from flma_ros.arm.flma import ArmModel
+from flma_ros.params.files import share_directory
+from flma_ros.tools.cli import ArgumentParser
 import numpy as np
 
 

@@ -40,7 +40,7 @@ import xml.etree.ElementTree as ElementTree
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / 'test'))
 
-from flma_ros.cli import ArgumentParser  # noqa: E402
+from flma_ros.tools.cli import ArgumentParser  # noqa: E402
 from helpers import offline_fig2, read_bag, stamp  # noqa: E402
 import netlab  # noqa: E402
 import numpy as np  # noqa: E402

@@ -29,7 +29,7 @@ import sys
 import tempfile
 import time
 
-from flma_ros.cli import ArgumentParser
+from flma_ros.tools.cli import ArgumentParser
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config' / 'flma.yaml'

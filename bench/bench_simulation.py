@@ -12,11 +12,11 @@ import sys
 import time
 import timeit
 
-from flma_ros.cli import ArgumentParser
+from flma_ros.arm.flma import ArmModel
 from flma_ros.control import make_controller, make_reference
-from flma_ros.model import ArmModel
-from flma_ros.settings import ControllerSettings
-from flma_ros.simulation import initial_state, simulate
+from flma_ros.params import ControllerSettings
+from flma_ros.sim.simulate import initial_state, simulate
+from flma_ros.tools.cli import ArgumentParser
 import numpy as np
 
 

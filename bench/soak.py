@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 
-from flma_ros.cli import ArgumentParser
+from flma_ros.tools.cli import ArgumentParser
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config' / 'flma.yaml'
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     seconds = args.minutes * 60.0
     env = dict(os.environ, ROS_DOMAIN_ID=str(180 + os.getpid() % 10),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    from flma_ros.bag_reader import read_run
+    from flma_ros.bag.reader import read_run
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / 'bag'
         procs = {'controller': _start('controller', 'controller.eps:=1.0', env=env),

@@ -1,7 +1,7 @@
 """
 The FLMA (Section 2) as a design SPEC: x = [th1, th1', ..., th4'], sigma_i = th_i + th_i'.
 
-f and g are built with sympy from the same derivation as flma_ros.model:
+f and g are built with sympy from the same derivation as flma_ros.arm.flma:
 D from the Jacobians (eq. 25), C from the Christoffel symbols of D, g = dE_P/dq.
 """
 

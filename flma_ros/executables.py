@@ -6,12 +6,12 @@ and by ``python -m flma_ros <exe>``.
 """
 
 EXECUTABLES = {
-    'model_demo': 'flma_ros.demo:main',
-    'reproduce': 'flma_ros.reproduce:main',
-    'plant': 'flma_ros.nodes.plant:main',
-    'controller': 'flma_ros.nodes.controller:main',
-    'monitor': 'flma_ros.nodes.monitor:main',
-    'bringup': 'flma_ros.nodes.bringup:main',
-    'analyze': 'flma_ros.analysis:main',
-    'design': 'flma_ros.design:main',
+    'model_demo': 'flma_ros.tools.model_demo:main',
+    'reproduce': 'flma_ros.tools.reproduce:main',
+    'plant': 'flma_ros.ros.nodes.plant:main',
+    'controller': 'flma_ros.ros.nodes.controller:main',
+    'monitor': 'flma_ros.ros.nodes.monitor:main',
+    'bringup': 'flma_ros.ros.nodes.bringup:main',
+    'analyze': 'flma_ros.tools.analyze:main',
+    'design': 'flma_ros.theory.design:main',
 }

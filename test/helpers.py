@@ -4,10 +4,10 @@ import json
 import math
 from pathlib import Path
 
-from flma_ros.config import share_directory
+from flma_ros.arm.flma import ArmModel
 from flma_ros.control import ConstantReference, FeedbackLinearization
-from flma_ros.model import ArmModel
-from flma_ros.simulation import initial_state, simulate
+from flma_ros.params.files import share_directory
+from flma_ros.sim.simulate import initial_state, simulate
 import numpy as np
 import pinocchio as pin
 from rosbags.highlevel import AnyReader

@@ -211,7 +211,7 @@ def loop_environment(env, profile=PROFILE, transports='UDPv4'):
     ``transports``: FASTDDS_BUILTIN_TRANSPORTS for the nodes: 'UDPv4' (forced),
     'DEFAULT' (Fast DDS's own choice: shared memory between processes it takes
     for one host, even across namespaces), or None (the nodes' own default,
-    UDPv4: flma_ros.nodes.common.BUILTIN_TRANSPORTS).
+    UDPv4: flma_ros.ros.runtime.BUILTIN_TRANSPORTS).
     ``profile``: the Fast DDS XML profile to load (None: Fast DDS's defaults).
     """
     env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')

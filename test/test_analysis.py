@@ -12,10 +12,11 @@ import re
 import subprocess
 import sys
 
-from flma_ros import analysis, bag_salvage
-from flma_ros.analysis import analyze_run, Options, Progress
-from flma_ros.bag_cdr import decode_float_arrays, decode_joint_states, Status
-from flma_ros.bag_reader import read_run, Selection
+from flma_ros.bag import salvage as bag_salvage
+from flma_ros.bag.cdr import decode_float_arrays, decode_joint_states, Status
+from flma_ros.bag.reader import read_run, Selection
+from flma_ros.tools import analyze as analysis
+from flma_ros.tools.analyze import analyze_run, Options, Progress
 import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer

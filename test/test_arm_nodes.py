@@ -3,7 +3,7 @@
 import json
 from pathlib import Path
 
-from flma_ros.config import share_directory
+from flma_ros.params.files import share_directory
 from helpers import offline_fig2, read_bag, stamp
 import numpy as np
 import pytest

@@ -3,16 +3,15 @@
 import math
 import os
 
+from flma_ros.arm.flma import ArmModel
 from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinearization, Fuzzy,
                               LQR, make_controller, make_reference, METHODS,
-                              reference_from_mapping, SampledReference,
-                              SinusoidReference)
+                              reference_from_mapping, SampledReference, SinusoidReference)
 from flma_ros.control.fuzzy import CENTRES, FuzzyInference, LABELS, RULES
 from flma_ros.control.lqr import linearize
 from flma_ros.control.sampling import max_stable_loop_gain, sigma_gain, stability_margin
-from flma_ros.model import ArmModel
-from flma_ros.settings import ControllerSettings, ReferenceSettings
-from flma_ros.simulation import initial_state, simulate
+from flma_ros.params import ControllerSettings, ReferenceSettings
+from flma_ros.sim.simulate import initial_state, simulate
 from helpers import assert_reference_derivatives
 import numpy as np
 import pytest

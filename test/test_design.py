@@ -6,12 +6,12 @@ from pathlib import Path
 import subprocess
 import sys
 
-from flma_ros import example2
+from flma_ros.arm.flma import ArmModel
 from flma_ros.control import ConstantReference, FeedbackLinearization
-from flma_ros.design import design, DesignError, load_spec
-from flma_ros.disturbance import Disturbance
-from flma_ros.model import ArmModel
-from flma_ros.theory import flma_theorem
+from flma_ros.sim.disturbance import Disturbance
+from flma_ros.theory import example2
+from flma_ros.theory.design import design, DesignError, load_spec
+from flma_ros.theory.theorem1 import flma_theorem
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -112,7 +112,7 @@ def test_cli_json_and_errors(tmp_path):
 def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_path):
     from io import StringIO
     import re
-    from flma_ros.design import print_report
+    from flma_ros.theory.design import print_report
     out = StringIO()
     path = print_report('flma_spec.py', flma, out, expressions=tmp_path / 'full.txt')
     text = out.getvalue()
@@ -134,7 +134,7 @@ def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_p
 
 def test_example2_report_prints_its_law_in_full(ex2, tmp_path):
     from io import StringIO
-    from flma_ros.design import print_report
+    from flma_ros.theory.design import print_report
     out = StringIO()
     assert print_report('example2.yaml', ex2, out, tmp_path / 'x.txt') is None
     assert 'u = (-x2**2 - 1)*(52.0*x1 - 51.0*sin(t) - 52.0*cos(t) + 52.0*atan(x2))' \
@@ -161,7 +161,7 @@ def _held_map(gains, period):
 def test_sampled_gain_of_a_first_order_output_is_the_exact_discretization():
     import math
     from flma_ros.control.sampling import sigma_gain, stability_margin
-    from flma_ros.design import sampled_gains
+    from flma_ros.theory.design import sampled_gains
     gain = sampled_gains([50.0], 0.01, 1e-3)
     assert gain.continuous_gains == (5000.0,)
     assert not gain.stable and gain.continuous_radius == pytest.approx(4.0)     # |1 - 5|
@@ -175,7 +175,7 @@ def test_sampled_gain_of_a_first_order_output_is_the_exact_discretization():
 def test_sampled_gains_of_a_second_order_output(period):
     """Example 2: s^2 + 52 s + 52; the exact gains give the held loop poles exp(lambda T)."""
     import math
-    from flma_ros.design import sampled_gains
+    from flma_ros.theory.design import sampled_gains
     gain = sampled_gains([52.0, 52.0], 1.0, period)
     assert gain.continuous_gains == (52.0, 52.0)
     poles = np.array([-26 + math.sqrt(26**2 - 52), -26 - math.sqrt(26**2 - 52)])

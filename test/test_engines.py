@@ -3,15 +3,15 @@
 import math
 import sys
 
-from flma_ros.config import share_directory
+from flma_ros.arm.dynamics import ArmDynamics, DynamicsTerms
+from flma_ros.arm.flma import ArmModel
+from flma_ros.arm.urdf import ArmDescription
+from flma_ros.arm.urdf_model import PinocchioModel
 from flma_ros.control import ConstantReference, FeedbackLinearization
-from flma_ros.disturbance import Disturbance
-from flma_ros.dynamics import ArmDynamics, DynamicsTerms
-from flma_ros.engines import effort_limits, ModelEngine, MujocoEngine
-from flma_ros.model import ArmModel
-from flma_ros.pinocchio_model import PinocchioModel
-from flma_ros.simulation import initial_state, simulate
-from flma_ros.urdf import ArmDescription
+from flma_ros.params.files import share_directory
+from flma_ros.sim import effort_limits, ModelEngine, MujocoEngine
+from flma_ros.sim.disturbance import Disturbance
+from flma_ros.sim.simulate import initial_state, simulate
 import mujoco
 import numpy as np
 import pinocchio as pin

@@ -16,8 +16,8 @@ import time
 from conftest import (controller_and_states, Peer, wait_until_the_monitor_hears_the_controller,
                       wait_until_the_plant_hears_the_monitor)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flma_ros.bag_reader import read_run
-from flma_ros.nodes.common import LOOP_DEPTH
+from flma_ros.bag.reader import read_run
+from flma_ros.ros.runtime import LOOP_DEPTH
 from helpers import last_json, offline_fig2, read_bag, stamp
 import numpy as np
 import pytest

@@ -2,9 +2,9 @@
 
 from pathlib import Path
 
-from flma_ros.config import share_directory
-from flma_ros.model import ArmModel
-from flma_ros.settings import ArmSettings, node_settings
+from flma_ros.arm.flma import ArmModel
+from flma_ros.params import ArmSettings, node_settings
+from flma_ros.params.files import share_directory
 import numpy as np
 # a run-time requirement (requirements.txt): missing, this file fails to import, loudly
 import pinocchio as pin

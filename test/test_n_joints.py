@@ -2,19 +2,19 @@
 
 import math
 
-from flma_ros.config import share_directory
+from flma_ros.arm.urdf import ArmDescription
+from flma_ros.arm.urdf_model import PinocchioModel
 from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinearization, Fuzzy,
                               LQR, make_controller, make_reference, METHODS,
                               reference_from_mapping, SampledReference, SinusoidReference)
 from flma_ros.control.lqr import linearize
-from flma_ros.disturbance import Disturbance
-from flma_ros.engines import ModelEngine, MujocoEngine
-from flma_ros.pinocchio_model import PinocchioModel
-from flma_ros.settings import ControllerSettings, ReferenceSettings
-from flma_ros.simulation import initial_state, integrate_period, simulate
-from flma_ros.theory import flma_theorem
-from flma_ros.urdf import ArmDescription
-from flma_ros.validation import per_joint
+from flma_ros.params import ControllerSettings, ReferenceSettings
+from flma_ros.params.checks import per_joint
+from flma_ros.params.files import share_directory
+from flma_ros.sim import ModelEngine, MujocoEngine
+from flma_ros.sim.disturbance import Disturbance
+from flma_ros.sim.simulate import initial_state, integrate_period, simulate
+from flma_ros.theory.theorem1 import flma_theorem
 from helpers import assert_reference_derivatives
 import numpy as np
 import pinocchio as pin

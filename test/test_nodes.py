@@ -9,7 +9,7 @@ import signal
 from conftest import wait_until_the_monitor_hears_the_controller
 from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros.executables import EXECUTABLES
-from flma_ros.nodes.messages import tracking_error_labels
+from flma_ros.ros.messages import tracking_error_labels
 from helpers import bag_statuses, last_json, level, offline_fig2, OK, read_bag, stamp
 import numpy as np
 import pytest
@@ -217,7 +217,7 @@ def test_launch_file_references_what_exists():
         assert f"'{rel.split('/')[0]}', '{rel.split('/')[1]}'" in source
         assert (REPO / rel).is_file()
     # every parameter name the launch file sets is one the nodes declare
-    from flma_ros.settings import known_parameters
+    from flma_ros.params import known_parameters
     set_names = {key.value for node in ast.walk(tree) if isinstance(node, ast.Dict)
                  for key in node.keys}
     assert set_names <= set(known_parameters())
@@ -225,8 +225,8 @@ def test_launch_file_references_what_exists():
 
 def test_the_controller_describes_the_radius_the_monitor_judges_by():
     from flma_ros import metrics
-    from flma_ros.nodes.controller import ControllerNode
-    from flma_ros.settings import node_defaults
+    from flma_ros.params import node_defaults
+    from flma_ros.ros.nodes.controller import ControllerNode
     calm = node_defaults('controller')
     node = ControllerNode.__new__(ControllerNode)
     described = node.build(calm).description

@@ -77,8 +77,8 @@ def test_ros2_run_finds_every_executable(colcon_workspace):
 
 def test_installed_executable_runs_from_the_install(colcon_workspace):
     prefix = colcon_workspace / 'install' / 'flma_ros'
-    where = _in_workspace(colcon_workspace, f'{sys.executable} -c "import flma_ros.config as c; '
-                                            'print(c.__file__); print(c.default_config_path())"')
+    where = _in_workspace(colcon_workspace, f'{sys.executable} -c "import flma_ros.params.files '
+                          'as c; print(c.__file__); print(c.default_config_path())"')
     assert where.returncode == 0, where.stderr
     module_file, config_file = where.stdout.split()
     assert Path(module_file).is_relative_to(prefix), module_file

@@ -2,13 +2,13 @@
 
 import math
 
-from flma_ros.config import share_directory
+from flma_ros.arm.dynamics import ArmDynamics
+from flma_ros.arm.flma import ArmModel
+from flma_ros.arm.urdf import ArmDescription
+from flma_ros.arm.urdf_model import PinocchioModel
 from flma_ros.control import FeedbackLinearization, SinusoidReference
 from flma_ros.control.sampling import sigma_gain
-from flma_ros.dynamics import ArmDynamics
-from flma_ros.model import ArmModel
-from flma_ros.pinocchio_model import PinocchioModel
-from flma_ros.urdf import ArmDescription
+from flma_ros.params.files import share_directory
 import numpy as np
 import pinocchio as pin
 import pytest

@@ -15,11 +15,11 @@ import time
 
 from conftest import CONFIG, REPO, wait_until_the_monitor_hears_the_controller
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from flma_ros.arm.flma import ArmModel
 from flma_ros.control import ConstantReference, make_controller
-from flma_ros.disturbance import Disturbance
-from flma_ros.model import ArmModel
-from flma_ros.settings import ArmSettings, node_defaults
-from flma_ros.simulation import simulate
+from flma_ros.params import ArmSettings, node_defaults
+from flma_ros.sim.disturbance import Disturbance
+from flma_ros.sim.simulate import simulate
 from helpers import (bag_statuses, ERROR, last_json, level, OK, pinocchio_arm, pinocchio_period,
                      read_bag, stamp, WARN)
 import numpy as np

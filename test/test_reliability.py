@@ -6,11 +6,11 @@ import time
 
 from conftest import controller_and_states
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flma_ros.bag_cdr import decode_joint_states, Status
+from flma_ros.arm.flma import ArmModel
+from flma_ros.bag.cdr import decode_joint_states, Status
 from flma_ros.control import ConstantReference, make_controller
-from flma_ros.model import ArmModel
-from flma_ros.nodes.messages import command_array, command_message, joint_arrays
-from flma_ros.settings import node_defaults
+from flma_ros.params import node_defaults
+from flma_ros.ros.messages import command_array, command_message, joint_arrays
 from helpers import last_json, pinocchio_arm, pinocchio_fl_torque, stamp, TYPESTORE
 from hypothesis import given, settings, strategies as st
 import numpy as np
@@ -525,7 +525,7 @@ class _StubController:
 def test_the_controller_node_never_publishes_a_non_finite_torque(ros_env):
     import rclpy
     from rclpy.context import Context
-    from flma_ros.nodes.controller import ControllerNode
+    from flma_ros.ros.nodes.controller import ControllerNode
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
     try:

@@ -17,8 +17,8 @@ import re
 import subprocess
 import sys
 
-from flma_ros import reproduce
-from flma_ros.model import ArmModel
+from flma_ros.arm.flma import ArmModel
+from flma_ros.tools import reproduce
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp

@@ -2,10 +2,10 @@
 
 import math
 
+from flma_ros.arm.flma import ArmModel
 from flma_ros.control import ConstantReference, FeedbackLinearization
-from flma_ros.disturbance import Disturbance
-from flma_ros.model import ArmModel
-from flma_ros.simulation import initial_state, simulate, simulate_continuous
+from flma_ros.sim.disturbance import Disturbance
+from flma_ros.sim.simulate import initial_state, simulate, simulate_continuous
 import numpy as np
 import pytest
 

@@ -2,12 +2,12 @@
 
 import math
 
-from flma_ros.disturbance import Disturbance
-from flma_ros.settings import ControllerSettings
-from flma_ros.theory import (ACCELERATION_CHANNELS, appendix_bounds, BoundConstants,
-                             channel_matrix, companion, flma_lyapunov, flma_theorem,
-                             flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4,
-                             lyapunov_matrix, LyapunovConstants, theorem1)
+from flma_ros.params import ControllerSettings
+from flma_ros.sim.disturbance import Disturbance
+from flma_ros.theory.theorem1 import (ACCELERATION_CHANNELS, appendix_bounds, BoundConstants,
+                                      channel_matrix, companion, flma_lyapunov, flma_theorem,
+                                      flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4,
+                                      lyapunov_matrix, LyapunovConstants, theorem1)
 import numpy as np
 import pytest
 
@@ -159,7 +159,7 @@ def test_bad_theory_arguments_are_named(kwargs, message):
 
 
 def test_example2_tracking_error_matches_its_linear_error_dynamics():
-    from flma_ros import example2
+    from flma_ros.theory import example2
     result = example2.simulate(20.0)
     # e1' = e2 + w, e2' = -52 e1 - 52 e2: |E1 / W| at 1 rad/s = |(52 + j) / (51 + 52 j)|
     amplitude = 0.1 * abs((52 + 1j) / (51 + 52j))

@@ -2,11 +2,11 @@
 
 import re
 
-from flma_ros.config import share_directory
-from flma_ros.model import ArmModel
-from flma_ros.urdf import (ArmDescription, DuplicateNameError, FloatingBaseError,
-                           JointNameError, MissingInertialError, NoMovableJointError,
-                           NotATreeError, UnsupportedJointError, URDFError, URDFParseError)
+from flma_ros.arm.flma import ArmModel
+from flma_ros.arm.urdf import (ArmDescription, DuplicateNameError, FloatingBaseError,
+                               JointNameError, MissingInertialError, NoMovableJointError,
+                               NotATreeError, UnsupportedJointError, URDFError, URDFParseError)
+from flma_ros.params.files import share_directory
 import mujoco
 import numpy as np
 import pinocchio as pin

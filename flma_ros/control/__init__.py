@@ -11,9 +11,8 @@ from flma_ros.control.feedback_linearization import FeedbackLinearization
 from flma_ros.control.fuzzy import Fuzzy
 from flma_ros.control.lqr import LQR
 from flma_ros.control.pd import ComputedTorquePD
-from flma_ros.control.reference import (ConstantReference, make_reference,
-                                        reference_from_mapping, ReferenceSample,
-                                        SampledReference, SinusoidReference)
+from flma_ros.control.reference import (ConstantReference, make_reference, reference_from_mapping,
+                                        ReferenceSample, SampledReference, SinusoidReference)
 
 __all__ = ['Controller', 'FeedbackLinearization', 'Fuzzy', 'LQR', 'ComputedTorquePD',
            'ConstantReference', 'SinusoidReference', 'SampledReference', 'ReferenceSample',

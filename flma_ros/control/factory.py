@@ -2,6 +2,7 @@
 
 from typing import Optional
 
+from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller
 from flma_ros.control.feedback_linearization import FeedbackLinearization
 from flma_ros.control.fuzzy import Fuzzy
@@ -9,8 +10,7 @@ from flma_ros.control.lqr import LQR
 from flma_ros.control.pd import ComputedTorquePD
 from flma_ros.control.reference import make_reference
 from flma_ros.control.sliding_mode import SlidingMode
-from flma_ros.dynamics import ArmDynamics
-from flma_ros.settings import ControllerSettings
+from flma_ros.params import ControllerSettings
 
 METHODS = ControllerSettings.specs()['controller.method'].choices
 

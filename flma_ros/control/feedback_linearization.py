@@ -1,11 +1,11 @@
 """The paper's robust feedback-linearization controller (eqs. 155-170)."""
 
+from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
 from flma_ros.control.sampling import (check_sampled_stability, DISCRETIZATIONS, sigma_gain,
                                        stability_margin)
-from flma_ros.dynamics import ArmDynamics
-from flma_ros.validation import per_joint, positive
+from flma_ros.params.checks import per_joint, positive
 import numpy as np
 
 TARGETS = ('sigma', 'position')

@@ -10,10 +10,10 @@ piecewise-linear centroid, as scikit-fuzzy's ``defuzz(..., 'centroid')``).
 The crisp output in [-1, 1] is scaled to a torque.
 """
 
+from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller
 from flma_ros.control.reference import ReferenceSample
-from flma_ros.dynamics import ArmDynamics
-from flma_ros.validation import N_JOINTS, per_joint
+from flma_ros.params.checks import N_JOINTS, per_joint
 import numpy as np
 
 LABELS = ('NB', 'NM', 'NS', 'ZE', 'PS', 'PM', 'PB')

@@ -1,9 +1,9 @@
 """LQR on the Jacobian-linearized arm, the approach the paper says it replaces."""
 
+from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
-from flma_ros.dynamics import ArmDynamics
-from flma_ros.validation import per_joint, positive
+from flma_ros.params.checks import per_joint, positive
 import numpy as np
 from scipy.linalg import solve_continuous_are
 

@@ -1,9 +1,9 @@
 """Computed-torque PD, a model-based baseline."""
 
+from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
-from flma_ros.dynamics import ArmDynamics
-from flma_ros.validation import per_joint
+from flma_ros.params.checks import per_joint
 import numpy as np
 
 

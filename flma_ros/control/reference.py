@@ -8,8 +8,8 @@ batch of samples).
 
 from typing import Mapping, NamedTuple, Sequence
 
-from flma_ros.settings import ReferenceSettings
-from flma_ros.validation import N_JOINTS, per_joint
+from flma_ros.params import ReferenceSettings
+from flma_ros.params.checks import N_JOINTS, per_joint
 import numpy as np
 
 

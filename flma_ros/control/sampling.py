@@ -16,7 +16,7 @@ the held input makes e contract by exp(-alpha T / eps) each period.
 import math
 from typing import NamedTuple
 
-from flma_ros.validation import positive
+from flma_ros.params.checks import positive
 import numpy as np
 
 DISCRETIZATIONS = ('continuous', 'exact')

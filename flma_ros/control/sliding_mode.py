@@ -12,10 +12,10 @@ Modes in Control and Optimization", 1992), which makes it the reference for
 the paper's claim that its controller avoids torque chattering.
 """
 
+from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
-from flma_ros.dynamics import ArmDynamics
-from flma_ros.validation import non_negative, per_joint
+from flma_ros.params.checks import non_negative, per_joint
 import numpy as np
 
 

@@ -1,0 +1,513 @@
+"""
+Read a rosbag2 bag (mcap or sqlite3) into one run of arrays, fast.
+
+``read_run`` reads the state topic (default /joint_states, required),
+/flma/reference and /effort_controller/commands (optional) of any rosbag2
+bag, selects joints by name, and puts every time on one base: seconds from
+the run's first state, from the message stamps. ``bag_info`` returns what
+``ros2 bag info`` prints. Decoding is ``flma_ros.bag.cdr``; storage files
+without a usable metadata.yaml are read by ``flma_ros.bag.salvage``.
+"""
+
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Callable, Dict, List, NamedTuple, Optional, Sequence, Tuple
+
+from flma_ros.bag import cdr as bag_cdr
+from flma_ros.bag.cdr import decode_float_arrays, Status
+from flma_ros.bag.metadata import (BagSettings, Metadata, MetadataError, parse_settings,
+                                   read_metadata, TopicInfo)
+from flma_ros.bag.salvage import (read_storage, SalvageError, storage_files, StorageContents,
+                                  TopicMessages)
+from flma_ros.ros.topics import (COMMANDS, FLOAT64_ARRAY_TYPE, JOINT_STATE_TYPE, JOINT_STATES,
+                                 REFERENCE)
+import numpy as np
+from rosbags.highlevel import AnyReader
+
+Progress = Optional[Callable[[int, int], None]]
+#: a gap is a step between states longer than this many median periods
+GAP_FACTOR = 5.0
+
+
+class BagError(ValueError):
+    """A bag that cannot be analysed; the message says why."""
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which states of a bag make the run."""
+
+    topic: str = JOINT_STATES
+    joints: Optional[Tuple[str, ...]] = None     # default: the metadata's, else the first state's
+    start: Optional[float] = None                # s from the run's first state
+    end: Optional[float] = None
+
+
+class Gap(NamedTuple):
+    """A step between consecutive states longer than GAP_FACTOR median periods."""
+
+    after: float                # t of the state before it [s]
+    length: float               # [s]
+
+
+class Reference(NamedTuple):
+    """The bag's /flma/reference, decoded for the run's joints."""
+
+    stamps: np.ndarray          # int64 ns of the usable messages
+    position: np.ndarray
+    velocity: np.ndarray
+    names: List[str]            # the first message's names
+    messages: int
+
+
+class Torques(NamedTuple):
+    """The torques of a run, on the run's time base."""
+
+    source: str                 # the commands topic, or 'JointState.effort'
+    t: np.ndarray               # [s] of each torque: the state it answers
+    values: np.ndarray          # (K, joints)
+    per_state: np.ndarray       # (states, joints): the last torque answering each state, or nan
+    pairing: str                # how commands were matched to states
+
+
+@dataclass(frozen=True)
+class Run:
+    """One recorded run: arrays in ``joint_names`` order, times in s from its first state."""
+
+    path: Path
+    topic: str
+    joint_names: Tuple[str, ...]
+    joints_source: str
+    stamps: np.ndarray          # int64 ns of each state
+    t0: int                     # stamp [ns] of the run's first state: t = 0
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    effort: np.ndarray
+    reference: Optional[Reference]
+    torques: Optional[Torques]
+    messages: Dict[str, int]
+    storage: str
+    settings: BagSettings
+    gaps: Tuple[Gap, ...] = ()
+    notes: Tuple[str, ...] = ()             # normal facts worth saying (other joints, ...)
+    damage: Tuple[str, ...] = ()            # what was wrong with the bag, and what was done
+    window: Tuple[float, float] = (0.0, 0.0)
+
+
+# -- reading the storage -----------------------------------------------------------
+
+def _check_folder(path: Path):
+    if not path.exists():
+        raise BagError(f'no such bag: {path}')
+    if not path.is_dir():
+        raise BagError(f'{path} is not a bag folder (rosbag2 bags are folders)')
+
+
+def _read_with_rosbags(path: Path, wanted, progress: Progress) -> StorageContents:
+    """Read the wanted topics with rosbags' AnyReader (a closed bag, any storage)."""
+    out = StorageContents({}, {}, {})
+    with AnyReader([path], default_typestore=bag_cdr.TYPESTORE) as reader:
+        for connection in reader.connections:
+            out.counts[connection.topic] = out.counts.get(connection.topic, 0) \
+                + connection.msgcount
+            out.types.setdefault(connection.topic, connection.msgtype)
+        connections = [c for c in reader.connections
+                       if wanted is None or wanted.get(c.topic) == c.msgtype]
+        total = sum(c.msgcount for c in connections)
+        done = 0
+        try:
+            for connection in connections:              # one topic at a time: a tight loop
+                messages = out.topics.setdefault(connection.topic,
+                                                 TopicMessages(connection.msgtype))
+                raws, times = messages.raws, messages.log_times
+                for _, timestamp, raw in reader.messages(connections=[connection]):
+                    raws.append(raw)
+                    times.append(timestamp)
+                    done += 1
+                    if progress is not None and not done % 100_000:
+                        progress(done, total)
+        except Exception as exc:  # noqa: B902 - a damaged file: keep what was read
+            out.damage.append(f'reading stopped after {done} of {total} messages: {exc}')
+        if progress is not None:
+            progress(done, total)
+    return out
+
+
+def _salvage(path: Path, wanted, progress: Progress, reason: str, action: str) -> StorageContents:
+    """Read the storage files directly; the damage note gives the reason and the action."""
+    try:
+        contents = read_storage(path, wanted, progress)
+    except SalvageError as exc:
+        raise BagError(f'{path}: {reason}, and its storage files cannot be read either: '
+                       f'{exc}') from exc
+    contents.damage.insert(0, f'{reason}: {action}')
+    return contents
+
+
+class OpenedBag(NamedTuple):
+    """A bag's metadata (None when unusable) and what its storage files hold."""
+
+    metadata: Optional[Metadata]
+    contents: StorageContents
+
+
+def read_contents(path: Path, wanted=None, progress: Progress = None) -> OpenedBag:
+    """
+    Return the metadata and the wanted topics of a bag folder.
+
+    A finished uncompressed MCAP bag is read in one pass of our own; other
+    finished bags by rosbags; a bag without a usable metadata.yaml is salvaged.
+    """
+    path = Path(path)
+    _check_folder(path)
+    try:
+        metadata = read_metadata(path)
+    except MetadataError as exc:
+        if not storage_files(path):
+            raise BagError(f'{path}: {exc}, and it has no .mcap or .db3 file') from exc
+        return OpenedBag(None, _salvage(path, wanted, progress, str(exc),
+                                        'read the storage files directly'))
+    if metadata is None:
+        if not storage_files(path):
+            raise BagError(f'{path} has no metadata.yaml and no .mcap or .db3 file: '
+                           'not a rosbag2 bag')
+        return OpenedBag(None, _salvage(path, wanted, progress, 'no metadata.yaml (the '
+                                        'recorder did not close the bag)',
+                                        'salvaged its storage files'))
+    files = storage_files(path)
+    if files and all(f.suffix == '.mcap' for f in files) and not metadata.compression:
+        try:
+            return OpenedBag(metadata, read_storage(path, wanted, progress))
+        except SalvageError:
+            pass                    # e.g. lz4 chunks: rosbags reads those
+    try:
+        return OpenedBag(metadata, _read_with_rosbags(path, wanted, progress))
+    except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
+        return OpenedBag(metadata, _salvage(path, wanted, progress,
+                                            f'rosbags could not open the bag ({exc})',
+                                            'salvaged its files'))
+
+
+# -- assembling a run ------------------------------------------------------------
+
+def gaps(t: np.ndarray, factor: float = GAP_FACTOR) -> List[Gap]:
+    """Return the steps of a stamp sequence longer than ``factor`` median periods."""
+    if t.size < 3:
+        return []
+    dt = np.diff(t)
+    period = float(np.median(dt))
+    found = np.nonzero(dt > factor * period)[0] if period > 0 else []
+    return [Gap(float(t[i]), float(dt[i])) for i in found]
+
+
+def _names(names: Sequence[str], limit: int = 8) -> str:
+    shown = ', '.join(names[:limit])
+    return shown + (f' and {len(names) - limit} more' if len(names) > limit else '')
+
+
+def _decode_states(path: Path, topic: str, messages: TopicMessages, joints, settings):
+    """Decode the states for the chosen joints; return (decoded, joints source, damage)."""
+    damage = []
+    if joints is not None:
+        decoded = bag_cdr.decode_joint_states(messages.raws, joints)
+        if not (decoded.status == Status.USED).any():
+            seen = sorted(set(decoded.first_names) | set(decoded.other_names)
+                          | set(decoded.unselected_names))
+            raise BagError(f'bag {path}: no {topic} message has all of the joints '
+                           f'{_names(list(joints))} (the topic has {_names(seen) or "none"})')
+        return decoded, '--joints', damage
+    if settings.get('joint_names'):
+        decoded = bag_cdr.decode_joint_states(messages.raws, settings.get('joint_names'))
+        if (decoded.status == Status.USED).any():
+            return decoded, "the bag's flma_ros metadata", damage
+        damage.append(f"the metadata's joint_names ({_names(settings.get('joint_names'))}) "
+                      f"match no {topic} message: used the first message's joints")
+    decoded = bag_cdr.decode_joint_states(messages.raws)
+    return decoded, f'the first {topic} message', damage
+
+
+def _status_notes(topic: str, decoded, finite: np.ndarray):
+    notes, damage = [], []
+    status = decoded.status
+    other = int((status == Status.OTHER_JOINTS).sum())
+    if other:
+        notes.append(f'{other} {topic} messages carry only other joints '
+                     f'({_names(decoded.other_names)}): counted, not used')
+    if decoded.unselected_names:
+        notes.append(f'{topic} also carries the joints {_names(decoded.unselected_names)}: '
+                     'not selected (--joints selects)')
+    for kind, what in ((Status.MISSING_JOINTS, 'lack some of the selected joints'),
+                       (Status.BAD_ARRAYS, 'repeat a joint name or do not have one position '
+                        'per name'),
+                       (Status.UNREADABLE, 'are not readable JointState messages')):
+        count = int((status == kind).sum())
+        if count:
+            damage.append(f'{count} {topic} messages {what}: skipped')
+    nonfinite = int(((status == Status.USED) & ~finite).sum())
+    if nonfinite:
+        damage.append(f'{nonfinite} {topic} messages with non-finite positions: skipped')
+    return notes, damage
+
+
+def _command_columns(width: int, joints: Sequence[str], settings: BagSettings):
+    """Return (columns of the commands for the joints, or None, and a note)."""
+    names = settings.get('joint_names')
+    if names and width == len(names) and all(j in names for j in joints):
+        return [names.index(j) for j in joints], ''
+    if width == len(joints):
+        return list(range(width)), ''
+    return None, (f'{COMMANDS} has {width} values per message for {len(joints)} joints '
+                  'and the bag names no joint order for them: not used')
+
+
+def _pair_commands(command_log: np.ndarray, state_log: np.ndarray):
+    """
+    Return (state row of each command, or -1, and how they were paired).
+
+    A command answers the latest state logged at or before it, when both
+    topics' log times are on one clock; otherwise the k-th command answers
+    the k-th state.
+    """
+    lo, hi = state_log.min() - 1_000_000_000, state_log.max() + 1_000_000_000
+    if np.mean((command_log >= lo) & (command_log <= hi)) >= 0.9:
+        order = np.argsort(state_log, kind='stable')
+        at = np.searchsorted(state_log[order], command_log, side='right') - 1
+        rows = np.where(at >= 0, order[np.maximum(at, 0)], -1)
+        return rows, 'each command answers the latest state logged at or before it'
+    rows = np.arange(command_log.size)
+    rows[rows >= state_log.size] = -1
+    return rows, ('by order (the k-th command answers the k-th state): the log times of the '
+                  'commands and of the states are on different clocks')
+
+
+def _torques(contents: StorageContents, joints, settings, t, state_log, effort):
+    """Return (Torques or None, notes, damage)."""
+    notes, damage = [], []
+    commands = contents.topics.get(COMMANDS)
+    if commands is not None and commands.raws:
+        values = decode_float_arrays(commands.raws)
+        columns, note = _command_columns(values.shape[1], joints, settings)
+        if columns is None:
+            notes.append(note)
+        else:
+            values = values[:, columns]
+            log = np.asarray(commands.log_times, dtype=np.int64)
+            finite = np.isfinite(values).all(axis=1)
+            if not finite.all():
+                damage.append(f'{int((~finite).sum())} {COMMANDS} messages unreadable or '
+                              'non-finite: skipped')
+            rows, pairing = _pair_commands(log, state_log)
+            keep = finite & (rows >= 0)
+            unpaired = int((finite & (rows < 0)).sum())
+            if unpaired:
+                notes.append(f'{unpaired} commands came before the first state (or after the '
+                             'last, when paired by order): left out')
+            if keep.any():
+                rows, values = rows[keep], values[keep]
+                order = np.argsort(rows, kind='stable')
+                rows, values = rows[order], values[order]
+                per_state = np.full((t.size, len(joints)), np.nan)
+                per_state[rows] = values                  # the last answer wins
+                repeated = int(rows.size - np.unique(rows).size)
+                if repeated:
+                    notes.append(f'{repeated} commands answered a state another command had '
+                                 'answered (per state, the last is kept)')
+                return Torques(COMMANDS, t[rows], values, per_state, pairing), notes, damage
+    if effort.size and np.isfinite(effort).all():
+        return Torques('JointState.effort', t, effort, effort, "the state's own effort"), \
+            notes, damage
+    return None, notes, damage
+
+
+def _reference(contents: StorageContents, joints) -> Optional[Reference]:
+    messages = contents.topics.get(REFERENCE)
+    if messages is None or not messages.raws:
+        return None
+    decoded = bag_cdr.decode_joint_states(messages.raws, joints)
+    usable = (decoded.status == Status.USED) & np.isfinite(decoded.position).all(axis=1)
+    return Reference(decoded.stamps[usable], decoded.position[usable], decoded.velocity[usable],
+                     decoded.first_names, len(messages.raws))
+
+
+def _window(selection: Selection, t: np.ndarray):
+    start = 0.0 if selection.start is None else selection.start
+    end = float(t[-1]) if selection.end is None else selection.end
+    return start, end, (t >= start) & (t <= end)
+
+
+def read_run(path, selection: Selection = Selection(), progress: Progress = None) -> Run:
+    """
+    Read one bag into a Run.
+
+    Raises
+    ------
+    BagError
+        Missing path, not a bag, unreadable, no states, no selected joints,
+        or fewer than 2 states in the window.
+
+    """
+    path = Path(path)
+    topic = selection.topic
+    wanted = {topic: JOINT_STATE_TYPE, REFERENCE: JOINT_STATE_TYPE, COMMANDS: FLOAT64_ARRAY_TYPE}
+    metadata, contents = read_contents(path, wanted, progress)
+    settings, problems = parse_settings(metadata.custom if metadata else {})
+    damage = contents.damage + problems
+    states = contents.topics.get(topic)
+    if states is None or not states.raws:
+        why = f' ({"; ".join(damage)})' if damage else ''
+        kind = contents.types.get(topic)
+        if kind and kind != JOINT_STATE_TYPE:
+            raise BagError(f'bag {path}: {topic} is {kind}, not {JOINT_STATE_TYPE}')
+        others = sorted(name for name, kind in contents.types.items() if kind == JOINT_STATE_TYPE)
+        hint = f'; its {JOINT_STATE_TYPE} topics: {", ".join(others)} (--topic)' if others else ''
+        raise BagError(f'bag {path} has no {topic} ({JOINT_STATE_TYPE}) messages{why}{hint}')
+    decoded, joints_source, more = _decode_states(path, topic, states, selection.joints, settings)
+    damage += more
+    joints = decoded.joints
+    finite = np.isfinite(decoded.position).all(axis=1)
+    notes, more = _status_notes(topic, decoded, finite)
+    damage += more
+    used = (decoded.status == Status.USED) & finite
+    stamps = decoded.stamps[used]
+    log = np.asarray(states.log_times, dtype=np.int64)[used]
+    q, qd, effort = decoded.position[used], decoded.velocity[used], decoded.effort[used]
+    if stamps.size >= 2 and (stamps == stamps[0]).all():
+        damage.append(f'all {stamps.size} states have the same stamp ({stamps[0]} ns): '
+                      "used the bag's log times instead")
+        stamps = log.copy()
+    backwards = int((np.diff(stamps) < 0).sum())
+    if backwards:
+        damage.append(f'{topic} stamps go backwards {backwards} times: the states were sorted '
+                      'by stamp')
+        order = np.argsort(stamps, kind='stable')
+        stamps, log, q, qd, effort = stamps[order], log[order], q[order], qd[order], effort[order]
+    keep = np.concatenate([[True], np.diff(stamps) != 0]) if stamps.size else np.zeros(0, bool)
+    if not keep.all():
+        damage.append(f'{int((~keep).sum())} states repeat the stamp of the one before: '
+                      'kept the first')
+        stamps, log, q, qd, effort = stamps[keep], log[keep], q[keep], qd[keep], effort[keep]
+    if stamps.size < 2:
+        raise BagError(f'bag {path}: fewer than 2 usable {topic} states'
+                       + (f' ({"; ".join(damage)})' if damage else ''))
+    t0 = int(stamps[0])
+    t = (stamps - t0) / 1e9          # division: whole milliseconds stay exact
+    torques, more_notes, more = _torques(contents, joints, settings, t, log, effort)
+    notes += more_notes
+    damage += more
+    start, end, inside = _window(selection, t)
+    if inside.sum() < 2:
+        raise BagError(f'bag {path}: the window [{start:g}, {end:g}] s holds '
+                       f'{int(inside.sum())} states (the run lasts {t[-1]:.6g} s)')
+    if not inside.all():
+        stamps, t, q, qd, effort = stamps[inside], t[inside], q[inside], qd[inside], \
+            effort[inside]
+        if torques is not None:
+            chosen = (torques.t >= start) & (torques.t <= end)
+            torques = torques._replace(t=torques.t[chosen], values=torques.values[chosen],
+                                       per_state=torques.per_state[inside])
+    found = gaps(t)
+    damage += [f'gap of {g.length:.6g} s in {topic} after t = {g.after:.6g} s' for g in found[:10]]
+    if len(found) > 10:
+        damage.append(f'{len(found) - 10} more gaps in {topic}')
+    storage = metadata.storage if metadata else \
+        ('mcap' if any(f.suffix == '.mcap' for f in storage_files(path)) else 'sqlite3')
+    return Run(path, topic, tuple(joints), joints_source, stamps, t0, t, q, qd, effort,
+               _reference(contents, joints), torques, dict(contents.counts), storage, settings,
+               tuple(found), tuple(notes), tuple(damage), (start, end))
+
+
+def decode_joint_states(raws: Sequence[bytes]):
+    """
+    Return (stamps_ns, names, {position, velocity, effort}) of JointState messages.
+
+    The triple of before the reader was split, kept for its callers; new
+    code uses ``flma_ros.bag.cdr.decode_joint_states``.
+    """
+    decoded = bag_cdr.decode_joint_states(raws)
+    return decoded.stamps, decoded.joints, {'position': decoded.position,
+                                            'velocity': decoded.velocity,
+                                            'effort': decoded.effort}
+
+
+# -- ros2 bag info -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BagInfo:
+    """What ``ros2 bag info`` shows of a bag."""
+
+    path: Path
+    files: Tuple[Tuple[str, int], ...]        # (name, bytes)
+    storage: str
+    ros_distro: str
+    start_ns: int
+    end_ns: int
+    message_count: int
+    topics: Tuple[TopicInfo, ...]
+    damage: Tuple[str, ...] = field(default_factory=tuple)
+
+
+def bag_info(path) -> BagInfo:
+    """Return a bag's info: from metadata.yaml, or from a scan of its storage files."""
+    path = Path(path)
+    _check_folder(path)
+    try:
+        metadata = read_metadata(path)
+        why = 'no metadata.yaml (the recorder did not close the bag): scanned the storage files'
+    except MetadataError as exc:
+        metadata, why = None, f'{exc}: scanned the storage files'
+    files = tuple((f.name, f.stat().st_size) for f in storage_files(path))
+    if metadata is not None:
+        return BagInfo(path, files, metadata.storage, metadata.ros_distro, metadata.start_ns,
+                       metadata.start_ns + metadata.duration_ns, metadata.message_count,
+                       metadata.topics)
+    try:
+        contents = read_storage(path, keep_raws=False)
+    except SalvageError as exc:
+        raise BagError(f'{path}: {why.split(":")[0]}, and {exc}') from exc
+    times = [t for messages in contents.topics.values() for t in messages.log_times]
+    topics = tuple(TopicInfo(name, contents.types.get(name, ''), count, 'cdr')
+                   for name, count in contents.counts.items())
+    storage = 'mcap' if any(name.endswith('.mcap') for name, _ in files) else 'sqlite3'
+    return BagInfo(path, files, storage, '', min(times, default=0), max(times, default=0),
+                   sum(contents.counts.values()), topics, (why, *contents.damage))
+
+
+def _size(count: int) -> str:
+    size = float(count)
+    for unit in ('B', 'KiB', 'MiB', 'GiB'):
+        if size < 1024 or unit == 'GiB':
+            return f'{size:.1f} {unit}' if unit != 'B' else f'{count} B'
+        size /= 1024
+    return f'{count} B'
+
+
+def _when(ns: int) -> str:
+    moment = datetime.fromtimestamp(ns // 1_000_000_000)
+    return (f'{moment.strftime("%b %e %Y %H:%M:%S")}.{ns % 1_000_000_000:09d} '
+            f'({ns // 1_000_000_000}.{ns % 1_000_000_000:09d})')
+
+
+def format_info(info: BagInfo) -> str:
+    """Return the info as ``ros2 bag info`` prints it."""
+    duration = info.end_ns - info.start_ns
+    lines = [f'Files:             {", ".join(name for name, _ in info.files)}',
+             f'Bag size:          {_size(sum(size for _, size in info.files))}',
+             f'Storage id:        {info.storage}',
+             f'ROS Distro:        {info.ros_distro or "unknown"}',
+             f'Duration:          {duration // 1_000_000_000}.{duration % 1_000_000_000:09d}s',
+             f'Start:             {_when(info.start_ns)}',
+             f'End:               {_when(info.end_ns)}',
+             f'Messages:          {info.message_count}']
+    width = max((len(t.name) for t in info.topics), default=0)
+    kinds = max((len(t.msgtype) for t in info.topics), default=0)
+    for n, topic in enumerate(info.topics):
+        label = 'Topic information: ' if n == 0 else ' ' * 19
+        lines.append(f'{label}Topic: {topic.name:{width}} | Type: {topic.msgtype:{kinds}} | '
+                     f'Count: {topic.count} | Serialization Format: '
+                     f'{topic.serialization_format}')
+    if not info.topics:
+        lines.append('Topic information: ')
+    lines += [f'damage: {note}' for note in info.damage]
+    return '\n'.join(lines)

@@ -1,0 +1,135 @@
+"""
+The control law's parameters (``controller.*``) and the controller node's own.
+
+The method, eps, alpha, the reference and each baseline's gains; what the
+controller node does besides the law (``commanding``: delay, watchdog).
+"""
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+from flma_ros.params.spec import Group, group, param, SettingsError
+
+
+@dataclass(frozen=True)
+class ReferenceSettings(Group):
+    """y_track(t), Section 3: a set point, a sinusoid or a sampled trajectory."""
+
+    PREFIX: ClassVar[str] = 'controller.reference.'
+
+    type: str = param(  # noqa: A003 - the parameter's name
+        'str', 'constant (value), sinusoid (offset + amplitude sin(frequency t + phase)) or '
+        'sampled (cubic spline through times and positions)',
+        choices=('constant', 'sinusoid', 'sampled'))
+    value: tuple = param('floats', 'set point per joint (one value: every joint)', 'rad')
+    amplitude: tuple = param('floats', 'sinusoid amplitude per joint', 'rad')
+    frequency: tuple = param('floats', 'sinusoid angular frequency per joint', 'rad/s')
+    phase: tuple = param('floats', 'sinusoid phase per joint', 'rad')
+    offset: tuple = param('floats', 'sinusoid offset per joint', 'rad')
+    times: tuple = param('floats', 'sample times of a sampled reference, increasing', 's')
+    positions: tuple = param('floats', 'sampled positions, row by row: len(times) rows of one '
+                             'entry per joint', 'rad')
+
+
+def _resolution(name: str, value: int) -> int:
+    if value < 7 or (value - 1) % 6:
+        raise SettingsError(f'{name} must be 6 k + 1 (>= 7) so that every set peak lies on the '
+                            f'output universe, got {value}')
+    return value
+
+
+@dataclass(frozen=True)
+class FuzzySettings(Group):
+    """The fuzzy PD baseline (Section 5)."""
+
+    PREFIX: ClassVar[str] = 'controller.fuzzy.'
+
+    error_scale: tuple = param('floats', 'position error mapped to 1 on the input universe, '
+                               'per joint', 'rad', minimum=0.0, exclusive_minimum=True)
+    rate_scale: tuple = param('floats', 'velocity error mapped to 1, per joint', 'rad/s',
+                              minimum=0.0, exclusive_minimum=True)
+    torque_scale: tuple = param('floats', 'torque of output 1, per joint', 'N m', minimum=0.0,
+                                exclusive_minimum=True)
+    gravity_compensation: bool = param('bool', "add g(q) to the fuzzy torque (the package's "
+                                       'choice; the paper does not)')
+    resolution: int = param('int', 'samples of the output universe', minimum=7,
+                            check=_resolution, constraint='6 k + 1')
+
+
+@dataclass(frozen=True)
+class LqrSettings(Group):
+    """The LQR baseline, linearised at the reference's initial value."""
+
+    PREFIX: ClassVar[str] = 'controller.lqr.'
+
+    position_weight: float = param('float', 'Q weight of each position error', minimum=0.0,
+                                   exclusive_minimum=True)
+    velocity_weight: float = param('float', 'Q weight of each velocity error', minimum=0.0,
+                                   exclusive_minimum=True)
+    effort_weight: float = param('float', 'R weight of each torque', minimum=0.0,
+                                 exclusive_minimum=True)
+
+
+@dataclass(frozen=True)
+class PdSettings(Group):
+    """The computed-torque PD baseline."""
+
+    PREFIX: ClassVar[str] = 'controller.pd.'
+
+    kp: tuple = param('floats', 'position gain per joint', '1/s^2', minimum=0.0,
+                      exclusive_minimum=True)
+    kd: tuple = param('floats', 'velocity gain per joint', '1/s', minimum=0.0,
+                      exclusive_minimum=True)
+
+
+@dataclass(frozen=True)
+class SlidingModeSettings(Group):
+    """The sliding-mode reference for chattering: sign switching on the paper's sigma."""
+
+    PREFIX: ClassVar[str] = 'controller.sliding_mode.'
+
+    gain: tuple = param('floats', 'switching gain K per joint: u_v = y_dot - K sign(sigma - y); '
+                        "above the disturbance's bound on sigma_dot", 'rad/s', minimum=0.0,
+                        exclusive_minimum=True)
+    boundary_layer: float = param('float', '0: the pure sign; phi > 0: sat(e / phi) instead',
+                                  'rad', minimum=0.0)
+
+
+@dataclass(frozen=True)
+class ControllerSettings(Group):
+    """The control law: the paper's feedback linearization (eqs. 155-170) or a baseline."""
+
+    PREFIX: ClassVar[str] = 'controller.'
+
+    method: str = param('str', 'control law',
+                        choices=('feedback_linearization', 'fuzzy', 'lqr', 'pd', 'sliding_mode'))
+    eps: float = param('float', 'epsilon of eq. (161): u_v = y_dot - (alpha / eps) (sigma - y)',
+                       minimum=0.0, exclusive_minimum=True)
+    alpha: tuple = param('floats', 'Hurwitz gain alpha_1 of eq. (162), per joint (one value: '
+                         'every joint)', '1/s', minimum=0.0, exclusive_minimum=True)
+    discretization: str = param('str', 'continuous: alpha / eps as printed; exact: the '
+                                'sampled-data gain (1 - exp(-alpha T / eps)) / T',
+                                choices=('continuous', 'exact'))
+    target: str = param('str', 'sigma: sigma = theta + theta_dot tracks y (the paper); '
+                        'position: theta tracks y', choices=('sigma', 'position'))
+    k_gain: float = param('float', 'k(eps) = k_gain sqrt(eps) of Theorem 1 (eq. 203)',
+                          minimum=0.0, exclusive_minimum=True)
+    reference: ReferenceSettings = group(ReferenceSettings)
+    fuzzy: FuzzySettings = group(FuzzySettings)
+    lqr: LqrSettings = group(LqrSettings)
+    pd: PdSettings = group(PdSettings)
+    sliding_mode: SlidingModeSettings = group(SlidingModeSettings)
+
+
+@dataclass(frozen=True)
+class CommandingSettings(Group):
+    """What the controller node does besides the law: limits, watchdog, diagnostics."""
+
+    delay: int = param('int', 'periods of delay between a state and the torque answering it '
+                       'that the stability check assumes', minimum=0)
+    watchdog_timeout: float = param('float', 'no joint state for this long: the watchdog '
+                                    'acts', 's', minimum=0.0, exclusive_minimum=True)
+    watchdog_action: str = param('str', 'stop: stop commanding; safe_torque: send safe_torque '
+                                 'each watchdog tick', choices=('stop', 'safe_torque'))
+    safe_torque: tuple = param('floats', 'torque sent while states are stale with '
+                               'watchdog_action safe_torque, per joint', 'N m')

@@ -1,0 +1,379 @@
+"""
+``monitor``: tracking errors, attractor membership and a rosbag2 recording of the loop.
+
+Subscribes /joint_states, /flma/reference, /effort_controller/commands,
+/flma/controller_settings, every node's /diagnostics and, with
+``record_clock``, /clock (raw: the bag holds the bytes as received). For each
+reference it pairs the state with the same stamp and publishes
+/flma/tracking_error (std_msgs/Float64MultiArray labelled e_i = sigma_i -
+y_i, eta_i = theta_i - y_i, norm, radius) and /flma/joint_tracking_error
+(sensor_msgs/JointState by joint name: position = sigma - y, velocity =
+theta - y, effort = the joint's share of the norm, sqrt(e_i^2 + eta_i^2)),
+and periodically /diagnostics. The attractor's radius and
+Theorem 1's verdict are those the controller publishes for what it runs, so
+a parameter change on the controller reaches them.
+
+/diagnostics: OK while the error converges, once inside the attractor, and
+after the plant announced the end of its run; WARN when the error grows
+before it entered or leaves after entering, and when states were lost;
+ERROR when inputs stop while the plant runs, are invalid, or the recording
+failed. The bag (mcap or sqlite3) is closed, with a valid metadata.yaml, on
+shutdown, SIGINT or SIGTERM; its log time is the messages' stamp
+(simulation time; ``bag_time: receive`` for the arrival time), and its
+custom data ``flma_ros`` (JSON) holds the controller's settings as last
+published.
+"""
+
+from datetime import datetime, timezone
+import json
+import math
+import time
+from typing import NamedTuple
+
+from diagnostic_msgs.msg import DiagnosticArray
+from flma_ros import metrics
+from flma_ros.arm import arm_description
+from flma_ros.bag.writer import BagRecorder
+from flma_ros.params import MonitorNodeSettings
+from flma_ros.ros.messages import (command_array, float_array, joint_arrays, joint_state, stamp_ns,
+                                   tracking_error_labels)
+from flma_ros.ros.node import (ConfigurationError, FlmaNode, plant_ended, plant_published,
+                               STATUS_QOS)
+from flma_ros.ros.runtime import (CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS,
+                                  run)
+from flma_ros.ros.scheduling import lower_priority
+from flma_ros.ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
+                                 JOINT_TRACKING_ERROR, MONITOR_PROGRESS, PROGRESS_EVERY, REFERENCE,
+                                 TRACKING_ERROR, TYPES)
+import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header, String
+
+#: what the monitor subscribes to (and records as received): message class and QoS
+INPUTS = {JOINT_STATES: (JointState, LOOP_QOS), REFERENCE: (JointState, LOOP_QOS),
+          COMMANDS: (Float64MultiArray, LOOP_QOS),
+          CONTROLLER_SETTINGS: (String, LATCHED_QOS),
+          DIAGNOSTICS: (DiagnosticArray, STATUS_QOS), CLOCK: (Clock, CLOCK_QOS)}
+#: the loop's own topics, at its rate
+LOOP_TOPICS = (JOINT_STATES, REFERENCE, COMMANDS)
+#: what the monitor publishes, and records as published
+OUTPUTS = (TRACKING_ERROR, JOINT_TRACKING_ERROR)
+
+
+def default_bag_path() -> str:
+    """Return ``runs/<UTC time>/bag``."""
+    return f'runs/{datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")}/bag'
+
+
+class MonitorConfig(NamedTuple):
+    """How the monitor judges the errors, built from its settings."""
+
+    joint_names: tuple
+    tolerance: float
+
+
+class TrackingError(NamedTuple):
+    """The tracking error of one state."""
+
+    stamp: int                  # [ns]
+    e: np.ndarray               # sigma - y
+    eta: np.ndarray             # theta - y
+    norm: float                 # ||[e; eta]||, or ||eta|| when the controller tracks position
+
+
+class MonitorNode(FlmaNode):
+    """Computes and records."""
+
+    NODE = 'monitor'
+    STATUS_NAME = 'flma_ros/monitor'
+
+    def __init__(self, **kwargs):
+        self.controller_settings = None     # what the controller last published
+        self.settings_received = 0
+        super().__init__(**kwargs)
+        monitor = self.settings.monitor
+        try:
+            self.recorder = BagRecorder(monitor.bag_path or default_bag_path(), monitor.storage)
+        except (ValueError, OSError) as err:
+            raise ConfigurationError(f'cannot create the bag: {err}') from err
+        # recording is less urgent than control: on a busy machine the loop gets the CPU
+        # first; nothing is lost while the monitor keeps within the loop's history depth
+        lower_priority(self, monitor.nice)
+        inputs = {topic: spec for topic, spec in INPUTS.items()
+                  if topic != CLOCK or monitor.record_clock}
+        for topic in list(inputs) + list(OUTPUTS):
+            self.recorder.add_topic(topic, TYPES[topic])
+        self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, LOOP_QOS)
+        self.joint_error_pub = self.create_publisher(JointState, JOINT_TRACKING_ERROR, LOOP_QOS)
+        # before the subscriptions: a plant that sees this monitor's reader sees it too
+        self.progress_pub = self.create_publisher(Header, MONITOR_PROGRESS, CONTROL_INPUT_QOS)
+        self._progress = Header()
+        for topic, (msg_class, qos) in inputs.items():
+            self.create_subscription(msg_class, topic,
+                                     lambda data, topic=topic: self.on_raw(topic, data),
+                                     qos, raw=True)
+        self.start_diagnostics(self.settings.status.diagnostics_period)
+        self._states = {}               # stamp -> (q, qd), awaiting their reference
+        self._references = {}           # stamp -> y, awaiting their state
+        self.received = dict.fromkeys(inputs, 0)
+        self.invalid = 0
+        self.unpaired = 0               # states or references dropped without their partner
+        self.states_lost = 0            # states the monitor never received (stamp gaps)
+        self.states_repeated = 0        # states received again (a lockstep plant resending)
+        self._last_stamp = None         # newest state stamp: "now" in simulation time
+        self.last_problem = ''
+        self.last_error = None          # TrackingError of the newest pair
+        self.smallest_norm = math.inf
+        self.entry_stamp = None
+        self.growing = False            # the error grew before it entered the attractor
+        self.plant_ended = False        # the plant announced the end of its run
+        self.plant_published = None     # states that plant published in all
+        self._last_input = None          # monotonic time of the last state
+        self._received_at = time.monotonic()
+
+    def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
+        """Return the joints and the membership tolerance."""
+        return MonitorConfig(arm_description(settings.robot).joint_names,
+                             settings.monitor.attractor_tolerance)
+
+    @property
+    def radius(self) -> float:
+        """Return the attractor radius of what the controller runs (nan before it says)."""
+        radius = (self.controller_settings or {}).get('radius')
+        return math.nan if radius is None else float(radius)
+
+    @property
+    def inside_radius(self) -> float:
+        """Return the radius within which the error counts as inside the attractor."""
+        radius = self.radius
+        return metrics.membership_radius(0.0 if math.isnan(radius) else radius,
+                                         self.config.tolerance)
+
+    @property
+    def tracks_sigma(self) -> bool:
+        """Return whether the controller tracks sigma (the paper) rather than the position."""
+        return (self.controller_settings or {}).get('target', 'sigma') == 'sigma'
+
+    # -- inputs -----------------------------------------------------------
+
+    def quiet_for(self) -> float:
+        """Return the seconds since the last loop message (winding down: nothing left behind)."""
+        return time.monotonic() - self._received_at
+
+    def on_raw(self, topic: str, data: bytes):
+        """Use one message, then record it with its log time."""
+        if topic in LOOP_TOPICS:
+            self._received_at = time.monotonic()
+        self.received[topic] += 1
+        msg = deserialize_message(data, INPUTS[topic][0])
+        log_stamp = None
+        names = self.config.joint_names
+        try:
+            if topic == JOINT_STATES:
+                stamp, q, qd = joint_arrays(msg, names)
+                log_stamp = stamp
+                self._last_input = time.monotonic()
+                self.plant_ended = False
+                self._count_gap(stamp)
+                self._report_progress(msg)
+                self._pair(stamp, state=(q, qd))
+            elif topic == REFERENCE:
+                stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
+                log_stamp = stamp
+                self._pair(stamp, reference=y)
+            elif topic == COMMANDS:
+                log_stamp = command_array(msg, len(names))[1]
+            elif topic == CONTROLLER_SETTINGS:
+                self._take_settings(msg.data)
+            elif topic == DIAGNOSTICS:
+                self._take_diagnostics(msg)
+            else:
+                log_stamp = stamp_ns(msg.clock)
+        except ValueError as exc:
+            self.invalid += 1
+            self.last_problem = f'{topic}: {exc}'
+            self.get_logger().warning(f'invalid {topic}: {exc}', throttle_duration_sec=1.0)
+        self._record(topic, data, log_stamp)
+
+    def _report_progress(self, state: JointState):
+        """Publish the stamp of every PROGRESS_EVERY-th state received (paired or not)."""
+        if (self.received[JOINT_STATES] - 1) % PROGRESS_EVERY == 0:
+            self._progress.stamp = state.header.stamp
+            self.progress_pub.publish(self._progress)
+
+    def _take_settings(self, text: str):
+        try:
+            settings = json.loads(text)
+        except ValueError as err:
+            raise ValueError(f'not JSON: {err}') from err
+        if not isinstance(settings, dict):
+            raise ValueError('not a JSON object')
+        self.controller_settings = settings
+        self.settings_received += 1
+        custom = dict(settings, attractor_tolerance=self.config.tolerance,
+                      output='sigma' if self.tracks_sigma else 'position',
+                      settings_versions=self.settings_received)
+        self.recorder.set_custom_data('flma_ros', json.dumps(custom))
+
+    def _take_diagnostics(self, msg: DiagnosticArray):
+        self.plant_ended = plant_ended(msg, self.plant_ended)
+        self.plant_published = plant_published(msg, self.plant_published)
+
+    def _count_gap(self, stamp: int):
+        """Count the states missing between this one and the previous (by the loop's period)."""
+        last, self._last_stamp = self._last_stamp, stamp
+        rate = (self.controller_settings or {}).get('rate')
+        if last is None or not rate:
+            return
+        if stamp <= last:
+            self.states_repeated += 1
+            return
+        missing = round((stamp - last) * rate * 1e-9) - 1
+        if missing > 0:
+            self.states_lost += missing
+
+    @property
+    def lost(self) -> int:
+        """Return the states never received: gaps, and the end of the run that never came."""
+        rate = (self.controller_settings or {}).get('rate')
+        if self.plant_published is None or not rate or self._last_stamp is None:
+            return self.states_lost
+        last = round(self._last_stamp * rate * 1e-9)
+        return self.states_lost + max(0, self.plant_published - 1 - last)
+
+    def _pair(self, stamp: int, state=None, reference=None):
+        """Match a state and the reference with the same stamp, whichever comes first."""
+        if state is None:
+            state = self._states.pop(stamp, None)
+        else:
+            reference = self._references.pop(stamp, None)
+        if state is None or reference is None:
+            pending = self._states if state is not None else self._references
+            pending[stamp] = state if state is not None else reference
+            if len(pending) > LOOP_DEPTH:             # bounded: drop the oldest
+                del pending[next(iter(pending))]
+                self.unpaired += 1
+            return
+        for pending in (self._states, self._references):
+            for old in [s for s in pending if s < stamp]:
+                del pending[old]
+        q, qd = state
+        e = metrics.output_error(q, qd, reference)
+        eta = metrics.position_error(q, reference)
+        norm = float(metrics.error_norm(e, eta) if self.tracks_sigma
+                     else metrics.position_norm(eta))
+        self._judge(stamp, norm)
+        self.last_error = TrackingError(stamp, e, eta, norm)
+        self._publish(self.error_pub, TRACKING_ERROR, stamp,
+                      float_array(np.concatenate([e, eta, [norm, self.radius]]),
+                                  tracking_error_labels(len(e))))
+        # every array filled: tools (rosbags, older PlotJuggler) trip on empty ones
+        self._publish(self.joint_error_pub, JOINT_TRACKING_ERROR, stamp,
+                      joint_state(stamp, self.config.joint_names, e, eta, np.hypot(e, eta)))
+
+    def _judge(self, stamp: int, norm: float):
+        """Note the entry into the attractor, and whether the error grows before it."""
+        inside = metrics.inside(norm, self.inside_radius)
+        if self.entry_stamp is None:
+            if inside:
+                self.entry_stamp = stamp
+            self.growing = norm > self.smallest_norm + self.config.tolerance
+        self.smallest_norm = min(self.smallest_norm, norm)
+
+    def _publish(self, publisher, topic: str, stamp: int, msg):
+        publisher.publish(msg)
+        self._record(topic, serialize_message(msg), stamp)
+
+    def _record(self, topic: str, data: bytes, stamp=None):
+        """Write one message to the bag; say once, loudly, if recording stops."""
+        if self.settings.monitor.bag_time == 'receive':
+            log_time = self.get_clock().now().nanoseconds
+        else:   # stamp: the message's own, else the simulation time of the newest state
+            log_time = stamp if stamp is not None else (self._last_stamp or 0)
+        failed = self.recorder.failure
+        self.recorder.write(topic, log_time, data)
+        if self.recorder.failure and not failed:
+            self.get_logger().error(f'recording stopped: {self.recorder.failure}; the loop goes '
+                                    'on, messages from now on are counted, not written')
+
+    # -- diagnostics --------------------------------------------------------
+
+    def status(self):
+        """Return the monitor's level, message and values."""
+        stale = self._last_input is not None and not self.plant_ended and \
+            time.monotonic() - self._last_input > self.settings.monitor.stale_timeout
+        norm = self.last_error.norm if self.last_error else math.nan
+        inside = bool(self.last_error and metrics.inside(norm, self.inside_radius))
+        attractor = not math.isnan(self.radius)
+        if self.recorder.failure:
+            level, message = 'ERROR', f'recording stopped: {self.recorder.failure}'
+        elif stale or (self.last_error and not math.isfinite(norm)):
+            level, message = 'ERROR', 'inputs stale' if stale else 'non-finite tracking error'
+        elif self.last_problem and self.invalid and not self.last_error:
+            level, message = 'ERROR', f'invalid input: {self.last_problem}'
+        elif self.lost:
+            level, message = 'WARN', (f'{self.lost} states never arrived (the monitor '
+                                      'fell behind the loop)')
+        elif self.last_error is None:
+            level, message = 'OK', 'waiting for states'
+        elif attractor and self.entry_stamp is not None and not inside:
+            level, message = 'WARN', 'left the attractor'
+        elif attractor and self.entry_stamp is None and self.growing:
+            level, message = 'WARN', 'the error grows outside the attractor'
+        elif self.plant_ended:
+            level, message = 'OK', 'the plant finished its run'
+        elif inside:
+            level, message = 'OK', 'inside the attractor'
+        else:
+            level, message = 'OK', 'converging' if attractor else 'tracking'
+        settings = self.controller_settings or {}
+        values = {'norm': norm, 'radius': self.radius, 'inside_radius': self.inside_radius,
+                  'rate': settings.get('theorem_rate'), 'eps': settings.get('eps'),
+                  'method': settings.get('method'), 'inside': inside,
+                  'theorem_conditions_met': settings.get('conditions_met'),
+                  'states': self.received[JOINT_STATES],
+                  'references': self.received[REFERENCE],
+                  'commands': self.received[COMMANDS], 'invalid_inputs': self.invalid,
+                  'states_lost': self.lost, 'unpaired': self.unpaired,
+                  'pending': len(self._states) + len(self._references),
+                  'written': sum(self.recorder.counts.values()),
+                  'not_written': sum(self.recorder.not_written.values())}
+        return level, message, values
+
+    def summary(self) -> dict:
+        """Return final errors, attractor entry time, message counts and the bag path."""
+        radius = self.radius
+        out = {'bag': str(self.recorder.path), 'messages': dict(self.recorder.counts),
+               'not_written': dict(self.recorder.not_written),
+               'recording_failure': self.recorder.failure,
+               'radius': None if math.isnan(radius) else radius,
+               'attractor_tolerance': self.config.tolerance,
+               'inside_radius': self.inside_radius, 'invalid_inputs': self.invalid,
+               'states_lost': self.lost, 'states_repeated': self.states_repeated,
+               'plant_published': self.plant_published, 'unpaired': self.unpaired}
+        if self.last_error:
+            stamp, e, eta, norm = self.last_error
+            out.update({'t_final': stamp * 1e-9,
+                        'output_error_final': float(np.max(np.abs(e))),
+                        'eta_final': float(np.max(np.abs(eta))), 'norm_final': norm,
+                        'attractor_entry_time': None if self.entry_stamp is None
+                        else self.entry_stamp * 1e-9})
+        return out
+
+    def destroy_node(self):
+        """Close the bag before the node goes."""
+        if hasattr(self, 'recorder'):
+            self.recorder.close()
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Run the monitor until stopped; the bag is closed on the way out."""
+    return run('monitor', [MonitorNode], args, description=__doc__, nodes=['monitor'],
+               after=lambda nodes: print(json.dumps({'monitor': nodes[0].summary()}), flush=True))
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,207 @@
+"""QoS profiles, the executor and the ``main`` every node executable shares."""
+
+import gc
+import math
+import os
+import re
+import signal
+import sys
+import time
+from typing import Callable, List, Optional, Sequence
+
+from flma_ros.params import main_help
+from flma_ros.ros import node as base
+from flma_ros.ros.node import ConfigurationError
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+#: Fast DDS's transport for this package's processes unless FASTDDS_BUILTIN_TRANSPORTS
+#: says otherwise: over its shared memory a reader stalled for 1 s is cut off, and its
+#: writers block for about 2 s re-opening its port (see README, "Reliability"). rmw_fastrtps
+#: takes the variable with subnet discovery only: with LOCALHOST it sets shared memory and
+#: UDPv4 itself.
+BUILTIN_TRANSPORTS = 'UDPv4'
+
+#: History of the loop's writers and of the monitor's readers: one second at 1 kHz.
+LOOP_DEPTH = 1000
+#: The closed loop's topics: reliable, but keep-last, so that no reader (slow, stopped or
+#: dead) can block a writer; a reader that falls LOOP_DEPTH messages behind loses the
+#: oldest, and counts them (see README, "Reliability").
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE)
+#: The controller answers the newest states: a backlog beyond this is dropped.
+CONTROL_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                               reliability=ReliabilityPolicy.RELIABLE)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE)
+#: What the controller runs: the last one kept for late joiners (latched).
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: winding down: a node that received something less than QUIET seconds ago is still busy,
+#: and is given up to DRAIN_LIMIT seconds to work off what it had queued
+QUIET = 0.3
+DRAIN_LIMIT = 10.0
+#: winding down: seconds a node waits for its readers to acknowledge what it sent; longer
+#: than Fast DDS's heartbeat period (3 s), after which a reader that lost a datagram asks
+#: for it again
+ACK_WAIT = 4.0
+#: callbacks that raised and were skipped in this process (the newest last)
+CALLBACK_ERRORS: List[str] = []
+
+
+def make_executor():
+    """
+    Return rclpy's EventsExecutor where available, else a SingleThreadedExecutor.
+
+    The EventsExecutor (rclpy.experimental) more than doubles the lockstep
+    rate here; FLMA_EXECUTOR=single forces the classic executor.
+    """
+    if os.environ.get('FLMA_EXECUTOR', 'events') != 'single':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
+
+
+def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
+               linger: float = 0.0) -> None:
+    """
+    Spin ``nodes`` on one executor until SIGINT/SIGTERM or ``until()``, then wind down.
+
+    Winding down: every node's ``stop()`` (no new output), ``linger`` more
+    seconds of spinning so that what is already in flight is handled, and a
+    wait until every reliable publisher's messages are acknowledged. A signal
+    therefore loses nothing a publisher had sent.
+    """
+    stop = []
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    executor = make_executor()
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while rclpy.ok() and not stop and not until():
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as err:  # noqa: B902 - a peer's fault never takes the loop down
+                CALLBACK_ERRORS.append(repr(err))
+                nodes[0].get_logger().error(f'a callback failed and was skipped: {err!r}'[:300],
+                                            throttle_duration_sec=1.0)
+        for node in nodes:
+            getattr(node, 'stop', lambda: None)()
+        # handle what is in flight; a node still receiving (a monitor working off its
+        # backlog) is given up to DRAIN_LIMIT seconds, until it has been quiet for QUIET
+        start = time.monotonic()
+        end = start + max(linger, 0.3)
+        while rclpy.ok():
+            now = time.monotonic()
+            draining = any(getattr(node, 'quiet_for', lambda: math.inf)() < QUIET
+                           for node in nodes)
+            if now >= end and not (draining and now - start < DRAIN_LIMIT):
+                break
+            executor.spin_once(timeout_sec=0.02)
+        deadline = time.monotonic() + ACK_WAIT
+        for node in nodes:
+            for publisher in node.publishers:
+                try:
+                    left = max(deadline - time.monotonic(), 0.0)
+                    publisher.wait_for_all_acked(Duration(seconds=left))
+                except Exception:  # noqa: B902 - best effort while shutting down
+                    pass
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        executor.shutdown(timeout_sec=0.5)
+
+
+def ros_argument_problem(err: Exception) -> str:
+    """Return rcl's complaint about the command line as one line, without source locations."""
+    text = ' '.join(str(err).split())
+    text = re.sub(r'^failed to initialize rcl: ', '', text)
+    text = re.sub(r',? at /\S+:\d+', '', text).rstrip(' ,.')
+    if 'parameter override rule' in text:
+        text += ' (write -p name:=value)'
+    return text
+
+
+def init(argv: Sequence[str]) -> Optional[str]:
+    """
+    Initialise rclpy with ``argv``; return None, or what is wrong with the ROS arguments.
+
+    rcl reports a malformed argument itself on stderr as well; that line is
+    held back so that the user reads one line, ours. Fast DDS's transport is
+    ``BUILTIN_TRANSPORTS`` unless the environment chose one (with subnet
+    discovery; rmw_fastrtps chooses itself with LOCALHOST).
+    """
+    os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', BUILTIN_TRANSPORTS)
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, 'w') as devnull:
+            os.dup2(devnull.fileno(), 2)
+            try:
+                # our own SIGINT/SIGTERM handling (spin_nodes) lets shutdown finish sending
+                rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
+            except Exception as err:  # noqa: B902 - rcl raises RCLError for any bad argument
+                return ros_argument_problem(err)
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return None
+
+
+def run(name: str, factories: List[Callable[[], object]], args: Optional[Sequence[str]] = None,
+        until=None, linger: float = 0.0, after: Callable[[List], None] = None,
+        description: str = '', nodes: Sequence[str] = ()) -> int:
+    """
+    Run nodes as a ``main``: init, build each node, spin, always destroy and shut down.
+
+    ``args`` is the whole command line (``sys.argv`` when None), as rclpy.init
+    takes it. ``until(nodes)`` ends the spin; ``after(nodes)`` runs before the
+    nodes are destroyed, also after SIGINT or SIGTERM. A bad argument or
+    parameter ends the process with one line on stderr and exit code 2;
+    ``--help`` lists the parameters of ``nodes`` (settings node names).
+    """
+    argv = list(sys.argv if args is None else args)
+    own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if own and own[0] in ('-h', '--help'):
+        print(main_help(name, description, nodes), end='')
+        return 0
+    if own:
+        print(f'{name}: unexpected argument(s) {" ".join(own)}; parameters go after --ros-args '
+              '(see --help)', file=sys.stderr)
+        return 2
+    base.COMMAND_LINE[:] = base.command_line_parameters(argv)
+    problem = init(argv)
+    if problem is not None:
+        print(f'{name}: {problem}', file=sys.stderr)
+        return 2
+    built: List = []
+    code = 0
+    try:
+        for factory in factories:
+            built.append(factory())
+        # what start-up allocated lives until the end: keep the collector off it, so that
+        # its pauses during the loop stay short
+        gc.collect()
+        gc.freeze()
+        spin_nodes(built, (lambda: until(built)) if until else (lambda: False), linger)
+    except ConfigurationError as err:
+        print(f'{name}: {err}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if after is not None and code == 0 and built:
+            after(built)
+        for node in reversed(built):
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,599 @@
+"""
+``design``: the paper's six-step algorithm (Theorem 1, eqs. 225-262) for any input-affine system.
+
+A SPEC (YAML, or a Python file defining ``SPEC``) describes
+x' = f(x) + sum_j g_j(x) u_j + sum_j q_j* theta_noise_j with outputs sigma_i(x):
+
+.. code-block:: yaml
+
+    states: [x1, x2]
+    f: [atan(x2), 0]
+    g: [[0, 1]]                # one n-vector per input
+    outputs: [x1]
+    reference: [sin(t)]        # y_track^i(t), differentiated symbolically
+    disturbance: [[1, 0]]      # q_j*, one n-vector per channel
+    disturbance_bound: 0.1     # sup ||theta_un + theta_noise||
+    eps: 1.0
+    alpha: [[52, 52]]          # Hurwitz coefficients alpha_1..alpha_d per output
+    k_gain: 2000               # k(eps) = k_gain sqrt(eps)
+    eta: []                    # phi_non (eq. 237) when d_o < n
+    j_non: {omega1: 1, omega2: 1, omega3: 2, alpha_x: 0.125, m_non: 1}
+
+``design(spec)`` runs Steps 1-6 and returns a Design: the relative degrees
+and decoupling matrix (Step 1), the normal form and involutivity (Step 2),
+the Lyapunov matrices (Step 3), the J_non checks (Step 4), Theorem 1 (Step 5,
+``flma_ros.theory.theorem1``) and the controller of eq. (245) as a numpy function
+(Step 6). A failed step raises DesignError naming it.
+"""
+
+from dataclasses import dataclass, field
+import json
+import math
+from pathlib import Path
+import runpy
+import sys
+from typing import Callable, List, NamedTuple, Optional, Tuple
+
+from flma_ros.theory.theorem1 import lyapunov_matrix, LyapunovConstants, theorem1
+from flma_ros.tools.cli import ArgumentParser
+import numpy as np
+
+SAMPLES = 200
+SYMBOLIC_LIMIT = 400        # count_ops above which a check is done on samples instead
+PRINT_LIMIT = 200           # characters of an expression printed in the report
+
+
+class DesignError(ValueError):
+    """A SPEC that fails a step; the message names the step."""
+
+
+@dataclass
+class Design:
+    """Everything the six steps derive."""
+
+    states: list
+    relative_degrees: List[int]
+    decoupling_matrix: object               # sympy Matrix A(x) (eq. 233)
+    nonsingular: str                        # how A was found nonsingular
+    xi: list                                # eq. (236): L_f^k sigma_i
+    eta: list                               # eq. (237)
+    involutive: str
+    lyapunov: List[np.ndarray]              # P^i (eq. 178)
+    j_non: dict
+    theorem: object                         # theory.TheoremResult
+    control: Callable                       # u = control(t, x)
+    law: List[str] = field(default_factory=list)
+    u_b: list = field(default_factory=list)  # eq. (246), sympy
+    u_v: list = field(default_factory=list)  # eq. (248), sympy
+    sampled: List['SampledGain'] = field(default_factory=list)   # Step 6 at a control rate
+
+    def report(self) -> dict:
+        """Return the derived quantities and each step's verdict as plain data."""
+        return {
+            'step1': {'relative_degrees': self.relative_degrees,
+                      'decoupling_matrix': [[str(e) for e in row]
+                                            for row in self.decoupling_matrix.tolist()],
+                      'nonsingular': self.nonsingular},
+            'step2': {'xi': [[str(e) for e in group] for group in self.xi],
+                      'eta': [str(e) for e in self.eta], 'involutive': self.involutive},
+            'step3': {'lyapunov': [p.tolist() for p in self.lyapunov]},
+            'step4': self.j_non,
+            'step5': self.theorem.as_dict(),
+            'step6': {'control_law': self.law,
+                      'sampled': [g.as_dict() for g in self.sampled]},
+        }
+
+
+def _sympy():
+    import sympy
+    return sympy
+
+
+def load_spec(path) -> dict:
+    """Read a SPEC file (YAML, or Python defining ``SPEC``); raise DesignError if malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise DesignError(f'SPEC: no such file {path}')
+    if path.suffix == '.py':
+        try:
+            spec = runpy.run_path(str(path)).get('SPEC')
+        except Exception as exc:  # noqa: B902 - a user's Python file
+            raise DesignError(f'SPEC: {path} failed to run: {exc}') from None
+    else:
+        import yaml
+        from flma_ros.params.files import yaml_problem
+        try:
+            spec = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise DesignError(f'SPEC: {path} is not valid YAML: {yaml_problem(exc)}') from None
+    if not isinstance(spec, dict):
+        raise DesignError(f'SPEC: {path} must define a mapping (YAML) or SPEC = {{...}} (Python)')
+    return spec
+
+
+def _parse(spec: dict):
+    sp = _sympy()
+    for key in ('states', 'f', 'g', 'outputs'):
+        if key not in spec:
+            raise DesignError(f'SPEC: missing {key!r}')
+    states = sp.symbols(list(spec['states'])) if not all(
+        isinstance(s, sp.Symbol) for s in spec['states']) else list(spec['states'])
+    states = list(states) if isinstance(states, (list, tuple)) else [states]
+    t = sp.Symbol('t')
+    names = {str(s): s for s in states}
+    names['t'] = t
+
+    def expr(value, what):
+        if isinstance(value, sp.Basic):
+            return value
+        try:
+            return sp.sympify(value, locals=names)
+        except (sp.SympifyError, TypeError, SyntaxError) as exc:
+            raise DesignError(f'SPEC: cannot parse {what} {value!r}: {exc}') from None
+
+    def vector(values, what):
+        if len(values) != len(states):
+            raise DesignError(f'SPEC: {what} has {len(values)} entries for {len(states)} states')
+        return sp.Matrix([expr(v, what) for v in values])
+
+    n = len(states)
+    f = vector(spec['f'], 'f')
+    g = [vector(column, f'g[{j}]') for j, column in enumerate(spec['g'])]
+    outputs = [expr(v, f'outputs[{i}]') for i, v in enumerate(spec['outputs'])]
+    if len(g) != len(outputs):
+        raise DesignError(f'SPEC: {len(g)} inputs for {len(outputs)} outputs: the decoupling '
+                          'matrix must be square')
+    references = [expr(v, 'reference') for v in spec.get('reference', [0] * len(outputs))]
+    if len(references) != len(outputs):
+        raise DesignError('SPEC: one reference per output')
+    disturbance = [vector(q, f'disturbance[{j}]') for j, q in
+                   enumerate(spec.get('disturbance', []))]
+    eta = [expr(v, 'eta') for v in spec.get('eta', [])]
+    for e in [*f, *outputs, *eta] + [x for col in g for x in col]:
+        if t in e.free_symbols:
+            raise DesignError('SPEC: f, g, outputs and eta must not depend on t')
+    return sp, states, t, n, f, g, outputs, references, disturbance, eta
+
+
+def _lie(expr, field_, states):
+    sp = _sympy()
+    return sp.expand(sum(sp.diff(expr, x) * fx for x, fx in zip(states, field_)))
+
+
+def _is_zero(expr, states, rng):
+    sp = _sympy()
+    if expr == 0:
+        return True
+    if sp.count_ops(expr) <= SYMBOLIC_LIMIT:
+        return sp.simplify(expr) == 0
+    fn = sp.lambdify(states, expr, 'numpy')
+    return all(abs(fn(*x)) < 1e-9 for x in rng.uniform(-2, 2, (20, len(states))))
+
+
+def _samples(states, rng):
+    return rng.uniform(-2.0, 2.0, (SAMPLES, len(states)))
+
+
+def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
+    """
+    Run Steps 1-6 on a SPEC mapping; raise DesignError naming the step that fails.
+
+    ``rate`` [Hz] (else the SPEC's ``rate``, else none) is the control rate
+    at which Step 6 checks the sampled-data loop.
+    """
+    sp, states, t, n, f, g, outputs, references, q_star, eta = _parse(spec)
+    rate = spec.get('rate') if rate is None else rate
+    if rate is not None:
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or \
+                not (math.isfinite(rate) and rate > 0):
+            raise DesignError(f'Step 6: rate must be a positive number of Hz, got {rate!r}')
+    rng = np.random.default_rng(seed)
+    m = len(outputs)
+    # Step 1: vector relative degree (eq. 232) and decoupling matrix (eq. 233)
+    degrees, lie_chains, rows = [], [], []
+    for i, sigma in enumerate(outputs):
+        chain = [sigma]
+        for d in range(1, n + 1):
+            lg = [_lie(chain[-1], gj, states) for gj in g]
+            if not all(_is_zero(e, states, rng) for e in lg):
+                degrees.append(d)
+                rows.append(lg)
+                lie_chains.append(chain)
+                break
+            chain.append(_lie(chain[-1], f, states))
+        else:
+            raise DesignError(f'Step 1: the relative degree of output {i + 1} ({sigma}) is not '
+                              f'defined: L_g L_f^k sigma = 0 for every k < n = {n}')
+    a_matrix = sp.Matrix(rows)
+    det = a_matrix.det() if sum(sp.count_ops(e) for e in a_matrix) <= SYMBOLIC_LIMIT else None
+    if det is not None and sp.simplify(det).is_number:
+        if abs(float(det)) < 1e-12:
+            raise DesignError(f'Step 1: the decoupling matrix A = {a_matrix.tolist()} is '
+                              'singular (det A = 0)')
+        nonsingular = f'symbolically: det A = {sp.simplify(det)}'
+    else:
+        a_fn = sp.lambdify(states, a_matrix, 'numpy')
+        dets = [abs(np.linalg.det(np.asarray(a_fn(*x), dtype=float)))
+                for x in _samples(states, rng)]
+        if min(dets) < 1e-9:
+            raise DesignError('Step 1: the decoupling matrix is singular at a sampled state '
+                              f'(min |det A| = {min(dets):.3g})')
+        nonsingular = f'on {SAMPLES} sampled states: min |det A| = {min(dets):.4g}'
+        if det is not None:
+            nonsingular = f'det A = {sp.simplify(det)}; ' + nonsingular
+    d_total = sum(degrees)
+    # Step 2: normal form (eqs. 236-238) and involutivity of G (eq. 235)
+    if d_total < n and len(eta) != n - d_total:
+        raise DesignError(f'Step 2: d_o = {d_total} < n = {n}: give {n - d_total} eta '
+                          f'coordinates (phi_non, eq. 237), got {len(eta)}')
+    for k, phi in enumerate(eta):
+        for j, gj in enumerate(g):
+            if not _is_zero(_lie(phi, gj, states), states, rng):
+                raise DesignError(f'Step 2: L_g{j + 1} eta{k + 1} != 0 (eq. 238) for '
+                                  f'eta{k + 1} = {phi}')
+    jac = sp.Matrix([e for chain in lie_chains for e in chain] + eta).jacobian(states)
+    jac_fn = sp.lambdify(states, jac, 'numpy')
+    ranks = [np.linalg.matrix_rank(np.asarray(jac_fn(*x), dtype=float))
+             for x in _samples(states, rng)[:50]]
+    if min(ranks) < n:
+        raise DesignError('Step 2: the coordinates (xi, eta) are not a change of coordinates '
+                          '(their Jacobian is singular at a sampled state)')
+    g_matrix = sp.Matrix.hstack(*g)
+    brackets = [g[b].jacobian(states) * g[a] - g[a].jacobian(states) * g[b]
+                for a in range(len(g)) for b in range(a + 1, len(g))]
+    involutive = 'one input: trivially involutive' if len(g) == 1 else ''
+    if brackets:
+        both = sp.lambdify(states, [g_matrix, *brackets], 'numpy')
+        for x in _samples(states, rng)[:50]:
+            mats = [np.asarray(mat, dtype=float) for mat in both(*x)]
+            base = np.linalg.matrix_rank(mats[0])
+            if np.linalg.matrix_rank(np.hstack(mats)) > base:
+                raise DesignError('Step 2: the distribution G = span{g_j} is not involutive '
+                                  '(eq. 235)')
+        involutive = 'every [g_a, g_b] lies in G on 50 sampled states'
+    # Step 3: Hurwitz gains and Lyapunov matrices (eqs. 162, 178)
+    alpha = spec.get('alpha')
+    if alpha is None or len(alpha) != m or any(len(a) != d for a, d in zip(alpha, degrees)):
+        raise DesignError(f'Step 3: alpha needs {degrees} coefficients per output, got {alpha}')
+    try:
+        lyapunov = [lyapunov_matrix([float(v) for v in a]) for a in alpha]
+    except ValueError as exc:
+        raise DesignError(f'Step 3: {exc}') from None
+    eps = float(spec.get('eps', 0.01))
+    if not (eps > 0 and math.isfinite(eps)):
+        raise DesignError(f'Step 3: eps must be positive, got {eps}')
+    # Step 4: the J_non conditions (eqs. 242-244) for the given constants
+    constants = LyapunovConstants(**{k: float(v) for k, v in
+                                     (spec.get('j_non') or {}).items() if k != 'expression'})
+    j_non = {'checked': False, 'reason': 'd_o = n: no internal dynamics, Step 4 omitted'}
+    if eta:
+        j_non = _check_j_non(spec, sp, states, f, g, lie_chains, eta, references, t, constants,
+                             rng)
+    # Step 5: Theorem 1 with phi from the disturbance channels (eqs. 257-258)
+    phi_xi, phi_eta = [], None
+    points = _samples(states, rng)
+    if q_star:
+        for i, chain in enumerate(lie_chains):
+            rows_fn = sp.lambdify(states, sp.Matrix(
+                [[eps ** (k + 1) * (sp.Matrix([e]).jacobian(states) * q)[0] for q in q_star]
+                 for k, e in enumerate(chain)]), 'numpy')
+            phi_xi.append(max((np.asarray(rows_fn(*x), dtype=float) for x in points),
+                              key=lambda mat: np.linalg.norm(mat, 2)))
+        if eta:
+            eta_fn = sp.lambdify(states, sp.Matrix(
+                [[(sp.Matrix([e]).jacobian(states) * q)[0] for q in q_star] for e in eta]),
+                'numpy')
+            phi_eta = max((np.asarray(eta_fn(*x), dtype=float) for x in points),
+                          key=lambda mat: np.linalg.norm(mat, 2))
+    else:
+        phi_xi = [np.zeros((d, 1)) for d in degrees]
+    k = float(spec.get('k_gain', 2000.0)) * math.sqrt(eps)
+    theorem = theorem1(eps, k, [[float(v) for v in a] for a in alpha], phi_xi, phi_eta,
+                       float(spec.get('disturbance_bound', 0.0)), constants)
+    # Step 6: the controller (eqs. 245-248) as a numpy function
+    control, law, u_b, u_v = _controller(sp, states, t, f, a_matrix, lie_chains, degrees,
+                                         references, alpha, eps)
+    sampled = [] if rate is None else [sampled_gains([float(v) for v in a], eps, 1.0 / rate)
+                                       for a in alpha]
+    return Design(states, degrees, a_matrix, nonsingular, lie_chains, eta, involutive,
+                  lyapunov, j_non, theorem, control, law, u_b, u_v, sampled)
+
+
+class SampledGain(NamedTuple):
+    """
+    One output's error loop e^(d) = -sum_k K_k e^(k) sampled every T under zero-order hold.
+
+    The continuous gains are eq. (248)'s K_k = eps^(k-d) alpha_(k+1); the
+    exact ones place the held loop's poles at exp(lambda_i T), the images of
+    the continuous poles lambda_i, so that the samples decay as the
+    continuous loop does. For d = 1: K = (1 - exp(-alpha T / eps)) / T.
+    """
+
+    period: float
+    continuous_gains: Tuple[float, ...]
+    continuous_radius: float            # largest |z| of the held loop with those gains
+    stable: bool                        # continuous_radius < 1
+    exact_gains: Tuple[float, ...]
+    exact_poles: Tuple[complex, ...]    # exp(lambda_i T)
+
+    def as_dict(self) -> dict:
+        """Return the fields as plain data."""
+        return {'period': self.period, 'continuous_gains': list(self.continuous_gains),
+                'continuous_spectral_radius': self.continuous_radius,
+                'continuous_stable': self.stable, 'exact_gains': list(self.exact_gains),
+                'exact_poles': [str(complex(p)) if abs(complex(p).imag) > 0 else float(p.real)
+                                for p in self.exact_poles]}
+
+
+def held_chain(order: int, period: float):
+    """Return (Ad, Bd) of d integrators x = [e, e', ..., e^(d-1)] under zero-order hold."""
+    from scipy.linalg import expm
+    block = np.zeros((order + 1, order + 1))
+    block[np.arange(order - 1), np.arange(1, order)] = 1.0          # x_k' = x_(k+1)
+    block[order - 1, order] = 1.0                                   # x_(d-1)' = v
+    exact = expm(block * period)
+    return exact[:order, :order], exact[:order, order]
+
+
+def sampled_gains(alpha, eps: float, period: float) -> SampledGain:
+    """Return the sampled-data check of one output (alpha_1..alpha_d of eq. 162)."""
+    order = len(alpha)
+    gains = np.array([eps ** (k - order) * alpha[k] for k in range(order)])
+    ad, bd = held_chain(order, period)
+    radius = float(np.max(np.abs(np.linalg.eigvals(ad - np.outer(bd, gains)))))
+    poles = np.roots(np.concatenate([[1.0], gains[::-1]]))          # s^d + sum K_k s^k
+    images = np.exp(poles * period)
+    # Ackermann: K = e_d^T W^-1 phi(Ad), W = [Bd, Ad Bd, ...], phi(z) = prod (z - exp(lambda T))
+    phi = np.real(np.poly(images))
+    phi_ad = sum(c * np.linalg.matrix_power(ad, order - i) for i, c in enumerate(phi))
+    controllability = np.column_stack([np.linalg.matrix_power(ad, k) @ bd
+                                       for k in range(order)])
+    exact = np.linalg.solve(controllability.T, np.eye(order)[:, -1]) @ phi_ad
+    return SampledGain(float(period), tuple(gains.tolist()), radius, radius < 1.0,
+                       tuple(float(v) for v in exact), tuple(images.tolist()))
+
+
+def _controller(sp, states, t, f, a_matrix, chains, degrees, references, alpha, eps):
+    u_b = [_lie(chain[-1], f, states) for chain in chains]              # eq. (246)
+    u_v = []
+    for i, (chain, d, y) in enumerate(zip(chains, degrees, references)):
+        term = sp.diff(y, t, d)                                          # eq. (248)
+        for kk in range(d):
+            term -= eps ** (kk - d) * float(alpha[i][kk]) * (chain[kk] - sp.diff(y, t, kk))
+        u_v.append(term)
+    args = [t, *states]
+    a_fn = sp.lambdify(args, a_matrix, 'numpy', cse=True)
+    rhs_fn = sp.lambdify(args, sp.Matrix([v - b for v, b in zip(u_v, u_b)]), 'numpy', cse=True)
+
+    def control(time, x):
+        """Return u = A(x)^-1 (-u_b(x) + u_v(t, x)) (eq. 245)."""
+        values = (float(time), *np.asarray(x, dtype=float))
+        a = np.asarray(a_fn(*values), dtype=float)
+        rhs = np.asarray(rhs_fn(*values), dtype=float).reshape(-1)
+        return np.linalg.solve(a, rhs)
+
+    law = ['u = A(x)^-1 (-u_b + u_v)', f'A = {a_matrix.tolist()}',
+           f'u_b = {[str(b) for b in u_b]}', f'u_v = {[str(v) for v in u_v]}']
+    if a_matrix.shape == (1, 1):
+        law.insert(0, f'u = {sp.simplify((u_v[0] - u_b[0]) / a_matrix[0, 0])}')
+    return control, law, u_b, u_v
+
+
+def _check_j_non(spec, sp, states, f, g, chains, eta, references, t, constants, rng):
+    """Check eqs. (242)-(244) on sampled eta for J_non = sum eta_k^2 or a given expression."""
+    etas = sp.symbols(f'eta1:{len(eta) + 1}')
+    expression = (spec.get('j_non') or {}).get('expression')
+    j = sp.sympify(expression, locals={str(e): e for e in etas}) if expression \
+        else sum(e ** 2 for e in etas)
+    grad = [sp.diff(j, e) for e in etas]
+    # rho_non(t, eta, 0): the drift of eta on the states where every xi equals its
+    # reference (e = 0, eq. 184), at t = 0; such states are found by least squares
+    from scipy.optimize import least_squares
+    rho = [_lie(phi, f, states) for phi in eta]
+    j_fn = sp.lambdify(etas, j, 'numpy')
+    grad_fn = sp.lambdify(etas, grad, 'numpy')
+    rho_fn = sp.lambdify(states, rho, 'numpy')
+    eta_fn = sp.lambdify(states, eta, 'numpy')
+    xi = [e for chain in chains for e in chain]
+    xi_ref = [float(sp.diff(y, t, k).subs(t, 0)) for chain, y in zip(chains, references)
+              for k in range(len(chain))]
+    xi_fn = sp.lambdify(states, xi, 'numpy')
+    worst = {'a': 0.0, 'b': 0.0, 'c': 0.0}
+    c = constants
+    used = 0
+    for x0 in rng.uniform(-2, 2, (SAMPLES, len(states))):
+        target = np.asarray(eta_fn(*x0), dtype=float)
+        fit = least_squares(lambda z: np.concatenate([np.asarray(xi_fn(*z), float) - xi_ref,
+                                                      np.asarray(eta_fn(*z), float) - target]),
+                            x0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
+        if np.max(np.abs(fit.fun)) > 1e-8:
+            continue
+        x = fit.x
+        used += 1
+        e = np.asarray(eta_fn(*x), dtype=float)
+        jv = float(j_fn(*e))
+        gv = np.asarray(grad_fn(*e), dtype=float)
+        r2 = float(e @ e)
+        worst['a'] = max(worst['a'], c.omega1 * r2 - jv, jv - c.omega2 * r2)
+        worst['b'] = max(worst['b'], float(gv @ np.asarray(rho_fn(*x), dtype=float))
+                         + 16 * c.alpha_x * jv)
+        worst['c'] = max(worst['c'], float(np.linalg.norm(gv)) - c.omega3 * math.sqrt(r2))
+    ok = {key: value <= 1e-9 for key, value in worst.items()}
+    if used == 0:
+        raise DesignError('Step 4: found no state with the outputs on their references '
+                          'to check J_non on')
+    return {'checked': True, 'J_non': str(j), 'worst_violation': worst, 'holds': ok,
+            'note': f'(a)-(c) checked on {used} sampled states with e = 0'}
+
+
+class _Expressions:
+    """Shows short expressions, summarizes long ones and keeps them for the expressions file."""
+
+    def __init__(self):
+        self.full = []                      # (label, text)
+
+    def show(self, label: str, value) -> str:
+        """Return the text of ``value``, or its size and operation count if it is long."""
+        text = str(value.tolist() if hasattr(value, 'tolist') else value)
+        if len(text) <= PRINT_LIMIT:
+            return text
+        self.full.append((label, text))
+        sp = _sympy()
+        items = list(value) if hasattr(value, '__iter__') and not isinstance(value, str) \
+            else [value]
+        flat = [e for item in items for e in (item if isinstance(item, (list, tuple))
+                                              else [item])]
+        ops = sum(sp.count_ops(e) for e in flat)
+        shape = f'{value.shape[0]}x{value.shape[1]} matrix' if hasattr(value, 'shape') \
+            else f'{len(flat)} expressions'
+        return f'<{shape}: {len(text):,} characters, {ops:,} operations; in the expressions file>'
+
+    def write(self, path: Path, name: str):
+        """Write every summarized expression in full."""
+        with Path(path).open('w') as handle:
+            handle.write(f'# design of {name}: the expressions the report summarizes\n')
+            for label, text in self.full:
+                handle.write(f'\n## {label}\n{text}\n')
+
+
+def _step4(j_non: dict) -> str:
+    if not j_non.get('checked'):
+        return f"omitted ({j_non['reason'].replace(', Step 4 omitted', '')})"
+    worst, holds = j_non['worst_violation'], j_non['holds']
+    conditions = {'a': '(a) omega1 |eta|^2 <= J_non <= omega2 |eta|^2 (eq. 242)',
+                  'b': '(b) dJ_non/deta . rho_non(t, eta, 0) <= -16 alpha_x J_non (eq. 243)',
+                  'c': '(c) |dJ_non/deta| <= omega3 |eta| (eq. 244)'}
+    parts = [f"{text}: {'holds' if holds[key] else 'FAILS'} (worst violation "
+             f'{worst[key]:.3g})' for key, text in conditions.items()]
+    return f"J_non = {j_non['J_non']}; {j_non['note']}:\n        " + '\n        '.join(parts)
+
+
+def _sampled(result: Design, rate_source: str) -> List[str]:
+    if not result.sampled:
+        return ['sampled-data check: no control rate (SPEC rate or --rate)']
+    period = result.sampled[0].period
+    lines = [f'sampled every T = {period:g} s ({1 / period:g} Hz, {rate_source}), '
+             'zero-order hold:']
+    groups = {}
+    for i, gain in enumerate(result.sampled):
+        groups.setdefault((gain.continuous_gains, gain.period), []).append((i, gain))
+    for members in groups.values():
+        outputs = ', '.join(str(i + 1) for i, _ in members)
+        gain = members[0][1]
+        which = f"output{'s' if len(members) > 1 else ''} {outputs}"
+        if len(gain.continuous_gains) == 1:
+            k, exact = gain.continuous_gains[0], gain.exact_gains[0]
+            verdict = 'stable' if gain.stable else 'UNSTABLE'
+            lines.append(f'{which}: the continuous gain alpha/eps = {k:g} 1/s is {verdict} at '
+                         f'this rate (held-loop pole {1 - k * period:.4g}, |z| < 1 needed); '
+                         f'the exact sampled-data gain (1 - exp(-alpha T / eps)) / T = '
+                         f'{exact:.6g} 1/s puts it at exp(-alpha T / eps) = '
+                         f'{gain.exact_poles[0].real:.4g}')
+        else:
+            verdict = 'stable' if gain.stable else 'UNSTABLE'
+            lines.append(f'{which}: the continuous gains eps^(k-d) alpha_(k+1) = '
+                         f'{[float(f"{k:.6g}") for k in gain.continuous_gains]} are {verdict} '
+                         f'at this rate (spectral radius {gain.continuous_radius:.4g}); the '
+                         'exact sampled-data gains '
+                         f'{[float(f"{k:.6g}") for k in gain.exact_gains]} put the poles at '
+                         'exp(lambda_i T)')
+    return lines
+
+
+def print_report(name: str, result: Design, out=None, expressions: Optional[Path] = None,
+                 rate_source: str = 'from the SPEC') -> Optional[Path]:
+    """
+    Print the readable report; long expressions are summarized.
+
+    The summarized expressions are written in full to ``expressions``
+    (default ``<SPEC name>_expressions.txt`` in the current directory),
+    whose path is returned; None when nothing was summarized.
+    """
+    out = out or sys.stdout
+    shown = _Expressions()
+    r = result.report()
+    print(f'design of {name}', file=out)
+    print(f"Step 1: relative degrees {r['step1']['relative_degrees']}; "
+          f"A = {shown.show('Step 1: decoupling matrix A (eq. 233)', result.decoupling_matrix)}"
+          f"; nonsingular {r['step1']['nonsingular']}", file=out)
+    print(f"Step 2: xi = {shown.show('Step 2: xi (eq. 236)', result.xi)}; eta = "
+          f"{shown.show('Step 2: eta (eq. 237)', result.eta)}; {r['step2']['involutive']}",
+          file=out)
+    print(f"Step 3: P = {shown.show('Step 3: P (eq. 178)', r['step3']['lyapunov'])}", file=out)
+    print(f"Step 4: {_step4(r['step4'])}", file=out)
+    th = r['step5']
+    print(f"Step 5: H11 = {th['H11']:.4g}, H12 = {th['H12']:.4g}, H22 = {th['H22']:.4g}, "
+          f"T = {th['T']:.4g}, T2 = {th['T2']:.4g}, rate = {th['rate']:.4g}, radius = "
+          f"{th['radius']}: {th['verdict']}", file=out)
+    law = [line for line in result.law if not line.startswith(('A = ', 'u_b = ', 'u_v = '))]
+    law += [f"A = {shown.show('Step 6: A (eq. 233)', result.decoupling_matrix)}",
+            f"u_b = {shown.show('Step 6: u_b (eq. 246)', result.u_b)}",
+            f"u_v = {shown.show('Step 6: u_v (eq. 248)', result.u_v)}"]
+    law = ['u = ' + shown.show('Step 6: u', line[4:]) if line.startswith('u = ') and
+           'A(x)' not in line else line for line in law]
+    print('Step 6: ' + '\n        '.join(law + _sampled(result, rate_source)), file=out)
+    if not shown.full:
+        return None
+    path = Path(expressions) if expressions else Path(f'{Path(name).stem}_expressions.txt')
+    shown.write(path, name)
+    print(f'full expressions: {path}', file=out)
+    return path
+
+
+def _positive(text: str) -> float:
+    import argparse
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a number of Hz, got {text!r}') from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f'expected a positive number of Hz, got {text!r}')
+    return value
+
+
+def _default_rate():
+    """Return (rate, source): the loop's ``rate`` of config/flma.yaml (the settings layer)."""
+    from flma_ros.params import LoopSettings
+    return LoopSettings.default().rate, 'the rate of config/flma.yaml'
+
+
+def _parser():
+    parser = ArgumentParser(prog='design', description=__doc__.strip().splitlines()[0])
+    parser.add_argument('spec', help='SPEC file (.yaml or .py)')
+    parser.add_argument('--json', action='store_true', help='print one JSON document')
+    parser.add_argument('--rate', type=_positive, default=None, metavar='HZ',
+                        help="control rate for Step 6's sampled-data check (default: the "
+                             "SPEC's rate, else the packaged config/flma.yaml's)")
+    parser.add_argument('--expressions', type=Path, default=None, metavar='FILE',
+                        help='where the report writes the expressions it summarizes '
+                             '(default: <SPEC name>_expressions.txt)')
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run ``design``."""
+    args = _parser().parse_args(argv)
+    try:
+        spec = load_spec(args.spec)
+        if args.rate is not None:
+            rate, source = args.rate, '--rate'
+        elif spec.get('rate') is not None:
+            rate, source = None, "the SPEC's rate"
+        else:
+            rate, source = _default_rate()
+        result = design(spec, rate=rate)
+        if args.json:
+            print(json.dumps(result.report(), indent=2, default=str))
+        else:
+            print_report(args.spec, result, expressions=args.expressions, rate_source=source)
+    except DesignError as exc:
+        print(f'design: {exc}', file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f'design: cannot write the expressions file: {exc}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
