@@ -17,7 +17,7 @@ from conftest import (controller_and_states, Peer, wait_until_the_monitor_hears_
                       wait_until_the_plant_hears_the_monitor)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.bag.reader import read_run
-from flma_ros.ros.runtime import LOOP_DEPTH
+from flma_ros.ros.qos import LOOP_DEPTH
 from helpers import last_json, offline_fig2, read_bag, stamp
 import numpy as np
 import pytest

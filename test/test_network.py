@@ -27,7 +27,7 @@ import sys
 import time
 import xml.etree.ElementTree as ElementTree
 
-from flma_ros.ros.runtime import LOOP_DEPTH
+from flma_ros.ros.qos import LOOP_DEPTH
 from helpers import offline_fig2, read_bag, stamp
 import netlab
 import numpy as np

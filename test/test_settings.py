@@ -9,7 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros import params as layer
 from flma_ros.params import node_defaults, node_settings, NODES, SettingsError
 from flma_ros.params.files import default_config_path
-from flma_ros.ros.runtime import LATCHED_QOS
+from flma_ros.ros.qos import LATCHED_QOS
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters

@@ -14,7 +14,6 @@ joints (Pinocchio stores those as cos, sin: converted here).
 """
 
 import math
-from typing import Optional
 
 from flma_ros.arm.dynamics import ArmDynamics, DynamicsTerms, scale_factor
 from flma_ros.arm.urdf import ArmDescription
@@ -237,8 +236,3 @@ class PinocchioModel(ArmDynamics):
                 'locked_joint_names': list(self.locked_joint_names),
                 'locked_positions': self.locked_positions.tolist(),
                 'gravity': self.gravity_magnitude, 'mass_scale': self.mass_scale}
-
-
-def flma_urdf_model(gravity: float, joint_names: Optional[list] = None) -> PinocchioModel:
-    """Return the Pinocchio model of the packaged urdf/flma.urdf."""
-    return PinocchioModel(ArmDescription.load(joint_names=joint_names), gravity)

@@ -12,18 +12,21 @@ apply it.
 """
 
 from array import array
+from copy import copy
 import sys
 from typing import Any, List
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from flma_ros import params as layer
+from flma_ros.ros import compat
+from flma_ros.ros.diagnostics import LEVELS
+from flma_ros.ros.qos import STATUS_QOS
 from flma_ros.ros.topics import DIAGNOSTICS
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 import yaml
 
 ROS_TYPES = {
@@ -31,32 +34,6 @@ ROS_TYPES = {
     'str': Parameter.Type.STRING, 'floats': Parameter.Type.DOUBLE_ARRAY,
     'ints': Parameter.Type.INTEGER_ARRAY, 'strs': Parameter.Type.STRING_ARRAY,
 }
-#: /diagnostics: for people and tools, a short history
-STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.RELIABLE)
-LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
-          'ERROR': DiagnosticStatus.ERROR}
-#: the plant's /diagnostics status, and the messages with which it announces its end
-PLANT_STATUS = 'flma_ros/plant'
-PLANT_ENDED = ('finished', 'stopped')
-
-
-def plant_ended(msg: DiagnosticArray, previous: bool) -> bool:
-    """Return whether the plant's newest status in ``msg`` announces the end of its run."""
-    for status in msg.status:
-        if status.name == PLANT_STATUS:
-            previous = status.message in PLANT_ENDED
-    return previous
-
-
-def plant_published(msg: DiagnosticArray, previous=None):
-    """Return the states a plant that announces its end in ``msg`` published (else previous)."""
-    for status in msg.status:
-        if status.name == PLANT_STATUS and status.message in PLANT_ENDED:
-            for kv in status.values:
-                if kv.key == 'states_published' and kv.value.isdigit():
-                    previous = int(kv.value)
-    return previous
 
 
 class ConfigurationError(ValueError):
@@ -146,10 +123,12 @@ class FlmaNode(Node):
     def __init__(self, **kwargs):
         super().__init__(self.NODE, **kwargs)
         self.clock_rejected = 0
-        self._guard_clock()
+        problem = compat.check()
+        if problem:
+            self.get_logger().warning(problem)
+        compat.guard_clock(self, self._refuse_clock)
         specs = layer.NODES[self.NODE].specs()
-        overrides = {name: p.value for name, p in
-                     getattr(self, '_parameter_overrides', {}).items()}
+        overrides = compat.parameter_overrides(self)
         overrides.update({name: value for node, name, value in COMMAND_LINE
                           if node in ('', self.NODE)})
         try:
@@ -168,35 +147,26 @@ class FlmaNode(Node):
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.apply(self.config)
 
-    def _guard_clock(self) -> None:
-        """Refuse /clock messages rclpy cannot take (a negative time ends its callback)."""
-        source = getattr(self, '_time_source', None)
-        if source is None or not hasattr(source, 'clock_callback'):
-            return
-        take = source.clock_callback
-
-        def guarded(msg):
-            if msg.clock.sec < 0 or msg.clock.nanosec >= 1_000_000_000:
-                self.clock_rejected += 1
-                self.get_logger().warning(f'rejected a /clock message with time {msg.clock.sec} '
-                                          f's {msg.clock.nanosec} ns', throttle_duration_sec=1.0)
-                return
-            take(msg)
-
-        source.clock_callback = guarded
-        # use_sim_time given at start-up: the subscription exists already, with the old callback
-        if getattr(source, '_clock_sub', None) is not None:
-            self.destroy_subscription(source._clock_sub)
-            source._clock_sub = None
-            source._subscribe_to_clock_topic()
+    def _refuse_clock(self, msg) -> bool:
+        """Return whether a /clock message holds a time rclpy cannot take (and say so)."""
+        if msg.clock.sec >= 0 and msg.clock.nanosec < 1_000_000_000:
+            return False
+        self.clock_rejected += 1
+        self.get_logger().warning(f'rejected a /clock message with time {msg.clock.sec} '
+                                  f's {msg.clock.nanosec} ns', throttle_duration_sec=1.0)
+        return True
 
     def _declare(self, parameter: Parameter, desc: ParameterDescriptor) -> None:
-        # rclpy infers the type from the value, which an empty list does not have: declare
-        # typed parameters through the common path declare_parameter itself uses
-        if isinstance(parameter.value, list) and not parameter.value:
-            self._declare_parameter_common([parameter], {parameter.name: desc})
-        else:
+        if not (isinstance(parameter.value, list) and not parameter.value):
             self.declare_parameter(parameter.name, parameter.value, desc, ignore_override=True)
+            return
+        # an empty list has no type to infer: declare the type (writable), set the value, then
+        # give the parameter its descriptor (read-only ones too)
+        writable = copy(desc)
+        writable.read_only = False
+        self.declare_parameter(parameter.name, parameter.type_, writable, ignore_override=True)
+        self.set_parameters([parameter])
+        self.set_descriptor(parameter.name, desc)
 
     # -- run-time changes -------------------------------------------------------------
 

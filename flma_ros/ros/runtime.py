@@ -1,4 +1,12 @@
-"""QoS profiles, the executor and the ``main`` every node executable shares."""
+"""
+The ``main`` every node executable shares: process set-up, the executor, spin, wind down.
+
+Process-wide choices are made here, in ``run``, and nowhere in a library
+object: the Fast DDS transport and profile defaults in the environment, the
+garbage collector frozen and switched off after start-up (the nodes collect
+at moments of their choosing: ``flma_ros.ros.scheduling.CollectorSchedule``),
+stderr held back while rcl parses the command line.
+"""
 
 import gc
 import math
@@ -15,7 +23,6 @@ from flma_ros.ros.node import ConfigurationError
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 #: Fast DDS's transport for this package's processes unless FASTDDS_BUILTIN_TRANSPORTS
@@ -25,22 +32,6 @@ from rclpy.signals import SignalHandlerOptions
 #: UDPv4 itself.
 BUILTIN_TRANSPORTS = 'UDPv4'
 
-#: History of the loop's writers and of the monitor's readers: one second at 1 kHz.
-LOOP_DEPTH = 1000
-#: The closed loop's topics: reliable, but keep-last, so that no reader (slow, stopped or
-#: dead) can block a writer; a reader that falls LOOP_DEPTH messages behind loses the
-#: oldest, and counts them (see README, "Reliability").
-LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE)
-#: The controller answers the newest states: a backlog beyond this is dropped.
-CONTROL_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                               reliability=ReliabilityPolicy.RELIABLE)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE)
-#: What the controller runs: the last one kept for late joiners (latched).
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: winding down: a node that received something less than QUIET seconds ago is still busy,
 #: and is given up to DRAIN_LIMIT seconds to work off what it had queued
 QUIET = 0.3
@@ -49,8 +40,6 @@ DRAIN_LIMIT = 10.0
 #: than Fast DDS's heartbeat period (3 s), after which a reader that lost a datagram asks
 #: for it again
 ACK_WAIT = 4.0
-#: callbacks that raised and were skipped in this process (the newest last)
-CALLBACK_ERRORS: List[str] = []
 
 
 def make_executor():
@@ -92,7 +81,6 @@ def spin_nodes(nodes: List, until: Callable[[], bool] = lambda: False,
             except (KeyboardInterrupt, ExternalShutdownException):
                 raise
             except Exception as err:  # noqa: B902 - a peer's fault never takes the loop down
-                CALLBACK_ERRORS.append(repr(err))
                 nodes[0].get_logger().error(f'a callback failed and was skipped: {err!r}'[:300],
                                             throttle_duration_sec=1.0)
         for node in nodes:
@@ -132,16 +120,25 @@ def ros_argument_problem(err: Exception) -> str:
     return text
 
 
+def set_process_defaults() -> None:
+    """
+    Make the process-wide choices of a node executable, before rclpy starts.
+
+    Fast DDS's transport is ``BUILTIN_TRANSPORTS`` unless the environment chose
+    one (rmw_fastrtps honours it with subnet discovery; with LOCALHOST it
+    chooses shared memory and UDPv4 itself).
+    """
+    os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', BUILTIN_TRANSPORTS)
+
+
 def init(argv: Sequence[str]) -> Optional[str]:
     """
     Initialise rclpy with ``argv``; return None, or what is wrong with the ROS arguments.
 
     rcl reports a malformed argument itself on stderr as well; that line is
-    held back so that the user reads one line, ours. Fast DDS's transport is
-    ``BUILTIN_TRANSPORTS`` unless the environment chose one (with subnet
-    discovery; rmw_fastrtps chooses itself with LOCALHOST).
+    held back (file descriptor 2 points to /dev/null meanwhile) so that the
+    user reads one line, ours.
     """
-    os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', BUILTIN_TRANSPORTS)
     saved = os.dup(2)
     try:
         with open(os.devnull, 'w') as devnull:
@@ -179,6 +176,7 @@ def run(name: str, factories: List[Callable[[], object]], args: Optional[Sequenc
               '(see --help)', file=sys.stderr)
         return 2
     base.COMMAND_LINE[:] = base.command_line_parameters(argv)
+    set_process_defaults()
     problem = init(argv)
     if problem is not None:
         print(f'{name}: {problem}', file=sys.stderr)
@@ -188,10 +186,11 @@ def run(name: str, factories: List[Callable[[], object]], args: Optional[Sequenc
     try:
         for factory in factories:
             built.append(factory())
-        # what start-up allocated lives until the end: keep the collector off it, so that
-        # its pauses during the loop stay short
+        # what start-up allocated lives until the end: keep the collector off it, and run it
+        # only where the loops choose (CollectorSchedule), so that its pauses stay short
         gc.collect()
         gc.freeze()
+        gc.disable()
         spin_nodes(built, (lambda: until(built)) if until else (lambda: False), linger)
     except ConfigurationError as err:
         print(f'{name}: {err}', file=sys.stderr)
@@ -204,4 +203,5 @@ def run(name: str, factories: List[Callable[[], object]], args: Optional[Sequenc
         for node in reversed(built):
             node.destroy_node()
         rclpy.try_shutdown()
+        gc.enable()
     return code

@@ -62,7 +62,8 @@ class CollectorSchedule:
     """
     Run the garbage collector at moments the loop chooses, never on its own.
 
-    Automatic collection is off (``run`` froze what start-up allocated); the
+    ``flma_ros.ros.runtime.run`` froze what start-up allocated and switched
+    automatic collection off (a process-wide choice, made in ``main``); the
     loop calls ``tick()`` where it has slack, right after its output: the
     young generations are collected every ``every`` ticks, everything once
     every ``full_every_s`` seconds, so that cyclic garbage never accumulates.
@@ -73,7 +74,6 @@ class CollectorSchedule:
         self.full_every_s = float(full_every_s)
         self._count = 0
         self._full_at = time.monotonic()
-        gc.disable()
 
     def tick(self):
         """Count one cycle; collect when it is time."""

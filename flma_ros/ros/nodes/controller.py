@@ -27,9 +27,11 @@ from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control import Controller, make_controller, make_reference
 from flma_ros.params import ControllerNodeSettings
 from flma_ros.params.checks import per_joint
+from flma_ros.ros.diagnostics import plant_ended
 from flma_ros.ros.messages import CommandWriter, float_array, JointStateReader, positions_of
-from flma_ros.ros.node import FlmaNode, plant_ended, STATUS_QOS
-from flma_ros.ros.runtime import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, run
+from flma_ros.ros.node import FlmaNode
+from flma_ros.ros.qos import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, STATUS_QOS
+from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.ros.topics import COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES, REFERENCE
 from flma_ros.sim import effort_limits

@@ -35,12 +35,13 @@ from flma_ros import metrics
 from flma_ros.arm import arm_description
 from flma_ros.bag.writer import BagRecorder
 from flma_ros.params import MonitorNodeSettings
+from flma_ros.ros.diagnostics import plant_ended, plant_published
 from flma_ros.ros.messages import (command_array, float_array, joint_arrays, joint_state, stamp_ns,
                                    tracking_error_labels)
-from flma_ros.ros.node import (ConfigurationError, FlmaNode, plant_ended, plant_published,
-                               STATUS_QOS)
-from flma_ros.ros.runtime import (CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS,
-                                  run)
+from flma_ros.ros.node import ConfigurationError, FlmaNode
+from flma_ros.ros.qos import (CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS,
+                              STATUS_QOS)
+from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import lower_priority
 from flma_ros.ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
                                  JOINT_TRACKING_ERROR, MONITOR_PROGRESS, PROGRESS_EVERY, REFERENCE,
@@ -58,8 +59,8 @@ INPUTS = {JOINT_STATES: (JointState, LOOP_QOS), REFERENCE: (JointState, LOOP_QOS
           DIAGNOSTICS: (DiagnosticArray, STATUS_QOS), CLOCK: (Clock, CLOCK_QOS)}
 #: the loop's own topics, at its rate
 LOOP_TOPICS = (JOINT_STATES, REFERENCE, COMMANDS)
-#: what the monitor publishes, and records as published
-OUTPUTS = (TRACKING_ERROR, JOINT_TRACKING_ERROR)
+#: the topics the monitor publishes (and records as published)
+PUBLISHED = (TRACKING_ERROR, JOINT_TRACKING_ERROR)
 
 
 def default_bag_path() -> str:
@@ -103,7 +104,7 @@ class MonitorNode(FlmaNode):
         lower_priority(self, monitor.nice)
         inputs = {topic: spec for topic, spec in INPUTS.items()
                   if topic != CLOCK or monitor.record_clock}
-        for topic in list(inputs) + list(OUTPUTS):
+        for topic in list(inputs) + list(PUBLISHED):
             self.recorder.add_topic(topic, TYPES[topic])
         self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, LOOP_QOS)
         self.joint_error_pub = self.create_publisher(JointState, JOINT_TRACKING_ERROR, LOOP_QOS)

@@ -39,10 +39,11 @@ from typing import NamedTuple, Optional
 from flma_ros.arm import arm_description, arm_model, packaged_flma
 from flma_ros.params import ArmSettings, PlantNodeSettings
 from flma_ros.params.checks import per_joint
+from flma_ros.ros.diagnostics import PLANT_STATUS
 from flma_ros.ros.messages import command_array, header_stamp_ns, to_stamp
-from flma_ros.ros.node import FlmaNode, PLANT_STATUS
-from flma_ros.ros.runtime import (CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS,
-                                  run)
+from flma_ros.ros.node import FlmaNode
+from flma_ros.ros.qos import CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS
+from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
                                  JOINT_STATES, MONITOR_PROGRESS)
