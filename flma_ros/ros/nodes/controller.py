@@ -19,14 +19,10 @@ over-limit torque is ever published. When states stop for
 
 import json
 import time
-from typing import NamedTuple, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
-from flma_ros.arm import arm_description, arm_model
-from flma_ros.arm.dynamics import ArmDynamics
-from flma_ros.control import Controller, make_controller, make_reference
+from flma_ros.control.setup import controller_setup, ControllerSetup
 from flma_ros.params import ControllerNodeSettings
-from flma_ros.params.checks import per_joint
 from flma_ros.ros.diagnostics import plant_ended
 from flma_ros.ros.messages import CommandWriter, float_array, JointStateReader, positions_of
 from flma_ros.ros.node import FlmaNode
@@ -34,49 +30,9 @@ from flma_ros.ros.qos import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, STATUS_QO
 from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.ros.topics import COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES, REFERENCE
-from flma_ros.sim import effort_limits
-from flma_ros.sim.disturbance import Disturbance
-from flma_ros.theory.theorem1 import attractor_radius, flma_theorem
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-
-
-class ControllerConfig(NamedTuple):
-    """What the controller runs, built from its settings."""
-
-    joint_names: tuple
-    locked_joint_names: tuple               # followed in the model from /joint_states
-    model: ArmDynamics
-    controller: Controller
-    reference: object
-    effort_limit: Optional[np.ndarray]      # per joint, inf where unlimited; None: no limit
-    safe_torque: Optional[np.ndarray]       # None: watchdog_action stop
-    description: dict                       # published on /flma/controller_settings
-
-
-def describe(settings: ControllerNodeSettings, controller: Controller, reference,
-             joint_names) -> dict:
-    """Return what the controller runs, with Theorem 1's verdict for it, as plain data."""
-    law = settings.controller
-    n = len(joint_names)
-    disturbance = Disturbance.from_settings(settings.disturbance, n)
-    alpha = per_joint('alpha', law.alpha, n_joints=n)
-    out = {'eps': law.eps, 'alpha': alpha.tolist(),
-           'k_gain': law.k_gain, 'discretization': law.discretization, 'target': law.target}
-    out.update(controller.describe())
-    out.update({'reference': reference.describe(), 'rate': settings.loop.rate,
-                'joint_names': list(joint_names),
-                'disturbance': None if disturbance is None else disturbance.describe(),
-                'radius': None, 'radius_source': f'not applicable to method {law.method}',
-                'theorem_rate': None, 'conditions_met': None, 'verdict': None,
-                'settings': settings.as_dict()})
-    if law.method == 'feedback_linearization':
-        theorem = flma_theorem(law.eps, alpha, law.k_gain, disturbance, n_joints=n)
-        radius, source = attractor_radius(law.eps, alpha, law.k_gain, disturbance, n_joints=n)
-        out.update(radius=radius, radius_source=source, theorem_rate=theorem.rate,
-                   conditions_met=theorem.conditions_met, verdict=theorem.verdict)
-    return out
 
 
 class ControllerNode(FlmaNode):
@@ -106,24 +62,11 @@ class ControllerNode(FlmaNode):
                           clock=self.steady_clock)
         self.publish_settings()
 
-    def build(self, settings: ControllerNodeSettings) -> ControllerConfig:
+    def build(self, settings: ControllerNodeSettings) -> ControllerSetup:
         """Return the controller, reference and limits the settings describe."""
-        description = arm_description(settings.robot)
-        names, n = description.joint_names, description.n_joints
-        model = arm_model(settings.robot, settings.arm, description)
-        period = 1.0 / settings.loop.rate
-        commanding = settings.commanding
-        controller = make_controller(settings.controller, model, period, commanding.delay)
-        reference = make_reference(settings.controller.reference, n)
-        safe = per_joint('safe_torque', commanding.safe_torque, n_joints=n) \
-            if commanding.watchdog_action == 'safe_torque' else None
-        caps = effort_limits(n, per_joint('effort_limit', settings.loop.effort_limit,
-                                          n_joints=n), description.effort_limits())
-        return ControllerConfig(names, description.locked_joint_names, model, controller,
-                                reference, caps if np.isfinite(caps).any() else None, safe,
-                                describe(settings, controller, reference, names))
+        return controller_setup(settings)
 
-    def apply(self, config: ControllerConfig) -> None:
+    def apply(self, config: ControllerSetup) -> None:
         """Run the new configuration from the next state on, and say so."""
         self._reader = JointStateReader(config.joint_names)
         self._writer = CommandWriter(len(config.joint_names))

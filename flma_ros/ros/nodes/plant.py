@@ -36,9 +36,7 @@ import threading
 import time
 from typing import NamedTuple, Optional
 
-from flma_ros.arm import arm_description, arm_model, packaged_flma
-from flma_ros.params import ArmSettings, PlantNodeSettings
-from flma_ros.params.checks import per_joint
+from flma_ros.params import PlantNodeSettings
 from flma_ros.ros.diagnostics import PLANT_STATUS
 from flma_ros.ros.messages import command_array, header_stamp_ns, to_stamp
 from flma_ros.ros.node import FlmaNode
@@ -47,8 +45,7 @@ from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
                                  JOINT_STATES, MONITOR_PROGRESS)
-from flma_ros.sim import effort_limits, model_engine, MujocoEngine, PlantEngine
-from flma_ros.sim.disturbance import Disturbance
+from flma_ros.sim.setup import plant_setup, PlantSetup
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -105,18 +102,15 @@ class Histogram:
 
 
 class PlantConfig(NamedTuple):
-    """What the plant integrates, built from its settings."""
+    """What the plant integrates (``flma_ros.sim.setup``), and its timing in nanoseconds."""
 
-    joint_names: tuple
-    locked_joint_names: tuple               # published at their (fixed) positions
-    locked_positions: np.ndarray
-    period: float
+    run: PlantSetup
     period_ns: int
     deadline_ns: int
-    n_steps: Optional[int]                  # None: run until stopped
-    engine: PlantEngine
-    initial_position: np.ndarray
-    initial_velocity: np.ndarray
+
+    def __getattr__(self, name):
+        """Return a field of the run (``config.engine``, ``config.period``, ...)."""
+        return getattr(self.run, name)
 
 
 class Command(NamedTuple):
@@ -205,42 +199,13 @@ class PlantNode(FlmaNode):
 
     def build(self, settings: PlantNodeSettings) -> PlantConfig:
         """Return the plant engine and the run's constants the settings describe."""
-        plant = settings.plant
         period = 1.0 / settings.loop.rate
-        if plant.command_deadline > period:
-            raise ValueError(f'command_deadline {plant.command_deadline:g} s is longer than the '
-                             f'period {period:g} s (rate {settings.loop.rate:g} Hz)')
-        description = arm_description(settings.robot)
-        n = description.n_joints
-        caps = effort_limits(n, per_joint('effort_limit', settings.loop.effort_limit,
-                                          n_joints=n), description.effort_limits())
-        disturbance = Disturbance.from_settings(settings.disturbance, n)
-        if plant.engine == 'model':
-            model = arm_model(settings.robot, settings.arm, description)
-            if hasattr(model, 'frozen'):
-                model = model.frozen()           # the plant's locked joints stay where they are
-            engine = model_engine(model, plant.substeps, plant.uncertainty, disturbance, caps)
-        else:
-            flma = ArmSettings.default()
-            if packaged_flma(settings.robot) and \
-                    settings.arm.replace(gravity=flma.gravity) != flma:
-                raise ValueError('engine mujoco simulates urdf/flma.urdf, not the arm.* '
-                                 'parameters: give the changed arm as a URDF (urdf_path)')
-            mujoco = settings.mujoco
-            engine = MujocoEngine(description, gravity=settings.arm.gravity, period=period,
-                                  substeps=plant.substeps, integrator=mujoco.integrator,
-                                  joint_limits=mujoco.joint_limits,
-                                  damping=mujoco.damping or None,
-                                  friction=mujoco.friction or None, armature=mujoco.armature,
-                                  effort_limit=caps, uncertainty=plant.uncertainty,
-                                  disturbance=disturbance)
-        return PlantConfig(
-            description.joint_names, description.locked_joint_names,
-            np.asarray(description.lock_positions(None), dtype=float),
-            period, int(round(period * 1e9)), int(round(plant.command_deadline * 1e9)),
-            int(round(plant.duration / period)) if plant.duration > 0.0 else None, engine,
-            per_joint('initial_position', plant.initial_position, n_joints=n),
-            per_joint('initial_velocity', plant.initial_velocity, n_joints=n))
+        if settings.plant.command_deadline > period:
+            raise ValueError(f'command_deadline {settings.plant.command_deadline:g} s is longer '
+                             f'than the period {period:g} s (rate {settings.loop.rate:g} Hz)')
+        run = plant_setup(settings)
+        return PlantConfig(run, int(round(run.period * 1e9)),
+                           int(round(settings.plant.command_deadline * 1e9)))
 
     def apply(self, config: PlantConfig) -> None:
         """Take a new engine over from the current state (after an accepted change)."""
