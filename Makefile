@@ -1,12 +1,14 @@
 # flma_ros: two commands.
 #   make demo   create .venv (if missing), install, run the main job
 #   make test   create .venv (if missing), install, run every test
+#   make check  the fast part of the tests: the core and in-process ones (no DDS, no
+#               network namespaces, no colcon build or reproduction re-run)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.flma_ros-installed
 
-.PHONY: demo test bench soak reproduce clean
+.PHONY: demo test check bench soak reproduce clean
 
 $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py setup.cfg \
 		flma_ros/executables.py
@@ -29,6 +31,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+check: $(STAMP)
+	$(BIN)/python -m pytest -m 'not dds and not slow'
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_model.py

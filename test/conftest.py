@@ -24,6 +24,33 @@ _DOMAINS = itertools.count(os.getpid() % 50)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
+#: modules whose every test takes minutes (colcon builds, the reproduction re-run)
+SLOW_MODULES = ('test_package', 'test_reproduce')
+#: single tests of other modules that take more than ~5 s of CPU on this kind of machine
+SLOW_TESTS = ('test_design.py::test_flma_spec', 'test_n_joints.py::test_lqr_linearization_of_arm7',
+              'test_control.py::test_computed_torque_tracks_a_sinusoid',
+              'test_control.py::test_fuzzy_without_gravity_compensation',
+              'test_control.py::test_baselines_reach_the_set_point[fuzzy]',
+              'test_design.py::test_cli_', 'test_n_joints.py::test_computed_torque_pd_on_arm7',
+              'test_engines.py::test_mujoco_disturbance_injection_is_second_order',
+              'test_analysis.py::test_csv_is_named_after_the_bag',
+              'test_analysis.py::test_every_output_is_on_the_time_base')
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark tests by what they need: ``dds``, ``network``, ``realtime``, ``slow``."""
+    for item in items:
+        module = item.module.__name__
+        if 'ros_env' in getattr(item, 'fixturenames', ()) or module == 'test_network':
+            item.add_marker(pytest.mark.dds)
+        if module == 'test_network':
+            item.add_marker(pytest.mark.network)
+        if 'realtime' in item.nodeid:
+            item.add_marker(pytest.mark.realtime)
+        if module in SLOW_MODULES or any(name in item.nodeid for name in SLOW_TESTS):
+            item.add_marker(pytest.mark.slow)
+
+
 def claim_domain():
     """
     Return (domain, lock): a ROS_DOMAIN_ID in 1..100 no other test run on this machine holds.
