@@ -238,8 +238,8 @@ def test_a_run_time_eps_change_reaches_the_monitor_and_the_bag(processes, peer, 
     assert meta['radius'] == pytest.approx(new_radius, rel=1e-12)
 
 
-def test_the_readme_parameter_table_is_the_settings_layer():
-    readme = (Path(__file__).resolve().parent.parent / 'README.md').read_text()
-    start = readme.index(layer.TABLE_BEGIN) + len(layer.TABLE_BEGIN)
-    assert readme[start:readme.index(layer.TABLE_END)].strip() == layer.parameter_table()
-    assert readme.count('| `') >= len(layer.known_parameters())
+def test_the_docs_parameter_table_is_the_settings_layer():
+    page = (Path(__file__).resolve().parent.parent / 'docs' / 'parameters.md').read_text()
+    start = page.index(layer.TABLE_BEGIN) + len(layer.TABLE_BEGIN)
+    assert page[start:page.index(layer.TABLE_END)].strip() == layer.parameter_table()
+    assert page.count('| `') >= len(layer.known_parameters())
