@@ -26,6 +26,16 @@ class Controller(ABC):
     def describe(self) -> dict:
         """Return the controller's settings as plain data (for bags and reports)."""
 
+    def delay_limit(self, period: float):
+        """
+        Return the largest delay, in whole periods of ``period``, the sampled law tolerates.
+
+        From the law's linear error dynamics under zero-order hold (see
+        ``flma_ros.control.sampling``); None where the law has no such
+        criterion (sign switching, fuzzy rules) or is unstable without delay.
+        """
+        return None
+
 
 def matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:
     """Return matrix @ vector for one (n, n) matrix or a batch (N, n, n)."""

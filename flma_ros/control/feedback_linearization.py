@@ -4,7 +4,7 @@ from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
 from flma_ros.control.sampling import (check_sampled_stability, DISCRETIZATIONS, sigma_gain,
-                                       stability_margin)
+                                       sigma_loop_delay_limit, stability_margin)
 from flma_ros.params.checks import per_joint, positive
 import numpy as np
 
@@ -73,6 +73,12 @@ class FeedbackLinearization(Controller):
             raise ValueError('the stability margin needs the control period')
         return [stability_margin(a, self.eps, self.period, self.delay, self.discretization)
                 for a in self.alpha]
+
+    def delay_limit(self, period: float):
+        """Return the largest delay of the sigma loops (eq. 161) at ``period``, or None."""
+        limits = [sigma_loop_delay_limit(a, self.eps, period, self.discretization)
+                  for a in set(self.alpha.tolist())]
+        return None if None in limits else min(limits)
 
     def sigma_reference(self, reference: ReferenceSample):
         """Return the reference of sigma and its derivative."""

@@ -3,9 +3,11 @@
 from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
+from flma_ros.control.sampling import max_stable_delay
 from flma_ros.params.checks import per_joint, positive
 import numpy as np
 from scipy.linalg import solve_continuous_are
+from scipy.signal import cont2discrete
 
 
 def linearize(model: ArmDynamics, q0, step: float = 1e-6):
@@ -62,6 +64,7 @@ class LQR(Controller):
         p = solve_continuous_are(a, b, q, r)
         self.gain = np.linalg.solve(r, b.T @ p)                         # (n, 2n)
         self.closed_loop_poles = np.linalg.eigvals(a - b @ self.gain)
+        self._linear = (a, b)
 
     def torque(self, t, q, qd, reference: ReferenceSample) -> np.ndarray:
         """Return tau = g(y) - K x_err."""
@@ -69,6 +72,12 @@ class LQR(Controller):
                                 np.asarray(qd) - reference.velocity], axis=-1)
         return self.model.gravity(np.broadcast_to(reference.position, np.shape(q))) \
             - matvec(self.gain, error)
+
+    def delay_limit(self, period: float):
+        """Return the largest delay of the linearized loop under hold at ``period``, or None."""
+        a, b = self._linear
+        phi, gamma, *_ = cont2discrete((a, b, np.eye(len(a)), 0.0), period, method='zoh')
+        return max_stable_delay(phi, gamma, self.gain)
 
     def describe(self) -> dict:
         """Return the settings as plain data."""

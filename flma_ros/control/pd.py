@@ -3,6 +3,7 @@
 from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller, matvec
 from flma_ros.control.reference import ReferenceSample
+from flma_ros.control.sampling import max_stable_delay
 from flma_ros.params.checks import per_joint
 import numpy as np
 
@@ -33,6 +34,14 @@ class ComputedTorquePD(Controller):
         acc = (reference.acceleration - self.kp * (np.asarray(q) - reference.position)
                - self.kd * (np.asarray(qd) - reference.velocity))
         return matvec(inertia, acc) + coriolis + gravity
+
+    def delay_limit(self, period: float):
+        """Return the largest delay of the error loops e'' = -kp e - kd e' under hold, or None."""
+        phi = np.array([[1.0, period], [0.0, 1.0]])            # a double integrator, held input
+        gamma = np.array([[0.5 * period * period], [period]])
+        limits = {max_stable_delay(phi, gamma, [[kp, kd]])
+                  for kp, kd in zip(self.kp.tolist(), self.kd.tolist())}
+        return None if None in limits else min(limits)
 
     def describe(self) -> dict:
         """Return the settings as plain data."""

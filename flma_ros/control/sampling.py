@@ -101,3 +101,61 @@ def check_sampled_stability(alpha: float, eps: float, period: float, delay: int 
         f'{discretization} sigma gain {result.gain:g} 1/s (alpha = {alpha:g}, eps = {eps:g}) is '
         f'unstable at T = {period:g} s with a delay of {delay} period(s) (gain*T = '
         f'{result.loop_gain:.4g}, stable only below {limit:.4g}): {remedy}')
+
+
+def delayed_loop_radius(phi, gamma, gain, delay: int) -> float:
+    """
+    Return the spectral radius of x[k+1] = phi x[k] + gamma u[k - d], u[k] = -gain x[k].
+
+    The loop's state is [x[k], u[k-1], ..., u[k-d]]: what the arm is, and the
+    commands computed but not yet acting (d whole periods of delay).
+    """
+    phi, gamma, gain = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (phi, gamma, gain))
+    n, m = phi.shape[0], gamma.shape[1]
+    delay = _delay(delay)
+    if delay == 0:
+        return float(np.max(np.abs(np.linalg.eigvals(phi - gamma @ gain))))
+    size = n + delay * m
+    loop = np.zeros((size, size))
+    loop[:n, :n] = phi
+    loop[:n, n + (delay - 1) * m:] = gamma                 # the oldest command acts now
+    loop[n:n + m, :n] = -gain                               # the newest command, computed now
+    for i in range(1, delay):                               # the others move one period on
+        loop[n + i * m:n + (i + 1) * m, n + (i - 1) * m:n + i * m] = np.eye(m)
+    return float(np.max(np.abs(np.linalg.eigvals(loop))))
+
+
+def max_stable_delay(phi, gamma, gain, most: int = 1000):
+    """
+    Return the largest whole delay (periods) for which the delayed loop is stable.
+
+    None when it is unstable without delay; ``most`` when it is stable up to there.
+    The loops here lose stability once and for all as the delay grows, so the
+    boundary is found by bisection.
+    """
+    if delayed_loop_radius(phi, gamma, gain, 0) >= 1.0:
+        return None
+    if delayed_loop_radius(phi, gamma, gain, most) < 1.0:
+        return most
+    stable, unstable = 0, most
+    while unstable - stable > 1:
+        middle = (stable + unstable) // 2
+        if delayed_loop_radius(phi, gamma, gain, middle) < 1.0:
+            stable = middle
+        else:
+            unstable = middle
+    return stable
+
+
+def sigma_loop_delay_limit(alpha: float, eps: float, period: float,
+                           discretization: str = 'continuous'):
+    """
+    Return the largest delay (periods) the sigma-error loop of eq. (161) tolerates, or None.
+
+    e[k+1] = e[k] - K T e[k-d]: stable iff K T < 2 sin(pi / (2 (2d + 1))). With
+    the exact gain at 1 kHz, alpha = 50: 1 period at eps = 0.01 (spectral
+    radius 0.9966), 31 at eps = 1.
+    """
+    period = positive('period', period)
+    gain = sigma_gain(alpha, eps, period, discretization)
+    return max_stable_delay(1.0, period, gain)
