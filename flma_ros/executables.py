@@ -7,7 +7,7 @@ and by ``python -m flma_ros <exe>``.
 
 EXECUTABLES = {
     'model_demo': 'flma_ros.tools.model_demo:main',
-    'reproduce': 'flma_ros.tools.reproduce:main',
+    'reproduce': 'flma_ros.tools.reproduce.cli:main',
     'plant': 'flma_ros.ros.nodes.plant:main',
     'controller': 'flma_ros.ros.nodes.controller:main',
     'monitor': 'flma_ros.ros.nodes.monitor:main',

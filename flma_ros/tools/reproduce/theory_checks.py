@@ -1,0 +1,245 @@
+"""
+The paper's theory against the runs: Theorem 1, its bounds, sampled data, Example 2.
+
+Theorem 1 from its formulas for a k(eps), the bounds of its proof against the measured
+errors, the rate of eq. (260) against the measured one, the Monte Carlo runs over a box
+of initial states, where the printed gain is stable under zero-order hold, and Example 2
+(Fig. 15) with its eps family.
+"""
+
+import math
+import time
+
+from flma_ros import metrics
+from flma_ros.control.sampling import max_stable_loop_gain, stability_margin
+from flma_ros.sim.disturbance import Disturbance
+from flma_ros.sim.simulate import simulate, simulate_continuous
+from flma_ros.theory import example2
+from flma_ros.theory.theorem1 import (ACCELERATION_CHANNELS, appendix_bounds, BoundConstants,
+                                      channel_matrix, flma_lyapunov, flma_theorem,
+                                      flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4,
+                                      PAPER_SECTION_4)
+from flma_ros.tools.reproduce.scenarios import (CONTINUOUS, DURATION, model_error, SCENARIOS,
+                                                Setup)
+import numpy as np
+
+#: Monte Carlo box of initial states (uniform).
+BOX = {'theta': (-math.pi, math.pi), 'theta_dot': (-5.0, 5.0)}
+#: Example 2's eps family (eq. 248 with alpha_1 = alpha_2 = 52; eps = 1 is eq. 266).
+EXAMPLE2_EPS = (1.0, 0.1, 0.01)
+
+
+# -- Theorem 1 and the bounds of its proof -----------------------------------------------------
+
+def theorem_block(setup: Setup, k_gain: float) -> dict:
+    """Return Theorem 1 for eps = 0.01 (with and without disturbance) and eps = 1, one k."""
+    return {
+        'k_gain': k_gain,
+        'paper_disturbance': flma_theorem(0.01, setup.alpha, k_gain,
+                                          Disturbance.paper()).as_dict(),
+        'no_disturbance': flma_theorem(0.01, setup.alpha, k_gain).as_dict(),
+        'eps_1_no_disturbance': flma_theorem(1.0, setup.alpha, k_gain).as_dict(),
+        'eps_1_paper_disturbance': flma_theorem(1.0, setup.alpha, k_gain,
+                                                Disturbance.paper()).as_dict(),
+    }
+
+
+def bounds_check(result, eps: float, setup: Setup, disturbed: bool, theta_un=None) -> dict:
+    """
+    Compare the measured errors of one run with the bounds of Theorem 1's proof.
+
+    The channels are those of the disturbance (eqs. 111-112) and, with
+    ``theta_un`` (K, 4), the acceleration rows of a model error; sup ||theta||
+    and int ||theta||^2 are taken along the run. The constants are the
+    formulas' when the conditions hold, else Section 4's printed T = 2, T2 = 1
+    (for eps = 0.01; for another eps nothing is printed and no bound is given).
+    Returns the largest ratio measured / bound over t > 0 of each bound.
+    """
+    t = result.t
+    y = result.reference_position
+    e = metrics.output_error(result.q, result.qd, y)
+    eta = metrics.position_error(result.q, y)
+    channels, theta = [], np.zeros((t.size, 0))
+    if disturbed:
+        d = Disturbance.paper()
+        channels += list(d.channels)
+        theta = np.column_stack([theta] + [d.amplitude * np.sin(d.frequency * t + d.phase)]
+                                * len(d.channels))
+    if theta_un is not None:
+        channels += list(ACCELERATION_CHANNELS)
+        theta = np.column_stack([theta, theta_un])
+    theta_sq = np.sum(np.square(theta), axis=1)
+    bound = float(np.sqrt(theta_sq.max())) if theta.shape[1] else 0.0
+    q_star = channel_matrix(channels) if channels else np.zeros((8, 1))
+    theorem = flma_theorem_channels(q_star, bound, eps, setup.alpha, setup.k_gain)
+    if theorem.conditions_met:
+        constants = BoundConstants.from_theorem(theorem)
+    elif eps == PAPER_SECTION_4['eps']:
+        constants = BoundConstants.printed(theorem)
+    else:
+        return {'conditions_met': False, 'constants': None,
+                'note': 'conditions fail and the paper prints no constants for this eps'}
+    j = flma_lyapunov(e, eta, constants.k, setup.alpha)
+    norm_sq = np.square(metrics.error_norm(e, eta))
+    noise = np.concatenate([[0.0], np.cumsum(0.5 * (theta_sq[1:] + theta_sq[:-1])
+                                             * np.diff(t))])
+    rhs = appendix_bounds(constants, t - t[0], float(j[0]), float(norm_sq[0]), noise)
+    integral = np.concatenate([np.zeros((1, 4)), np.cumsum(
+        0.5 * (np.square(e[1:]) + np.square(e[:-1])) * np.diff(t)[:, None], axis=0)])
+    later = t > t[0]
+    measured = {'lyapunov_216': j, 'lyapunov_A19': j,
+                'pointwise_A20': np.max(np.abs(e), axis=1),
+                'integral_A5': np.max(integral, axis=1), 'norm_A26': norm_sq}
+    ratios = {name: float(np.max(measured[name][later] / rhs[name][later])) for name in rhs}
+    return {'conditions_met': theorem.conditions_met, 'constants': constants.as_dict(),
+            'theta_sup': bound, 'max_ratio': ratios,
+            'holds': {name: ratio <= 1.0 for name, ratio in ratios.items()}}
+
+
+def all_bounds(setup: Setup, scenarios: dict, uncertainty: dict) -> dict:
+    """Return ``bounds_check`` for every feedback-linearization run, continuous and sampled."""
+    out = {}
+    for name, (results, _) in scenarios.items():
+        method, eps, disturbed = SCENARIOS[name]
+        if method != 'feedback_linearization':
+            continue
+        out[name] = {block: bounds_check(results[block], eps, setup, disturbed)
+                     for block in ('continuous', 'sampled')}
+    for factor, (plant, entry) in uncertainty.items():
+        for case, (results, _) in entry.items():
+            out[f'uncertainty_{factor}_{case}'] = {
+                block: bounds_check(results[block], 0.01, setup, case == 'disturbed',
+                                    model_error(plant, setup.model, results[block]))
+                for block in ('continuous', 'sampled')}
+    return out
+
+
+def convergence(doc: dict) -> dict:
+    """Compare the rate of eq. (260) with the measured rate of the error norm."""
+    out = {}
+    for name, eps in (('fig2', 0.01), ('fig3', 1.0)):
+        s = doc['scenarios'][name]
+        entry = {'eps': eps, 'measured_norm_rate': {
+            block: s[block]['norm_rate_fit'] for block in ('continuous', 'sampled')}}
+        for key, k_gain in (('paper_k', K_GAIN_EQ_203), ('section4_k', K_GAIN_SECTION_4)):
+            th = flma_theorem(eps, doc['alpha'], k_gain)
+            # eq. (260) is the rate of J (A.18); the error norm's is half of it (A.21, A.26)
+            entry[key] = {'k_gain': k_gain, 'rate_260': th.rate, 'norm_rate': 0.5 * th.rate,
+                          'delta_max': th.delta_max, 'delta_min': th.delta_min}
+        out[name] = entry
+    return out
+
+
+# -- Monte Carlo, sampled data, Example 2 --------------------------------------------------------
+
+def box_states(n: int, seed: int):
+    """Return n uniform states of the Monte Carlo box; the first m of n are a draw of m."""
+    rng = np.random.default_rng(seed)
+    low = np.array([BOX['theta'][0]] * 4 + [BOX['theta_dot'][0]] * 4)
+    high = np.array([BOX['theta'][1]] * 4 + [BOX['theta_dot'][1]] * 4)
+    states = low + (high - low) * rng.random((n, 8))
+    return states[:, :4], states[:, 4:]
+
+
+def monte_carlo(setup: Setup, method: str, n: int, seed: int, tolerance: float = 1e-3):
+    """Simulate n initial states of the box theta in [-pi, pi], theta' in [-5, 5] at once."""
+    q0, qd0 = box_states(n, seed)
+    controller = setup.controller_for(method, 0.01 if method == 'feedback_linearization' else None)
+    started = time.perf_counter()
+    result = simulate(controller, setup.reference, q0, qd0, DURATION, setup.period,
+                      plant=setup.model, substeps=setup.substeps,
+                      record_every=int(round(DURATION / setup.period)))
+    elapsed = time.perf_counter() - started
+    y = result.reference_position[-1]
+    e = np.abs(metrics.output_error(result.q[-1], result.qd[-1], y)).max(axis=-1)
+    eta = np.abs(metrics.position_error(result.q[-1], y)).max(axis=-1)
+    e = np.where(result.diverged, np.inf, e)
+    converged = (e < tolerance) & (eta < 10.0 * tolerance) & ~result.diverged
+    return {'controller': method, 'n': n, 'seed': seed, 'tolerance': tolerance,
+            'box': {key: list(value) for key, value in BOX.items()},
+            'criterion': f'at 10 s max abs(sigma - y) < {tolerance:g} and max abs(theta - y) '
+                         f'< {10 * tolerance:g}',
+            'loop': 'sampled', 'converged_fraction': float(np.mean(converged)),
+            'diverged': int(np.sum(result.diverged)),
+            'worst_output_error_final': float(np.max(e)) if np.all(np.isfinite(e)) else None,
+            'worst_eta_final': float(np.max(eta)),
+            'wall_time_s': elapsed}
+
+
+def monte_carlo_continuous(setup: Setup, n: int, seed: int, tolerance: float = 1e-3):
+    """Run the first n states of the Monte Carlo box through the continuous-time loop."""
+    q0, qd0 = box_states(max(n, 1), seed)
+    controller = setup.controller_for('feedback_linearization', 0.01, continuous=True)
+    worst_e, worst_eta, converged, diverged = 0.0, 0.0, 0, 0
+    started = time.perf_counter()
+    for i in range(n):
+        result = simulate_continuous(controller, setup.reference, q0[i], qd0[i], DURATION,
+                                     plant=setup.model, **dict(CONTINUOUS, output_period=0.01))
+        y = result.reference_position[-1]
+        e = float(np.abs(metrics.output_error(result.q[-1], result.qd[-1], y)).max())
+        eta = float(np.abs(metrics.position_error(result.q[-1], y)).max())
+        ok = not result.diverged and result.t[-1] >= DURATION - 1e-9
+        diverged += int(not ok)
+        converged += int(ok and e < tolerance and eta < 10.0 * tolerance)
+        worst_e, worst_eta = max(worst_e, e), max(worst_eta, eta)
+    return {'controller': 'feedback_linearization', 'n': n, 'seed': seed,
+            'tolerance': tolerance, 'loop': 'continuous', 'states': 'the first n of the box draws',
+            'converged_fraction': converged / n if n else None, 'diverged': diverged,
+            'worst_output_error_final': worst_e, 'worst_eta_final': worst_eta,
+            'wall_time_s': time.perf_counter() - started}
+
+
+def sampled_data_check(setup: Setup) -> dict:
+    """State where the printed continuous gain is stable under zero-order hold, and show it."""
+    from flma_ros.control.feedback_linearization import FeedbackLinearization
+    eps, alpha = 0.01, setup.alpha
+
+    def run(period, duration=0.05):
+        naive = FeedbackLinearization(setup.model, eps, alpha, 'continuous')
+        result = simulate(naive, setup.reference, setup.q0, setup.qd0, duration, period,
+                          plant=setup.model)
+        e = np.abs(metrics.output_error(result.q, result.qd,
+                                        result.reference_position)).max(axis=1)
+        grows = np.nonzero(e > 100.0 * e[0])[0]
+        return result, e, (float(result.t[grows[0]]) if grows.size else None)
+
+    result, _, grows = run(setup.period)
+    limit = max_stable_loop_gain(0) * eps / alpha                     # T < 2 eps / alpha
+    probes = {}
+    for factor in (0.9, 1.1):
+        _, e, probe_grows = run(factor * limit, 0.2)
+        probes[f'{factor:g}'] = {'period': factor * limit, 'error_final': float(e[-1]),
+                                 'error_x100_after_s': probe_grows}
+    exact = stability_margin(alpha, eps, setup.period, 0, 'exact')
+    return {
+        'period': setup.period,
+        'continuous': stability_margin(alpha, eps, setup.period)._asdict(),
+        'exact': exact._asdict(),
+        'continuous_diverged': bool(result.diverged),
+        'continuous_error_x100_after_s': grows,
+        'max_stable_period': limit,
+        'max_stable_period_one_delay': max_stable_loop_gain(1) * eps / alpha,
+        'probes_at_limit': probes,
+        'exact_gain_over_printed': exact.gain / (alpha / eps),
+    }
+
+
+def example2_results() -> tuple:
+    """Return Example 2's numbers (eq. 266, x(0) = 0), its run and its eps family (eq. 248)."""
+    ex2 = example2.simulate(DURATION)
+    family, runs = [], {}
+    for eps in EXAMPLE2_EPS:
+        gains = (52.0 / eps**2, 52.0 / eps)                          # eq. (248), d = 2
+        run = example2.simulate(2.0 * DURATION, gains=gains, samples=20001)
+        runs[eps] = run
+        family.append({'eps': eps, 'gains': list(gains),
+                       'amplitude_after_10s': metrics.peak_after(
+                           run.t, run.tracking_error[:, None], DURATION)})
+    doc = {
+        'tracking_error_final': float(abs(ex2.tracking_error[-1])),
+        'tracking_error_peak_after_5s': metrics.peak_after(ex2.t, ex2.tracking_error[:, None],
+                                                           5.0),
+        'initial_state': [0.0, 0.0], 'gains': list(example2.GAINS_EQ_266),
+        'noise_amplitude': 0.1, 'eps_family': family,
+    }
+    return doc, ex2, runs
