@@ -12,6 +12,6 @@ EXECUTABLES = {
     'controller': 'flma_ros.ros.nodes.controller:main',
     'monitor': 'flma_ros.ros.nodes.monitor:main',
     'bringup': 'flma_ros.ros.nodes.bringup:main',
-    'analyze': 'flma_ros.tools.analyze:main',
+    'analyze': 'flma_ros.tools.analyze.cli:main',
     'design': 'flma_ros.theory.design:main',
 }
