@@ -13,5 +13,5 @@ EXECUTABLES = {
     'monitor': 'flma_ros.ros.nodes.monitor:main',
     'bringup': 'flma_ros.ros.nodes.bringup:main',
     'analyze': 'flma_ros.tools.analyze.cli:main',
-    'design': 'flma_ros.theory.design:main',
+    'design': 'flma_ros.tools.design:main',
 }

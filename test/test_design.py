@@ -112,7 +112,7 @@ def test_cli_json_and_errors(tmp_path):
 def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_path):
     from io import StringIO
     import re
-    from flma_ros.theory.design import print_report
+    from flma_ros.tools.design import print_report
     out = StringIO()
     path = print_report('flma_spec.py', flma, out, expressions=tmp_path / 'full.txt')
     text = out.getvalue()
@@ -134,7 +134,7 @@ def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_p
 
 def test_example2_report_prints_its_law_in_full(ex2, tmp_path):
     from io import StringIO
-    from flma_ros.theory.design import print_report
+    from flma_ros.tools.design import print_report
     out = StringIO()
     assert print_report('example2.yaml', ex2, out, tmp_path / 'x.txt') is None
     assert 'u = (-x2**2 - 1)*(52.0*x1 - 51.0*sin(t) - 52.0*cos(t) + 52.0*atan(x2))' \
