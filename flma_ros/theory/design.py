@@ -111,7 +111,22 @@ def load_spec(path) -> dict:
     return spec
 
 
-def _parse(spec: dict):
+class _System(NamedTuple):
+    """A parsed SPEC: sympy, the states, t, n and the expressions of the system."""
+
+    sp: object
+    states: list
+    t: object
+    n: int
+    f: object                   # sympy Matrix
+    g: list                     # one sympy Matrix per input
+    outputs: list
+    references: list
+    disturbance: list           # q_j*, one sympy Matrix per channel
+    eta: list
+
+
+def _parse(spec: dict) -> _System:
     sp = _sympy()
     for key in ('states', 'f', 'g', 'outputs'):
         if key not in spec:
@@ -152,7 +167,7 @@ def _parse(spec: dict):
     for e in [*f, *outputs, *eta] + [x for col in g for x in col]:
         if t in e.free_symbols:
             raise DesignError('SPEC: f, g, outputs and eta must not depend on t')
-    return sp, states, t, n, f, g, outputs, references, disturbance, eta
+    return _System(sp, states, t, n, f, g, outputs, references, disturbance, eta)
 
 
 def _lie(expr, field_, states):
@@ -181,17 +196,44 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
     ``rate`` [Hz] (else the SPEC's ``rate``, else none) is the control rate
     at which Step 6 checks the sampled-data loop.
     """
-    sp, states, t, n, f, g, outputs, references, q_star, eta = _parse(spec)
-    rate = spec.get('rate') if rate is None else rate
+    system = _parse(spec)
+    rate = _control_rate(spec.get('rate') if rate is None else rate)
+    rng = np.random.default_rng(seed)
+    degrees, chains, a_matrix, nonsingular = _step1(system, rng)
+    involutive = _step2(system, degrees, chains, rng)
+    alpha, lyapunov, eps = _step3(spec, degrees)
+    # Step 4: the J_non conditions (eqs. 242-244) for the given constants
+    constants = LyapunovConstants(**{k: float(v) for k, v in
+                                     (spec.get('j_non') or {}).items() if k != 'expression'})
+    j_non = {'checked': False, 'reason': 'd_o = n: no internal dynamics, Step 4 omitted'}
+    if system.eta:
+        j_non = _check_j_non(spec, system.sp, system.states, system.f, system.g, chains,
+                             system.eta, system.references, system.t, constants, rng)
+    theorem = _step5(spec, system, degrees, chains, alpha, eps, constants, rng)
+    # Step 6: the controller (eqs. 245-248) as a numpy function
+    control, law, u_b, u_v = _controller(system.sp, system.states, system.t, system.f, a_matrix,
+                                         chains, degrees, system.references, alpha, eps)
+    sampled = [] if rate is None else [sampled_gains([float(v) for v in a], eps, 1.0 / rate)
+                                       for a in alpha]
+    return Design(system.states, degrees, a_matrix, nonsingular, chains, system.eta,
+                  involutive, lyapunov, j_non, theorem, control, law, u_b, u_v, sampled)
+
+
+def _control_rate(rate):
+    """Return the control rate [Hz] or None; raise DesignError if it is not a positive number."""
     if rate is not None:
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or \
                 not (math.isfinite(rate) and rate > 0):
             raise DesignError(f'Step 6: rate must be a positive number of Hz, got {rate!r}')
-    rng = np.random.default_rng(seed)
-    m = len(outputs)
+    return rate
+
+
+def _step1(system: _System, rng):
+    """Return the relative degrees, the chains L_f^k sigma_i, A(x) and how A is nonsingular."""
+    sp, states, f, g, n = system.sp, system.states, system.f, system.g, system.n
     # Step 1: vector relative degree (eq. 232) and decoupling matrix (eq. 233)
     degrees, lie_chains, rows = [], [], []
-    for i, sigma in enumerate(outputs):
+    for i, sigma in enumerate(system.outputs):
         chain = [sigma]
         for d in range(1, n + 1):
             lg = [_lie(chain[-1], gj, states) for gj in g]
@@ -205,22 +247,32 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
             raise DesignError(f'Step 1: the relative degree of output {i + 1} ({sigma}) is not '
                               f'defined: L_g L_f^k sigma = 0 for every k < n = {n}')
     a_matrix = sp.Matrix(rows)
+    return degrees, lie_chains, a_matrix, _nonsingular(sp, states, a_matrix, rng)
+
+
+def _nonsingular(sp, states, a_matrix, rng) -> str:
+    """Return how the decoupling matrix was found nonsingular; raise DesignError if it is not."""
     det = a_matrix.det() if sum(sp.count_ops(e) for e in a_matrix) <= SYMBOLIC_LIMIT else None
     if det is not None and sp.simplify(det).is_number:
         if abs(float(det)) < 1e-12:
             raise DesignError(f'Step 1: the decoupling matrix A = {a_matrix.tolist()} is '
                               'singular (det A = 0)')
-        nonsingular = f'symbolically: det A = {sp.simplify(det)}'
-    else:
-        a_fn = sp.lambdify(states, a_matrix, 'numpy')
-        dets = [abs(np.linalg.det(np.asarray(a_fn(*x), dtype=float)))
-                for x in _samples(states, rng)]
-        if min(dets) < 1e-9:
-            raise DesignError('Step 1: the decoupling matrix is singular at a sampled state '
-                              f'(min |det A| = {min(dets):.3g})')
-        nonsingular = f'on {SAMPLES} sampled states: min |det A| = {min(dets):.4g}'
-        if det is not None:
-            nonsingular = f'det A = {sp.simplify(det)}; ' + nonsingular
+        return f'symbolically: det A = {sp.simplify(det)}'
+    a_fn = sp.lambdify(states, a_matrix, 'numpy')
+    dets = [abs(np.linalg.det(np.asarray(a_fn(*x), dtype=float)))
+            for x in _samples(states, rng)]
+    if min(dets) < 1e-9:
+        raise DesignError('Step 1: the decoupling matrix is singular at a sampled state '
+                          f'(min |det A| = {min(dets):.3g})')
+    nonsingular = f'on {SAMPLES} sampled states: min |det A| = {min(dets):.4g}'
+    if det is not None:
+        nonsingular = f'det A = {sp.simplify(det)}; ' + nonsingular
+    return nonsingular
+
+
+def _step2(system: _System, degrees, lie_chains, rng) -> str:
+    """Check the normal form (xi, eta); return how G was found involutive (eq. 235)."""
+    sp, states, g, eta, n = system.sp, system.states, system.g, system.eta, system.n
     d_total = sum(degrees)
     # Step 2: normal form (eqs. 236-238) and involutivity of G (eq. 235)
     if d_total < n and len(eta) != n - d_total:
@@ -238,6 +290,11 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
     if min(ranks) < n:
         raise DesignError('Step 2: the coordinates (xi, eta) are not a change of coordinates '
                           '(their Jacobian is singular at a sampled state)')
+    return _involutive(sp, states, g, rng)
+
+
+def _involutive(sp, states, g, rng) -> str:
+    """Return how G = span{g_j} was found involutive (eq. 235); raise DesignError if not."""
     g_matrix = sp.Matrix.hstack(*g)
     brackets = [g[b].jacobian(states) * g[a] - g[a].jacobian(states) * g[b]
                 for a in range(len(g)) for b in range(a + 1, len(g))]
@@ -251,9 +308,15 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
                 raise DesignError('Step 2: the distribution G = span{g_j} is not involutive '
                                   '(eq. 235)')
         involutive = 'every [g_a, g_b] lies in G on 50 sampled states'
+    return involutive
+
+
+def _step3(spec: dict, degrees):
+    """Return (alpha, the Lyapunov matrices P^i, eps); raise DesignError if unusable."""
     # Step 3: Hurwitz gains and Lyapunov matrices (eqs. 162, 178)
     alpha = spec.get('alpha')
-    if alpha is None or len(alpha) != m or any(len(a) != d for a, d in zip(alpha, degrees)):
+    if alpha is None or len(alpha) != len(degrees) or \
+            any(len(a) != d for a, d in zip(alpha, degrees)):
         raise DesignError(f'Step 3: alpha needs {degrees} coefficients per output, got {alpha}')
     try:
         lyapunov = [lyapunov_matrix([float(v) for v in a]) for a in alpha]
@@ -262,13 +325,12 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
     eps = float(spec.get('eps', 0.01))
     if not (eps > 0 and math.isfinite(eps)):
         raise DesignError(f'Step 3: eps must be positive, got {eps}')
-    # Step 4: the J_non conditions (eqs. 242-244) for the given constants
-    constants = LyapunovConstants(**{k: float(v) for k, v in
-                                     (spec.get('j_non') or {}).items() if k != 'expression'})
-    j_non = {'checked': False, 'reason': 'd_o = n: no internal dynamics, Step 4 omitted'}
-    if eta:
-        j_non = _check_j_non(spec, sp, states, f, g, lie_chains, eta, references, t, constants,
-                             rng)
+    return alpha, lyapunov, eps
+
+
+def _step5(spec: dict, system: _System, degrees, lie_chains, alpha, eps, constants, rng):
+    """Return Theorem 1's result with phi_xi and phi_eta from the disturbance channels."""
+    sp, states, eta, q_star = system.sp, system.states, system.eta, system.disturbance
     # Step 5: Theorem 1 with phi from the disturbance channels (eqs. 257-258)
     phi_xi, phi_eta = [], None
     points = _samples(states, rng)
@@ -288,15 +350,8 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
     else:
         phi_xi = [np.zeros((d, 1)) for d in degrees]
     k = float(spec.get('k_gain', 2000.0)) * math.sqrt(eps)
-    theorem = theorem1(eps, k, [[float(v) for v in a] for a in alpha], phi_xi, phi_eta,
-                       float(spec.get('disturbance_bound', 0.0)), constants)
-    # Step 6: the controller (eqs. 245-248) as a numpy function
-    control, law, u_b, u_v = _controller(sp, states, t, f, a_matrix, lie_chains, degrees,
-                                         references, alpha, eps)
-    sampled = [] if rate is None else [sampled_gains([float(v) for v in a], eps, 1.0 / rate)
-                                       for a in alpha]
-    return Design(states, degrees, a_matrix, nonsingular, lie_chains, eta, involutive,
-                  lyapunov, j_non, theorem, control, law, u_b, u_v, sampled)
+    return theorem1(eps, k, [[float(v) for v in a] for a in alpha], phi_xi, phi_eta,
+                    float(spec.get('disturbance_bound', 0.0)), constants)
 
 
 class SampledGain(NamedTuple):
