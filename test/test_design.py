@@ -188,6 +188,24 @@ def test_sampled_gains_of_a_second_order_output(period):
     assert (period == 0.05) is (not gain.stable)         # 52 1/s at 20 Hz is too fast
 
 
+@pytest.mark.parametrize('alpha', [[1.0, 2.0], [1.0, 3.0, 3.0]])
+@pytest.mark.parametrize('period', [1e-3, 0.05])
+def test_sampled_gains_of_repeated_poles(alpha, period):
+    """
+    (s + 1)^2 and (s + 1)^3, whose poles place_poles cannot place: the held loop's are e^-T.
+
+    Its characteristic polynomial is compared in w = z - 1, (w + 1 - e^-T)^d,
+    whose coefficients are T^k small: in z they would hide the gains' errors.
+    """
+    import math
+    from flma_ros.theory.design import sampled_gains
+    gain = sampled_gains(alpha, 1.0, period)
+    order = len(alpha)
+    held = _held_map(np.array(gain.exact_gains), period)
+    expected = np.poly(np.full(order, math.expm1(-period)))
+    np.testing.assert_allclose(np.poly(held - np.eye(order)), expected, rtol=1e-9)
+
+
 def test_cli_rate_and_the_unstable_gain(tmp_path):
     result = subprocess.run([sys.executable, '-m', 'flma_ros', 'design',
                              str(EXAMPLES / 'example2.yaml'), '--rate', '20'],

@@ -41,6 +41,7 @@ import numpy as np
 
 SAMPLES = 200
 SYMBOLIC_LIMIT = 400        # count_ops above which a check is done on samples instead
+CLUSTER = 1e-4              # held-loop poles closer than this are placed as repeated ones
 
 
 class DesignError(ValueError):
@@ -382,12 +383,12 @@ class SampledGain(NamedTuple):
 
 def held_chain(order: int, period: float):
     """Return (Ad, Bd) of d integrators x = [e, e', ..., e^(d-1)] under zero-order hold."""
-    from scipy.linalg import expm
-    block = np.zeros((order + 1, order + 1))
-    block[np.arange(order - 1), np.arange(1, order)] = 1.0          # x_k' = x_(k+1)
-    block[order - 1, order] = 1.0                                   # x_(d-1)' = v
-    exact = expm(block * period)
-    return exact[:order, :order], exact[:order, order]
+    from scipy.signal import cont2discrete
+    a = np.eye(order, k=1)                                          # x_k' = x_(k+1)
+    b = np.eye(order)[:, -1:]                                       # x_(d-1)' = v
+    ad, bd, _, _, _ = cont2discrete((a, b, np.eye(order), np.zeros((order, 1))), period,
+                                    method='zoh')
+    return ad, bd[:, 0]
 
 
 def sampled_gains(alpha, eps: float, period: float) -> SampledGain:
@@ -398,14 +399,51 @@ def sampled_gains(alpha, eps: float, period: float) -> SampledGain:
     radius = float(np.max(np.abs(np.linalg.eigvals(ad - np.outer(bd, gains)))))
     poles = np.roots(np.concatenate([[1.0], gains[::-1]]))          # s^d + sum K_k s^k
     images = np.exp(poles * period)
-    # Ackermann: K = e_d^T W^-1 phi(Ad), W = [Bd, Ad Bd, ...], phi(z) = prod (z - exp(lambda T))
-    phi = np.real(np.poly(images))
-    phi_ad = sum(c * np.linalg.matrix_power(ad, order - i) for i, c in enumerate(phi))
-    controllability = np.column_stack([np.linalg.matrix_power(ad, k) @ bd
-                                       for k in range(order)])
-    exact = np.linalg.solve(controllability.T, np.eye(order)[:, -1]) @ phi_ad
+    exact = _placed_gains(ad, bd, images) if _distinct(images) else \
+        _repeated_gains(poles, period)
     return SampledGain(float(period), tuple(gains.tolist()), radius, radius < 1.0,
                        tuple(float(v) for v in exact), tuple(images.tolist()))
+
+
+def _distinct(images) -> bool:
+    """
+    Tell whether no two held-loop poles are closer than CLUSTER.
+
+    place_poles rejects a pole repeated more than rank(Bd) = 1 times, and
+    loses digits as poles merge (the single input's gain comes from the
+    closed loop's eigenvectors, which turn parallel); np.roots splits a root
+    of multiplicity m into a cluster about 1e-16^(1/m) wide, so exact
+    repetition alone does not find them.
+    """
+    gaps = np.abs(images[:, None] - images[None, :])[np.triu_indices(images.size, 1)]
+    return not (gaps.size and gaps.min() < CLUSTER)
+
+
+def _placed_gains(ad, bd, images) -> np.ndarray:
+    """Return K with eig(Ad - Bd K) = images (scipy.signal.place_poles)."""
+    from scipy.signal import place_poles
+    return place_poles(ad, bd[:, None], images).gain_matrix[0]
+
+
+def _repeated_gains(poles, period: float) -> np.ndarray:
+    """
+    Return K with eig(Ad - Bd K) = exp(poles T) from the held chain's characteristic polynomial.
+
+    For repeated (or clustered) poles. With M = Ad - I (nilpotent, M^d = 0),
+    det(w I - M + Bd K) = w^d + sum_j (K M^j Bd) w^(d-1-j) in w = z - 1
+    (matrix determinant lemma), so K M^j Bd must be the coefficients c_j of
+    prod_i (w - (exp(lambda_i T) - 1)). With S = diag(1, T, ..., T^(d-1)),
+    M = S^-1 M1 S and Bd = T^d S^-1 b1, where M1[i, j] = 1/(j-i)! (j > i)
+    and b1[i] = 1/(d-i)! do not depend on T: K_k = T^(k-d) (c W1^-1)_k with
+    W1 = [b1, M1 b1, ..., M1^(d-1) b1], small and well conditioned.
+    """
+    order = len(poles)
+    c = np.real(np.poly(np.expm1(poles * period)))[1:]
+    m1 = np.array([[1.0 / math.factorial(j - i) if j > i else 0.0 for j in range(order)]
+                   for i in range(order)])
+    b1 = np.array([1.0 / math.factorial(order - i) for i in range(order)])
+    w1 = np.column_stack([np.linalg.matrix_power(m1, j) @ b1 for j in range(order)])
+    return np.linalg.solve(w1.T, c) * period ** (np.arange(order) - order)
 
 
 def _controller(sp, states, t, f, a_matrix, chains, degrees, references, alpha, eps):
