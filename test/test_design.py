@@ -112,7 +112,7 @@ def test_cli_json_and_errors(tmp_path):
 def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_path):
     from io import StringIO
     import re
-    from flma_ros.theory.design import print_report
+    from flma_ros.tools.design import print_report
     out = StringIO()
     path = print_report('flma_spec.py', flma, out, expressions=tmp_path / 'full.txt')
     text = out.getvalue()
@@ -134,7 +134,7 @@ def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_p
 
 def test_example2_report_prints_its_law_in_full(ex2, tmp_path):
     from io import StringIO
-    from flma_ros.theory.design import print_report
+    from flma_ros.tools.design import print_report
     out = StringIO()
     assert print_report('example2.yaml', ex2, out, tmp_path / 'x.txt') is None
     assert 'u = (-x2**2 - 1)*(52.0*x1 - 51.0*sin(t) - 52.0*cos(t) + 52.0*atan(x2))' \
@@ -186,6 +186,24 @@ def test_sampled_gains_of_a_second_order_output(period):
     exact = np.sort(np.linalg.eigvals(_held_map(np.array(gain.exact_gains), period)).real)
     np.testing.assert_allclose(exact, np.sort(np.exp(poles * period)), rtol=1e-8)
     assert (period == 0.05) is (not gain.stable)         # 52 1/s at 20 Hz is too fast
+
+
+@pytest.mark.parametrize('alpha', [[1.0, 2.0], [1.0, 3.0, 3.0]])
+@pytest.mark.parametrize('period', [1e-3, 0.05])
+def test_sampled_gains_of_repeated_poles(alpha, period):
+    """
+    (s + 1)^2 and (s + 1)^3, whose poles place_poles cannot place: the held loop's are e^-T.
+
+    Its characteristic polynomial is compared in w = z - 1, (w + 1 - e^-T)^d,
+    whose coefficients are T^k small: in z they would hide the gains' errors.
+    """
+    import math
+    from flma_ros.theory.design import sampled_gains
+    gain = sampled_gains(alpha, 1.0, period)
+    order = len(alpha)
+    held = _held_map(np.array(gain.exact_gains), period)
+    expected = np.poly(np.full(order, math.expm1(-period)))
+    np.testing.assert_allclose(np.poly(held - np.eye(order)), expected, rtol=1e-9)
 
 
 def test_cli_rate_and_the_unstable_gain(tmp_path):

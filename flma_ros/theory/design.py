@@ -23,24 +23,25 @@ x' = f(x) + sum_j g_j(x) u_j + sum_j q_j* theta_noise_j with outputs sigma_i(x):
 and decoupling matrix (Step 1), the normal form and involutivity (Step 2),
 the Lyapunov matrices (Step 3), the J_non checks (Step 4), Theorem 1 (Step 5,
 ``flma_ros.theory.theorem1``) and the controller of eq. (245) as a numpy function
-(Step 6). A failed step raises DesignError naming it.
+(Step 6), with its sampled-data check at a control rate (SampledGain). A
+failed step raises DesignError naming it.
+
+This module is the computation only; the readable report, the expressions
+file and the ``design`` command line are ``flma_ros.tools.design``.
 """
 
 from dataclasses import dataclass, field
-import json
 import math
 from pathlib import Path
 import runpy
-import sys
 from typing import Callable, List, NamedTuple, Optional, Tuple
 
 from flma_ros.theory.theorem1 import lyapunov_matrix, LyapunovConstants, theorem1
-from flma_ros.tools.cli import ArgumentParser
 import numpy as np
 
 SAMPLES = 200
 SYMBOLIC_LIMIT = 400        # count_ops above which a check is done on samples instead
-PRINT_LIMIT = 200           # characters of an expression printed in the report
+CLUSTER = 1e-4              # held-loop poles closer than this are placed as repeated ones
 
 
 class DesignError(ValueError):
@@ -111,7 +112,22 @@ def load_spec(path) -> dict:
     return spec
 
 
-def _parse(spec: dict):
+class _System(NamedTuple):
+    """A parsed SPEC: sympy, the states, t, n and the expressions of the system."""
+
+    sp: object
+    states: list
+    t: object
+    n: int
+    f: object                   # sympy Matrix
+    g: list                     # one sympy Matrix per input
+    outputs: list
+    references: list
+    disturbance: list           # q_j*, one sympy Matrix per channel
+    eta: list
+
+
+def _parse(spec: dict) -> _System:
     sp = _sympy()
     for key in ('states', 'f', 'g', 'outputs'):
         if key not in spec:
@@ -152,7 +168,7 @@ def _parse(spec: dict):
     for e in [*f, *outputs, *eta] + [x for col in g for x in col]:
         if t in e.free_symbols:
             raise DesignError('SPEC: f, g, outputs and eta must not depend on t')
-    return sp, states, t, n, f, g, outputs, references, disturbance, eta
+    return _System(sp, states, t, n, f, g, outputs, references, disturbance, eta)
 
 
 def _lie(expr, field_, states):
@@ -181,17 +197,44 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
     ``rate`` [Hz] (else the SPEC's ``rate``, else none) is the control rate
     at which Step 6 checks the sampled-data loop.
     """
-    sp, states, t, n, f, g, outputs, references, q_star, eta = _parse(spec)
-    rate = spec.get('rate') if rate is None else rate
+    system = _parse(spec)
+    rate = _control_rate(spec.get('rate') if rate is None else rate)
+    rng = np.random.default_rng(seed)
+    degrees, chains, a_matrix, nonsingular = _step1(system, rng)
+    involutive = _step2(system, degrees, chains, rng)
+    alpha, lyapunov, eps = _step3(spec, degrees)
+    # Step 4: the J_non conditions (eqs. 242-244) for the given constants
+    constants = LyapunovConstants(**{k: float(v) for k, v in
+                                     (spec.get('j_non') or {}).items() if k != 'expression'})
+    j_non = {'checked': False, 'reason': 'd_o = n: no internal dynamics, Step 4 omitted'}
+    if system.eta:
+        j_non = _check_j_non(spec, system.sp, system.states, system.f, system.g, chains,
+                             system.eta, system.references, system.t, constants, rng)
+    theorem = _step5(spec, system, degrees, chains, alpha, eps, constants, rng)
+    # Step 6: the controller (eqs. 245-248) as a numpy function
+    control, law, u_b, u_v = _controller(system.sp, system.states, system.t, system.f, a_matrix,
+                                         chains, degrees, system.references, alpha, eps)
+    sampled = [] if rate is None else [sampled_gains([float(v) for v in a], eps, 1.0 / rate)
+                                       for a in alpha]
+    return Design(system.states, degrees, a_matrix, nonsingular, chains, system.eta,
+                  involutive, lyapunov, j_non, theorem, control, law, u_b, u_v, sampled)
+
+
+def _control_rate(rate):
+    """Return the control rate [Hz] or None; raise DesignError if it is not a positive number."""
     if rate is not None:
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or \
                 not (math.isfinite(rate) and rate > 0):
             raise DesignError(f'Step 6: rate must be a positive number of Hz, got {rate!r}')
-    rng = np.random.default_rng(seed)
-    m = len(outputs)
+    return rate
+
+
+def _step1(system: _System, rng):
+    """Return the relative degrees, the chains L_f^k sigma_i, A(x) and how A is nonsingular."""
+    sp, states, f, g, n = system.sp, system.states, system.f, system.g, system.n
     # Step 1: vector relative degree (eq. 232) and decoupling matrix (eq. 233)
     degrees, lie_chains, rows = [], [], []
-    for i, sigma in enumerate(outputs):
+    for i, sigma in enumerate(system.outputs):
         chain = [sigma]
         for d in range(1, n + 1):
             lg = [_lie(chain[-1], gj, states) for gj in g]
@@ -205,22 +248,32 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
             raise DesignError(f'Step 1: the relative degree of output {i + 1} ({sigma}) is not '
                               f'defined: L_g L_f^k sigma = 0 for every k < n = {n}')
     a_matrix = sp.Matrix(rows)
+    return degrees, lie_chains, a_matrix, _nonsingular(sp, states, a_matrix, rng)
+
+
+def _nonsingular(sp, states, a_matrix, rng) -> str:
+    """Return how the decoupling matrix was found nonsingular; raise DesignError if it is not."""
     det = a_matrix.det() if sum(sp.count_ops(e) for e in a_matrix) <= SYMBOLIC_LIMIT else None
     if det is not None and sp.simplify(det).is_number:
         if abs(float(det)) < 1e-12:
             raise DesignError(f'Step 1: the decoupling matrix A = {a_matrix.tolist()} is '
                               'singular (det A = 0)')
-        nonsingular = f'symbolically: det A = {sp.simplify(det)}'
-    else:
-        a_fn = sp.lambdify(states, a_matrix, 'numpy')
-        dets = [abs(np.linalg.det(np.asarray(a_fn(*x), dtype=float)))
-                for x in _samples(states, rng)]
-        if min(dets) < 1e-9:
-            raise DesignError('Step 1: the decoupling matrix is singular at a sampled state '
-                              f'(min |det A| = {min(dets):.3g})')
-        nonsingular = f'on {SAMPLES} sampled states: min |det A| = {min(dets):.4g}'
-        if det is not None:
-            nonsingular = f'det A = {sp.simplify(det)}; ' + nonsingular
+        return f'symbolically: det A = {sp.simplify(det)}'
+    a_fn = sp.lambdify(states, a_matrix, 'numpy')
+    dets = [abs(np.linalg.det(np.asarray(a_fn(*x), dtype=float)))
+            for x in _samples(states, rng)]
+    if min(dets) < 1e-9:
+        raise DesignError('Step 1: the decoupling matrix is singular at a sampled state '
+                          f'(min |det A| = {min(dets):.3g})')
+    nonsingular = f'on {SAMPLES} sampled states: min |det A| = {min(dets):.4g}'
+    if det is not None:
+        nonsingular = f'det A = {sp.simplify(det)}; ' + nonsingular
+    return nonsingular
+
+
+def _step2(system: _System, degrees, lie_chains, rng) -> str:
+    """Check the normal form (xi, eta); return how G was found involutive (eq. 235)."""
+    sp, states, g, eta, n = system.sp, system.states, system.g, system.eta, system.n
     d_total = sum(degrees)
     # Step 2: normal form (eqs. 236-238) and involutivity of G (eq. 235)
     if d_total < n and len(eta) != n - d_total:
@@ -238,6 +291,11 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
     if min(ranks) < n:
         raise DesignError('Step 2: the coordinates (xi, eta) are not a change of coordinates '
                           '(their Jacobian is singular at a sampled state)')
+    return _involutive(sp, states, g, rng)
+
+
+def _involutive(sp, states, g, rng) -> str:
+    """Return how G = span{g_j} was found involutive (eq. 235); raise DesignError if not."""
     g_matrix = sp.Matrix.hstack(*g)
     brackets = [g[b].jacobian(states) * g[a] - g[a].jacobian(states) * g[b]
                 for a in range(len(g)) for b in range(a + 1, len(g))]
@@ -251,9 +309,15 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
                 raise DesignError('Step 2: the distribution G = span{g_j} is not involutive '
                                   '(eq. 235)')
         involutive = 'every [g_a, g_b] lies in G on 50 sampled states'
+    return involutive
+
+
+def _step3(spec: dict, degrees):
+    """Return (alpha, the Lyapunov matrices P^i, eps); raise DesignError if unusable."""
     # Step 3: Hurwitz gains and Lyapunov matrices (eqs. 162, 178)
     alpha = spec.get('alpha')
-    if alpha is None or len(alpha) != m or any(len(a) != d for a, d in zip(alpha, degrees)):
+    if alpha is None or len(alpha) != len(degrees) or \
+            any(len(a) != d for a, d in zip(alpha, degrees)):
         raise DesignError(f'Step 3: alpha needs {degrees} coefficients per output, got {alpha}')
     try:
         lyapunov = [lyapunov_matrix([float(v) for v in a]) for a in alpha]
@@ -262,13 +326,12 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
     eps = float(spec.get('eps', 0.01))
     if not (eps > 0 and math.isfinite(eps)):
         raise DesignError(f'Step 3: eps must be positive, got {eps}')
-    # Step 4: the J_non conditions (eqs. 242-244) for the given constants
-    constants = LyapunovConstants(**{k: float(v) for k, v in
-                                     (spec.get('j_non') or {}).items() if k != 'expression'})
-    j_non = {'checked': False, 'reason': 'd_o = n: no internal dynamics, Step 4 omitted'}
-    if eta:
-        j_non = _check_j_non(spec, sp, states, f, g, lie_chains, eta, references, t, constants,
-                             rng)
+    return alpha, lyapunov, eps
+
+
+def _step5(spec: dict, system: _System, degrees, lie_chains, alpha, eps, constants, rng):
+    """Return Theorem 1's result with phi_xi and phi_eta from the disturbance channels."""
+    sp, states, eta, q_star = system.sp, system.states, system.eta, system.disturbance
     # Step 5: Theorem 1 with phi from the disturbance channels (eqs. 257-258)
     phi_xi, phi_eta = [], None
     points = _samples(states, rng)
@@ -288,15 +351,8 @@ def design(spec: dict, seed: int = 0, rate: Optional[float] = None) -> Design:
     else:
         phi_xi = [np.zeros((d, 1)) for d in degrees]
     k = float(spec.get('k_gain', 2000.0)) * math.sqrt(eps)
-    theorem = theorem1(eps, k, [[float(v) for v in a] for a in alpha], phi_xi, phi_eta,
-                       float(spec.get('disturbance_bound', 0.0)), constants)
-    # Step 6: the controller (eqs. 245-248) as a numpy function
-    control, law, u_b, u_v = _controller(sp, states, t, f, a_matrix, lie_chains, degrees,
-                                         references, alpha, eps)
-    sampled = [] if rate is None else [sampled_gains([float(v) for v in a], eps, 1.0 / rate)
-                                       for a in alpha]
-    return Design(states, degrees, a_matrix, nonsingular, lie_chains, eta, involutive,
-                  lyapunov, j_non, theorem, control, law, u_b, u_v, sampled)
+    return theorem1(eps, k, [[float(v) for v in a] for a in alpha], phi_xi, phi_eta,
+                    float(spec.get('disturbance_bound', 0.0)), constants)
 
 
 class SampledGain(NamedTuple):
@@ -327,12 +383,12 @@ class SampledGain(NamedTuple):
 
 def held_chain(order: int, period: float):
     """Return (Ad, Bd) of d integrators x = [e, e', ..., e^(d-1)] under zero-order hold."""
-    from scipy.linalg import expm
-    block = np.zeros((order + 1, order + 1))
-    block[np.arange(order - 1), np.arange(1, order)] = 1.0          # x_k' = x_(k+1)
-    block[order - 1, order] = 1.0                                   # x_(d-1)' = v
-    exact = expm(block * period)
-    return exact[:order, :order], exact[:order, order]
+    from scipy.signal import cont2discrete
+    a = np.eye(order, k=1)                                          # x_k' = x_(k+1)
+    b = np.eye(order)[:, -1:]                                       # x_(d-1)' = v
+    ad, bd, _, _, _ = cont2discrete((a, b, np.eye(order), np.zeros((order, 1))), period,
+                                    method='zoh')
+    return ad, bd[:, 0]
 
 
 def sampled_gains(alpha, eps: float, period: float) -> SampledGain:
@@ -343,14 +399,51 @@ def sampled_gains(alpha, eps: float, period: float) -> SampledGain:
     radius = float(np.max(np.abs(np.linalg.eigvals(ad - np.outer(bd, gains)))))
     poles = np.roots(np.concatenate([[1.0], gains[::-1]]))          # s^d + sum K_k s^k
     images = np.exp(poles * period)
-    # Ackermann: K = e_d^T W^-1 phi(Ad), W = [Bd, Ad Bd, ...], phi(z) = prod (z - exp(lambda T))
-    phi = np.real(np.poly(images))
-    phi_ad = sum(c * np.linalg.matrix_power(ad, order - i) for i, c in enumerate(phi))
-    controllability = np.column_stack([np.linalg.matrix_power(ad, k) @ bd
-                                       for k in range(order)])
-    exact = np.linalg.solve(controllability.T, np.eye(order)[:, -1]) @ phi_ad
+    exact = _placed_gains(ad, bd, images) if _distinct(images) else \
+        _repeated_gains(poles, period)
     return SampledGain(float(period), tuple(gains.tolist()), radius, radius < 1.0,
                        tuple(float(v) for v in exact), tuple(images.tolist()))
+
+
+def _distinct(images) -> bool:
+    """
+    Tell whether no two held-loop poles are closer than CLUSTER.
+
+    place_poles rejects a pole repeated more than rank(Bd) = 1 times, and
+    loses digits as poles merge (the single input's gain comes from the
+    closed loop's eigenvectors, which turn parallel); np.roots splits a root
+    of multiplicity m into a cluster about 1e-16^(1/m) wide, so exact
+    repetition alone does not find them.
+    """
+    gaps = np.abs(images[:, None] - images[None, :])[np.triu_indices(images.size, 1)]
+    return not (gaps.size and gaps.min() < CLUSTER)
+
+
+def _placed_gains(ad, bd, images) -> np.ndarray:
+    """Return K with eig(Ad - Bd K) = images (scipy.signal.place_poles)."""
+    from scipy.signal import place_poles
+    return place_poles(ad, bd[:, None], images).gain_matrix[0]
+
+
+def _repeated_gains(poles, period: float) -> np.ndarray:
+    """
+    Return K with eig(Ad - Bd K) = exp(poles T) from the held chain's characteristic polynomial.
+
+    For repeated (or clustered) poles. With M = Ad - I (nilpotent, M^d = 0),
+    det(w I - M + Bd K) = w^d + sum_j (K M^j Bd) w^(d-1-j) in w = z - 1
+    (matrix determinant lemma), so K M^j Bd must be the coefficients c_j of
+    prod_i (w - (exp(lambda_i T) - 1)). With S = diag(1, T, ..., T^(d-1)),
+    M = S^-1 M1 S and Bd = T^d S^-1 b1, where M1[i, j] = 1/(j-i)! (j > i)
+    and b1[i] = 1/(d-i)! do not depend on T: K_k = T^(k-d) (c W1^-1)_k with
+    W1 = [b1, M1 b1, ..., M1^(d-1) b1], small and well conditioned.
+    """
+    order = len(poles)
+    c = np.real(np.poly(np.expm1(poles * period)))[1:]
+    m1 = np.array([[1.0 / math.factorial(j - i) if j > i else 0.0 for j in range(order)]
+                   for i in range(order)])
+    b1 = np.array([1.0 / math.factorial(order - i) for i in range(order)])
+    w1 = np.column_stack([np.linalg.matrix_power(m1, j) @ b1 for j in range(order)])
+    return np.linalg.solve(w1.T, c) * period ** (np.arange(order) - order)
 
 
 def _controller(sp, states, t, f, a_matrix, chains, degrees, references, alpha, eps):
@@ -424,176 +517,3 @@ def _check_j_non(spec, sp, states, f, g, chains, eta, references, t, constants, 
                           'to check J_non on')
     return {'checked': True, 'J_non': str(j), 'worst_violation': worst, 'holds': ok,
             'note': f'(a)-(c) checked on {used} sampled states with e = 0'}
-
-
-class _Expressions:
-    """Shows short expressions, summarizes long ones and keeps them for the expressions file."""
-
-    def __init__(self):
-        self.full = []                      # (label, text)
-
-    def show(self, label: str, value) -> str:
-        """Return the text of ``value``, or its size and operation count if it is long."""
-        text = str(value.tolist() if hasattr(value, 'tolist') else value)
-        if len(text) <= PRINT_LIMIT:
-            return text
-        self.full.append((label, text))
-        sp = _sympy()
-        items = list(value) if hasattr(value, '__iter__') and not isinstance(value, str) \
-            else [value]
-        flat = [e for item in items for e in (item if isinstance(item, (list, tuple))
-                                              else [item])]
-        ops = sum(sp.count_ops(e) for e in flat)
-        shape = f'{value.shape[0]}x{value.shape[1]} matrix' if hasattr(value, 'shape') \
-            else f'{len(flat)} expressions'
-        return f'<{shape}: {len(text):,} characters, {ops:,} operations; in the expressions file>'
-
-    def write(self, path: Path, name: str):
-        """Write every summarized expression in full."""
-        with Path(path).open('w') as handle:
-            handle.write(f'# design of {name}: the expressions the report summarizes\n')
-            for label, text in self.full:
-                handle.write(f'\n## {label}\n{text}\n')
-
-
-def _step4(j_non: dict) -> str:
-    if not j_non.get('checked'):
-        return f"omitted ({j_non['reason'].replace(', Step 4 omitted', '')})"
-    worst, holds = j_non['worst_violation'], j_non['holds']
-    conditions = {'a': '(a) omega1 |eta|^2 <= J_non <= omega2 |eta|^2 (eq. 242)',
-                  'b': '(b) dJ_non/deta . rho_non(t, eta, 0) <= -16 alpha_x J_non (eq. 243)',
-                  'c': '(c) |dJ_non/deta| <= omega3 |eta| (eq. 244)'}
-    parts = [f"{text}: {'holds' if holds[key] else 'FAILS'} (worst violation "
-             f'{worst[key]:.3g})' for key, text in conditions.items()]
-    return f"J_non = {j_non['J_non']}; {j_non['note']}:\n        " + '\n        '.join(parts)
-
-
-def _sampled(result: Design, rate_source: str) -> List[str]:
-    if not result.sampled:
-        return ['sampled-data check: no control rate (SPEC rate or --rate)']
-    period = result.sampled[0].period
-    lines = [f'sampled every T = {period:g} s ({1 / period:g} Hz, {rate_source}), '
-             'zero-order hold:']
-    groups = {}
-    for i, gain in enumerate(result.sampled):
-        groups.setdefault((gain.continuous_gains, gain.period), []).append((i, gain))
-    for members in groups.values():
-        outputs = ', '.join(str(i + 1) for i, _ in members)
-        gain = members[0][1]
-        which = f"output{'s' if len(members) > 1 else ''} {outputs}"
-        if len(gain.continuous_gains) == 1:
-            k, exact = gain.continuous_gains[0], gain.exact_gains[0]
-            verdict = 'stable' if gain.stable else 'UNSTABLE'
-            lines.append(f'{which}: the continuous gain alpha/eps = {k:g} 1/s is {verdict} at '
-                         f'this rate (held-loop pole {1 - k * period:.4g}, |z| < 1 needed); '
-                         f'the exact sampled-data gain (1 - exp(-alpha T / eps)) / T = '
-                         f'{exact:.6g} 1/s puts it at exp(-alpha T / eps) = '
-                         f'{gain.exact_poles[0].real:.4g}')
-        else:
-            verdict = 'stable' if gain.stable else 'UNSTABLE'
-            lines.append(f'{which}: the continuous gains eps^(k-d) alpha_(k+1) = '
-                         f'{[float(f"{k:.6g}") for k in gain.continuous_gains]} are {verdict} '
-                         f'at this rate (spectral radius {gain.continuous_radius:.4g}); the '
-                         'exact sampled-data gains '
-                         f'{[float(f"{k:.6g}") for k in gain.exact_gains]} put the poles at '
-                         'exp(lambda_i T)')
-    return lines
-
-
-def print_report(name: str, result: Design, out=None, expressions: Optional[Path] = None,
-                 rate_source: str = 'from the SPEC') -> Optional[Path]:
-    """
-    Print the readable report; long expressions are summarized.
-
-    The summarized expressions are written in full to ``expressions``
-    (default ``<SPEC name>_expressions.txt`` in the current directory),
-    whose path is returned; None when nothing was summarized.
-    """
-    out = out or sys.stdout
-    shown = _Expressions()
-    r = result.report()
-    print(f'design of {name}', file=out)
-    print(f"Step 1: relative degrees {r['step1']['relative_degrees']}; "
-          f"A = {shown.show('Step 1: decoupling matrix A (eq. 233)', result.decoupling_matrix)}"
-          f"; nonsingular {r['step1']['nonsingular']}", file=out)
-    print(f"Step 2: xi = {shown.show('Step 2: xi (eq. 236)', result.xi)}; eta = "
-          f"{shown.show('Step 2: eta (eq. 237)', result.eta)}; {r['step2']['involutive']}",
-          file=out)
-    print(f"Step 3: P = {shown.show('Step 3: P (eq. 178)', r['step3']['lyapunov'])}", file=out)
-    print(f"Step 4: {_step4(r['step4'])}", file=out)
-    th = r['step5']
-    print(f"Step 5: H11 = {th['H11']:.4g}, H12 = {th['H12']:.4g}, H22 = {th['H22']:.4g}, "
-          f"T = {th['T']:.4g}, T2 = {th['T2']:.4g}, rate = {th['rate']:.4g}, radius = "
-          f"{th['radius']}: {th['verdict']}", file=out)
-    law = [line for line in result.law if not line.startswith(('A = ', 'u_b = ', 'u_v = '))]
-    law += [f"A = {shown.show('Step 6: A (eq. 233)', result.decoupling_matrix)}",
-            f"u_b = {shown.show('Step 6: u_b (eq. 246)', result.u_b)}",
-            f"u_v = {shown.show('Step 6: u_v (eq. 248)', result.u_v)}"]
-    law = ['u = ' + shown.show('Step 6: u', line[4:]) if line.startswith('u = ') and
-           'A(x)' not in line else line for line in law]
-    print('Step 6: ' + '\n        '.join(law + _sampled(result, rate_source)), file=out)
-    if not shown.full:
-        return None
-    path = Path(expressions) if expressions else Path(f'{Path(name).stem}_expressions.txt')
-    shown.write(path, name)
-    print(f'full expressions: {path}', file=out)
-    return path
-
-
-def _positive(text: str) -> float:
-    import argparse
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected a number of Hz, got {text!r}') from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f'expected a positive number of Hz, got {text!r}')
-    return value
-
-
-def _default_rate():
-    """Return (rate, source): the loop's ``rate`` of config/flma.yaml (the settings layer)."""
-    from flma_ros.params import LoopSettings
-    return LoopSettings.default().rate, 'the rate of config/flma.yaml'
-
-
-def _parser():
-    parser = ArgumentParser(prog='design', description=__doc__.strip().splitlines()[0])
-    parser.add_argument('spec', help='SPEC file (.yaml or .py)')
-    parser.add_argument('--json', action='store_true', help='print one JSON document')
-    parser.add_argument('--rate', type=_positive, default=None, metavar='HZ',
-                        help="control rate for Step 6's sampled-data check (default: the "
-                             "SPEC's rate, else the packaged config/flma.yaml's)")
-    parser.add_argument('--expressions', type=Path, default=None, metavar='FILE',
-                        help='where the report writes the expressions it summarizes '
-                             '(default: <SPEC name>_expressions.txt)')
-    return parser
-
-
-def main(argv=None) -> int:
-    """Run ``design``."""
-    args = _parser().parse_args(argv)
-    try:
-        spec = load_spec(args.spec)
-        if args.rate is not None:
-            rate, source = args.rate, '--rate'
-        elif spec.get('rate') is not None:
-            rate, source = None, "the SPEC's rate"
-        else:
-            rate, source = _default_rate()
-        result = design(spec, rate=rate)
-        if args.json:
-            print(json.dumps(result.report(), indent=2, default=str))
-        else:
-            print_report(args.spec, result, expressions=args.expressions, rate_source=source)
-    except DesignError as exc:
-        print(f'design: {exc}', file=sys.stderr)
-        return 1
-    except OSError as exc:
-        print(f'design: cannot write the expressions file: {exc}', file=sys.stderr)
-        return 1
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())
