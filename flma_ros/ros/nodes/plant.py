@@ -36,6 +36,7 @@ import threading
 import time
 from typing import NamedTuple, Optional
 
+from flma_ros.loop.timing import Histogram
 from flma_ros.params import PlantNodeSettings
 from flma_ros.ros.diagnostics import PLANT_STATUS
 from flma_ros.ros.messages import command_array, header_stamp_ns, to_stamp
@@ -58,47 +59,6 @@ MONITOR_LEAD = LOOP_DEPTH // 2
 #: longer than Fast DDS's heartbeat period (3 s), after which a reader that lost a
 #: datagram over UDP asks for it again
 MONITOR_PATIENCE = 5.0
-
-
-class Histogram:
-    """Durations in 10 us bins up to 50 ms (fixed memory), optionally one per minute."""
-
-    BIN_NS = 10_000
-    BINS = 5_000
-
-    def __init__(self, window_s: Optional[float] = None):
-        self.window_ns = None if window_s is None else int(window_s * 1e9)
-        self.windows = []
-        self.max_ns = 0
-        self._start = None
-
-    def add(self, duration_ns: int):
-        """Count one duration."""
-        index = 0
-        if self.window_ns is not None:
-            now = time.monotonic_ns()
-            self._start = self._start or now
-            index = (now - self._start) // self.window_ns
-        while len(self.windows) <= index:
-            self.windows.append(np.zeros(self.BINS + 1, dtype=np.int64))
-        duration_ns = max(int(duration_ns), 0)
-        self.windows[index][min(duration_ns // self.BIN_NS, self.BINS)] += 1
-        self.max_ns = max(self.max_ns, duration_ns)
-
-    def percentile(self, q: float, window=None):
-        """Return the q-th percentile in ms (upper bin edge), overall or of one window."""
-        if not self.windows:
-            return None
-        counts = self.windows[window] if window is not None else np.sum(self.windows, axis=0)
-        if counts.sum() == 0:
-            return None
-        rank = np.searchsorted(np.cumsum(counts), q / 100.0 * counts.sum())
-        return float((rank + 1) * self.BIN_NS / 1e6)
-
-    def summary(self, prefix: str) -> dict:
-        """Return p50, p99 and max in ms, keyed ``<prefix>_ms_p50`` ...."""
-        return {f'{prefix}_ms_p50': self.percentile(50), f'{prefix}_ms_p99': self.percentile(99),
-                f'{prefix}_ms_max': self.max_ns / 1e6 if self.windows else None}
 
 
 class PlantConfig(NamedTuple):
