@@ -1,6 +1,5 @@
 """Conversions between the standard ROS 2 messages and numpy arrays, with validation."""
 
-import struct
 from typing import Sequence
 
 from builtin_interfaces.msg import Time
@@ -23,15 +22,6 @@ def tracking_error_labels(n_joints: int) -> tuple:
 def stamp_ns(stamp) -> int:
     """Return a builtin_interfaces/Time as integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def header_stamp_ns(raw: bytes) -> int:
-    """Return the header stamp [ns] of a serialized message that starts with std_msgs/Header."""
-    try:
-        sec, nanosec = struct.unpack_from('<iI' if raw[1] == 1 else '>iI', raw, 4)
-    except (struct.error, IndexError) as err:
-        raise ValueError(f'not a message with a header ({len(raw)} bytes)') from err
-    return sec * 1_000_000_000 + nanosec
 
 
 def to_stamp(nanoseconds: int) -> Time:

@@ -39,7 +39,7 @@ from typing import NamedTuple, Optional
 from flma_ros.arm import arm_description, arm_model, packaged_flma
 from flma_ros.params import ArmSettings, PlantNodeSettings
 from flma_ros.params.checks import per_joint
-from flma_ros.ros.messages import command_array, header_stamp_ns, to_stamp
+from flma_ros.ros.messages import command_array, stamp_ns, to_stamp
 from flma_ros.ros.node import FlmaNode, PLANT_STATUS
 from flma_ros.ros.runtime import (CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS,
                                   run)
@@ -343,7 +343,7 @@ class PlantNode(FlmaNode):
             self._loop.start()
         else:
             self.create_subscription(Header, MONITOR_PROGRESS, self.on_monitor_progress,
-                                     CONTROL_INPUT_QOS, raw=True)
+                                     CONTROL_INPUT_QOS)
             self.create_timer(MONITOR_PATIENCE / 10.0, self.on_monitor_check,
                               clock=self.steady_clock)
             if self.settings.plant.command_timeout > 0.0:
@@ -550,12 +550,9 @@ class PlantNode(FlmaNode):
             return False
         return self.stamp - self._monitor_stamp > lead * self.config.period_ns
 
-    def on_monitor_progress(self, raw: bytes):
+    def on_monitor_progress(self, msg: Header):
         """Note the newest state the monitor has received; send a held state once it caught up."""
-        try:
-            stamp = header_stamp_ns(raw)
-        except ValueError:
-            return
+        stamp = stamp_ns(msg.stamp)
         with self._lock:
             if self._monitor_stamp is None or stamp > self._monitor_stamp:
                 self._monitor_stamp, self._monitor_seen = stamp, time.monotonic()
