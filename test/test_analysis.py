@@ -12,14 +12,16 @@ import re
 import subprocess
 import sys
 
-from flma_ros.bag import salvage as bag_salvage
+from flma_ros.bag import storage_sqlite3 as bag_sqlite
 from flma_ros.bag.cdr import decode_float_arrays, decode_joint_states, Status
-from flma_ros.bag.reader import read_run, Selection
+from flma_ros.bag.reader import read_contents, read_run, Selection
+from flma_ros.bag.writer import BagRecorder, RESERVE_NAME
 from flma_ros.tools import analyze as analysis
 from flma_ros.tools.analyze import analyze_run, Options, Progress
 import numpy as np
 import pytest
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -57,9 +59,12 @@ def _plugin(storage):
 
 def write_bag(path, storage='mcap', reference=True, commands=True, states=True, names=NAMES,
               reference_names=NAMES, custom=None, shuffle_names=False, skip=(),
-              reversed_stamps=False, reference_skip=()):
+              reversed_stamps=False, reference_skip=(), compression=None):
     """Write theta = y + a exp(-2 t), its rate -2 a exp(-2 t): sigma - y = -a exp(-2 t)."""
-    with Writer(path, version=9, storage_plugin=_plugin(storage)) as writer:
+    writer = Writer(path, version=9, storage_plugin=_plugin(storage))
+    if compression is not None:
+        writer.set_compression(compression, CompressionFormat.ZSTD)
+    with writer:
         for key, value in (custom or {}).items():
             writer.set_custom_data(key, value)
         js = writer.add_connection('/joint_states', JS, typestore=TS)
@@ -690,7 +695,6 @@ def test_decoder_with_more_layouts_than_it_batches_equals_rosbags(chosen):
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_reader_equals_rosbags_deserialization(tmp_path, storage):
-    from rosbags.highlevel import AnyReader
     bag = write_bag(tmp_path / 'bag', storage)
     run = read_run(bag)
     expected = {}
@@ -709,6 +713,96 @@ def test_reader_equals_rosbags_deserialization(tmp_path, storage):
                                   [m.position for _, m in expected['/flma/reference']])
     commands = expected['/effort_controller/commands']
     np.testing.assert_array_equal(run.torques.values, [m.data for _, m in commands])
+
+
+@pytest.mark.parametrize('storage, mode', [('mcap', CompressionMode.FILE),
+                                           ('mcap', CompressionMode.MESSAGE),
+                                           ('sqlite3', CompressionMode.FILE),
+                                           ('sqlite3', CompressionMode.MESSAGE)])
+def test_compressed_bags_read_as_the_uncompressed(tmp_path, capsys, storage, mode):
+    bag = write_bag(tmp_path / 'bag', storage, custom=PACKAGE, compression=mode)
+    doc = _doc(capsys, bag)[0]
+    assert doc['messages']['/joint_states'] == 5001 and not doc['damage']
+    assert doc['torque_source'] == '/effort_controller/commands'
+    _closed_form_checks(doc)
+
+
+# -- bags the package's recorder writes ----------------------------------------------------
+
+def _record(path, storage, count=2000, close=True):
+    """Record ``count`` states, references and commands at 1 kHz; return the recorder."""
+    recorder = BagRecorder(path, storage, custom_data=PACKAGE, flush_period=0.0)
+    for topic, msgtype in (('/joint_states', JS), ('/flma/reference', JS),
+                           ('/effort_controller/commands', FA), ('/flma/unused', FA)):
+        recorder.add_topic(topic, msgtype)
+    for k in range(count):
+        t, ns = k / RATE, k * 10**9 // RATE
+        q = Y + A * math.exp(-LAMBDA * t)
+        state = _joint_state(ns, NAMES, q, -LAMBDA * A * math.exp(-LAMBDA * t))
+        recorder.write('/joint_states', ns + 1000, bytes(TS.serialize_cdr(state, JS)))
+        reference = _joint_state(ns, NAMES, np.full(4, Y), np.zeros(4))
+        # the reference logged before the state it pairs with: log times not in file order
+        recorder.write('/flma/reference', ns + 500, bytes(TS.serialize_cdr(reference, JS)))
+        command = bytes(TS.serialize_cdr(_array(np.full(4, math.sin(t))), FA))
+        recorder.write('/effort_controller/commands', ns + 3000, command)
+        if k == count // 2:
+            recorder.flush()
+    if close:
+        recorder.close()
+        recorder.close()                    # idempotent
+    return recorder
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_recorded_bags_read_the_same_with_rosbags_and_analyze(tmp_path, storage):
+    recorder = _record(tmp_path / 'bag', storage)
+    assert recorder.failure is None and recorder.counts == {
+        '/joint_states': 2000, '/flma/reference': 2000, '/effort_controller/commands': 2000,
+        '/flma/unused': 0}
+    suffix = 'mcap' if storage == 'mcap' else 'db3'
+    assert sorted(p.name for p in recorder.path.iterdir()) == [f'bag.{suffix}', 'metadata.yaml']
+    with AnyReader([recorder.path], default_typestore=TS) as reader:
+        assert {c.topic: c.msgcount for c in reader.connections} == recorder.counts
+        assert reader.duration == 1999 * 10**6 + 3000 - 500 + 1
+        rows = [(c.topic, t, TS.deserialize_cdr(raw, c.msgtype))
+                for c, t, raw in reader.messages()]
+    states = [m for topic, _, m in rows if topic == '/joint_states']
+    assert [stamp.header.stamp.nanosec for stamp in states[:3]] == [0, 10**6, 2 * 10**6]
+    run = read_run(recorder.path)
+    np.testing.assert_array_equal(run.q, [m.position for m in states])
+    assert run.settings.get('joint_names') == NAMES and run.storage == storage
+    assert run.messages == recorder.counts and not run.damage
+    np.testing.assert_array_equal(run.torques.values[:, 0],
+                                  [m.data[0] for topic, _, m in rows
+                                   if topic == '/effort_controller/commands'])
+    # a second recorder at the same path never overwrites the bag; a timestamp that the
+    # storage cannot hold is counted as not written, and recording goes on
+    again = BagRecorder(tmp_path / 'bag', storage)
+    again.add_topic('/joint_states', JS)
+    for log_time in (-1, 2**63, 5):
+        again.write('/joint_states', log_time, bytes(TS.serialize_cdr(states[0], JS)))
+    again.close()
+    assert again.path == tmp_path / 'bag_1' and again.failure is None
+    assert again.counts == {'/joint_states': 1} and again.not_written == {'/joint_states': 2}
+    assert read_contents(again.path).contents.counts == {'/joint_states': 1}
+
+
+def test_a_recorder_that_never_closed_leaves_its_last_flush(tmp_path):
+    """What a SIGKILL leaves: an MCAP without summary or footer, scanned to its last flush."""
+    recorder = _record(tmp_path / 'bag', 'mcap', close=False)
+    killed = tmp_path / 'killed'
+    killed.mkdir()
+    for file in recorder.path.iterdir():
+        if file.name != RESERVE_NAME:
+            (killed / file.name).write_bytes(file.read_bytes())
+    recorder.close()
+    run = read_run(killed)
+    assert run.messages == {'/joint_states': 1001, '/flma/reference': 1001,
+                            '/effort_controller/commands': 1001}
+    assert run.damage[:2] == ('no metadata.yaml (the recorder did not close the bag): salvaged '
+                              'its storage files', 'the MCAP file ends early (no footer): read '
+                              'up to its last complete record')
+    np.testing.assert_allclose(np.diff(run.t), 1e-3, atol=1e-12)
 
 
 # -- damaged and hostile bags --------------------------------------------------------------
@@ -836,7 +930,7 @@ def test_zeroed_sqlite_file_gets_one_clear_line(tmp_path):
 
 def test_sqlite_connection_is_closed_on_errors(tmp_path, monkeypatch):
     opened = []
-    connect = bag_salvage.sqlite3.connect
+    connect = bag_sqlite.sqlite3.connect
 
     class Tracked:
         def __init__(self, *args, **kwargs):
@@ -851,10 +945,10 @@ def test_sqlite_connection_is_closed_on_errors(tmp_path, monkeypatch):
             self.closed = True
             self.conn.close()
 
-    monkeypatch.setattr(bag_salvage.sqlite3, 'connect', Tracked)
+    monkeypatch.setattr(bag_sqlite.sqlite3, 'connect', Tracked)
     (tmp_path / 'garbage.db3').write_bytes(b'not a database' * 100)
-    out = bag_salvage.StorageContents({}, {}, {})
-    bag_salvage.read_sqlite(tmp_path / 'garbage.db3', None, out)
+    out = bag_sqlite.StorageContents({}, {}, {})
+    bag_sqlite.read_sqlite(tmp_path / 'garbage.db3', None, out)
     assert 'sqlite3 file is damaged' in out.damage[0]
     assert opened and all(c.closed for c in opened)
 

@@ -9,6 +9,7 @@ going, and loses nothing it promised.
 import json
 import math
 from pathlib import Path
+import shutil
 import signal
 import subprocess
 import time
@@ -17,8 +18,9 @@ from conftest import (controller_and_states, Peer, wait_until_the_monitor_hears_
                       wait_until_the_plant_hears_the_monitor)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.bag.reader import read_run
+from flma_ros.bag.writer import BagRecorder, RESERVE_BYTES, RESERVE_NAME
 from flma_ros.ros.runtime import LOOP_DEPTH
-from helpers import last_json, offline_fig2, read_bag, stamp
+from helpers import last_json, offline_fig2, read_bag, stamp, TYPESTORE
 import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
@@ -489,6 +491,56 @@ def test_a_full_disk_stops_recording_cleanly_and_the_loop_goes_on(processes, pee
     received = states + summary['not_written']['/joint_states']
     assert published <= received <= published + last_json(out)['plant']['states_resent']
     processes.stop(controller)
+
+
+def _recorded_state(k: int) -> bytes:
+    """Return the k-th state of a 20-joint arm at 1 kHz, serialized (about 500 bytes)."""
+    types = TYPESTORE.types
+    header = types['std_msgs/msg/Header'](
+        stamp=types['builtin_interfaces/msg/Time'](sec=k // 1000, nanosec=k % 1000 * 10**6),
+        frame_id='')
+    msg = types['sensor_msgs/msg/JointState'](
+        header=header, name=[f'joint{i}' for i in range(20)], position=np.arange(20.0) + k,
+        velocity=np.zeros(20), effort=np.zeros(20))
+    return bytes(TYPESTORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_a_full_disk_bag_is_closed_in_the_room_of_the_reserve(small_disk, storage):
+    """The recorder gives the reserve back before it closes the bag: closing needs that room."""
+    # another file takes the disk but for the reserve and ~120 kB: the bag fills the rest
+    free = shutil.disk_usage(small_disk).free
+    (small_disk / 'filler').write_bytes(b'\1' * (free - RESERVE_BYTES - 120 * 1024))
+    # settings of 32 kB: the bag keeps them twice (metadata.yaml and the storage file)
+    custom = {'flma_ros': json.dumps({'method': 'feedback_linearization', 'note': 'x' * 32768})}
+    recorder = BagRecorder(small_disk / 'bag', storage, custom, flush_period=0.0)
+    recorder.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+    k = 0
+    while recorder.failure is None and k < 10_000:
+        recorder.write('/joint_states', k * 10**6, _recorded_state(k))
+        recorder.flush()                    # every state: what fails is one message
+        k += 1
+    for n in range(5):                      # after the failure: counted, not written
+        recorder.write('/joint_states', (k + n) * 10**6, _recorded_state(k + n))
+    recorder.close()
+    recorder.close()
+    assert recorder.failure.startswith('writing the bag failed')
+    assert recorder.failure.endswith('closed with what its last flush had written')
+    # the reserve is gone, and its room was needed: what closing wrote is more than what
+    # the failure left free, so less than the reserve is free now
+    assert sorted(p.name for p in recorder.path.iterdir()) == \
+        sorted(['metadata.yaml', f'bag.{"mcap" if storage == "mcap" else "db3"}'])
+    assert not (recorder.path / RESERVE_NAME).exists()
+    assert shutil.disk_usage(small_disk).free < RESERVE_BYTES
+    # the bag opens, with its index, and holds exactly what the recorder counted
+    written = recorder.counts['/joint_states']
+    assert written > 50 and written + recorder.not_written['/joint_states'] == k + 5
+    messages, _ = read_bag(recorder.path)
+    assert [stamp(m) for _, m in messages['/joint_states']] == \
+        [n * 10**6 for n in range(written)]
+    run = read_run(recorder.path)
+    assert run.messages == {'/joint_states': written} and not run.damage
+    assert run.settings.get('method') == 'feedback_linearization'
 
 
 # -- 7. bad command lines ------------------------------------------------------------------

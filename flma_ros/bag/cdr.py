@@ -5,24 +5,25 @@ Messages whose bytes share one layout (the same joint names, frame id and
 array lengths) are decoded together with numpy views over their joined
 bytes. Up to ``MAX_LAYOUTS`` layouts are batched this way (an arm and a
 gripper publishing on one topic are two); any other message goes to
-rosbags' ``deserialize_cdr``. Joints are mapped by name.
+rosbags' ``deserialize_cdr`` (``flma_ros.bag.typestore``). Joints are mapped
+by name.
 """
 
 from enum import IntEnum
 import struct
 from typing import Callable, List, NamedTuple, Optional, Sequence
 
+from flma_ros.bag.errors import BagError
+from flma_ros.bag.typestore import TYPESTORE
 from flma_ros.ros.topics import FLOAT64_ARRAY_TYPE, JOINT_STATE_TYPE
 import numpy as np
-from rosbags.typesys import get_typestore, Stores
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 #: layouts batched with numpy before the rest falls back to deserialize_cdr
 MAX_LAYOUTS = 16
 ARRAYS = ('position', 'velocity', 'effort')
 
 
-class CdrError(ValueError):
+class CdrError(BagError):
     """Bytes that are not the expected little-endian CDR message."""
 
 

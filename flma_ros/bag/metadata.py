@@ -1,26 +1,102 @@
 """
-A rosbag2 bag's metadata.yaml and the flma_ros settings its custom data carries, checked.
+A rosbag2 bag's metadata.yaml, written and read, and the flma_ros settings its custom data carries.
 
-``read_metadata`` returns what ``ros2 bag info`` shows (storage, duration,
-start, topics with types and counts); ``parse_settings`` checks each field
-of the ``flma_ros`` custom data the package's monitor writes and names the
+``bagfile_information`` and ``write_metadata`` write what rosbag2 writes
+(metadata version 9: storage, files, duration, start, topics with types,
+type hashes and counts, custom data), for the recorder; ``read_metadata``
+returns what ``ros2 bag info`` shows; ``parse_settings`` checks each field of
+the ``flma_ros`` custom data the package's monitor writes and names the
 fields it had to drop.
 """
 
+from contextlib import suppress
 from dataclasses import dataclass, field
 import json
 import math
 from pathlib import Path
-from typing import Dict, List, Mapping, NamedTuple, Optional, Tuple
+from typing import Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple
 
+from flma_ros.bag.errors import BagError
+from flma_ros.bag.typestore import ROS_DISTRO
 import yaml
 
 OUTPUTS = ('sigma', 'position')
 CUSTOM_KEY = 'flma_ros'
+#: the metadata version rosbag2 writes on Jazzy
+METADATA_VERSION = 9
+#: the first key of metadata.yaml
+INFORMATION = 'rosbag2_bagfile_information'
 
 
-class MetadataError(ValueError):
+class MetadataError(BagError):
     """A metadata.yaml that is not rosbag2 metadata; the message says why."""
+
+
+# -- writing ---------------------------------------------------------------------------
+
+class RecordedTopic(NamedTuple):
+    """One topic of a bag being closed: what metadata.yaml lists of it."""
+
+    name: str
+    msgtype: str
+    type_hash: str              # RIHS01_...
+    count: int
+
+
+def bagfile_information(storage: str, file_name: str, topics: Sequence[RecordedTopic],
+                        start_ns: int, end_ns: int,
+                        custom: Optional[Mapping[str, str]] = None) -> dict:
+    """
+    Return the rosbag2_bagfile_information of a one-file bag, as rosbag2 writes it.
+
+    ``start_ns`` and ``end_ns`` are the smallest and largest log time of the
+    messages the bag holds; the duration is their difference.
+    """
+    duration = {'nanoseconds': max(0, end_ns - start_ns)}
+    start = {'nanoseconds_since_epoch': start_ns}
+    count = sum(topic.count for topic in topics)
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': storage,
+        'relative_file_paths': [file_name],
+        'duration': duration,
+        'starting_time': start,
+        'message_count': count,
+        'topics_with_message_count': [
+            {'topic_metadata': {'name': topic.name, 'type': topic.msgtype,
+                                'serialization_format': 'cdr', 'offered_qos_profiles': [],
+                                'type_description_hash': topic.type_hash},
+             'message_count': topic.count}
+            for topic in topics],
+        'compression_format': '',
+        'compression_mode': '',
+        'files': [{'path': file_name, 'starting_time': dict(start), 'duration': dict(duration),
+                   'message_count': count}],
+        'custom_data': dict(custom) if custom else None,
+        'ros_distro': ROS_DISTRO,
+    }
+
+
+def dump_information(information: dict) -> str:
+    """Return the information as YAML: what the storage file keeps of metadata.yaml."""
+    return yaml.safe_dump(information, default_flow_style=False).strip()
+
+
+def write_metadata(folder: Path, information: dict):
+    """Write ``folder``/metadata.yaml whole or not at all (raises OSError)."""
+    final = Path(folder) / 'metadata.yaml'
+    partial = final.with_suffix('.yaml.tmp')
+    try:
+        partial.write_text(yaml.safe_dump({INFORMATION: information}, default_flow_style=False),
+                           'utf8')
+        partial.replace(final)
+    except OSError:
+        with suppress(OSError):
+            partial.unlink(missing_ok=True)
+        raise
+
+
+# -- reading ---------------------------------------------------------------------------
 
 
 class TopicInfo(NamedTuple):
@@ -76,7 +152,7 @@ def read_metadata(path: Path) -> Optional[Metadata]:
     except yaml.YAMLError as exc:
         raise MetadataError(f'metadata.yaml is not valid YAML ({str(exc).splitlines()[0]})') \
             from exc
-    info = document.get('rosbag2_bagfile_information') if isinstance(document, dict) else None
+    info = document.get(INFORMATION) if isinstance(document, dict) else None
     if not isinstance(info, dict):
         raise MetadataError('metadata.yaml has no rosbag2_bagfile_information mapping')
     try:

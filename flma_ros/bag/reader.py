@@ -5,33 +5,29 @@ Read a rosbag2 bag (mcap or sqlite3) into one run of arrays, fast.
 /flma/reference and /effort_controller/commands (optional) of any rosbag2
 bag, selects joints by name, and puts every time on one base: seconds from
 the run's first state, from the message stamps. ``bag_info`` returns what
-``ros2 bag info`` prints. Decoding is ``flma_ros.bag.cdr``; storage files
-without a usable metadata.yaml are read by ``flma_ros.bag.salvage``.
+``ros2 bag info`` prints. The storage files are read by
+``flma_ros.bag.storage`` (finished or not, with or without metadata.yaml),
+the messages decoded by ``flma_ros.bag.cdr``.
 """
 
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Callable, Dict, List, NamedTuple, Optional, Sequence, Tuple
+from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 from flma_ros.bag import cdr as bag_cdr
 from flma_ros.bag.cdr import decode_float_arrays, Status
+from flma_ros.bag.contents import ProgressCallback, StorageContents, StorageError, TopicMessages
+from flma_ros.bag.errors import BagError
 from flma_ros.bag.metadata import (BagSettings, Metadata, MetadataError, parse_settings,
                                    read_metadata, TopicInfo)
-from flma_ros.bag.salvage import (read_storage, SalvageError, storage_files, StorageContents,
-                                  TopicMessages)
+from flma_ros.bag.storage import read_storage, storage_files, storage_kind
 from flma_ros.ros.topics import (COMMANDS, FLOAT64_ARRAY_TYPE, JOINT_STATE_TYPE, JOINT_STATES,
                                  REFERENCE)
 import numpy as np
-from rosbags.highlevel import AnyReader
 
-Progress = Optional[Callable[[int, int], None]]
 #: a gap is a step between states longer than this many median periods
 GAP_FACTOR = 5.0
-
-
-class BagError(ValueError):
-    """A bag that cannot be analysed; the message says why."""
 
 
 @dataclass(frozen=True)
@@ -105,41 +101,12 @@ def _check_folder(path: Path):
         raise BagError(f'{path} is not a bag folder (rosbag2 bags are folders)')
 
 
-def _read_with_rosbags(path: Path, wanted, progress: Progress) -> StorageContents:
-    """Read the wanted topics with rosbags' AnyReader (a closed bag, any storage)."""
-    out = StorageContents({}, {}, {})
-    with AnyReader([path], default_typestore=bag_cdr.TYPESTORE) as reader:
-        for connection in reader.connections:
-            out.counts[connection.topic] = out.counts.get(connection.topic, 0) \
-                + connection.msgcount
-            out.types.setdefault(connection.topic, connection.msgtype)
-        connections = [c for c in reader.connections
-                       if wanted is None or wanted.get(c.topic) == c.msgtype]
-        total = sum(c.msgcount for c in connections)
-        done = 0
-        try:
-            for connection in connections:              # one topic at a time: a tight loop
-                messages = out.topics.setdefault(connection.topic,
-                                                 TopicMessages(connection.msgtype))
-                raws, times = messages.raws, messages.log_times
-                for _, timestamp, raw in reader.messages(connections=[connection]):
-                    raws.append(raw)
-                    times.append(timestamp)
-                    done += 1
-                    if progress is not None and not done % 100_000:
-                        progress(done, total)
-        except Exception as exc:  # noqa: B902 - a damaged file: keep what was read
-            out.damage.append(f'reading stopped after {done} of {total} messages: {exc}')
-        if progress is not None:
-            progress(done, total)
-    return out
-
-
-def _salvage(path: Path, wanted, progress: Progress, reason: str, action: str) -> StorageContents:
-    """Read the storage files directly; the damage note gives the reason and the action."""
+def _salvage(path: Path, wanted, progress: ProgressCallback, reason: str,
+             action: str) -> StorageContents:
+    """Read the storage files without metadata; the damage note gives the reason and the action."""
     try:
         contents = read_storage(path, wanted, progress)
-    except SalvageError as exc:
+    except StorageError as exc:
         raise BagError(f'{path}: {reason}, and its storage files cannot be read either: '
                        f'{exc}') from exc
     contents.damage.insert(0, f'{reason}: {action}')
@@ -153,12 +120,12 @@ class OpenedBag(NamedTuple):
     contents: StorageContents
 
 
-def read_contents(path: Path, wanted=None, progress: Progress = None) -> OpenedBag:
+def read_contents(path: Path, wanted=None, progress: ProgressCallback = None) -> OpenedBag:
     """
     Return the metadata and the wanted topics of a bag folder.
 
-    A finished uncompressed MCAP bag is read in one pass of our own; other
-    finished bags by rosbags; a bag without a usable metadata.yaml is salvaged.
+    Every bag is read the same way, by ``flma_ros.bag.storage``; without a
+    usable metadata.yaml, the damage notes say so.
     """
     path = Path(path)
     _check_folder(path)
@@ -176,18 +143,11 @@ def read_contents(path: Path, wanted=None, progress: Progress = None) -> OpenedB
         return OpenedBag(None, _salvage(path, wanted, progress, 'no metadata.yaml (the '
                                         'recorder did not close the bag)',
                                         'salvaged its storage files'))
-    files = storage_files(path)
-    if files and all(f.suffix == '.mcap' for f in files) and not metadata.compression:
-        try:
-            return OpenedBag(metadata, read_storage(path, wanted, progress))
-        except SalvageError:
-            pass                    # e.g. lz4 chunks: rosbags reads those
     try:
-        return OpenedBag(metadata, _read_with_rosbags(path, wanted, progress))
-    except Exception as exc:  # noqa: B902 - rosbags raises several types for bad bags
-        return OpenedBag(metadata, _salvage(path, wanted, progress,
-                                            f'rosbags could not open the bag ({exc})',
-                                            'salvaged its files'))
+        return OpenedBag(metadata, read_storage(path, wanted, progress,
+                                                compression=metadata.compression))
+    except StorageError as exc:
+        raise BagError(f'{path}: {exc}') from exc
 
 
 # -- assembling a run ------------------------------------------------------------
@@ -337,7 +297,8 @@ def _window(selection: Selection, t: np.ndarray):
     return start, end, (t >= start) & (t <= end)
 
 
-def read_run(path, selection: Selection = Selection(), progress: Progress = None) -> Run:
+def read_run(path, selection: Selection = Selection(),
+             progress: ProgressCallback = None) -> Run:
     """
     Read one bag into a Run.
 
@@ -411,24 +372,10 @@ def read_run(path, selection: Selection = Selection(), progress: Progress = None
     damage += [f'gap of {g.length:.6g} s in {topic} after t = {g.after:.6g} s' for g in found[:10]]
     if len(found) > 10:
         damage.append(f'{len(found) - 10} more gaps in {topic}')
-    storage = metadata.storage if metadata else \
-        ('mcap' if any(f.suffix == '.mcap' for f in storage_files(path)) else 'sqlite3')
+    storage = metadata.storage if metadata else storage_kind(storage_files(path))
     return Run(path, topic, tuple(joints), joints_source, stamps, t0, t, q, qd, effort,
                _reference(contents, joints), torques, dict(contents.counts), storage, settings,
                tuple(found), tuple(notes), tuple(damage), (start, end))
-
-
-def decode_joint_states(raws: Sequence[bytes]):
-    """
-    Return (stamps_ns, names, {position, velocity, effort}) of JointState messages.
-
-    The triple of before the reader was split, kept for its callers; new
-    code uses ``flma_ros.bag.cdr.decode_joint_states``.
-    """
-    decoded = bag_cdr.decode_joint_states(raws)
-    return decoded.stamps, decoded.joints, {'position': decoded.position,
-                                            'velocity': decoded.velocity,
-                                            'effort': decoded.effort}
 
 
 # -- ros2 bag info -------------------------------------------------------------------
@@ -464,12 +411,12 @@ def bag_info(path) -> BagInfo:
                        metadata.topics)
     try:
         contents = read_storage(path, keep_raws=False)
-    except SalvageError as exc:
+    except StorageError as exc:
         raise BagError(f'{path}: {why.split(":")[0]}, and {exc}') from exc
     times = [t for messages in contents.topics.values() for t in messages.log_times]
     topics = tuple(TopicInfo(name, contents.types.get(name, ''), count, 'cdr')
                    for name, count in contents.counts.items())
-    storage = 'mcap' if any(name.endswith('.mcap') for name, _ in files) else 'sqlite3'
+    storage = storage_kind(storage_files(path))
     return BagInfo(path, files, storage, '', min(times, default=0), max(times, default=0),
                    sum(contents.counts.values()), topics, (why, *contents.damage))
 
