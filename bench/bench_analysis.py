@@ -6,11 +6,14 @@ measures, side by side in one run: flma_ros's reader (numpy views over the
 shared CDR layouts) against a plain loop of rosbags' ``deserialize_cdr`` per
 message; the same for a bag where a gripper publishes its own JointState on
 the topic every tenth period (two layouts); then the full ``analyze`` of the
-first bag. ``--hour`` also writes and analyses a one-hour 1 kHz bag with
-/joint_states, /flma/reference and /effort_controller/commands (10.8
-million messages, about 2.2 GB).
+first bag. Then a ``--seconds`` (60) 1 kHz bag with /joint_states,
+/flma/reference and /effort_controller/commands: reading its storage, then
+decoding its messages with ``flma_ros.bag.cdr`` and with a
+``deserialize_cdr`` loop, and its whole analysis. ``--hour`` also writes and
+analyses a one-hour 1 kHz bag of those three topics (10.8 million messages,
+about 2.2 GB).
 
-Usage: python bench/bench_analysis.py [--messages N] [--hour]
+Usage: python bench/bench_analysis.py [--messages N] [--seconds S] [--hour]
 """
 
 from pathlib import Path
@@ -18,18 +21,20 @@ import sys
 import tempfile
 import time
 
-from flma_ros.bag.cdr import float_array_layout, joint_state_layout
+from flma_ros.bag.cdr import (decode_float_arrays, decode_joint_states, float_array_layout,
+                              joint_state_layout)
 from flma_ros.bag.reader import read_run
+from flma_ros.bag.storage import read_storage
+from flma_ros.bag.typestore import TYPESTORE as TS
 from flma_ros.tools.analyze import analyze_run, Options
 from flma_ros.tools.cli import ArgumentParser
 import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import get_typestore, Stores
 
-TS = get_typestore(Stores.ROS2_JAZZY)
-
-
+LOOP = {'/joint_states': 'sensor_msgs/msg/JointState',
+        '/flma/reference': 'sensor_msgs/msg/JointState',
+        '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray'}
 NAMES = ['joint1', 'joint2', 'joint3', 'joint4']
 GRIPPER = ['gripper_left', 'gripper_right']
 
@@ -89,10 +94,43 @@ def plain_loop(path: Path) -> float:
     return time.perf_counter() - start
 
 
+def _timed(function, *args):
+    start = time.perf_counter()
+    result = function(*args)
+    return result, time.perf_counter() - start
+
+
+def loop_bag_rows(path: Path, seconds: float):
+    """Return the rows of a ``seconds`` long 1 kHz bag of the loop's three topics."""
+    n = int(seconds * 1000)
+    write_bag(path, n, LOOP)
+    contents, read = _timed(read_storage, path)
+    states = contents.topics['/joint_states'].raws + contents.topics['/flma/reference'].raws
+    commands = contents.topics['/effort_controller/commands'].raws
+    _, ours = _timed(lambda: (decode_joint_states(states), decode_float_arrays(commands)))
+
+    def plain():
+        for raw in states:
+            np.asarray(TS.deserialize_cdr(raw, 'sensor_msgs/msg/JointState').position)
+        for raw in commands:
+            np.asarray(TS.deserialize_cdr(raw, 'std_msgs/msg/Float64MultiArray').data)
+
+    _, loop = _timed(plain)
+    run, reading = _timed(read_run, path)
+    _, metrics = _timed(analyze_run, run, Options(output='sigma'))
+    label = f'{seconds:g} s 1 kHz bag (3 topics, {3 * n} messages)'
+    return [(f'{label}: read the storage (mcap package)', f'{read:.2f} s', ''),
+            (f'{label}: decode, rosbags deserialize_cdr loop', f'{loop:.2f} s', '1x'),
+            (f'{label}: decode, flma_ros.bag.cdr', f'{ours:.2f} s', f'{loop / ours:.1f}x'),
+            ('analyze that bag: read_run + analyze_run', f'{reading + metrics:.2f} s',
+             f'read_run {reading:.2f} s')]
+
+
 def main(argv=None) -> int:
     """Run the benchmark and print the table."""
     parser = ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--messages', type=int, default=1_000_000)
+    parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--hour', action='store_true')
     args = parser.parse_args(argv)
     rows = []
@@ -116,12 +154,10 @@ def main(argv=None) -> int:
                 start = time.perf_counter()
                 analyze_run(run, Options(reference=np.full(4, 0.5)))
                 rows.append(('metrics of that run', f'{time.perf_counter() - start:.2f} s', ''))
+        rows += loop_bag_rows(Path(tmp) / 'loop', args.seconds)
         if args.hour:
             hour = Path(tmp) / 'hour'
-            write_bag(hour, 3_600_000, {'/joint_states': 'sensor_msgs/msg/JointState',
-                                        '/flma/reference': 'sensor_msgs/msg/JointState',
-                                        '/effort_controller/commands':
-                                        'std_msgs/msg/Float64MultiArray'})
+            write_bag(hour, 3_600_000, LOOP)
             start = time.perf_counter()
             analyze_run(read_run(hour), Options(output='sigma'))
             rows.append(('analyze a one-hour 1 kHz bag (3 topics, 10.8 M messages)',
