@@ -65,6 +65,17 @@
       # k(eps) = k_gain sqrt(eps): 20000 as eq. (203) prints it; Section 4's text says 2000,
       # but its printed H12 = -0.1 eps^(-1/4) follows only from 20000 (docs/model.md).
       k_gain: 20000.0
+      # The URDF's <dynamics damping friction> in the model the law cancels (none in the
+      # FLMA's); Coulomb friction as F_c tanh(q_dot / friction_smoothing) [rad/s].
+      model_damping: true
+      model_friction: true
+      friction_smoothing: 0.001
+      # At an effort limit: scale the virtual input (the linearization holds, slowed) | clip.
+      saturation: scale
+      # The offset term (integral action on sigma - y, not in the paper): rate 0 = off.
+      integral:
+        rate: 0.0
+        limit: 0.5
       reference:
         # constant | sinusoid | sampled
         type: constant

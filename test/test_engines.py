@@ -153,7 +153,7 @@ def test_arm7_with_locked_fingers_on_mujoco_equals_the_pinocchio_model_engine():
     target = np.array([0.5, 0.2, 0.6, -0.8, 0.4, 0.7, -1.0])
 
     def controller(t, q, qd, _reference):      # computed-torque PD
-        inertia, coriolis, gravity = model.dynamics_terms(q, qd)
+        inertia, coriolis, gravity, _ = model.dynamics_terms(q, qd)
         return inertia @ (kp * (target - q) - kd * qd) + coriolis + gravity
 
     q0 = np.array([0.0, 0.1, 0.3, -0.2, 0.0, 0.2, 0.0])
@@ -176,8 +176,8 @@ class _WithJointEffects(ArmDynamics):
         self.base, self.b, self.a = FLMA, np.asarray(damping), np.asarray(armature)
 
     def dynamics_terms(self, q, qd):
-        d, c, g = self.base.dynamics_terms(q, qd)
-        return DynamicsTerms(d + np.diag(self.a), c + self.b * qd, g)
+        d, c, g, f = self.base.dynamics_terms(q, qd)
+        return DynamicsTerms(d + np.diag(self.a), c + self.b * qd, g, f)
 
     def inertia(self, q):
         return self.base.inertia(q) + np.diag(self.a)
@@ -186,11 +186,11 @@ class _WithJointEffects(ArmDynamics):
         return self.base.gravity(q)
 
     def forward_dynamics(self, q, qd, tau):
-        d, c, g = self.dynamics_terms(q, qd)
+        d, c, g, _ = self.dynamics_terms(q, qd)
         return np.linalg.solve(d, tau - c - g)
 
     def inverse_dynamics(self, q, qd, qdd):
-        d, c, g = self.dynamics_terms(q, qd)
+        d, c, g, _ = self.dynamics_terms(q, qd)
         return d @ qdd + c + g
 
     def scaled(self, fraction):

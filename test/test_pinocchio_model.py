@@ -33,7 +33,7 @@ def states():
 
 def _feedback_linearization_torque(model, q, qd, y, y_dot, gain):
     """Return tau = D (u_v - q') + C q' + g with u_v = y' - K (sigma - y) (eq. 163)."""
-    inertia, coriolis, gravity = model.dynamics_terms(q, qd)
+    inertia, coriolis, gravity, _ = model.dynamics_terms(q, qd)     # no joint friction
     u_v = y_dot - gain * (q + qd - y)
     return np.einsum('nij,nj->ni', inertia, u_v - qd) + coriolis + gravity
 

@@ -1,6 +1,7 @@
 """The URDF description: the packaged arms, per-joint data, locked joints, bad input."""
 
 import re
+import xml.etree.ElementTree as ET
 
 from flma_ros.arm.flma import ArmModel
 from flma_ros.arm.urdf import (ArmDescription, DuplicateNameError, FloatingBaseError,
@@ -162,17 +163,44 @@ def test_a_moving_link_may_take_its_mass_from_a_link_fixed_to_it():
     assert ArmDescription(text).joint_names == ArmModel.joint_names
 
 
-def test_a_mimic_joint_can_only_be_locked():
+def test_a_mimic_joint_follows_its_leader_and_is_never_controlled():
     text = ARM7.read_text().replace(
         '<joint name="finger_right_joint" type="prismatic">',
         '<joint name="finger_right_joint" type="prismatic">'
-        '<mimic joint="finger_left_joint" multiplier="1"/>')
-    assert mujoco.MjModel.from_xml_string(text).neq == 1     # MuJoCo would couple the fingers
+        '<mimic joint="finger_left_joint" multiplier="0.5" offset="0.01"/>')
+    assert mujoco.MjModel.from_xml_string(text).neq == 1     # MuJoCo couples the fingers
+    default = ArmDescription(text)                            # the default leaves it out
+    assert default.joint_names == tuple(ARM7_JOINTS) + ('finger_left_joint',)
+    assert default.mimic_joint_names == ('finger_right_joint',)
+    assert default.locked_joint_names == ()
+    info = default.joint('finger_right_joint')
+    assert (info.mimic, info.mimic_multiplier, info.mimic_offset) == \
+        ('finger_left_joint', 0.5, 0.01)
     with pytest.raises(UnsupportedJointError, match="joint 'finger_right_joint' mimics "
-                                                    "'finger_left_joint'"):
+                                                    "'finger_left_joint'.*cannot be controlled"):
+        ArmDescription(text, ARM7_JOINTS + ['finger_right_joint'])
+    locked = ArmDescription(text, ARM7_JOINTS)                # leader locked: the mimic with it
+    assert locked.locked_joint_names == ('finger_left_joint',)
+    fixed = locked.to_xml([0.02])
+    assert mujoco.MjModel.from_xml_string(fixed).neq == 0
+    right = [j for j in ET.fromstring(fixed).iter('joint')
+             if j.get('name') == 'finger_right_joint'][0]
+    assert right.get('type') == 'fixed'
+    origin = np.array(right.find('origin').get('xyz').split(), dtype=float)
+    plain = ArmDescription(ARM7.read_text(), ARM7_JOINTS)     # the same finger locked by hand
+    reference = [j for j in ET.fromstring(plain.to_xml([0.0, 0.5 * 0.02 + 0.01])).iter('joint')
+                 if j.get('name') == 'finger_right_joint'][0]
+    np.testing.assert_allclose(origin, np.array(reference.find('origin').get('xyz').split(),
+                                                dtype=float), atol=1e-15)
+
+
+def test_a_mimic_of_a_joint_that_is_not_movable_is_refused():
+    text = ARM7.read_text().replace(
+        '<joint name="finger_right_joint" type="prismatic">',
+        '<joint name="finger_right_joint" type="prismatic"><mimic joint="hand_joint"/>')
+    with pytest.raises(UnsupportedJointError, match="mimics 'hand_joint', which is not a "
+                                                    'movable joint'):
         ArmDescription(text)
-    locked = ArmDescription(text, ARM7_JOINTS)
-    assert mujoco.MjModel.from_xml_string(locked.to_xml([0.01, 0.01])).neq == 0
 
 
 def test_revolute_without_limit_is_refused():

@@ -1,5 +1,9 @@
 """
-The interface every arm dynamics model implements: D(q) q'' + C(q, q') q' + g(q) = tau.
+The interface every arm dynamics model implements: D q'' + C(q, q') q' + g(q) + f(q') = tau.
+
+f(q') = B q' + F_c tanh(q' / v_s) is the joint friction the URDF states
+(``flma_ros.arm.friction.JointFriction``), zero when the model has none
+(the FLMA of the paper, or a model built without it).
 
 A few precise verbs over a model object, as in Pinocchio (crba, rnea, aba):
 ``inertia``, ``coriolis_torque``, ``gravity``, ``bias``, ``dynamics_terms``,
@@ -18,11 +22,17 @@ import numpy as np
 
 
 class DynamicsTerms(NamedTuple):
-    """D(q), C(q, q') q' and g(q), evaluated together."""
+    """D(q), C(q, q') q', g(q) and the joint friction f(q'), evaluated together."""
 
     inertia: np.ndarray
     coriolis_torque: np.ndarray
     gravity: np.ndarray
+    friction: np.ndarray
+
+    @property
+    def bias(self) -> np.ndarray:
+        """Return h = C q' + g + f(q'), the torque that holds q'' = 0."""
+        return self.coriolis_torque + self.gravity + self.friction
 
 
 def joint_array(name: str, value, width: int) -> Tuple[np.ndarray, bool]:
@@ -59,6 +69,14 @@ class ArmDynamics(ABC):
 
     n_joints: int
     joint_names: Sequence[str]
+    #: B q' + F_c tanh(q' / v_s) of the controlled joints, or None (no joint friction)
+    joint_friction = None
+
+    def friction_torque(self, qd: np.ndarray) -> np.ndarray:
+        """Return f(q') for a validated velocity (n,) or (N, n): zeros without joint friction."""
+        if self.joint_friction is None:
+            return np.zeros(np.shape(qd))
+        return self.joint_friction.torque(qd)
 
     def joints(self, name: str, value) -> Tuple[np.ndarray, bool]:
         """Validate one (n,) or batch (N, n) argument; return it and whether it is a batch."""
@@ -73,7 +91,7 @@ class ArmDynamics(ABC):
 
     @abstractmethod
     def dynamics_terms(self, q, qd) -> DynamicsTerms:
-        """Return D(q), C(q, q') q' and g(q) from one evaluation."""
+        """Return D(q), C(q, q') q', g(q) and f(q') from one evaluation."""
 
     @abstractmethod
     def inertia(self, q) -> np.ndarray:
@@ -85,11 +103,11 @@ class ArmDynamics(ABC):
 
     @abstractmethod
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
-        """Return q'' = D^-1 (tau - C q' - g)."""
+        """Return q'' = D^-1 (tau - C q' - g - f(q'))."""
 
     @abstractmethod
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
-        """Return tau = D q'' + C q' + g."""
+        """Return tau = D q'' + C q' + g + f(q')."""
 
     @abstractmethod
     def scaled(self, fraction: float) -> 'ArmDynamics':
@@ -100,9 +118,8 @@ class ArmDynamics(ABC):
         return self.dynamics_terms(q, qd).coriolis_torque
 
     def bias(self, q, qd) -> np.ndarray:
-        """Return C(q, q') q' + g(q), the torque that holds q'' = 0."""
-        terms = self.dynamics_terms(q, qd)
-        return terms.coriolis_torque + terms.gravity
+        """Return C(q, q') q' + g(q) + f(q'), the torque that holds q'' = 0."""
+        return self.dynamics_terms(q, qd).bias
 
 
 def scale_factor(fraction: float) -> float:

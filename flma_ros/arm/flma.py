@@ -55,16 +55,23 @@ class ArmModel(ArmDynamics):
     params : ArmSettings
         Physical parameters (Section 2); ``ArmModel.paper()`` takes those of
         config/flma.yaml.
+    friction : JointFriction, optional
+        Joint damping and Coulomb friction f(q') added to the model (none in
+        the paper, nor in urdf/flma.urdf).
 
     """
 
     n_joints = N_JOINTS
     joint_names = JOINT_NAMES
 
-    def __init__(self, params: ArmSettings):
+    def __init__(self, params: ArmSettings, friction=None):
         if not isinstance(params, ArmSettings):
             raise ValueError(f'params must be ArmSettings, got {type(params).__name__}')
+        if friction is not None and friction.n_joints != N_JOINTS:
+            raise ValueError(f'the FLMA has {N_JOINTS} joints, the joint friction '
+                             f'{friction.n_joints}')
         self.params = params
+        self.joint_friction = friction
         p = self.params
         _, l2, l3, _ = p.link_lengths
         _, r2, r3, r4 = p.com_distances
@@ -115,6 +122,17 @@ class ArmModel(ArmDynamics):
             raise ValueError(f'{name} must have the shape of {reference}, '
                              f'got {np.shape(value)}')
         return cols
+
+    def _friction(self, qd_columns, batch) -> np.ndarray:
+        """Return f(q') from the velocity columns: zeros without joint friction."""
+        if self.joint_friction is None:
+            return self._zeros(batch, N_JOINTS)
+        return self.joint_friction.torque(self._stack(qd_columns, batch))
+
+    @staticmethod
+    def _columns(array: np.ndarray, batch):
+        """Return the columns of an (4,) or (N, 4) array as ``_joints`` does."""
+        return array.tolist() if batch is None else list(np.ascontiguousarray(array.T))
 
     @staticmethod
     def _zeros(batch, *shape):
@@ -271,30 +289,38 @@ class ArmModel(ArmDynamics):
 
     def scaled(self, fraction: float) -> 'ArmModel':
         """Return the model with masses and inertias multiplied by ``1 + fraction``."""
-        return ArmModel(self.params.scaled(fraction))
+        return ArmModel(self.params.scaled(fraction), self.joint_friction)
 
     def bias(self, q: ArrayLike, qd: ArrayLike) -> np.ndarray:
         """Return C(q, q') q' + g(q), the torque that holds q'' = 0."""
         cols, batch = self._joints('q', q)
         t = self._terms(cols, batch)
-        h1, h2, h3, h4 = self._coriolis_torque(t, self._matching('q', batch, 'qd', qd))
-        return self._stack((h1, h2 + t.g2, h3 + t.g3, h4 + t.g4), batch)
+        w = self._matching('q', batch, 'qd', qd)
+        h1, h2, h3, h4 = self._coriolis_torque(t, w)
+        out = self._stack((h1, h2 + t.g2, h3 + t.g3, h4 + t.g4), batch)
+        return out if self.joint_friction is None else out + self._friction(w, batch)
 
     def dynamics_terms(self, q: ArrayLike, qd: ArrayLike) -> DynamicsTerms:
         """Return D(q), C(q, q') q' and g(q) from one evaluation of the closed forms."""
         cols, batch = self._joints('q', q)
         t = self._terms(cols, batch)
-        coriolis = self._coriolis_torque(t, self._matching('q', batch, 'qd', qd))
+        w = self._matching('q', batch, 'qd', qd)
+        coriolis = self._coriolis_torque(t, w)
         return DynamicsTerms(self._inertia_array(t, batch),
                              self._stack(coriolis, batch),
-                             self._stack((0.0, t.g2, t.g3, t.g4), batch))
+                             self._stack((0.0, t.g2, t.g3, t.g4), batch),
+                             self._friction(w, batch))
 
     def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> np.ndarray:
         """Return q'' = D^-1 (tau - C q' - g) (eq. 92)."""
         cols, batch = self._joints('q', q)
         t = self._terms(cols, batch)
-        h1, h2, h3, h4 = self._coriolis_torque(t, self._matching('q', batch, 'qd', qd))
+        w = self._matching('q', batch, 'qd', qd)
+        h1, h2, h3, h4 = self._coriolis_torque(t, w)
         u1, u2, u3, u4 = self._matching('q', batch, 'tau', tau)
+        if self.joint_friction is not None:
+            u1, u2, u3, u4 = self._columns(self._stack((u1, u2, u3, u4), batch)
+                                           - self._friction(w, batch), batch)
         return self._stack(self._solve(t, u1 - h1, u2 - h2 - t.g2, u3 - h3 - t.g3,
                                        u4 - h4 - t.g4), batch)
 
@@ -302,13 +328,15 @@ class ArmModel(ArmDynamics):
         """Return tau = D q'' + C q' + g (eq. 20)."""
         cols, batch = self._joints('q', q)
         t = self._terms(cols, batch)
-        h1, h2, h3, h4 = self._coriolis_torque(t, self._matching('q', batch, 'qd', qd))
+        w = self._matching('q', batch, 'qd', qd)
+        h1, h2, h3, h4 = self._coriolis_torque(t, w)
         a1, a2, a3, a4 = self._matching('q', batch, 'qdd', qdd)
         d11, d22, d23, d24, d33, d34, d44 = t[:7]
-        return self._stack((d11 * a1 + h1,
-                            d22 * a2 + d23 * a3 + d24 * a4 + h2 + t.g2,
-                            d23 * a2 + d33 * a3 + d34 * a4 + h3 + t.g3,
-                            d24 * a2 + d34 * a3 + d44 * a4 + h4 + t.g4), batch)
+        out = self._stack((d11 * a1 + h1,
+                           d22 * a2 + d23 * a3 + d24 * a4 + h2 + t.g2,
+                           d23 * a2 + d33 * a3 + d34 * a4 + h3 + t.g3,
+                           d24 * a2 + d34 * a3 + d44 * a4 + h4 + t.g4), batch)
+        return out if self.joint_friction is None else out + self._friction(w, batch)
 
     def com_positions(self, q: ArrayLike) -> np.ndarray:
         """

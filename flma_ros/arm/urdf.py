@@ -7,9 +7,11 @@ takes) or from a file; with both empty it reads the packaged
 ``urdf/flma.urdf``. The controlled joints are ``joint_names``, by default
 every movable joint (revolute, continuous, prismatic) in tree order
 (depth-first from the root link, siblings in the order the file lists their
-joints). Fixed joints are ignored. Movable joints that are not controlled (a
-gripper's fingers) are *locked*: the dynamics models hold them at given
-positions. A joint with ``<mimic>`` can only be locked.
+joints) except ``<mimic>`` joints. Fixed joints are ignored. Movable joints
+that are not controlled (a gripper's fingers) are *locked*: the dynamics
+models hold them at given positions. A ``<mimic>`` joint is neither
+controlled nor locked: it *follows* its leader, q = multiplier q_leader +
+offset (the leader controlled or locked), in the models and in MuJoCo.
 
 The controlled joints may form any kinematic tree, not only a serial chain:
 the rigid-body algorithms (Pinocchio, MuJoCo) and every controller need only
@@ -94,6 +96,8 @@ class JointInfo:
     damping: Optional[float] = None
     friction: Optional[float] = None
     mimic: Optional[str] = None
+    mimic_multiplier: float = 1.0
+    mimic_offset: float = 0.0
 
     @property
     def movable(self) -> bool:
@@ -162,11 +166,14 @@ def _parse_joint(element) -> JointInfo:
             raise UnsupportedJointError(f'{where}: lower limit {lower} is above upper {upper}')
     dynamics = element.find('dynamics')
     mimic = element.find('mimic')
+    multiplier = _number(mimic, 'multiplier', where)
+    offset = _number(mimic, 'offset', where)
     return JointInfo(name, kind, parent.get('link'), child.get('link'), xyz, rpy, axis,
                      lower, upper, _number(limit, 'effort', where),
                      _number(limit, 'velocity', where),
                      _number(dynamics, 'damping', where), _number(dynamics, 'friction', where),
-                     None if mimic is None else mimic.get('joint', ''))
+                     None if mimic is None else mimic.get('joint', ''),
+                     1.0 if multiplier is None else multiplier, offset or 0.0)
 
 
 def _link_mass(element) -> float:
@@ -226,6 +233,8 @@ class ArmDescription:
         The movable joints that are not controlled, in tree order.
     movable_joint_names : tuple of str
         Every movable joint, in tree order.
+    mimic_joint_names : tuple of str
+        The ``<mimic>`` joints, which follow their leaders, in tree order.
 
     """
 
@@ -266,10 +275,13 @@ class ArmDescription:
             raise NoMovableJointError(f'{source} has no movable joint (revolute, continuous '
                                       'or prismatic)')
         self._check_masses()
+        self.mimic_joint_names = tuple(j for j in self.movable_joint_names
+                                       if self._joints[j].mimic is not None)
         self.joint_names = self._controlled(joint_names)
         self._check_mimic()
         self.locked_joint_names = tuple(j for j in self.movable_joint_names
-                                        if j not in self.joint_names)
+                                        if j not in self.joint_names
+                                        and j not in self.mimic_joint_names)
 
     # -- construction ---------------------------------------------------
 
@@ -362,13 +374,14 @@ class ArmDescription:
                     '<inertial> with a positive mass, nor has any link fixed to it')
 
     def _controlled(self, joint_names) -> tuple:
+        leaders = tuple(j for j in self.movable_joint_names if j not in self.mimic_joint_names)
         if joint_names is None:
-            return self.movable_joint_names
+            return leaders
         if isinstance(joint_names, str):
             raise JointNameError(f'joint_names must be a list of names, got {joint_names!r}')
         names = [str(n) for n in joint_names]
         if not names:
-            return self.movable_joint_names
+            return leaders
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
             raise DuplicateNameError(f'joint_names repeats {", ".join(repeated)}')
@@ -383,12 +396,19 @@ class ArmDescription:
         return tuple(names)
 
     def _check_mimic(self):
+        for name in self.mimic_joint_names:
+            joint = self._joints[name]
+            leader = self._joints.get(joint.mimic)
+            if leader is None or not leader.movable or leader.mimic is not None:
+                raise UnsupportedJointError(
+                    f'{self.source}: joint {name!r} mimics {joint.mimic!r}, which is not a '
+                    'movable joint without <mimic> of its own')
         mimics = [n for n in self.joint_names if self._joints[n].mimic is not None]
         if mimics:
             raise UnsupportedJointError(
                 f'{self.source}: joint {mimics[0]!r} mimics {self._joints[mimics[0]].mimic!r}: '
-                'a <mimic> joint cannot be controlled (MuJoCo couples it, Pinocchio does not); '
-                'leave it out of joint_names to lock it')
+                'a <mimic> joint follows its leader and cannot be controlled; leave it out of '
+                'joint_names (the default does)')
 
     # -- per-joint data -------------------------------------------------
 
@@ -472,6 +492,11 @@ class ArmDescription:
         meshes and simulate no contact).
         """
         positions = dict(zip(self.locked_joint_names, self.lock_positions(locked_positions)))
+        for name in self.mimic_joint_names:          # a mimic of a locked leader is locked too
+            joint = self._joints[name]
+            if joint.mimic in positions:
+                positions[name] = (joint.mimic_multiplier * positions[joint.mimic]
+                                   + joint.mimic_offset)
         root = ElementTree.fromstring(self.xml)
         if not geometry:
             for link in root.findall('link'):

@@ -11,6 +11,12 @@ tested); so new lock positions only overwrite an array.
 
 Positions are joint angles [rad] or displacements [m], also for continuous
 joints (Pinocchio stores those as cos, sin: converted here).
+
+``<mimic>`` joints are Pinocchio's mimic joints (the URDF is read with
+``mimic=True``): no degree of freedom of their own, their position the
+multiplier times the leader's plus the offset, so their mass moves with the
+leader in D, C q' and g. Joint friction (``friction``: the URDF's
+``<dynamics>``, ``flma_ros.arm.friction``) is added to the rigid-body terms.
 """
 
 import math
@@ -44,11 +50,13 @@ class PinocchioModel(ArmDynamics):
         zero by default.
     mass_scale : float
         Every link's mass and inertia multiplied by this (``scaled``).
+    friction : JointFriction, optional
+        Joint damping and Coulomb friction f(q') of the controlled joints.
 
     """
 
     def __init__(self, description: ArmDescription, gravity: float,
-                 locked_positions=None, mass_scale: float = 1.0):
+                 locked_positions=None, mass_scale: float = 1.0, friction=None):
         if not isinstance(description, ArmDescription):
             raise ValueError(f'description must be an ArmDescription, '
                              f'got {type(description).__name__}')
@@ -63,8 +71,13 @@ class PinocchioModel(ArmDynamics):
         self.joint_names = description.joint_names
         self.locked_joint_names = description.locked_joint_names
         self.n_joints = len(self.joint_names)
+        if friction is not None and friction.n_joints != self.n_joints:
+            raise ValueError(f'the arm has {self.n_joints} controlled joints, the joint '
+                             f'friction {friction.n_joints}')
+        self.joint_friction = friction
         try:
-            model = pin.buildModelFromXML(description.xml)
+            model = pin.buildModelFromXML(description.xml, mimic=bool(
+                description.mimic_joint_names))
         except (RuntimeError, ValueError) as exc:
             raise ValueError(f'Pinocchio cannot load {description.source}: '
                              f'{" ".join(str(exc).split())}') from None
@@ -116,12 +129,14 @@ class PinocchioModel(ArmDynamics):
             return self
         description = ArmDescription(self.description.to_xml(self.locked_positions),
                                      self.joint_names, self.description.source)
-        return PinocchioModel(description, self.gravity_magnitude, None, self.mass_scale)
+        return PinocchioModel(description, self.gravity_magnitude, None, self.mass_scale,
+                              self.joint_friction)
 
     def scaled(self, fraction: float) -> 'PinocchioModel':
         """Return the model with every mass and inertia multiplied by ``1 + fraction``."""
         return PinocchioModel(self.description, self.gravity_magnitude,
-                              self.locked_positions, self.mass_scale * scale_factor(fraction))
+                              self.locked_positions, self.mass_scale * scale_factor(fraction),
+                              self.joint_friction)
 
     # -- helpers --------------------------------------------------------
 
@@ -186,10 +201,11 @@ class PinocchioModel(ArmDynamics):
         q_full = self._configuration(q)
         nle = self._pin.nonLinearEffects(self.model, self.data, q_full, self._velocity(qd))
         gravity = self._gravity(q_full)
-        return self._mass_matrix(q_full), self._pick(nle) - gravity, gravity
+        return (self._mass_matrix(q_full), self._pick(nle) - gravity, gravity,
+                self.friction_torque(qd))
 
     def dynamics_terms(self, q, qd) -> DynamicsTerms:
-        """Return D(q), C(q, q') q' and g(q)."""
+        """Return D(q), C(q, q') q', g(q) and f(q')."""
         q, _ = self.joints('q', q)
         qd = self.matching('q', q.shape, 'qd', qd)
         if q.ndim == 1:
@@ -198,17 +214,20 @@ class PinocchioModel(ArmDynamics):
         return DynamicsTerms(*(np.stack(part) for part in zip(*rows)))
 
     def bias(self, q, qd) -> np.ndarray:
-        """Return C(q, q') q' + g(q) (Pinocchio's nonLinearEffects)."""
+        """Return C(q, q') q' + g(q) (Pinocchio's nonLinearEffects) + f(q')."""
         q, _ = self.joints('q', q)
         qd = self.matching('q', q.shape, 'qd', qd)
         return self._each(lambda a, b: self._pick(self._pin.nonLinearEffects(
-            self.model, self.data, self._configuration(a), self._velocity(b))), q, qd)
+            self.model, self.data, self._configuration(a), self._velocity(b))), q, qd) \
+            + self.friction_torque(qd)
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
-        """Return q'' = D^-1 (tau - C q' - g) (Pinocchio's ABA without locked joints)."""
+        """Return q'' = D^-1 (tau - C q' - g - f(q')) (Pinocchio's ABA without locked joints)."""
         q, _ = self.joints('q', q)
         qd = self.matching('q', q.shape, 'qd', qd)
         tau = self.matching('q', q.shape, 'tau', tau)
+        if self.joint_friction is not None:
+            tau = tau - self.friction_torque(qd)
         pin, model, data = self._pin, self.model, self.data
 
         def one(a, b, u):
@@ -221,13 +240,13 @@ class PinocchioModel(ArmDynamics):
         return self._each(one, q, qd, tau)
 
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
-        """Return tau = D q'' + C q' + g (Pinocchio's RNEA)."""
+        """Return tau = D q'' + C q' + g (Pinocchio's RNEA) + f(q')."""
         q, _ = self.joints('q', q)
         qd = self.matching('q', q.shape, 'qd', qd)
         qdd = self.matching('q', q.shape, 'qdd', qdd)
         return self._each(lambda a, b, c: self._pick(self._pin.rnea(
             self.model, self.data, self._configuration(a), self._velocity(b),
-            self._velocity(c))), q, qd, qdd)
+            self._velocity(c))), q, qd, qdd) + self.friction_torque(qd)
 
     def describe(self) -> dict:
         """Return the model as plain data."""
@@ -235,4 +254,7 @@ class PinocchioModel(ArmDynamics):
                 'source': self.description.source, 'joint_names': list(self.joint_names),
                 'locked_joint_names': list(self.locked_joint_names),
                 'locked_positions': self.locked_positions.tolist(),
-                'gravity': self.gravity_magnitude, 'mass_scale': self.mass_scale}
+                'mimic_joint_names': list(self.description.mimic_joint_names),
+                'gravity': self.gravity_magnitude, 'mass_scale': self.mass_scale,
+                'joint_friction': None if self.joint_friction is None
+                else self.joint_friction.describe()}

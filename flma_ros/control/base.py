@@ -8,7 +8,11 @@ import numpy as np
 
 class Controller(ABC):
     """
-    Maps (t, q, q', reference) to joint torques tau; keeps no state between calls.
+    Maps (t, q, q', reference) to joint torques tau.
+
+    Keeps no state between calls, except feedback linearization's optional
+    offset term (an integral, one run at a time) and its counts of limited
+    torques (``report``).
 
     ``q`` and ``qd`` are shape (n,) or a batch (N, n) for an arm of n joints
     (4 for the FLMA); the reference sample broadcasts against them.
@@ -35,6 +39,10 @@ class Controller(ABC):
         criterion (sign switching, fuzzy rules) or is unstable without delay.
         """
         return None
+
+    def report(self) -> dict:
+        """Return what the law counted while running (for /diagnostics); nothing by default."""
+        return {}
 
 
 def matvec(matrix: np.ndarray, vector: np.ndarray) -> np.ndarray:

@@ -16,9 +16,13 @@ METHODS = ControllerSettings.specs()['controller.method'].choices
 
 
 def make_controller(settings: ControllerSettings, model: ArmDynamics,
-                    period: Optional[float] = None, delay: int = 0) -> Controller:
+                    period: Optional[float] = None, delay: int = 0,
+                    effort_limit=None) -> Controller:
     """
     Return the controller that ``settings`` describe, for ``model`` sampled every ``period``.
+
+    ``effort_limit`` (per joint, inf: none) is what feedback linearization meets with
+    ``settings.saturation``; the other laws leave limits to the caller's clipping.
 
     Raises
     ------
@@ -29,7 +33,10 @@ def make_controller(settings: ControllerSettings, model: ArmDynamics,
     method = settings.method
     if method == 'feedback_linearization':
         return FeedbackLinearization(model, settings.eps, settings.alpha, settings.discretization,
-                                     period=period, delay=delay, target=settings.target)
+                                     period=period, delay=delay, target=settings.target,
+                                     effort_limit=effort_limit, saturation=settings.saturation,
+                                     integral_rate=settings.integral.rate,
+                                     integral_limit=settings.integral.limit)
     if method == 'fuzzy':
         fuzzy = settings.fuzzy
         return Fuzzy(fuzzy.error_scale, fuzzy.rate_scale, fuzzy.torque_scale,

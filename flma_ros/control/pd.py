@@ -30,10 +30,10 @@ class ComputedTorquePD(Controller):
 
     def torque(self, t, q, qd, reference: ReferenceSample) -> np.ndarray:
         """Return the computed torque."""
-        inertia, coriolis, gravity = self.model.dynamics_terms(q, qd)
+        terms = self.model.dynamics_terms(q, qd)
         acc = (reference.acceleration - self.kp * (np.asarray(q) - reference.position)
                - self.kd * (np.asarray(qd) - reference.velocity))
-        return matvec(inertia, acc) + coriolis + gravity
+        return matvec(terms.inertia, acc) + terms.coriolis_torque + terms.gravity + terms.friction
 
     def delay_limit(self, period: float):
         """Return the largest delay of the error loops e'' = -kp e - kd e' under hold, or None."""

@@ -53,6 +53,10 @@ class ConstantReference:
         zeros = np.zeros(shape)
         return ReferenceSample(np.broadcast_to(self.value, shape).copy(), zeros, zeros.copy())
 
+    def position_range(self):
+        """Return the lowest and the highest y_i over all time, shape (2, n)."""
+        return np.stack([self.value, self.value])
+
     def describe(self) -> dict:
         """Return the settings as plain data."""
         return {'type': self.kind, 'value': self.value.tolist()}
@@ -88,6 +92,13 @@ class SinusoidReference:
         return ReferenceSample(self.offset + self.amplitude * s,
                                self.amplitude * w * c,
                                -self.amplitude * w * w * s)
+
+    def position_range(self):
+        """Return the lowest and the highest y_i over all time, shape (2, n)."""
+        moving = self.frequency != 0.0
+        still = self.offset + self.amplitude * np.sin(self.phase)     # frequency 0: constant
+        return np.stack([np.where(moving, self.offset - np.abs(self.amplitude), still),
+                         np.where(moving, self.offset + np.abs(self.amplitude), still)])
 
     def describe(self) -> dict:
         """Return the settings as plain data."""
@@ -137,6 +148,19 @@ class SampledReference:
         return ReferenceSample(self._spline(tc),
                                np.where(inside, self._spline(tc, 1), 0.0),
                                np.where(inside, self._spline(tc, 2), 0.0))
+
+    def position_range(self):
+        """Return the lowest and the highest y_i of the spline (its extrema too), shape (2, n)."""
+        from scipy.interpolate import CubicSpline
+        low, high = self.positions.min(axis=0), self.positions.max(axis=0)
+        for j in range(self.n_joints):
+            spline = CubicSpline(self.times, self.positions[:, j], bc_type='clamped')
+            turns = spline.derivative().roots(extrapolate=False)
+            turns = turns[np.isfinite(turns)]
+            if turns.size:
+                values = spline(turns)
+                low[j], high[j] = min(low[j], values.min()), max(high[j], values.max())
+        return np.stack([low, high])
 
     def describe(self) -> dict:
         """Return the settings as plain data."""

@@ -13,6 +13,8 @@ from typing import NamedTuple, Optional
 
 from flma_ros.arm import arm_description, arm_model
 from flma_ros.arm.dynamics import ArmDynamics
+from flma_ros.arm.friction import JointFriction
+from flma_ros.arm.limits import check_positions
 from flma_ros.control.base import Controller
 from flma_ros.control.factory import make_controller
 from flma_ros.control.reference import make_reference
@@ -71,15 +73,19 @@ def controller_setup(settings) -> ControllerSetup:
     """
     description = arm_description(settings.robot)
     names, n = description.joint_names, description.n_joints
-    model = arm_model(settings.robot, settings.arm, description)
+    law = settings.controller
+    friction = JointFriction.from_description(description, law.model_damping,
+                                              law.model_friction, law.friction_smoothing)
+    model = arm_model(settings.robot, settings.arm, description, friction)
     period = 1.0 / settings.loop.rate
     commanding = settings.commanding
-    controller = make_controller(settings.controller, model, period, commanding.delay)
-    reference = make_reference(settings.controller.reference, n)
-    safe = per_joint('safe_torque', commanding.safe_torque, n_joints=n) \
-        if commanding.watchdog_action == 'safe_torque' else None
     caps = effort_limits(n, per_joint('effort_limit', settings.loop.effort_limit, n_joints=n),
                          description.effort_limits())
+    controller = make_controller(law, model, period, commanding.delay, caps)
+    reference = make_reference(law.reference, n)
+    check_positions(description, reference.position_range(), 'controller.reference')
+    safe = per_joint('safe_torque', commanding.safe_torque, n_joints=n) \
+        if commanding.watchdog_action == 'safe_torque' else None
     return ControllerSetup(names, description.locked_joint_names, model, controller, reference,
                            caps if np.isfinite(caps).any() else None, safe,
                            describe(settings, controller, reference, names))

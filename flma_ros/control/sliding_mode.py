@@ -54,10 +54,11 @@ class SlidingMode(Controller):
 
     def torque(self, t, q, qd, reference: ReferenceSample) -> np.ndarray:
         """Return the sliding-mode torque."""
-        inertia, coriolis, gravity = self.model.dynamics_terms(q, qd)
+        terms = self.model.dynamics_terms(q, qd)
         error = np.asarray(q) + qd - reference.position           # sigma - y, eqs. (113)-(116)
         u_v = reference.velocity - self.gain * self.switching(error)
-        return matvec(inertia, u_v - qd) + coriolis + gravity      # as eq. (163)
+        return (matvec(terms.inertia, u_v - qd) + terms.coriolis_torque + terms.gravity
+                + terms.friction)                                  # as eq. (163)
 
     def describe(self) -> dict:
         """Return the settings as plain data."""

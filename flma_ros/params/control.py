@@ -96,6 +96,20 @@ class SlidingModeSettings(Group):
 
 
 @dataclass(frozen=True)
+class IntegralSettings(Group):
+    """The offset term: integral action on sigma - y (not in the paper; off by default)."""
+
+    PREFIX: ClassVar[str] = 'controller.integral.'
+
+    rate: float = param('float', 'lambda of u_v = y_dot - K (sigma - y + lambda z), z the '
+                        'integral of sigma - y: the rate at which a constant offset dies out '
+                        "(0: off, the paper's law)", '1/s', minimum=0.0)
+    limit: float = param('float', 'anti-windup: |lambda z| <= limit per joint, the largest '
+                         'offset |sigma - y| the term removes (z also holds while the effort '
+                         'limits reduce the torque)', 'rad', minimum=0.0, exclusive_minimum=True)
+
+
+@dataclass(frozen=True)
 class ControllerSettings(Group):
     """The control law: the paper's feedback linearization (eqs. 155-170) or a baseline."""
 
@@ -114,6 +128,20 @@ class ControllerSettings(Group):
                         'position: theta tracks y', choices=('sigma', 'position'))
     k_gain: float = param('float', 'k(eps) = k_gain sqrt(eps) of Theorem 1 (eq. 203)',
                           minimum=0.0, exclusive_minimum=True)
+    model_damping: bool = param('bool', "the model (every model-based law) has the URDF's "
+                                '<dynamics damping> B q_dot, which the law cancels; false: left '
+                                'unmodelled')
+    model_friction: bool = param('bool', "the model has the URDF's <dynamics friction> as "
+                                 'F_c tanh(q_dot / friction_smoothing), which the law cancels; '
+                                 'false: left unmodelled')
+    friction_smoothing: float = param('float', 'v_s of the smoothed Coulomb friction '
+                                      'F_c tanh(q_dot / v_s) (docs/arms.md: why and what it '
+                                      'costs)', 'rad/s', minimum=0.0, exclusive_minimum=True)
+    saturation: str = param('str', 'feedback linearization at an effort limit: scale: the '
+                            'largest s <= 1 with |D (s u_v - q_dot) + h| <= limit on every joint '
+                            '(the linearization holds, slowed); clip: clip each torque',
+                            choices=('scale', 'clip'))
+    integral: IntegralSettings = group(IntegralSettings)
     reference: ReferenceSettings = group(ReferenceSettings)
     fuzzy: FuzzySettings = group(FuzzySettings)
     lqr: LqrSettings = group(LqrSettings)

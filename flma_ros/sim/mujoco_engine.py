@@ -18,6 +18,12 @@ controller's model lacks are zero unless given: joint damping, friction
 URDF's ``<dynamics damping friction>``. Position limits are MuJoCo limit
 constraints when ``joint_limits`` is true.
 
+A ``<mimic>`` joint whose leader is controlled stays a joint of its own,
+held to q = multiplier q_leader + offset by the equality constraint MuJoCo's
+importer makes of ``<mimic>`` (its coefficients set here from the URDF, its
+time constant 2 timesteps, the stiffest MuJoCo advises); it gets no torque
+and is not part of the state. A mimic of a locked joint is fixed with it.
+
 The disturbance of eqs. (111)-(112) adds theta_noise to state *rates*
 (x1' = x2 + sin t: a velocity injection into the position rate; channels on
 velocity states would be an acceleration). MuJoCo integrates
@@ -126,9 +132,13 @@ class MujocoEngine(PlantEngine):
         m = self.model
         joint_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
                      for name in self.joint_names]
-        if min(joint_ids) < 0 or m.nv != n:
+        self.mimic_joint_names = tuple(j for j in description.mimic_joint_names
+                                       if description.joint(j).mimic in self.joint_names)
+        if min(joint_ids) < 0 or m.nv != n + len(self.mimic_joint_names):
             raise ValueError(f'MuJoCo built {m.nv} degrees of freedom from '
-                             f'{description.source}, expected the {n} controlled joints')
+                             f'{description.source}, expected the {n} controlled joints'
+                             + (f' and {len(self.mimic_joint_names)} mimic joint(s)'
+                                if self.mimic_joint_names else ''))
         self._qpos = np.array([m.jnt_qposadr[j] for j in joint_ids], dtype=int)
         self._dof = np.array([m.jnt_dofadr[j] for j in joint_ids], dtype=int)
         m.opt.gravity[:] = (0.0, 0.0, -gravity)
@@ -143,6 +153,7 @@ class MujocoEngine(PlantEngine):
         if uncertainty:
             m.body_mass[:] *= 1.0 + uncertainty
             m.body_inertia[:] *= 1.0 + uncertainty
+        self._mimic = self._mimic_joints()
         self.data = mujoco.MjData(m)
         mujoco.mj_setConst(m, self.data)     # derived constants after the edits above
         self._set_period(period)
@@ -164,9 +175,30 @@ class MujocoEngine(PlantEngine):
             raise ValueError(f'MuJoCo cannot load {self.description.source}: '
                              f'{" ".join(str(exc).split())}') from None
 
+    def _mimic_joints(self) -> list:
+        """Return (qpos, dof, leader qpos, leader dof, multiplier, offset) of each mimic joint."""
+        mujoco, m = self._mujoco, self.model
+        out = []
+        for name in self.mimic_joint_names:
+            info = self.description.joint(name)
+            follower = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            leader = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, info.mimic)
+            for i in range(m.neq):
+                if m.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT and m.eq_obj1id[i] == follower:
+                    m.eq_data[i, :5] = (info.mimic_offset, info.mimic_multiplier, 0.0, 0.0, 0.0)
+                    break
+            else:
+                raise ValueError(f'MuJoCo made no equality constraint of the <mimic> of '
+                                 f'joint {name!r}')
+            out.append((m.jnt_qposadr[follower], m.jnt_dofadr[follower], m.jnt_qposadr[leader],
+                        m.jnt_dofadr[leader], info.mimic_multiplier, info.mimic_offset))
+        return out
+
     def _set_period(self, period: float):
         self.period = period
         self.model.opt.timestep = period / self.substeps
+        for i in range(self.model.neq):        # the mimic constraints, as stiff as advised
+            self.model.eq_solref[i] = (2.0 * self.model.opt.timestep, 1.0)
 
     def reset(self, q, qd) -> None:
         """Set the state (MuJoCo's data reset, then qpos, qvel)."""
@@ -174,6 +206,9 @@ class MujocoEngine(PlantEngine):
         self._mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self._qpos] = q
         self.data.qvel[self._dof] = qd
+        for qpos, dof, leader_qpos, leader_dof, multiplier, offset in self._mimic:
+            self.data.qpos[qpos] = multiplier * self.data.qpos[leader_qpos] + offset
+            self.data.qvel[dof] = multiplier * self.data.qvel[leader_dof]
         self._mujoco.mj_forward(self.model, self.data)
 
     @property
@@ -217,6 +252,7 @@ class MujocoEngine(PlantEngine):
                    uncertainty=self.uncertainty,
                    locked_joint_names=list(self.locked_joint_names),
                    locked_positions=self.locked_positions.tolist(),
+                   mimic_joint_names=list(self.mimic_joint_names),
                    disturbance=None if self.disturbance is None else self.disturbance.describe(),
                    mujoco_version=self._mujoco.__version__)
         return out

@@ -10,6 +10,7 @@ the offline tools. ``plant_setup`` takes any settings with the groups
 from typing import NamedTuple, Optional
 
 from flma_ros.arm import arm_description, arm_model, packaged_flma
+from flma_ros.arm.limits import check_positions
 from flma_ros.params import ArmSettings
 from flma_ros.params.checks import per_joint
 from flma_ros.sim.disturbance import Disturbance
@@ -66,9 +67,10 @@ def plant_setup(settings) -> PlantSetup:
                               friction=mujoco.friction or None, armature=mujoco.armature,
                               effort_limit=caps, uncertainty=plant.uncertainty,
                               disturbance=disturbance)
+    initial_position = per_joint('initial_position', plant.initial_position, n_joints=n)
+    check_positions(description, initial_position, 'initial_position')
     return PlantSetup(
         description.joint_names, description.locked_joint_names,
         np.asarray(description.lock_positions(None), dtype=float), period,
         int(round(plant.duration / period)) if plant.duration > 0.0 else None, engine,
-        per_joint('initial_position', plant.initial_position, n_joints=n),
-        per_joint('initial_velocity', plant.initial_velocity, n_joints=n))
+        initial_position, per_joint('initial_velocity', plant.initial_velocity, n_joints=n))

@@ -154,6 +154,10 @@ class ControllerNode(FlmaNode):
             level, message = 'ERROR', 'joint states stale'
         elif self.states_rejected and self.last_problem:
             level, message = 'WARN', f'rejected joint states: {self.last_problem}'
+        elif self.config.controller.report().get('torque_clipped_periods'):
+            clipped = self.config.controller.report()['torque_clipped_periods']
+            level, message = 'WARN', (f'the effort limits cannot hold the arm: torques clipped '
+                                      f'in {clipped} period(s)')
         elif self.plant_ended:
             level, message = 'OK', 'the plant finished its run'
         elif self._last_state is None:
@@ -165,7 +169,8 @@ class ControllerNode(FlmaNode):
     def statistics(self) -> dict:
         """Return the message counts."""
         return {'states_received': self.states_received, 'states_rejected': self.states_rejected,
-                'commands_published': self.commands_published, 'stale': self.stale}
+                'commands_published': self.commands_published, 'stale': self.stale,
+                **self.config.controller.report()}     # effort limits: counts since built
 
 
 def main(args=None) -> int:

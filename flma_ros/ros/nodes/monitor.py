@@ -17,9 +17,11 @@ a parameter change on the controller reaches them.
 after the plant announced the end of its run; WARN when the error grows
 before it entered or leaves after entering, and when states were lost;
 ERROR when inputs stop while the plant runs, are invalid, or the recording
-failed. The bag (mcap or sqlite3) is closed, with a valid metadata.yaml, on
-shutdown, SIGINT or SIGTERM; its log time is the messages' stamp
-(simulation time; ``bag_time: receive`` for the arrival time), and its
+failed. A joint faster than the URDF's ``<limit velocity>`` is counted and
+reported (WARN, ``flma_ros.arm.limits.VelocityWatch``). The bag (mcap or
+sqlite3) is closed, with a valid metadata.yaml, on shutdown, SIGINT or
+SIGTERM; its log time is the messages' stamp (simulation time; ``bag_time:
+receive`` for the arrival time), and its
 custom data ``flma_ros`` (JSON) holds the controller's settings as last
 published.
 """
@@ -33,6 +35,7 @@ from typing import NamedTuple
 from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros import metrics
 from flma_ros.arm import arm_description
+from flma_ros.arm.limits import VelocityWatch
 from flma_ros.bag.writer import BagRecorder
 from flma_ros.params import MonitorNodeSettings
 from flma_ros.ros.diagnostics import plant_ended, plant_published
@@ -73,6 +76,7 @@ class MonitorConfig(NamedTuple):
 
     joint_names: tuple
     tolerance: float
+    velocity_limits: tuple                  # the URDF's <limit velocity> (inf: none)
 
 
 class TrackingError(NamedTuple):
@@ -136,8 +140,13 @@ class MonitorNode(FlmaNode):
 
     def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
         """Return the joints and the membership tolerance."""
-        return MonitorConfig(arm_description(settings.robot).joint_names,
-                             settings.monitor.attractor_tolerance)
+        description = arm_description(settings.robot)
+        return MonitorConfig(description.joint_names, settings.monitor.attractor_tolerance,
+                             tuple(description.velocity_limits()))
+
+    def apply(self, config: MonitorConfig) -> None:
+        """Watch the joints' speeds against their velocity limits (counts start anew)."""
+        self.velocity = VelocityWatch(config.joint_names, config.velocity_limits)
 
     @property
     def radius(self) -> float:
@@ -179,6 +188,7 @@ class MonitorNode(FlmaNode):
                 self.plant_ended = False
                 self._count_gap(stamp)
                 self._report_progress(msg)
+                self.velocity.check(qd)
                 self._pair(stamp, state=(q, qd))
             elif topic == REFERENCE:
                 stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
@@ -317,6 +327,8 @@ class MonitorNode(FlmaNode):
         elif self.lost:
             level, message = 'WARN', (f'{self.lost} states never arrived (the monitor '
                                       'fell behind the loop)')
+        elif self.velocity.exceeded:
+            level, message = 'WARN', self.velocity.message()
         elif self.last_error is None:
             level, message = 'OK', 'waiting for states'
         elif attractor and self.entry_stamp is not None and not inside:
@@ -340,7 +352,8 @@ class MonitorNode(FlmaNode):
                   'states_lost': self.lost, 'unpaired': self.unpaired,
                   'pending': len(self._states) + len(self._references),
                   'written': sum(self.recorder.counts.values()),
-                  'not_written': sum(self.recorder.not_written.values())}
+                  'not_written': sum(self.recorder.not_written.values()),
+                  **self.velocity.report()}
         return level, message, values
 
     def summary(self) -> dict:
@@ -353,7 +366,8 @@ class MonitorNode(FlmaNode):
                'attractor_tolerance': self.config.tolerance,
                'inside_radius': self.inside_radius, 'invalid_inputs': self.invalid,
                'states_lost': self.lost, 'states_repeated': self.states_repeated,
-               'plant_published': self.plant_published, 'unpaired': self.unpaired}
+               'plant_published': self.plant_published, 'unpaired': self.unpaired,
+               **self.velocity.report()}
         if self.last_error:
             stamp, e, eta, norm = self.last_error
             out.update({'t_final': stamp * 1e-9,
