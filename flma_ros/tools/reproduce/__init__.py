@@ -41,9 +41,10 @@ from flma_ros.tools.reproduce.theory_checks import (bounds_check, example2_resul
                                                     monte_carlo, sampled_data_check,
                                                     theorem_block)
 from flma_ros.tools.reproduce.unknown_plants import (MUJOCO_SCENARIOS, run_arm7,
-                                                     run_mujoco_flma)
+                                                     run_mujoco_flma, run_offset_term)
 
 __all__ = ['bounds_check', 'example2_results', 'main', 'monte_carlo', 'MUJOCO_SCENARIOS',
-           'readme_table', 'run_arm7', 'run_mujoco_flma', 'run_scenarios', 'run_uncertainty',
+           'readme_table', 'run_arm7', 'run_mujoco_flma', 'run_offset_term', 'run_scenarios',
+           'run_uncertainty',
            'sampled_data_check', 'SCENARIOS', 'Setup', 'theorem_block', 'write_figures',
            'write_report']

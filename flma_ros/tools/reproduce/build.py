@@ -16,7 +16,8 @@ from flma_ros.tools.reproduce.scenarios import (_integrator, run_scenarios, run_
 from flma_ros.tools.reproduce.theory_checks import (all_bounds, convergence, example2_results,
                                                     monte_carlo, monte_carlo_continuous,
                                                     sampled_data_check, theorem_block)
-from flma_ros.tools.reproduce.unknown_plants import mujoco_block, run_arm7, run_mujoco_flma
+from flma_ros.tools.reproduce.unknown_plants import (mujoco_block, run_arm7, run_mujoco_flma,
+                                                     run_offset_term)
 import numpy as np
 
 
@@ -84,7 +85,7 @@ def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20):
                       for block in ('continuous', 'sampled')}}
     doc['convergence'] = convergence(doc)
     mujoco_flma, arm7 = run_mujoco_flma(setup), run_arm7(setup)
-    doc['mujoco'] = mujoco_block(setup, mujoco_flma, arm7)
+    doc['mujoco'] = mujoco_block(setup, mujoco_flma, arm7, run_offset_term(setup))
     raw = {'scenarios': scenarios, 'uncertainty': uncertainty, 'example2': ex2,
            'example2_family': ex2_family, 'mujoco': mujoco_flma, 'arm7': arm7[1]}
     return doc, raw

@@ -317,7 +317,35 @@ def mujoco_section(doc: dict) -> list:
                  'of the time')
               + f'; the closest approach to a position limit: {closest[0]:.3g} '
               f"({a['joint_names'][closest[1]]}).", '']
+    if 'offset_term' in doc['mujoco']:
+        lines += offset_term_section(doc['mujoco']['offset_term'])
     return lines
+
+
+def offset_term_section(block: dict) -> list:
+    """Return the rows of the paper's law and the law with the offset term (not the paper's)."""
+    fx = block['effects']
+    rows = []
+    for eps, entry in block['runs'].items():
+        for label, name in (("the paper's law (eq. 163)", 'paper'),
+                            (f"with the offset term (lambda = {block['rate']:g} 1/s)",
+                             'offset_term')):
+            m = entry[name]
+            rows.append((eps if name == 'paper' else '', label, _e(m['output_error_at_3s']),
+                         _e(m['output_error_at_5s']), _e(m['output_error_peak_after_5s']),
+                         _e(m['output_error_final']), _e(m['eta_final'])))
+    return ['### The offset term against the unmodelled effects (not in the paper)', '',
+            f"MuJoCo FLMA with damping {fx['damping']:g} N m s/rad, friction "
+            f"{fx['friction']:g} N m and armature {fx['armature']:g} kg m^2 on every joint, "
+            "which the controller's model (the closed form) lacks; no cap, no disturbance. The "
+            "paper's law against the same law with integral action on sigma - y "
+            '(controller.integral.rate, anti-windup limit '
+            f"{block['limit']:g} rad; docs/control.md): u_v = y' - K (sigma - y + lambda z).",
+            ''] + _table(('eps', 'law', 'abs(sigma - y) at 3 s', 'at 5 s', 'max after 5 s',
+                          'at 10 s', 'abs(theta - y) at 10 s'), rows) + [
+        '', 'Worst joint. After the offset is gone the joints stick and slip in the friction '
+        "band (integral action against Coulomb friction): the maximum after 5 s is that "
+        'hunting, not the offset.', '']
 
 
 def write_report(out: Path, doc: dict, files: list):

@@ -4,7 +4,8 @@ Plants the controller does not know (issue 12): the MuJoCo FLMA and arm7.
 The proposed controller's scenarios on the FLMA simulated by MuJoCo with damping,
 friction, armature and a torque cap (and each of them alone), the saturation of its
 torque requests, and arm7 tracking a sinusoid on MuJoCo and on the controller's own
-model. Owns results.json's ``mujoco`` entry (``mujoco_block``).
+model; the offset term (integral action on sigma - y, not in the paper) against the
+unmodelled effects. Owns results.json's ``mujoco`` entry (``mujoco_block``).
 """
 
 import math
@@ -42,6 +43,11 @@ ARM7_EPS = (0.01, 1.0)
 #: arm7's plants: MuJoCo with the URDF's <dynamics> and <limit> (the plant node's defaults for
 #: arm7), and the model engine on the controller's own Pinocchio model (no effect, no limit).
 ARM7_PLANTS = ('mujoco', 'model')
+#: The offset term's run: the MuJoCo FLMA with the effects (no cap, no disturbance: what the
+#: unmodelled effects alone leave), the paper's law against the law with the integral on
+#: sigma - y at this rate [1/s] (controller.integral.rate).
+OFFSET_RATE = 5.0
+OFFSET_EPS = (0.01, 1.0)
 
 
 def _finite_or_none(values) -> list:
@@ -206,7 +212,36 @@ def run_arm7(setup: Setup, plants=ARM7_PLANTS, eps_values=ARM7_EPS):
     return settings, out
 
 
-def mujoco_block(setup: Setup, flma: dict, arm7: tuple) -> dict:
+def run_offset_term(setup: Setup, eps_values=OFFSET_EPS, rate: float = OFFSET_RATE) -> dict:
+    """
+    Run the paper's law and the law with the offset term on the MuJoCo FLMA with the effects.
+
+    Returns {eps: {'paper': metrics, 'offset_term': metrics}}: max abs(sigma - y) and
+    abs(theta - y) after 5 s and at 10 s (worst joint), sigma - y at 3 and 5 s.
+    """
+    out = {}
+    for eps in eps_values:
+        entry = {}
+        for label, overrides in (('paper', {}), ('offset_term', {'integral': {'rate': rate}})):
+            controller = setup.controller_for('feedback_linearization', eps, overrides=overrides)
+            engine = flma_mujoco_engine(setup, False, MUJOCO_EFFECTS, None)
+            result = simulate(controller, setup.reference, setup.q0, setup.qd0, DURATION,
+                              setup.period, plant=engine)
+            e = np.abs(result.output - result.reference_position).max(axis=-1)
+            eta = np.abs(result.q - result.reference_position).max(axis=-1)
+            late = result.t >= 5.0
+            entry[label] = {'output_error_at_3s': float(e[np.argmin(abs(result.t - 3.0))]),
+                            'output_error_at_5s': float(e[np.argmin(abs(result.t - 5.0))]),
+                            'output_error_peak_after_5s': float(e[late].max()),
+                            'output_error_final': float(e[-1]),
+                            'eta_peak_after_5s': float(eta[late].max()),
+                            'eta_final': float(eta[-1])}
+        out[f'{eps:g}'] = entry
+    return {'effects': dict(MUJOCO_EFFECTS), 'rate': rate,
+            'limit': setup.controller.integral.limit, 'runs': out}
+
+
+def mujoco_block(setup: Setup, flma: dict, arm7: tuple, offset=None) -> dict:
     """Return the ``mujoco`` entry of the JSON document from the runs."""
     import mujoco
     import pinocchio
@@ -224,4 +259,5 @@ def mujoco_block(setup: Setup, flma: dict, arm7: tuple) -> dict:
         'arm7': dict(arm7_settings, runs={
             plant: {eps: summary for eps, (_, summary) in entry.items()}
             for plant, entry in arm7_runs.items()}),
+        **({} if offset is None else {'offset_term': offset}),
     }
