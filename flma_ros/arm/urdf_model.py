@@ -232,7 +232,7 @@ class PinocchioModel(ArmDynamics):
 
         def one(a, b, u):
             q_full = self._configuration(a)
-            if self._full:
+            if self._full and not self.description.mimic_joint_names:   # ABA knows no mimic
                 return pin.aba(model, data, q_full, b, u).copy()
             nle = self._pick(pin.nonLinearEffects(model, data, q_full, self._velocity(b)))
             return np.linalg.solve(self._mass_matrix(q_full), u - nle)

@@ -21,8 +21,11 @@ constraints when ``joint_limits`` is true.
 A ``<mimic>`` joint whose leader is controlled stays a joint of its own,
 held to q = multiplier q_leader + offset by the equality constraint MuJoCo's
 importer makes of ``<mimic>`` (its coefficients set here from the URDF, its
-time constant 2 timesteps, the stiffest MuJoCo advises); it gets no torque
-and is not part of the state. A mimic of a locked joint is fixed with it.
+time constant 2 timesteps, the stiffest MuJoCo advises, impedance 0.99-0.999);
+it gets no torque and is not part of the state; its damping and friction are
+the URDF's, or 0 when ``damping`` / ``friction`` are given (the leader's
+values then stand for both, as in the model). A mimic of a locked joint is
+fixed with it.
 
 The disturbance of eqs. (111)-(112) adds theta_noise to state *rates*
 (x1' = x2 + sin t: a velocity injection into the position rate; channels on
@@ -147,6 +150,11 @@ class MujocoEngine(PlantEngine):
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         m.dof_damping[self._dof] = self.damping
         m.dof_frictionloss[self._dof] = self.friction
+        for name, given in (('damping', damping), ('frictionloss', friction)):
+            if given is not None:       # the leaders' values stand for their mimics too
+                for j in self.mimic_joint_names:
+                    getattr(m, f'dof_{name}')[m.jnt_dofadr[mujoco.mj_name2id(
+                        m, mujoco.mjtObj.mjOBJ_JOINT, j)]] = 0.0
         m.dof_armature[self._dof] = self.armature
         if not joint_limits:
             m.jnt_limited[:] = 0
@@ -199,6 +207,7 @@ class MujocoEngine(PlantEngine):
         self.model.opt.timestep = period / self.substeps
         for i in range(self.model.neq):        # the mimic constraints, as stiff as advised
             self.model.eq_solref[i] = (2.0 * self.model.opt.timestep, 1.0)
+            self.model.eq_solimp[i, :3] = (0.99, 0.999, 0.001)
 
     def reset(self, q, qd) -> None:
         """Set the state (MuJoCo's data reset, then qpos, qvel)."""

@@ -344,8 +344,11 @@ def offset_term_section(block: dict) -> list:
             ''] + _table(('eps', 'law', 'abs(sigma - y) at 3 s', 'at 5 s', 'max after 5 s',
                           'at 10 s', 'abs(theta - y) at 10 s'), rows) + [
         '', 'Worst joint. After the offset is gone the joints stick and slip in the friction '
-        "band (integral action against Coulomb friction): the maximum after 5 s is that "
-        'hunting, not the offset.', '']
+        'band (integral action against Coulomb friction): the maximum after 5 s is that '
+        'hunting, not the offset.'
+        + (f" Added to the results of commit {block['provenance']['results_commit'][:7]} by "
+           f"commit {block['provenance']['commit'][:7]} ({block['provenance']['note']})."
+           if 'provenance' in block else ''), '']
 
 
 def write_report(out: Path, doc: dict, files: list):
