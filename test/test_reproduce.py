@@ -599,3 +599,23 @@ def test_bad_arguments_get_one_clear_line(args, message):
     assert result.returncode == 2
     assert message in result.stderr and 'Traceback' not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_the_offset_term_row_removes_what_the_paper_law_leaves(doc):
+    block = doc['mujoco']['offset_term']
+    effects = doc['mujoco']['flma']['runs']['effects']
+    for eps, scenario in (('0.01', 'fig2'), ('1', 'fig3')):
+        paper, offset = block['runs'][eps]['paper'], block['runs'][eps]['offset_term']
+        # the paper's law here is the 'effects' plant's run of the MuJoCo table, measured apart
+        assert paper['output_error_peak_after_5s'] == pytest.approx(
+            effects[scenario]['output_error_peak_after_5s'], rel=1e-9)
+        assert paper['output_error_final'] == pytest.approx(
+            effects[scenario]['output_error_final'], rel=1e-9)
+        assert offset['output_error_at_5s'] < 0.01 * paper['output_error_at_5s']
+        assert offset['output_error_final'] < 0.2 * paper['output_error_final']
+    setup = reproduce.Setup()
+    rerun = reproduce.run_offset_term(setup, (0.01,))
+    _compare(json.loads(json.dumps(rerun['runs']['0.01'])), block['runs']['0.01'],
+             'mujoco.offset_term.runs.0.01')
+    assert block['rate'] == rerun['rate'] and doc['scenarios']['fig2']['settings'].get(
+        'integral') is None                    # the paper's scenarios run without the term
