@@ -54,7 +54,7 @@ ARMS = {'panda': 'panda_description/urdf/panda.urdf',
         'z1': 'z1_description/urdf/z1.urdf',
         'xarm7': 'xarm_description/urdf/xarm7.urdf',
         'talos_left_arm': 'talos_data/robots/talos_left_arm.urdf'}
-EPS, ALPHA, PERIOD, GRAVITY = 0.1, 50.0, 1e-3, 9.81
+EPS, ALPHA, PERIOD, GRAVITY = 0.1, 50.0, 1e-3, 9.8     # arm.gravity of the nodes
 OFFSET_RATE = 5.0
 LAWS = (('terms off', False, 0.0), ('terms on', True, 0.0),
         ('terms off + offset term', False, OFFSET_RATE),
