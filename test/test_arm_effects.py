@@ -138,6 +138,29 @@ def test_modelled_coulomb_friction_takes_the_arm_out_of_its_friction_band():
     assert finals[True] < 1e-3 and finals[True] < 0.05 * finals[False]
 
 
+def test_the_coulomb_term_of_a_light_joint_is_compensated_at_the_imposed_velocity():
+    # D = 6e-4 kg m^2, F_c = 0.5 N m: one period of friction changes the velocity by
+    # F_c T / D = 0.83 rad/s, so a compensation from the sampled velocity overshoots every
+    # sign change (it ran away to |sigma - y| = 1.4 rad in 3 s); at the velocity the law
+    # imposes, sigma_ref - theta, it takes the joint to its set point
+    urdf = ('<robot name="light"><link name="base"/>' + _link('body', 0.05, 1e-4, '0.1 0 0')
+            + '<joint name="j" type="revolute"><parent link="base"/><child link="body"/>'
+            '<axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="5"/>'
+            '<dynamics friction="0.5"/></joint></robot>')
+    description = ArmDescription(urdf)
+    assert PinocchioModel(description, 9.81).inertia([0.0])[0, 0] == pytest.approx(6e-4)
+    errors = {}
+    for modelled in (False, True):
+        law = _one_joint_law(description, JointFriction.from_description(
+            description, friction=modelled))
+        plant = MujocoEngine(description, gravity=9.81, period=T, substeps=1,
+                             integrator='implicitfast', joint_limits=False)
+        run = simulate(law, ConstantReference(0.4, 1), [0.2], [0.0], 3.0, T, plant=plant)
+        errors[modelled] = np.abs(run.output[:, 0] - 0.4)
+    assert errors[False][-1] > 0.01                     # friction holds the arm back
+    assert errors[True][-1] < 1e-6 and errors[True][1000:].max() < 1e-6
+
+
 def _bisect_scale(a, b, limit):
     """Return the largest s in [0, 1] with |s a + b| <= limit, by bisection (brute force)."""
     if np.any(np.abs(b) > limit):

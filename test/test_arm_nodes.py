@@ -93,6 +93,12 @@ def test_a_bad_robot_description_is_one_line_and_exit_2(processes, urdf, message
      'initial_position must be a number or a list of 9'),
     ('controller', [f'urdf_path:={URDF / "arm7.urdf"}', 'controller.alpha:=[50.0,50.0]'],
      'alpha must be a number or a list of 9'),
+    ('plant', [f'urdf_path:={URDF / "arm7.urdf"}', f'joint_names:={ARM7_JOINTS}',
+               'initial_position:=[0.5]'],
+     "initial_position: joint 'joint2' at 0.5 m is outside its range [0, 0.4] m"),
+    ('controller', [f'urdf_path:={URDF / "arm7.urdf"}', f'joint_names:={ARM7_JOINTS}',
+                    'controller.reference.value:=[0.2,0.2,0.2,3.0,0.2,0.2,0.2]'],
+     "controller.reference: joint 'joint4' at 3 rad is outside its range [-2.6, 2.6] rad"),
     ('plant', ['urdf_path:=/nonexistent.urdf'], 'cannot read urdf_path /nonexistent.urdf'),
     ('plant', ['engine:=bullet'], 'engine must be one of model, mujoco'),
     ('plant', ['engine:=mujoco', 'mujoco.integrator:=euler'], 'mujoco.integrator must be one of'),
@@ -117,3 +123,29 @@ def test_engine_mujoco_without_the_package_is_one_line(processes, tmp_path):
     assert err.strip() == ('plant: engine mujoco needs the mujoco package: pip install mujoco '
                            '(rosdep key python3-mujoco-pip)')
     assert Path(tmp_path / 'mujoco').is_dir()
+
+
+def test_a_gripper_with_a_mimic_finger_runs_by_default_and_its_limits_are_counted(processes,
+                                                                                 tmp_path):
+    from test_arm_effects import GRIPPER
+    urdf = tmp_path / 'gripper.urdf'
+    urdf.write_text(GRIPPER)
+    bag = tmp_path / 'bag'
+    summary = _bringup(processes, bag, f'urdf_path:={urdf}', 'engine:=mujoco', 'duration:=0.5',
+                       'initial_position:=[0.0,0.01]', 'controller.reference.value:=[0.5,0.03]',
+                       'effort_limit:=[0.5,0.0]')
+    assert summary['messages']['/joint_states'] == 501
+    messages, _ = read_bag(bag)
+    states = [m for _, m in messages['/joint_states']]
+    assert list(states[0].name) == ['yaw', 'finger']          # the mimic follows, unpublished
+    assert {len(m.data) for _, m in messages['/effort_controller/commands']} == {2}
+    assert max(abs(m.data[0]) for _, m in messages['/effort_controller/commands']) <= 0.5
+    controller = [{kv.key: kv.value for kv in status.values}
+                  for _, m in messages['/diagnostics'] for status in m.status
+                  if status.name == 'flma_ros/controller']
+    assert int(controller[-1]['torque_limited_periods']) > 0        # the 0.5 N m yaw limit
+    assert controller[-1]['torque_clipped_periods'] == '0'
+    monitor = [{kv.key: kv.value for kv in status.values}
+               for _, m in messages['/diagnostics'] for status in m.status
+               if status.name == 'flma_ros/monitor']
+    assert 'velocity_limit_exceeded' in monitor[-1]
