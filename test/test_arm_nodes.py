@@ -125,8 +125,7 @@ def test_engine_mujoco_without_the_package_is_one_line(processes, tmp_path):
     assert Path(tmp_path / 'mujoco').is_dir()
 
 
-def test_a_gripper_with_a_mimic_finger_runs_by_default_and_its_limits_are_counted(processes,
-                                                                                 tmp_path):
+def test_a_gripper_with_a_mimic_finger_runs_by_default_its_limits_counted(processes, tmp_path):
     from test_arm_effects import GRIPPER
     urdf = tmp_path / 'gripper.urdf'
     urdf.write_text(GRIPPER)

@@ -18,17 +18,15 @@ rest not at all: static friction then holds it wherever the law's restoring
 torque D K |sigma - y| stays below F_c (the band |sigma - y| <= F_c / (D K)
 the offset term of ``flma_ros.control.feedback_linearization`` removes).
 A small v_s keeps the compensation up to low speeds but makes the term a
-steep velocity feedback (slope F_c / v_s): when the plant has less friction
-than the model (``mujoco.friction`` below the URDF's), the excess acts as a
-negative damping F_c / v_s that the sigma loop beats only while
-F_c / (D v_s) < K + 1 (K the sigma gain; docs/arms.md).
+steep function (slope F_c / v_s), which is why the sampled law does not
+evaluate it at the sampled velocity.
 
 A ``<mimic>`` joint that follows a controlled leader (q_m = m q_l + offset)
 passes its own damping and friction on to the leader: m^2 B_m and |m| F_m.
 
-A law sampled every T cannot follow a steeper friction than one period of
-it changes the velocity (``sampled_smoothing``): feedback linearization
-widens v_s per joint to F_c T / D_ii where that is larger.
+Feedback linearization, sampled, evaluates f at the velocity it imposes
+rather than at the sampled one (``flma_ros.control.feedback_linearization``;
+docs/arms.md: why).
 """
 
 import math
@@ -97,20 +95,6 @@ class JointFriction:
         qd = np.asarray(qd, dtype=float)
         v_s = self.smoothing if smoothing is None else smoothing
         return self.damping * qd + self.coulomb * np.tanh(qd / v_s)
-
-    def sampled_smoothing(self, inertia_diagonal, period: float) -> np.ndarray:
-        """
-        Return v_s per joint widened to F_c T / D_ii where a sampled law needs it.
-
-        The law compensates F_c tanh(q' / v_s) from the velocity sampled every
-        T and holds it: one period of F_c changes the joint's velocity by
-        F_c T / D_ii, and a compensation steeper than that (slope F_c / v_s,
-        loop gain F_c T / (D_ii v_s) > 1) overshoots the sign change it is to
-        follow, every period: a limit cycle instead of a cancellation. Where
-        F_c T / D_ii > v_s (a light joint with much friction), v_s is widened
-        to it, and slow motion of that joint stays uncompensated.
-        """
-        return np.maximum(self.smoothing, self.coulomb * period / inertia_diagonal)
 
     def describe(self) -> dict:
         """Return the terms as plain data."""

@@ -163,12 +163,19 @@ class FeedbackLinearization(Controller):
         return tau
 
     def _friction(self, terms, q, qd, y):
-        """Return f = B q' + F_c tanh(v / v_s) at the velocity the law imposes, v = y - theta."""
+        """
+        Return f = B v + F_c tanh(v / v_s) at the velocity the law imposes, v = y - theta.
+
+        v is theta' once sigma = y (sigma = theta + theta'), which the sigma loop reaches
+        within a few eps / alpha: there f(v) = f(theta'). Held over a period, f of the
+        sampled velocity is a steep velocity feedback (F_c / v_s) that overshoots every
+        sign change on a light joint (docs/arms.md); f(v) depends on the position only.
+        """
         friction = self.model.joint_friction
-        if friction is None or not friction.coulomb.any():
+        if friction is None:
             return terms.friction
         intended = y - np.asarray(q)            # theta' once sigma = y (sigma = theta + theta')
-        return friction.damping * qd + friction.coulomb * np.tanh(intended / friction.smoothing)
+        return friction.torque(intended)
 
     def _limit(self, tau, inertia, bias, u_v, qd):
         """Return the torque within the effort limits (scaled or clipped), and if it changed."""
