@@ -46,7 +46,7 @@ def test_a_seven_joint_arm_with_a_gripper_tracks_a_sinusoid_on_mujoco(processes,
     summary = _bringup(processes, bag, f'urdf_path:={URDF / "arm7.urdf"}',
                        f'joint_names:={ARM7_JOINTS}', 'engine:=mujoco', 'duration:=3.0',
                        'controller.target:=position', 'controller.reference.type:=sinusoid',
-                       'controller.reference.amplitude:=[0.3]',
+                       'controller.reference.amplitude:=[0.15]',
                        'controller.reference.offset:=[0.2]', 'initial_position:=[0.0]')
     assert summary['messages']['/joint_states'] == 3001
     messages, custom = read_bag(bag)
@@ -57,9 +57,10 @@ def test_a_seven_joint_arm_with_a_gripper_tracks_a_sinusoid_on_mujoco(processes,
     assert np.array_equal(np.array([m.position[7:] for m in states]), np.zeros((3001, 2)))
     commands = [m for _, m in messages['/effort_controller/commands']]
     assert {len(c.data) for c in commands} == {7}
-    # theta follows y = 0.2 + 0.3 sin t on every joint; the error decays from 0.2 rad
+    # theta follows y = 0.2 + 0.15 sin t on every joint (inside joint2's 0-0.4 m: a reference
+    # outside a joint's range is refused); the error decays from 0.2 rad
     t = np.array([stamp(m) for m in states]) * 1e-9
-    y = 0.2 + 0.3 * np.sin(t)
+    y = 0.2 + 0.15 * np.sin(t)
     error = np.abs(np.array([m.position[:7] for m in states]) - y[:, None])
     assert error[0].max() == pytest.approx(0.2)
     assert error[-1].max() < 0.1 and np.median(error[-1]) < 0.02
