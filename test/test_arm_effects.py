@@ -208,6 +208,24 @@ def test_a_saturating_limit_scales_the_virtual_input_and_the_error_decays_as_e_1
     assert law.report()['torque_limited_periods'] == law.limited_periods
 
 
+def test_scaling_keeps_the_direction_of_the_error_where_clipping_turns_it():
+    # two coupled joints, both errors from rest: the ideal loop keeps e(t) proportional to
+    # e(0); scaling the virtual input keeps it so at the limits, clipping each torque does not
+    description = ArmDescription(TWO_LINK)
+    model = PinocchioModel(description, 9.81)
+    deviation = {}
+    for saturation in ('scale', 'clip'):
+        law = FeedbackLinearization(model, 0.1, 50.0, 'exact', T, effort_limit=[50.0, 20.0],
+                                    saturation=saturation)
+        run = simulate(law, ConstantReference([0.5, 0.3], 2), [0.0, 0.0], [0.0, 0.0], 0.5, T,
+                       plant=ModelEngine(model, 1, effort_limit=[50.0, 20.0]))
+        e = run.output - run.reference_position
+        assert law.limited_periods > 0 and np.abs(e[-1]).max() < 1e-4
+        large = np.abs(e).min(axis=1) > 1e-2
+        deviation[saturation] = np.abs(e[large, 0] / e[large, 1] / (e[0, 0] / e[0, 1]) - 1).max()
+    assert deviation['scale'] < 1e-3 and deviation['clip'] > 0.5
+
+
 def test_the_offset_term_removes_a_constant_unmodelled_force_as_its_recursion_says():
     lift = _one_joint(kind='prismatic', axis='0 0 1',
                       limit='<limit lower="-5" upper="5" effort="1000" velocity="50"/>')
