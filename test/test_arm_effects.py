@@ -1,4 +1,5 @@
-"""What a URDF states, in the controller's model (issue 22): friction, limits, mimic joints.
+"""
+What a URDF states, in the controller's model (issue 22): friction, limits, mimic joints.
 
 Small URDFs of the test's own, one effect each, every behaviour checked against an
 independent computation: Pinocchio's own algorithms with the terms added by hand,
