@@ -46,7 +46,7 @@ def test_a_seven_joint_arm_with_a_gripper_tracks_a_sinusoid_on_mujoco(processes,
     summary = _bringup(processes, bag, f'urdf_path:={URDF / "arm7.urdf"}',
                        f'joint_names:={ARM7_JOINTS}', 'engine:=mujoco', 'duration:=3.0',
                        'controller.target:=position', 'controller.reference.type:=sinusoid',
-                       'controller.reference.amplitude:=[0.3]',
+                       'controller.reference.amplitude:=[0.15]',
                        'controller.reference.offset:=[0.2]', 'initial_position:=[0.0]')
     assert summary['messages']['/joint_states'] == 3001
     messages, custom = read_bag(bag)
@@ -57,9 +57,10 @@ def test_a_seven_joint_arm_with_a_gripper_tracks_a_sinusoid_on_mujoco(processes,
     assert np.array_equal(np.array([m.position[7:] for m in states]), np.zeros((3001, 2)))
     commands = [m for _, m in messages['/effort_controller/commands']]
     assert {len(c.data) for c in commands} == {7}
-    # theta follows y = 0.2 + 0.3 sin t on every joint; the error decays from 0.2 rad
+    # theta follows y = 0.2 + 0.15 sin t on every joint (inside joint2's 0-0.4 m: a reference
+    # outside a joint's range is refused); the error decays from 0.2 rad
     t = np.array([stamp(m) for m in states]) * 1e-9
-    y = 0.2 + 0.3 * np.sin(t)
+    y = 0.2 + 0.15 * np.sin(t)
     error = np.abs(np.array([m.position[:7] for m in states]) - y[:, None])
     assert error[0].max() == pytest.approx(0.2)
     assert error[-1].max() < 0.1 and np.median(error[-1]) < 0.02
@@ -93,6 +94,12 @@ def test_a_bad_robot_description_is_one_line_and_exit_2(processes, urdf, message
      'initial_position must be a number or a list of 9'),
     ('controller', [f'urdf_path:={URDF / "arm7.urdf"}', 'controller.alpha:=[50.0,50.0]'],
      'alpha must be a number or a list of 9'),
+    ('plant', [f'urdf_path:={URDF / "arm7.urdf"}', f'joint_names:={ARM7_JOINTS}',
+               'initial_position:=[0.5]'],
+     "initial_position: joint 'joint2' at 0.5 m is outside its range [0, 0.4] m"),
+    ('controller', [f'urdf_path:={URDF / "arm7.urdf"}', f'joint_names:={ARM7_JOINTS}',
+                    'controller.reference.value:=[0.2,0.2,0.2,3.0,0.2,0.2,0.2]'],
+     "controller.reference: joint 'joint4' at 3 rad is outside its range [-2.6, 2.6] rad"),
     ('plant', ['urdf_path:=/nonexistent.urdf'], 'cannot read urdf_path /nonexistent.urdf'),
     ('plant', ['engine:=bullet'], 'engine must be one of model, mujoco'),
     ('plant', ['engine:=mujoco', 'mujoco.integrator:=euler'], 'mujoco.integrator must be one of'),
@@ -117,3 +124,28 @@ def test_engine_mujoco_without_the_package_is_one_line(processes, tmp_path):
     assert err.strip() == ('plant: engine mujoco needs the mujoco package: pip install mujoco '
                            '(rosdep key python3-mujoco-pip)')
     assert Path(tmp_path / 'mujoco').is_dir()
+
+
+def test_a_gripper_with_a_mimic_finger_runs_by_default_its_limits_counted(processes, tmp_path):
+    from test_arm_effects import GRIPPER
+    urdf = tmp_path / 'gripper.urdf'
+    urdf.write_text(GRIPPER)
+    bag = tmp_path / 'bag'
+    summary = _bringup(processes, bag, f'urdf_path:={urdf}', 'engine:=mujoco', 'duration:=0.5',
+                       'initial_position:=[0.0,0.01]', 'controller.reference.value:=[0.5,0.03]',
+                       'effort_limit:=[0.5,0.0]')
+    assert summary['messages']['/joint_states'] == 501
+    messages, _ = read_bag(bag)
+    states = [m for _, m in messages['/joint_states']]
+    assert list(states[0].name) == ['yaw', 'finger']          # the mimic follows, unpublished
+    assert {len(m.data) for _, m in messages['/effort_controller/commands']} == {2}
+    assert max(abs(m.data[0]) for _, m in messages['/effort_controller/commands']) <= 0.5
+    controller = [{kv.key: kv.value for kv in status.values}
+                  for _, m in messages['/diagnostics'] for status in m.status
+                  if status.name == 'flma_ros/controller']
+    assert int(controller[-1]['torque_limited_periods']) > 0        # the 0.5 N m yaw limit
+    assert controller[-1]['torque_clipped_periods'] == '0'
+    monitor = [{kv.key: kv.value for kv in status.values}
+               for _, m in messages['/diagnostics'] for status in m.status
+               if status.name == 'flma_ros/monitor']
+    assert 'velocity_limit_exceeded' in monitor[-1]
