@@ -29,7 +29,8 @@ from flma_ros.params.docs import (format_value, help_text, main_help, parameter_
 from flma_ros.params.files import (default_config_path, node_defaults, node_settings,
                                    read_parameter_file, share_directory, SHARED_NODE, yaml_problem)
 from flma_ros.params.loop import LoopSettings, SchedulingSettings, StatusSettings
-from flma_ros.params.nodes import (check_names, ControllerNodeSettings, is_ros_parameter,
+from flma_ros.params.nodes import (check_names, ControllerNodeSettings, ControlNodeSettings,
+                                   is_ros_parameter,
                                    known_parameters, MonitorNodeSettings, MonitorSettings, NODES,
                                    PlantNodeSettings, PlantSettings, ROS_PARAMETERS)
 from flma_ros.params.spec import (ARRAY_KINDS, flatten, Group, group, KINDS, param, SettingsError,
@@ -42,7 +43,8 @@ __all__ = [
     'main_help', 'parameter_table', 'TABLE_BEGIN', 'TABLE_END', 'write_table',
     'default_config_path', 'node_defaults', 'node_settings', 'read_parameter_file',
     'share_directory', 'SHARED_NODE', 'yaml_problem', 'LoopSettings', 'SchedulingSettings',
-    'StatusSettings', 'check_names', 'ControllerNodeSettings', 'is_ros_parameter',
+    'StatusSettings', 'check_names', 'ControllerNodeSettings', 'ControlNodeSettings',
+    'is_ros_parameter',
     'known_parameters', 'MonitorNodeSettings', 'MonitorSettings', 'NODES',
     'PlantNodeSettings', 'PlantSettings', 'ROS_PARAMETERS', 'ARRAY_KINDS', 'flatten', 'Group',
     'group', 'KINDS', 'param', 'SettingsError', 'Spec', 'suggestion',

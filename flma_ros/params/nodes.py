@@ -120,9 +120,25 @@ class MonitorNodeSettings(Group):
     status: StatusSettings = group(StatusSettings)
 
 
+@dataclass(frozen=True)
+class ControlNodeSettings(Group):
+    """Every parameter of ``control_node``: the plant's and the controller's, in one cycle."""
+
+    robot: RobotSettings = group(RobotSettings)
+    loop: LoopSettings = group(LoopSettings)
+    arm: ArmSettings = group(ArmSettings)
+    disturbance: DisturbanceSettings = group(DisturbanceSettings)
+    plant: PlantSettings = group(PlantSettings)
+    mujoco: MujocoSettings = group(MujocoSettings)
+    controller: ControllerSettings = group(ControllerSettings)
+    commanding: CommandingSettings = group(CommandingSettings)
+    scheduling: SchedulingSettings = group(SchedulingSettings)
+    status: StatusSettings = group(StatusSettings)
+
+
 #: node name -> the settings of that node
 NODES = {'plant': PlantNodeSettings, 'controller': ControllerNodeSettings,
-         'monitor': MonitorNodeSettings}
+         'monitor': MonitorNodeSettings, 'control_node': ControlNodeSettings}
 
 
 def known_parameters() -> Dict[str, Spec]:

@@ -1,7 +1,7 @@
 """Conversions between the standard ROS 2 messages and numpy arrays, with validation."""
 
 import struct
-from typing import Sequence
+from typing import Optional, Sequence
 
 from builtin_interfaces.msg import Time
 import numpy as np
@@ -130,6 +130,33 @@ class CommandWriter:
         self._dim.label = f'{ANSWERS}{int(answers)}'
         self.msg.layout.dim = [self._dim]
         return self.msg
+
+
+class JointStateWriter:
+    """
+    JointStates as the plant publishes them, written into one reused message.
+
+    The controlled joints, then any locked ones at their fixed positions
+    (velocity and effort 0); without ``effort`` (a reference) the message has
+    position and velocity only.
+    """
+
+    def __init__(self, joint_names: Sequence[str], locked_names: Sequence[str] = (),
+                 locked_positions: Sequence[float] = ()):
+        self.msg = JointState(name=list(joint_names) + list(locked_names))
+        self._locked = [float(v) for v in locked_positions]
+        self._zeros = [0.0] * len(self._locked)
+
+    def write(self, stamp: int, position: np.ndarray, velocity: np.ndarray,
+              effort: Optional[np.ndarray] = None) -> JointState:
+        """Return the message stamped ``stamp`` [ns], holding these arrays."""
+        msg = self.msg
+        msg.header.stamp = to_stamp(stamp)
+        msg.position = position.tolist() + self._locked
+        msg.velocity = velocity.tolist() + self._zeros
+        if effort is not None:
+            msg.effort = effort.tolist() + self._zeros
+        return msg
 
 
 def positions_of(msg: JointState, joint_names: Sequence[str]) -> dict:

@@ -218,13 +218,18 @@ class FlmaNode(Node):
         """Publish ``status()`` on /diagnostics every ``period`` seconds of steady time."""
         self.create_timer(period, self.publish_diagnostics, clock=self.steady_clock)
 
+    def statuses(self) -> List[tuple]:
+        """Return (status name, level name, message, values) of each part of the node."""
+        return [(self.STATUS_NAME, *self.status())]
+
     def diagnostic_array(self) -> DiagnosticArray:
-        """Return the node's status as a DiagnosticArray stamped now."""
-        level, message, values = self.status()
-        status = DiagnosticStatus(name=self.STATUS_NAME, hardware_id='flma', level=LEVELS[level],
-                                  message=message)
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
+        """Return the node's status (one per part) as a DiagnosticArray stamped now."""
+        msg = DiagnosticArray()
+        for name, level, message, values in self.statuses():
+            status = DiagnosticStatus(name=name, hardware_id='flma', level=LEVELS[level],
+                                      message=message)
+            status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+            msg.status.append(status)
         msg.header.stamp = self.get_clock().now().to_msg()
         return msg
 
