@@ -202,6 +202,18 @@ def test_bringup_runs_the_demo(processes, tmp_path):
     assert summary['t_final'] == pytest.approx(1.0)
 
 
+def test_bringup_exits_with_1_when_its_plant_diverges(processes, tmp_path):
+    # the plant's masses 10 % of the controller's model: the torques are ten times what the
+    # arm needs, and the loop diverges within a few periods (the plant stops, as diverged)
+    proc = processes.start('bringup', f'bag_path:={tmp_path / "bag"}', 'mode:=lockstep',
+                           'duration:=1.0', 'uncertainty:=-0.9')
+    out, err = proc.communicate(timeout=120)
+    summary = json.loads(out[out.index('{'):])
+    assert summary['plant']['diverged'] is True
+    assert 'integration diverged' in err
+    assert proc.returncode == 1
+
+
 def test_launch_file_references_what_exists():
     source = (REPO / 'launch' / 'flma.launch.py').read_text()
     tree = ast.parse(source)

@@ -4,7 +4,8 @@
 Takes the same --ros-args as the three nodes (one parameter file serves all).
 Ends when the plant's ``duration`` is over (or on Ctrl-C / SIGTERM), closes
 the bag and prints a summary: final errors, time of entry into the
-attractor, message counts and the bag's path.
+attractor, message counts and the bag's path. Exits with 1 when the plant
+diverged (or, in lockstep, stalled without a command), as the plant does.
 """
 
 import json
@@ -39,10 +40,18 @@ def print_summary(nodes) -> None:
 
 
 def main(args=None) -> int:
-    """Run the closed loop in one process."""
-    return run('bringup', [lambda: PlantNode(readers=2), ControllerNode, MonitorNode], args,
-               until=lambda nodes: nodes[0].finished, linger=0.5, after=print_summary,
+    """Run the closed loop in one process; 1 when the plant diverged or stalled, as the plant."""
+    built = []
+
+    def after(nodes):
+        built.extend(nodes)
+        print_summary(nodes)
+
+    code = run('bringup', [lambda: PlantNode(readers=2), ControllerNode, MonitorNode], args,
+               until=lambda nodes: nodes[0].finished, linger=0.5, after=after,
                description=__doc__, nodes=['plant', 'controller', 'monitor'])
+    plant = built[0] if built else None
+    return 1 if code == 0 and plant is not None and (plant.diverged or plant.stalled) else code
 
 
 if __name__ == '__main__':
