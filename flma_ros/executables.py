@@ -12,6 +12,7 @@ EXECUTABLES = {
     'controller': 'flma_ros.ros.nodes.controller:main',
     'monitor': 'flma_ros.ros.nodes.monitor:main',
     'bringup': 'flma_ros.ros.nodes.bringup:main',
+    'control_node': 'flma_ros.ros.nodes.control_node:main',
     'analyze': 'flma_ros.tools.analyze.cli:main',
     'design': 'flma_ros.tools.design:main',
 }

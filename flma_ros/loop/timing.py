@@ -17,17 +17,40 @@ import numpy as np
 
 
 class Histogram:
-    """Durations in 10 us bins up to 50 ms (fixed memory), optionally one per minute."""
+    """
+    Durations in 10 us bins up to 50 ms (fixed memory), optionally one per minute.
+
+    ``storage`` (an int64 array of ``STORAGE`` entries, e.g. in memory shared
+    with another process) holds the bins, the maximum and the count of a
+    histogram without windows, so that another process can read it.
+    """
 
     BIN_NS = 10_000
     BINS = 5_000
+    #: entries of a ``storage`` array: the bins, the maximum [ns], the count
+    STORAGE = BINS + 3
 
-    def __init__(self, window_s: Optional[float] = None):
+    def __init__(self, window_s: Optional[float] = None, storage: Optional[np.ndarray] = None):
         self.window_ns = None if window_s is None else int(window_s * 1e9)
         self.windows = []
-        self.max_ns = 0
-        self.count = 0
+        self._totals = np.zeros(2, dtype=np.int64)      # the maximum [ns], the count
+        if storage is not None:
+            if window_s is not None or storage.shape != (self.STORAGE,):
+                raise ValueError(f'a histogram in storage has no windows and {self.STORAGE} '
+                                 'entries')
+            self.windows = [storage[:self.BINS + 1]]
+            self._totals = storage[self.BINS + 1:]
         self._start = None
+
+    @property
+    def max_ns(self) -> int:
+        """Return the longest duration counted [ns]."""
+        return int(self._totals[0])
+
+    @property
+    def count(self) -> int:
+        """Return how many durations were counted."""
+        return int(self._totals[1])
 
     def add(self, duration_ns: int):
         """Count one duration."""
@@ -40,8 +63,9 @@ class Histogram:
             self.windows.append(np.zeros(self.BINS + 1, dtype=np.int64))
         duration_ns = max(int(duration_ns), 0)
         self.windows[index][min(duration_ns // self.BIN_NS, self.BINS)] += 1
-        self.max_ns = max(self.max_ns, duration_ns)
-        self.count += 1
+        if duration_ns > self._totals[0]:
+            self._totals[0] = duration_ns
+        self._totals[1] += 1
 
     def percentile(self, q: float, window=None):
         """Return the q-th percentile in ms (upper bin edge), overall or of one window."""
