@@ -1,6 +1,10 @@
-"""The loop's timing: ticks on an absolute schedule that slip, never catch up."""
+"""The loop: ticks that slip, never catch up; the control cycle, its records, its gate."""
+
+import math
+import time
 
 from flma_ros.loop.timing import Histogram, Ticker
+import numpy as np
 import pytest
 
 
@@ -70,3 +74,246 @@ def test_the_histogram_counts_in_bins_and_keeps_the_maximum():
     assert hist.count == 5 and hist.max_ns == 1_000_000
     assert hist.percentile(50) == pytest.approx(0.02)      # the bin of 15 us: [10, 20) us
     assert hist.summary('x')['x_ms_max'] == 1.0
+
+
+# -- the control cycle (flma_ros.loop.cycle, records, hardware, setup) ------------------------
+
+def _settings(**values):
+    from flma_ros.params import node_defaults
+    return node_defaults('control_node').with_values(values)
+
+
+def _cycle(settings, capacity=8192, clock=None):
+    """Return (cycle, records, hardware) built from control_node settings, as the child does."""
+    from flma_ros.loop.cycle import ControlCycle
+    from flma_ros.loop.hardware import SimulatedHardware
+    from flma_ros.loop.records import Records
+    from flma_ros.loop.setup import control_setup
+    setup = control_setup(settings)
+    plant = setup.plant
+    hardware = SimulatedHardware(plant.engine, plant.period, plant.initial_position,
+                                 plant.initial_velocity)
+    if clock is not None:                     # each read takes 0.2 ms of the fake clock
+        read = hardware.read
+
+        def slow_read():
+            clock.now += 200_000
+            return read()
+        hardware.read = slow_read
+    records = Records(capacity, len(plant.joint_names))
+    return ControlCycle(hardware, setup.law, records, int(round(plant.period * 1e9))), records
+
+
+def _taken(records):
+    """Return every record of the ring as arrays: stamp, q, qd, effort, command, y, y_dot."""
+    out, rows = records.record(), []
+    while records.take(out):
+        rows.append((out.stamp, out.position.copy(), out.velocity.copy(), out.effort.copy(),
+                     out.command.copy(), out.reference.copy(), out.reference_velocity.copy()))
+    return [np.array(column) for column in zip(*rows)]
+
+
+def _assert_is_the_offline_run(records, offline, n):
+    stamps, q, qd, effort, command, y, y_dot = _taken(records)
+    assert stamps.tolist() == [k * 1_000_000 for k in range(n)]
+    np.testing.assert_allclose(q, offline.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(qd, offline.qd, rtol=0, atol=1e-9)
+    # effort: the torque applied over the period that ended at the stamp (0 before the first)
+    np.testing.assert_allclose(effort[0], 0.0)
+    np.testing.assert_allclose(effort[1:], offline.tau[:-1], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(command[:-1], offline.tau[:-1], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(y, offline.reference_position, atol=0)
+    np.testing.assert_allclose(y_dot, offline.reference_velocity, atol=0)
+
+
+def test_the_cycle_in_lockstep_is_the_offline_simulation():
+    from helpers import offline_fig2
+    cycle, records = _cycle(_settings(duration=0.5))
+    cycle.run_lockstep()
+    assert cycle.counters.finished and cycle.counters.cycles == 501 and not cycle.problem
+    _assert_is_the_offline_run(records, offline_fig2(0.5), 501)
+
+
+def test_the_cycle_in_realtime_is_the_offline_simulation_however_late_it_runs():
+    from helpers import offline_fig2
+    clock = FakeClock()
+    cycle, records = _cycle(_settings(duration=0.5), clock=clock)
+    late = {100: 600_000, 200: 3_000_000}      # cycle 100 wakes 0.6 ms late, 200 3 ms (a slip)
+    sleep = clock.sleep
+
+    def late_sleep(seconds):
+        sleep(seconds)
+        clock.now += late.get(cycle.k, 0)
+    cycle.run_realtime(clock, late_sleep)
+    _assert_is_the_offline_run(records, offline_fig2(0.5), 501)
+    counters = cycle.counters
+    # each cycle takes 0.2 ms: 0.6 + 0.2 ends within its period, 3 + 0.2 does not
+    assert counters.over_budget == 1 and counters.slips == 1
+    assert counters.slipped_ns == 3_000_000
+    assert cycle.cycle_time.count == 501 and cycle.cycle_time.percentile(50) == 0.21
+    assert cycle.lateness.max_ns == 3_000_000
+
+
+def test_the_cycle_on_mujoco_is_the_offline_simulation_on_mujoco():
+    from flma_ros.loop.setup import control_setup
+    from flma_ros.sim.simulate import simulate
+    settings = _settings(duration=0.3, engine='mujoco')
+    cycle, records = _cycle(settings)
+    cycle.run_lockstep()
+    other = control_setup(settings)            # a second engine of its own for simulate
+    offline = simulate(other.control.controller, other.control.reference,
+                       other.plant.initial_position, other.plant.initial_velocity, 0.3, 1e-3,
+                       plant=other.plant.engine)
+    _assert_is_the_offline_run(records, offline, 301)
+
+
+def test_a_switched_law_acts_from_the_next_cycle_on():
+    from flma_ros.loop.setup import control_setup
+    from helpers import pinocchio_arm, pinocchio_fl_torque
+    settings = _settings(duration=0.2)
+    cycle, records = _cycle(settings)
+    for _ in range(50):
+        cycle.step()
+    changed = control_setup(settings.with_values({'controller.eps': 0.05}))
+    cycle.switch(changed.law)
+    cycle.run_lockstep()
+    stamps, q, qd, _, command, _, _ = _taken(records)
+    arm = pinocchio_arm()
+    gains = [(1 - math.exp(-50.0 * 1e-3 / eps)) / 1e-3 for eps in (0.01, 0.05)]
+    for k in range(len(stamps)):
+        expected = pinocchio_fl_torque(arm, q[k], qd[k], math.pi / 6, gain=gains[k >= 50])
+        np.testing.assert_allclose(command[k], expected, rtol=1e-9, atol=1e-6)
+
+
+def test_a_diverging_run_stops_before_the_unphysical_state_and_says_why():
+    # the plant's masses 10 % of the controller's model: torques ten times too large
+    cycle, records = _cycle(_settings(duration=1.0, uncertainty=-0.9))
+    cycle.run_lockstep()
+    counters = cycle.counters
+    assert counters.diverged and not counters.finished
+    assert cycle.problem.startswith('the integration diverged at t = ')
+    assert 'beyond max_speed 1000' in cycle.problem or 'non-finite' in cycle.problem
+    stamps, q, qd = _taken(records)[:3]
+    assert 1 < len(stamps) == counters.cycles < 20
+    assert np.abs(qd).max() <= 1000.0 and np.isfinite(q).all()
+
+
+def test_a_non_finite_torque_is_never_written():
+    from flma_ros.loop.cycle import ControlCycle, CycleLaw
+    from flma_ros.loop.records import Records
+
+    class Hardware:
+        joint_names = ('a',)
+        written = []
+
+        def read(self):
+            return np.zeros(1), np.zeros(1), np.zeros(1)
+
+        def write(self, tau):
+            self.written.append(tau)
+
+    class Nan:
+        def torque(self, t, q, qd, reference):
+            return np.full(1, np.nan if t > 0.0015 else 1.0)
+
+    class Zero:
+        def sample(self, t):
+            return type('R', (), {'position': np.zeros(1), 'velocity': np.zeros(1)})
+
+    hardware = Hardware()
+    cycle = ControlCycle(hardware, CycleLaw(Nan(), Zero(), None, None, 1e3, 1e3),
+                         Records(4, 1), 1_000_000)
+    cycle.run_lockstep()
+    assert cycle.counters.diverged and 'non-finite torque at t = 0.002 s' in cycle.problem
+    assert [t.tolist() for t in hardware.written] == [[1.0], [1.0]]
+
+
+def test_a_reader_that_falls_behind_loses_the_oldest_records_counted_exactly():
+    from flma_ros.loop.records import Records
+    records = Records(8, 2)
+    for k in range(20):                         # the writer never waits for the reader
+        records.put(k, *([np.full(2, float(k))] * 6))
+    out, taken = records.record(), []
+    while records.take(out):
+        taken.append(out.stamp)
+        assert out.position.tolist() == [out.stamp] * 2 == out.reference_velocity.tolist()
+    # slot 20 % 8 is the one the writer overwrites next: the reader keeps clear of it
+    assert taken == list(range(13, 20)) and records.dropped == 13
+    assert len(taken) + records.dropped == records.written == 20
+
+
+def test_a_record_overwritten_while_it_is_copied_is_dropped_not_torn():
+    from flma_ros.loop.records import Record, Records
+    records = Records(4, 1)
+    for k in range(3):
+        records.put(k, *([np.full(1, float(k))] * 6))
+
+    class Interrupted(Record):
+        """A copy during which the writer laps the ring once."""
+
+        lapped = False
+
+        def __getattribute__(self, name):
+            if name == 'velocity' and not Record.__getattribute__(self, 'lapped'):
+                self.lapped = True
+                for k in range(3, 7):
+                    records.put(k, *([np.full(1, float(k))] * 6))
+            return Record.__getattribute__(self, name)
+
+    out = Interrupted(1)
+    assert records.take(out)
+    # record 0 was torn (its velocity copied after record 4 took its slot): dropped; then the
+    # oldest record clear of the writer's next slot, 4
+    assert out.stamp == 4 and out.position.tolist() == out.velocity.tolist() == [4.0]
+    assert records.dropped == 4 and records.taken == 5
+
+
+def test_lockstep_waits_for_room_and_loses_nothing():
+    import threading
+    from flma_ros.loop.records import Records
+    records = Records(4, 1)
+    got = []
+
+    def reader():
+        out = records.record()
+        while len(got) < 50:
+            if records.take(out):
+                got.append(out.stamp)
+            else:
+                time.sleep(0.001)
+    thread = threading.Thread(target=reader)
+    thread.start()
+    for k in range(50):
+        records.wait_for_room()
+        records.put(k, *([np.zeros(1)] * 6))
+    thread.join(10)
+    assert got == list(range(50)) and records.dropped == 0
+
+
+def test_the_monitor_gate_holds_resumes_and_gives_up_as_the_lockstep_plant():
+    from flma_ros.loop.cycle import MonitorGate
+    clock = FakeClock()
+    now = [100.0]
+    progress = []                               # (at time, stamp) the monitor reports
+
+    def sleep(seconds):
+        now[0] += seconds
+        while progress and progress[0][0] <= now[0]:
+            gate.progress(progress.pop(0)[1])
+    gate = MonitorGate(500, 5.0, 1_000_000, clock=lambda: now[0], sleep=sleep)
+    gate.hold(10_000 * 1_000_000)               # nothing reported yet: no hold
+    assert gate.waits == 0
+    gate.progress(0)
+    gate.hold(500 * 1_000_000)                  # 500 ahead: goes on
+    assert gate.waits == 0
+    # 501 ahead: held until the monitor is within 250, which it reports after 1 s
+    progress[:] = [(now[0] + 0.5, 200 * 1_000_000), (now[0] + 1.0, 251 * 1_000_000)]
+    start = now[0]
+    gate.hold(501 * 1_000_000)
+    assert gate.waits == 1 and now[0] - start == pytest.approx(1.0, abs=0.002)
+    # a monitor that reports nothing more: given up after 5 s, counted, not waited for again
+    start = now[0]
+    gate.hold(2000 * 1_000_000)
+    assert gate.abandoned == 1 and now[0] - start == pytest.approx(5.0, abs=0.002)
+    gate.hold(3000 * 1_000_000)
+    assert gate.waits == 2 and clock.now == 1_000_000_000

@@ -111,8 +111,14 @@ class Records:
 
     def wait_for_room(self, stopping: Callable[[], bool] = lambda: False,
                       sleep: Callable[[float], None] = time.sleep) -> None:
-        """Wait until the next put overwrites nothing the reader has not taken (lockstep)."""
-        while self.written - self.taken >= self.capacity and not stopping():
+        """
+        Wait until the next put leaves every record the reader has not taken (lockstep).
+
+        The ring then holds ``capacity - 1`` records at most, the most a reader
+        takes without dropping (it keeps clear of the slot a writer may be
+        overwriting).
+        """
+        while self.written - self.taken >= self.capacity - 1 and not stopping():
             sleep(ROOM_POLL)
 
     # -- the reader ---------------------------------------------------------------
