@@ -3,10 +3,11 @@ The outputs of ``control_node``'s cycle: a thread that publishes the records of 
 
 It takes each period's record from the ring (``flma_ros.loop.records``, in
 the memory it shares with the cycle's process), in order, and publishes
-/joint_states (as the plant: the controlled joints, then the locked ones; effort = the torque applied over the period that
-ended at the stamp), /effort_controller/commands (as the controller: the
-layout's label names the state answered), /flma/reference (stamped like the
-state) and, while someone listens, /clock. It wakes when the cycle puts a
+/joint_states (as the plant: the controlled joints, then the locked ones;
+effort = the torque applied over the period that ended at the stamp),
+/effort_controller/commands (as the controller: the layout's label names
+the state answered), /flma/reference (stamped like the state) and, while
+someone listens, /clock. It wakes when the cycle puts a
 record and publishes every record while it keeps up; when it falls more
 than the ring behind, the ring drops the oldest records and counts them,
 and the cycle never waits for it (in lockstep the cycle waits for room
