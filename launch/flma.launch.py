@@ -1,16 +1,34 @@
-"""Launch the closed loop: plant, controller, monitor and robot_state_publisher, on one URDF."""
+"""
+Launch the loop on one URDF: control_node (or plant, controller), monitor, robot_state_publisher.
+
+``loop:=single`` (the default) runs control_node, the plant and the
+controller in one cycle; ``loop:=distributed`` runs them as the plant and
+the controller nodes, over DDS. ``rsp:=false`` leaves robot_state_publisher
+out. The node that publishes the states starts once its readers are there
+(the monitor, the controller, robot_state_publisher). When any node ends
+(a finished ``duration``, a failure, a bad parameter), the launch shuts
+down: no node is left running alone.
+"""
 
 import os
 
-from ament_index_python.packages import get_package_share_directory
+from ament_index_python.packages import (get_package_prefix, get_package_share_directory,
+                                         PackageNotFoundError)
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 
+def _node(executable, parameters, package='flma_ros'):
+    """Return a node whose end ends the launch."""
+    return Node(package=package, executable=executable, name=executable, output='screen',
+                parameters=parameters,
+                on_exit=[Shutdown(reason=f'{executable} ended')])
+
+
 def _nodes(context):
-    """Return the four nodes, every one given the same robot_description."""
+    """Return the nodes, every one given the same robot_description."""
     share = get_package_share_directory('flma_ros')
     urdf = LaunchConfiguration('urdf_path').perform(context) or \
         os.path.join(share, 'urdf', 'flma.urdf')
@@ -20,18 +38,30 @@ def _nodes(context):
     # the packaged FLMA keeps its closed form: its URDF is passed to robot_state_publisher only
     arm = {} if not LaunchConfiguration('urdf_path').perform(context) \
         else {'robot_description': robot_description}
-    return [
-        Node(package='flma_ros', executable='plant', name='plant', output='screen',
-             parameters=[params_file, arm, {'mode': LaunchConfiguration('mode'),
-                                            'engine': LaunchConfiguration('engine')}]),
-        Node(package='flma_ros', executable='controller', name='controller', output='screen',
-             parameters=[params_file, arm]),
-        Node(package='flma_ros', executable='monitor', name='monitor', output='screen',
-             parameters=[params_file, arm, {'bag_path': LaunchConfiguration('bag_path')}]),
-        Node(package='robot_state_publisher', executable='robot_state_publisher',
-             name='robot_state_publisher', output='screen',
-             parameters=[{'robot_description': robot_description}]),
-    ]
+    rsp = LaunchConfiguration('rsp').perform(context) == 'true'
+    plant = {'mode': LaunchConfiguration('mode'), 'engine': LaunchConfiguration('engine')}
+    if LaunchConfiguration('loop').perform(context) == 'single':
+        # it starts once the monitor (and robot_state_publisher) read its states
+        loop = [_node('control_node', [params_file, arm,
+                                       {**plant, 'wait_for_subscribers': 1 + rsp}])]
+    else:                                       # and the controller
+        loop = [_node('plant', [params_file, arm, {**plant, 'wait_for_subscribers': 2 + rsp}]),
+                _node('controller', [params_file, arm])]
+    nodes = loop + [_node('monitor', [params_file, arm,
+                                      {'bag_path': LaunchConfiguration('bag_path')}])]
+    if rsp:
+        # before any node starts: a launch that fails on a missing package leaves running
+        # the nodes it had started
+        try:
+            get_package_prefix('robot_state_publisher')
+        except PackageNotFoundError:
+            raise RuntimeError('robot_state_publisher is not installed (apt install '
+                               'ros-jazzy-robot-state-publisher), or launch with rsp:=false'
+                               ) from None
+        nodes.append(_node('robot_state_publisher',
+                           [{'robot_description': robot_description}],
+                           package='robot_state_publisher'))
+    return nodes
 
 
 def generate_launch_description():
@@ -44,9 +74,14 @@ def generate_launch_description():
         DeclareLaunchArgument('urdf_path', default_value='',
                               description='URDF of the arm (empty: the packaged FLMA and its '
                                           'closed-form model)'),
-        DeclareLaunchArgument('mode', default_value='realtime',
-                              description='plant mode: realtime or lockstep'),
-        DeclareLaunchArgument('engine', default_value='model',
+        DeclareLaunchArgument('loop', default_value='single', choices=['single', 'distributed'],
+                              description='single: control_node (plant and controller in one '
+                                          'cycle); distributed: the plant and controller nodes'),
+        DeclareLaunchArgument('rsp', default_value='true', choices=['true', 'false'],
+                              description='run robot_state_publisher'),
+        DeclareLaunchArgument('mode', default_value='realtime', choices=['realtime', 'lockstep'],
+                              description='realtime or lockstep'),
+        DeclareLaunchArgument('engine', default_value='model', choices=['model', 'mujoco'],
                               description='plant engine: model or mujoco'),
         DeclareLaunchArgument('bag_path', default_value='',
                               description='bag folder (default runs/<UTC time>/bag)'),

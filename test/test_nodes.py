@@ -215,23 +215,47 @@ def test_bringup_exits_with_1_when_its_plant_diverges(processes, tmp_path):
 
 
 def test_launch_file_references_what_exists():
+    # launch and launch_ros are not on PyPI: the file is read, not run (docs/nodes.md says how
+    # it was tried by hand)
     source = (REPO / 'launch' / 'flma.launch.py').read_text()
     tree = ast.parse(source)
-    calls = [node for node in ast.walk(tree) if isinstance(node, ast.Call)
-             and getattr(node.func, 'id', '') == 'Node']
-    executables = {kw.value.value for call in calls for kw in call.keywords
-                   if kw.arg == 'executable'}
-    packages = {kw.value.value for call in calls for kw in call.keywords if kw.arg == 'package'}
-    assert executables - {'robot_state_publisher'} == {'plant', 'controller', 'monitor'}
+
+    def calls(name):
+        return [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+                and getattr(node.func, 'id', '') == name]
+
+    executables = {call.args[0].value for call in calls('_node')}
+    packages = {kw.value.value for call in calls('_node') for kw in call.keywords
+                if kw.arg == 'package'} | {'flma_ros'}            # _node's default
+    assert executables == {'control_node', 'plant', 'controller', 'monitor',
+                           'robot_state_publisher'}
     assert executables <= set(EXECUTABLES) | {'robot_state_publisher'}
     assert packages == {'flma_ros', 'robot_state_publisher'}
+    # every node is started by _node, whose end shuts the launch down
+    (node,) = calls('Node')
+    assert 'Shutdown' in ast.unparse(next(kw.value for kw in node.keywords
+                                          if kw.arg == 'on_exit'))
+
+    def literal(node):
+        try:
+            return ast.literal_eval(node)
+        except ValueError:
+            return ast.unparse(node)
+
+    arguments = {call.args[0].value: {kw.arg: literal(kw.value) for kw in call.keywords
+                                      if kw.arg in ('default_value', 'choices')}
+                 for call in calls('DeclareLaunchArgument')}
+    assert arguments['loop'] == {'default_value': 'single', 'choices': ['single', 'distributed']}
+    assert arguments['rsp'] == {'default_value': 'true', 'choices': ['true', 'false']}
+    assert set(arguments) == {'params_file', 'urdf_path', 'loop', 'rsp', 'mode', 'engine',
+                              'bag_path'}
     for rel in ('config/flma.yaml', 'urdf/flma.urdf'):
         assert f"'{rel.split('/')[0]}', '{rel.split('/')[1]}'" in source
         assert (REPO / rel).is_file()
     # every parameter name the launch file sets is one the nodes declare
     from flma_ros.params import known_parameters
     set_names = {key.value for node in ast.walk(tree) if isinstance(node, ast.Dict)
-                 for key in node.keys}
+                 for key in node.keys if key is not None}
     assert set_names <= set(known_parameters())
 
 

@@ -18,8 +18,8 @@ histograms, state and the text of what went wrong lie in the same memory.
 The parent sends ``go``, new settings (``switch``: built beside the cycle,
 picked up at the start of a cycle) and ``stop``; in lockstep it writes the
 monitor's progress where the child's ``MonitorGate`` reads it. The child
-ignores SIGINT (its parent decides when to stop) and dies with its parent
-(PR_SET_PDEATHSIG).
+runs in a session of its own and ignores SIGINT (its parent decides when
+to stop), and dies with its parent (PR_SET_PDEATHSIG).
 """
 
 import ctypes
@@ -124,9 +124,11 @@ class CycleProcess:
             self.memory = CycleMemory(self._map, setup.capacity, setup.n_joints)
             self.memory.status[MONITOR_STAMP] = -1
             fds = (memory_fd, wake_write, commands_read)
+            # a session of its own: a Ctrl-C to the terminal's process group reaches the
+            # parent alone, which stops the cycle when it chooses
             self._process = subprocess.Popen(
-                [sys.executable, '-m', 'flma_ros.loop.runner', *map(str, fds)], pass_fds=fds,
-                stdin=subprocess.DEVNULL)
+                [sys.executable, '-m', 'flma_ros.loop.runner', *map(str, fds), str(os.getpid())],
+                pass_fds=fds, stdin=subprocess.DEVNULL, start_new_session=True)
         finally:
             for fd in (memory_fd, wake_write, commands_read):
                 os.close(fd)
@@ -325,9 +327,10 @@ def _run(memory: CycleMemory, setup_message: Setup, wake: int, commands) -> None
 
 
 def main(argv=None) -> int:
-    """Run the cycle for the parent that started this process (its arguments: three fds)."""
-    memory_fd, wake, commands_fd = (int(a) for a in (sys.argv[1:] if argv is None else argv))
-    _die_with_parent(os.getppid())
+    """Run the cycle for the parent that started this process (arguments: 3 fds, its pid)."""
+    memory_fd, wake, commands_fd, parent = (int(a) for a in
+                                            (sys.argv[1:] if argv is None else argv))
+    _die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.setswitchinterval(SWITCH_INTERVAL)
     commands = os.fdopen(commands_fd, 'rb')
