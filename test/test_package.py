@@ -13,8 +13,8 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 #: the executables of the README's table, as a user types them (not read from setup.py)
-README_EXECUTABLES = ('model_demo', 'plant', 'controller', 'monitor', 'bringup', 'analyze',
-                      'design', 'reproduce')
+README_EXECUTABLES = ('model_demo', 'plant', 'controller', 'monitor', 'bringup', 'control_node',
+                      'analyze', 'design', 'reproduce')
 
 
 def _run(cmd, **kwargs):
