@@ -156,6 +156,24 @@ def test_a_run_time_eps_change_acts_at_the_next_cycle_and_reaches_the_monitor(
     assert json.loads(custom['flma_ros'])['eps'] == 0.1
 
 
+def test_a_change_before_the_start_is_the_law_of_the_whole_run(processes, peer, tmp_path):
+    bag = tmp_path / 'bag'
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    node = processes.start('control_node', 'wait_for_subscribers:=2', 'mode:=lockstep',
+                           'duration:=0.5')
+    wait_until_the_monitor_hears_the_controller(peer)       # the node waits for a reader
+    result = peer.call(SetParameters, '/control_node/set_parameters', SetParameters.Request(
+        parameters=[Parameter('controller.eps', value=0.05).to_parameter_msg()])).results[0]
+    assert result.successful, result.reason
+    peer.listen('/joint_states', JointState)                # now it starts
+    stats, _, messages, custom = _finish(processes, peer, node, monitor, bag)
+    assert stats['finished'] and stats['states_published'] == 501
+    offline = offline_fig2(0.5, eps=0.05)
+    states = [m for _, m in messages['/joint_states']]
+    np.testing.assert_allclose([m.position for m in states], offline.q, rtol=0, atol=1e-9)
+    assert json.loads(custom['flma_ros'])['eps'] == 0.05
+
+
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_a_diverging_run_stops_reports_error_and_exits_1(processes, peer, tmp_path, mode):
     # the plant's masses 10 % of what the controller's model says: torques ten times too large

@@ -242,23 +242,33 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
-def _listen(commands, cycle: ControlCycle, hardware: SimulatedHardware, setup) -> None:
-    """Take the parent's commands: new settings, stop (also when the parent is gone)."""
-    while True:
+def _receive(commands) -> tuple:
+    """Return the parent's next message; ``stop`` when the parent is gone."""
+    try:
+        return pickle.load(commands)
+    except (EOFError, OSError, pickle.UnpicklingError):
+        return ('stop',)
+
+
+def _take(message: tuple, cycle: ControlCycle, hardware: SimulatedHardware, setup):
+    """Act on a message of the parent's; return the setup it leaves (None: stop)."""
+    if message[0] == 'stop':
+        cycle.stopping = True
+        return None
+    if message[0] == 'switch':
         try:
-            message = pickle.load(commands)
-        except (EOFError, OSError, pickle.UnpicklingError):
-            message = ('stop',)
-        if message[0] == 'stop':
-            cycle.stopping = True
-            return
-        if message[0] == 'switch':
-            try:
-                setup = control_setup(message[1], setup)
-            except ValueError:
-                continue                # the parent checked them: nothing to do but go on
-            engine = setup.plant.engine
-            cycle.switch(setup.law, lambda engine=engine: hardware.use_engine(engine))
+            setup = control_setup(message[1], setup)
+        except ValueError:              # the parent checked the settings: nothing to do
+            return setup
+        engine = setup.plant.engine
+        cycle.switch(setup.law, lambda engine=engine: hardware.use_engine(engine))
+    return setup
+
+
+def _listen(commands, cycle: ControlCycle, hardware: SimulatedHardware, setup) -> None:
+    """Take the parent's commands while the cycle runs: new settings, stop."""
+    while setup is not None:
+        setup = _take(_receive(commands), cycle, hardware, setup)
 
 
 def _realtime(memory: CycleMemory, scheduling) -> None:
@@ -309,8 +319,12 @@ def _run(memory: CycleMemory, setup_message: Setup, wake: int, commands) -> None
         status[WAITS], status[ABANDONED] = gate.waits, gate.abandoned
 
     status[STATE] = READY
-    if pickle.load(commands)[0] != 'go':
-        return
+    message = _receive(commands)
+    while message[0] != 'go':           # settings changed before the start are taken too
+        setup = _take(message, cycle, hardware, setup)
+        if setup is None:
+            return
+        message = _receive(commands)
     threading.Thread(target=_listen, args=(commands, cycle, hardware, setup), daemon=True,
                      name='cycle_commands').start()
     _realtime(memory, settings.scheduling)

@@ -32,7 +32,7 @@ import os
 import time
 
 from flma_ros.arm import arm_description
-from flma_ros.loop.runner import CycleProcess, FAILED, READY, Setup
+from flma_ros.loop.runner import CycleProcess, ENDED, FAILED, READY, Setup
 from flma_ros.loop.setup import control_setup, ControlSetup
 from flma_ros.params import ControlNodeSettings
 from flma_ros.ros.diagnostics import PLANT_STATUS
@@ -122,10 +122,10 @@ class ControlNode(FlmaNode):
 
     def _try_start(self):
         state = self.process.state
-        if state == FAILED:
+        if state in (ENDED, FAILED):            # before the start: it failed
             self._start_timer.cancel()
             self.failed = True
-            self.get_logger().error(self.process.problem)
+            self.get_logger().error(self.process.problem or 'the cycle ended before its start')
             return
         if state != READY or \
                 self.output.state_pub.get_subscription_count() < self.wait_for:
