@@ -40,6 +40,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_arms.py
 	$(BIN)/python bench/bench_simulation.py
 	$(BIN)/python bench/bench_nodes.py
+	$(BIN)/python bench/bench_control_node.py
 	$(BIN)/python bench/bench_analysis.py
 	$(BIN)/python bench/bench_design.py
 
