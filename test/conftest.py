@@ -244,6 +244,17 @@ def wait_until_the_plant_hears_the_monitor(peer, deadline=60.0):
                            "the plant never heard the monitor's progress")
 
 
+def wait_until_the_monitor_has_the_end(peer, deadline=120.0):
+    """
+    Wait until the monitor's /diagnostics show the plant's final count (it has the end).
+
+    A monitor short of CPU works off its backlog after the run; stopped before it has
+    read the plant's announcement of the end, it cannot count the states it lost there.
+    """
+    _wait_for_status_value(peer, 'flma_ros/monitor', 'plant_published', deadline,
+                           "the monitor never received the plant's final count")
+
+
 def _wait_for_status_value(peer, name, key, deadline, failure):
     """Spin until the newest status ``name`` on /diagnostics has a ``key`` other than None."""
     from diagnostic_msgs.msg import DiagnosticArray

@@ -17,7 +17,8 @@ import os
 import signal
 import time
 
-from conftest import wait_until_the_monitor_hears_the_controller
+from conftest import (wait_until_the_monitor_has_the_end,
+                      wait_until_the_monitor_hears_the_controller)
 from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros.ros.nodes.control_node import main
 from flma_ros.ros.qos import LATCHED_QOS
@@ -43,10 +44,11 @@ def _start(processes, peer, bag, *parameters):
 
 
 def _finish(processes, peer, node, monitor, bag, code=0):
-    """Wait for the node's end, stop the monitor; return the node's and the monitor's outputs."""
+    """Wait for the node's end and the monitor's; return the node's and the monitor's outputs."""
     peer.spin(180, lambda: node.poll() is not None)
     out, err = node.communicate(timeout=60)
     assert node.returncode == code, err
+    wait_until_the_monitor_has_the_end(peer)
     monitor_code, monitor_out, monitor_err = processes.stop(monitor, signal.SIGTERM)
     assert monitor_code == 0, monitor_err
     messages, custom = read_bag(bag)

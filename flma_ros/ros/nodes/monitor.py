@@ -337,7 +337,8 @@ class MonitorNode(FlmaNode):
                   'states': self.received[JOINT_STATES],
                   'references': self.received[REFERENCE],
                   'commands': self.received[COMMANDS], 'invalid_inputs': self.invalid,
-                  'states_lost': self.lost, 'unpaired': self.unpaired,
+                  'states_lost': self.lost, 'plant_published': self.plant_published,
+                  'unpaired': self.unpaired,
                   'pending': len(self._states) + len(self._references),
                   'written': sum(self.recorder.counts.values()),
                   'not_written': sum(self.recorder.not_written.values())}
