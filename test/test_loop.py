@@ -185,6 +185,30 @@ def test_a_switched_law_acts_from_the_next_cycle_on():
         np.testing.assert_allclose(command[k], expected, rtol=1e-9, atol=1e-6)
 
 
+def test_a_switched_plant_goes_on_from_the_state_it_reached():
+    from flma_ros.arm.flma import ArmModel
+    from flma_ros.control import ConstantReference, FeedbackLinearization
+    from flma_ros.loop.setup import control_setup
+    from flma_ros.sim.simulate import initial_state, simulate
+    settings = _settings(duration=0.2)
+    cycle, records = _cycle(settings)
+    for _ in range(50):
+        cycle.step()
+    changed = control_setup(settings.with_values({'substeps': 3, 'uncertainty': 0.2}))
+    cycle.switch(changed.law, lambda: cycle.hardware.use_engine(changed.plant.engine))
+    cycle.run_lockstep()
+    q = _taken(records)[1]
+    # offline: 50 periods as before (cycles 0-49 wrote them), then from state 50 on the
+    # heavier plant, 3 RK4 steps a period
+    model = ArmModel.paper()
+    controller = FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3)
+    reference = ConstantReference(math.pi / 6)
+    first = simulate(controller, reference, *initial_state(), 0.05, 1e-3)
+    rest = simulate(controller, reference, first.q[-1], first.qd[-1], 0.15, 1e-3,
+                    plant=model.scaled(0.2), substeps=3)
+    np.testing.assert_allclose(q, np.concatenate([first.q, rest.q[1:]]), rtol=0, atol=1e-9)
+
+
 def test_a_diverging_run_stops_before_the_unphysical_state_and_says_why():
     # the plant's masses 10 % of the controller's model: torques ten times too large
     cycle, records = _cycle(_settings(duration=1.0, uncertainty=-0.9))
