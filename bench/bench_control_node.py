@@ -8,7 +8,9 @@ Benchmark control_node: its realtime cycle at 1 kHz with the monitor recording.
    cycle time p50/p99/max, tick lateness, slips, and the states in the bag
    against those published; then the same beside one busy loop
    (``python -c 'while 1: pass'``); and once with ``engine: mujoco`` (its
-   period is integrated in C: the cycle's own cost without Python's RK4).
+   period is integrated in C: the cycle's own cost without Python's RK4),
+   once with the monitor at ``nice: 0`` (its default 5 gives the loop the CPU
+   first, and loses states when the machine is short of it).
 3. Why the cycle has a process of its own: the same cycle with the thread
    that publishes in one interpreter (``--in-one-process``), and the cycle
    alone, for ``--gil-seconds`` each, the monitor recording.
@@ -35,9 +37,9 @@ from flma_ros.tools.cli import ArgumentParser
 PERIOD_NS = 1_000_000
 
 
-def control_node(seconds, env, bag, engine='model'):
+def control_node(seconds, env, bag, engine='model', nice=5):
     """Run the node (realtime, 1 kHz, FIFO 50) and a monitor; return both summaries."""
-    monitor = _start(_node('monitor', f'bag_path:={bag}'), env)
+    monitor = _start(_node('monitor', f'bag_path:={bag}', f'nice:={nice}'), env)
     node = _start(_node('control_node', f'duration:={seconds}', 'realtime_priority:=50',
                         'wait_for_subscribers:=1', 'start_delay:=2.0', f'engine:={engine}'),
                   env)
@@ -122,10 +124,10 @@ def busy_loop():
     return subprocess.Popen([sys.executable, '-c', 'while 1: pass'])
 
 
-def _row(name, stats, summary=None):
+def _row(name, load, stats, summary=None):
     cycles = max(stats['cycles'], 1)
     over = 100.0 * stats['over_budget'] / cycles
-    row = (f"| {name} | {stats['over_budget']} of {cycles} ({over:.3f} %) | "
+    row = (f"| {name} | {load:.1f} | {stats['over_budget']} of {cycles} ({over:.3f} %) | "
            f"{stats['cycle_time_ms_p50']:.2f} / {stats['cycle_time_ms_p99']:.2f} / "
            f"{stats['cycle_time_ms_max']:.2f} ms | {stats['tick_lateness_ms_p99']:.2f} / "
            f"{stats['tick_lateness_ms_max']:.2f} ms | {stats['slips']} |")
@@ -156,15 +158,20 @@ def main(argv=None) -> int:
             beside = busy_loop() if busy else None
             try:
                 where = ', one busy loop beside' if busy else ''
-                stats, summary = control_node(args.seconds, env, Path(tmp) / f'a{busy}')
-                rows.append(_row(f'control_node{where}', stats, summary))
+                runs = [(f'control_node{where}', {})]
                 if not busy:
-                    stats, summary = control_node(args.seconds, env, Path(tmp) / 'm', 'mujoco')
-                    rows.append(_row('control_node, engine mujoco', stats, summary))
+                    runs += [('control_node, engine mujoco', {'engine': 'mujoco'}),
+                             ('control_node, the monitor at nice 0', {'nice': 0})]
+                for i, (name, options) in enumerate(runs):
+                    load = os.getloadavg()[0]
+                    stats, summary = control_node(args.seconds, env, Path(tmp) / f'a{busy}{i}',
+                                                  **options)
+                    rows.append(_row(name, load, stats, summary))
                 for alone in (False, True):
                     name = 'the cycle alone in a process' if alone else \
                         'the cycle and the publishing thread in one process'
-                    rows.append(_row(f'{name}{where}', one_process(
+                    load = os.getloadavg()[0]
+                    rows.append(_row(f'{name}{where}', load, one_process(
                         args.gil_seconds, env, Path(tmp) / f'b{busy}{alone}', alone)))
             finally:
                 if beside is not None:
@@ -173,9 +180,10 @@ def main(argv=None) -> int:
     print(f'bare rclpy ping-pong, 2 processes: {baseline:.0f} round trips/s (baseline); '
           f'load average {os.getloadavg()[0]:.1f} at the end')
     print()
-    print('| run (1 kHz, FIFO 50, monitor recording) | cycles over budget | cycle time p50 / p99 '
-          '/ max | tick lateness p99 / max | slips | states in the bag | diverged |')
-    print('| --- | --- | --- | --- | --- | --- | --- |')
+    print('| run (1 kHz, FIFO 50, monitor recording) | load average | cycles over budget | '
+          'cycle time p50 / p99 / max | tick lateness p99 / max | slips | states in the bag | '
+          'diverged |')
+    print('| --- | --- | --- | --- | --- | --- | --- | --- |')
     print('\n'.join(rows))
     return 0
 

@@ -219,7 +219,7 @@ class CycleProcess:
         return self.memory.problem
 
     def close(self) -> None:
-        """Stop the child if it still runs; release the memory and the pipes."""
+        """Stop the child if it still runs; close the pipes (the memory goes with this object)."""
         if self._process.poll() is None:
             self._process.kill()
             self._process.wait()
@@ -233,7 +233,12 @@ class CycleProcess:
 # -- the child -------------------------------------------------------------------------
 
 def _die_with_parent(parent: int) -> None:
-    """Have the kernel end this process when its parent ends."""
+    """
+    Have the kernel end this process when its parent ends.
+
+    Strictly: when the parent's thread that started it ends (the node starts it
+    from its main thread, which lives as long as its process).
+    """
     try:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     except (OSError, AttributeError):

@@ -65,7 +65,6 @@ class ControlNode(FlmaNode):
         self._published_description = None
         super().__init__(**kwargs)
         plant = self.config.plant
-        self.lockstep = self.settings.plant.mode == 'lockstep'
         self.wait_for = self.settings.plant.wait_for_subscribers
         self.period = plant.period
         try:
@@ -94,7 +93,12 @@ class ControlNode(FlmaNode):
                                f'{JOINT_STATES}')
 
     def build(self, settings: ControlNodeSettings) -> ControlSetup:
-        """Return the plant's and the controller's parts (rebuilding only what changed)."""
+        """
+        Return the plant's and the controller's parts (rebuilding only what changed).
+
+        The node builds them to check the settings and to publish what the
+        controller runs; the cycle's process builds its own from the same settings.
+        """
         return control_setup(settings, getattr(self, 'config', None))
 
     def apply(self, config: ControlSetup) -> None:
@@ -171,6 +175,7 @@ class ControlNode(FlmaNode):
         if self.process is not None:
             self.process.close()
         super().destroy_node()
+
     # -- status ------------------------------------------------------------------------
 
     def publish_diagnostics(self):
