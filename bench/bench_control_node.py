@@ -44,12 +44,22 @@ def control_node(seconds, env, bag, engine='model', nice=5):
                         'wait_for_subscribers:=1', 'start_delay:=2.0', f'engine:={engine}'),
                   env)
     out, err = node.communicate(timeout=seconds * 5 + 180)
-    time.sleep(1.0)                        # the monitor works off what it still holds
+    _until_quiet(bag)                      # the monitor works off what it still holds
     monitor.send_signal(2)
     monitor_out, _ = monitor.communicate(timeout=120)
     if node.returncode not in (0, 1):
         raise RuntimeError(err)
     return _last_json(out)['control_node'], _last_json(monitor_out)['monitor']
+
+
+def _until_quiet(bag, quiet=3.0, limit=120.0):
+    """Wait until the bag has not grown for ``quiet`` seconds (at most ``limit``)."""
+    end, last, since = time.monotonic() + limit, -1, time.monotonic()
+    while time.monotonic() < end and time.monotonic() - since < quiet:
+        size = sum(f.stat().st_size for f in Path(bag).rglob('*') if f.is_file())
+        if size != last:
+            last, since = size, time.monotonic()
+        time.sleep(0.5)
 
 
 def in_one_process(seconds, alone):
