@@ -114,7 +114,7 @@ def test_realtime_control_node_is_the_offline_simulation_and_the_monitor_counts_
         np.testing.assert_allclose(msg.velocity, offline.qd[s // 5_000_000], rtol=0, atol=1e-9)
     assert stats['cycles'] == n and stats['finished']
     assert stats['states_published'] + stats['states_dropped'] == n
-    assert summary['plant_published'] == stats['states_published']       # the end arrived
+    assert summary['plant_published'] == n                               # the end arrived
     assert summary['states_lost'] == n - len(states)                     # counted exactly
     assert summary['messages']['/joint_states'] == len(states)
 
@@ -217,7 +217,7 @@ def test_a_stopped_monitor_never_stalls_the_cycle_and_every_state_is_counted(
     recorded = len(_by_stamp(messages, '/joint_states'))
     assert stats['cycles'] == n and stats['finished']                # every cycle ran
     assert stats['states_published'] + stats['states_dropped'] == n   # and is accounted for
-    assert summary['plant_published'] == stats['states_published']
+    assert summary['plant_published'] == n            # published, and dropped by the node
     assert summary['states_lost'] == n - recorded > 0                # lost, counted exactly
     # a cycle held by the stopped reader would have been late by a stop (0.7 s)
     assert stats['tick_lateness_ms_max'] < 700.0
@@ -250,3 +250,19 @@ def test_help_lists_the_parameters_of_the_plant_and_the_controller(capsys):
     for name in ('controller.eps', 'engine', 'mode', 'realtime_priority', 'watchdog_timeout',
                  'mujoco.integrator', 'disturbance.type'):
         assert f'\n  {name} (' in text, name
+
+
+def test_the_monitor_counts_the_states_control_node_dropped_as_states_of_the_run():
+    # the monitor's lost = the gaps + the states after the last it received, up to the
+    # run's final count: for control_node that count is published + dropped (bench run 4:
+    # 744 states at the end went uncounted while it was the published count alone)
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from flma_ros.ros.diagnostics import plant_published
+
+    def announcement(**values):
+        return DiagnosticArray(status=[DiagnosticStatus(
+            name='flma_ros/plant', message='finished',
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])])
+
+    assert plant_published(announcement(states_published=51975, states_dropped=8026)) == 60001
+    assert plant_published(announcement(states_published=6001)) == 6001        # a plant
