@@ -4,7 +4,7 @@ The control cycle in a process of its own, and the memory it shares with its par
 In one Python process, every other thread that runs Python (the one that
 publishes, the executor's callbacks) holds the interpreter's lock while the
 operating system preempts it, and the cycle waits for the lock: beside a
-publishing thread 1.5-4.7 % of the cycles at 1 kHz ran over budget, against
+publishing thread 1.5-6.5 % of the cycles at 1 kHz ran over budget, against
 0.005-0.27 % alone (docs/benchmarks.md, "control_node").
 So ``CycleProcess`` starts the cycle as a child process
 (``python -m flma_ros.loop.runner``: a fresh interpreter that imports the
