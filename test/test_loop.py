@@ -210,8 +210,10 @@ def test_a_switched_plant_goes_on_from_the_state_it_reached():
 
 
 def test_a_diverging_run_stops_before_the_unphysical_state_and_says_why():
-    # the plant's masses 10 % of the controller's model: torques ten times too large
-    cycle, records = _cycle(_settings(duration=1.0, uncertainty=-0.9))
+    # the plant's masses 10 % of the controller's model: torques ten times too large, clipped
+    # at the URDF's effort limit (scaling the virtual input instead keeps this arm bounded)
+    cycle, records = _cycle(_settings(**{'duration': 1.0, 'uncertainty': -0.9,
+                                         'controller.saturation': 'clip'}))
     cycle.run_lockstep()
     counters = cycle.counters
     assert counters.diverged and not counters.finished
