@@ -229,3 +229,22 @@ def reversals_per_second(t, signal, start: float = 0.0, resolution: float = 0.0)
         signs = np.sign(d[np.abs(d) > resolution])
         rates[j] = np.count_nonzero(signs[1:] != signs[:-1]) / duration
     return rates
+
+
+#: Torque increments below this fraction of the window's peak torque are not counted as
+#: reversals: the records' rounding and integration noise (the counts are the same for any
+#: value between 1e-12 and 1e-8).
+CHATTER_RESOLUTION = 1e-9
+
+
+def chattering(t, tau) -> dict:
+    """Return the chattering measures of a torque record (K, n) over t >= ``CHATTER_START_S``."""
+    t, tau = _check_time(t, tau)
+    hf = high_frequency_rms(t, tau, CHATTER_CUTOFF_HZ, CHATTER_START_S)
+    peak = float(np.max(np.abs(tau[t >= CHATTER_START_S])))
+    reversals = reversals_per_second(t, tau, CHATTER_START_S, CHATTER_RESOLUTION * peak)
+    return {'hf_rms': float(np.max(hf)), 'hf_rms_per_joint': hf.tolist(),
+            'reversals_per_s': float(np.max(reversals)),
+            'reversals_per_joint': reversals.tolist(),
+            'cutoff_hz': CHATTER_CUTOFF_HZ, 'start_s': CHATTER_START_S,
+            'resolution': CHATTER_RESOLUTION * peak}

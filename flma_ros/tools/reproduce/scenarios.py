@@ -47,10 +47,8 @@ MASS_FACTORS = (0.8, 1.2)
 #: (stiff: the sigma loop at eps = 0.01 has the time constant eps / alpha = 0.2 ms); the tests
 #: check it against the closed-form solution of the nominal loop and against Radau IIA.
 CONTINUOUS = {'method': 'LSODA', 'rtol': 1e-10, 'atol': 1e-12, 'output_period': 1e-4}
-#: Torque increments below this fraction of the window's peak torque are not counted as
-#: reversals: the records' rounding and integration noise (the counts are the same for any
-#: value between 1e-12 and 1e-8).
-CHATTER_RESOLUTION = 1e-9
+#: (the chattering measures and their resolution live in ``flma_ros.metrics``)
+CHATTER_RESOLUTION = metrics.CHATTER_RESOLUTION
 #: A sign-function law has no classical continuous-time solution (solve_ivp stalls on the
 #: switching surface): its "continuous" run is zero-order hold at this period instead.
 QUASI_CONTINUOUS_PERIOD = 1e-4
@@ -97,17 +95,8 @@ class Setup:
 # -- metrics --------------------------------------------------------------------------------
 
 def chattering(result) -> dict:
-    """Return the chattering measures of a torque record (``metrics``), over t >= 1 s."""
-    hf = metrics.high_frequency_rms(result.t, result.tau, metrics.CHATTER_CUTOFF_HZ,
-                                    metrics.CHATTER_START_S)
-    peak = float(np.max(np.abs(result.tau[result.t >= metrics.CHATTER_START_S])))
-    reversals = metrics.reversals_per_second(result.t, result.tau, metrics.CHATTER_START_S,
-                                             CHATTER_RESOLUTION * peak)
-    return {'hf_rms': float(np.max(hf)), 'hf_rms_per_joint': hf.tolist(),
-            'reversals_per_s': float(np.max(reversals)),
-            'reversals_per_joint': reversals.tolist(),
-            'cutoff_hz': metrics.CHATTER_CUTOFF_HZ, 'start_s': metrics.CHATTER_START_S,
-            'resolution': CHATTER_RESOLUTION * peak}
+    """Return the chattering measures of a torque record (``metrics.chattering``), t >= 1 s."""
+    return metrics.chattering(result.t, result.tau)
 
 
 def scenario_metrics(result, eps_for_radius: float, disturbed: bool, setup: Setup) -> dict:
