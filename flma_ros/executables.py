@@ -14,4 +14,5 @@ EXECUTABLES = {
     'bringup': 'flma_ros.ros.nodes.bringup:main',
     'analyze': 'flma_ros.tools.analyze.cli:main',
     'design': 'flma_ros.tools.design:main',
+    'sweep': 'flma_ros.tools.sweep.cli:main',
 }

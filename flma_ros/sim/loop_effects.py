@@ -198,5 +198,3 @@ def single_run(effects: LoopEffects, run: int = 0):
         return int(one.command_delays(k)[0])
 
     return (sensor if one.affects_sensor else None), delays
-
-

@@ -5,40 +5,23 @@ The provenance names the git commit the results are made from and whether the co
 differed from it; ``build`` runs every scenario and check of the other modules.
 """
 
-from pathlib import Path
-import subprocess
-import sys
-
 from flma_ros.theory.theorem1 import (ACCELERATION_CHANNELS, channel_matrix,
                                       flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4)
+from flma_ros.tools.provenance import git_state, versions
 from flma_ros.tools.reproduce.scenarios import (_integrator, run_scenarios, run_uncertainty,
                                                 Setup)
 from flma_ros.tools.reproduce.theory_checks import (all_bounds, convergence, example2_results,
                                                     monte_carlo, monte_carlo_continuous,
                                                     sampled_data_check, theorem_block)
 from flma_ros.tools.reproduce.unknown_plants import mujoco_block, run_arm7, run_mujoco_flma
-import numpy as np
 
 
 def provenance(n_monte_carlo: int, n_continuous: int, seed: int) -> dict:
     """Return the commit the results are made from, and whether the code differed from it."""
-    root = Path(__file__).resolve().parents[3]      # the tree above flma_ros/tools/reproduce/
-
-    def git(*args):
-        try:
-            done = subprocess.run(['git', '-C', str(root), *args], capture_output=True,
-                                  text=True, timeout=30)
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return done.stdout.strip() if done.returncode == 0 else None
-
-    status = git('status', '--porcelain', '--', 'flma_ros', 'config')
-    import scipy
-    return {'commit': git('rev-parse', 'HEAD'),
-            'code_modified': None if status is None else bool(status),
+    commit, modified = git_state()
+    return {'commit': commit, 'code_modified': modified,
             'monte_carlo': n_monte_carlo, 'monte_carlo_continuous': n_continuous, 'seed': seed,
-            'python': sys.version.split()[0], 'numpy': np.__version__,
-            'scipy': scipy.__version__}
+            **versions()}
 
 
 def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20):
