@@ -34,7 +34,9 @@ SLOW_TESTS = ('test_design.py::test_flma_spec', 'test_n_joints.py::test_lqr_line
               'test_design.py::test_cli_', 'test_n_joints.py::test_computed_torque_pd_on_arm7',
               'test_engines.py::test_mujoco_disturbance_injection_is_second_order',
               'test_analysis.py::test_csv_is_named_after_the_bag',
-              'test_analysis.py::test_every_output_is_on_the_time_base')
+              'test_analysis.py::test_every_output_is_on_the_time_base',
+              'test_sweep.py::test_a_study_killed_half_way',
+              'test_sweep.py::test_a_local_cluster_runs_the_study')
 
 
 def pytest_collection_modifyitems(config, items):

@@ -298,8 +298,8 @@ class _Lane:
         else:
             q_new, qd_new = _rk4(self.plant, t, q, qd, applied, period / substeps,
                                  int(substeps), self.buffers)
-        bad = ~(np.isfinite(q_new).all(axis=0) & np.isfinite(qd_new).all(axis=0)
-                & (np.nan_to_num(np.abs(qd_new), nan=np.inf).max(axis=0) <= max_speed))
+        # a nan or inf speed fails the comparison: simulate's test without nan_to_num
+        bad = ~(np.isfinite(q_new).all(axis=0) & (np.abs(qd_new).max(axis=0) <= max_speed))
         bad &= ~self.diverged
         if bad.any():
             self.diverged |= bad

@@ -107,6 +107,7 @@ def main(argv=None) -> int:
                                  f'{1 if name == "batch_size" else 0}, got {value}')
         try:
             study = Study.load(args.study)
+            plan = None if args.rerun is not None or args.report else check_study(study)
         except StudyError as exc:
             text = str(exc)
             raise StudyError(text if text.startswith(args.study) else
@@ -117,7 +118,6 @@ def main(argv=None) -> int:
         if args.report:
             print(f'report: {write_report(out, study)}')
             return 0
-        plan = check_study(study)
         if args.check:
             print(f'study {study.name}: {study.n_runs} runs in {len(plan.starts) - 1} group(s); '
                   f'varying: {", ".join(study.varying) or "nothing"}')
