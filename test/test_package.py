@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 #: the executables of the README's table, as a user types them (not read from setup.py)
 README_EXECUTABLES = ('model_demo', 'plant', 'controller', 'monitor', 'bringup', 'analyze',
-                      'design', 'reproduce')
+                      'design', 'reproduce', 'sweep')
 
 
 def _run(cmd, **kwargs):

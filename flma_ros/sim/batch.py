@@ -74,16 +74,18 @@ class BatchRuns:
 
 @dataclass
 class BatchResult:
-    """Per-run metrics (N,) and, when recorded, the trajectories (K, N, n) as ``simulate``."""
+    """Per-run metrics (N,), the final states and, recorded, the trajectories (K, N, n)."""
 
     metrics: dict
     diverged: np.ndarray
     diverged_at: np.ndarray
     t: Optional[np.ndarray] = None
     record: dict = field(default_factory=dict)
+    q_final: Optional[np.ndarray] = None        # (N, n): the last state (a diverged run's last
+    qd_final: Optional[np.ndarray] = None       # finite one, as ``simulate`` keeps it)
 
-    def run(self, i: int):
-        """Return run i's recorded trajectories as a ``SimulationResult``."""
+    def run(self, i: int, settings=None):
+        """Return run i's recorded trajectories as a ``SimulationResult`` (with ``settings``)."""
         from flma_ros.sim.simulate import SimulationResult
         if not self.record:
             raise ValueError('the batch was simulated without record=True')
@@ -92,7 +94,7 @@ class BatchResult:
             last = int(round(self.diverged_at[i] / (self.t[1] - self.t[0]))) + 1
         r = {name: value[:last, i] for name, value in self.record.items()}
         return SimulationResult(self.t[:last], r['q'], r['qd'], r['tau'], r['y'], r['y_dot'],
-                                bool(self.diverged[i]), {})
+                                bool(self.diverged[i]), dict(settings or {}))
 
 
 def _lane(obj, index: slice):
@@ -338,7 +340,7 @@ def _simulate_lane(controller, reference, plant, runs: BatchRuns, n_steps: int, 
     if record:
         t = np.arange(n_steps + 1, dtype=float) * period
         out.update(recorded_metrics(names, t, lane.record['tau'], lane.diverged))
-    return out, lane.diverged, lane.diverged_at, lane.record
+    return out, lane.diverged, lane.diverged_at, lane.record, lane.q.T, lane.qd.T
 
 
 def _joined(parts, n_steps: int, period: float, names) -> BatchResult:
@@ -352,4 +354,6 @@ def _joined(parts, n_steps: int, period: float, names) -> BatchResult:
     record = {name: np.concatenate([p[3][name] for p in parts], axis=1)
               for name in parts[0][3]}
     t = np.arange(n_steps + 1, dtype=float) * period
-    return BatchResult(metrics, diverged, diverged_at, t, record)
+    return BatchResult(metrics, diverged, diverged_at, t, record,
+                       np.concatenate([p[4] for p in parts]),
+                       np.concatenate([p[5] for p in parts]))

@@ -8,12 +8,16 @@ differed from it; ``build`` runs every scenario and check of the other modules.
 from flma_ros.theory.theorem1 import (ACCELERATION_CHANNELS, channel_matrix,
                                       flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4)
 from flma_ros.tools.provenance import git_state, versions
-from flma_ros.tools.reproduce.scenarios import (_integrator, run_scenarios, run_uncertainty,
-                                                Setup)
-from flma_ros.tools.reproduce.theory_checks import (all_bounds, convergence, example2_results,
-                                                    monte_carlo, monte_carlo_continuous,
-                                                    sampled_data_check, theorem_block)
-from flma_ros.tools.reproduce.unknown_plants import mujoco_block, run_arm7, run_mujoco_flma
+from flma_ros.tools.reproduce.jobs import Jobs
+from flma_ros.tools.reproduce.scenarios import (_integrator, DURATION, MASS_FACTORS,
+                                                scenario_jobs, scenario_summaries, SCENARIOS,
+                                                Setup, uncertainty_jobs, uncertainty_summaries)
+from flma_ros.tools.reproduce.theory_checks import (
+    all_bounds, convergence, example2_jobs, example2_summary, monte_carlo_continuous_jobs,
+    monte_carlo_continuous_summary, monte_carlo_jobs, monte_carlo_summary, sampled_data_check,
+    theorem_block)
+from flma_ros.tools.reproduce.unknown_plants import (arm7_jobs, arm7_summary, mujoco_block,
+                                                     mujoco_jobs, MUJOCO_PLANTS)
 
 
 def provenance(n_monte_carlo: int, n_continuous: int, seed: int) -> dict:
@@ -24,11 +28,28 @@ def provenance(n_monte_carlo: int, n_continuous: int, seed: int) -> dict:
             **versions()}
 
 
-def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20):
-    """Run everything; return the JSON document and the raw results."""
-    scenarios = run_scenarios(setup)
-    uncertainty = run_uncertainty(setup)
-    ex2_doc, ex2, ex2_family = example2_results()
+def _jobs(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int) -> Jobs:
+    """Return every run of the document as one set of independent jobs."""
+    jobs = Jobs(setup, DURATION)
+    scenario_jobs(setup, jobs, list(SCENARIOS))
+    uncertainty_jobs(setup, jobs)
+    for method in ('feedback_linearization', 'lqr'):
+        monte_carlo_jobs(setup, jobs, method, n_monte_carlo, seed)
+    monte_carlo_continuous_jobs(setup, jobs, n_continuous, seed)
+    example2_jobs(jobs)
+    jobs.add('sampled_data', sampled_data_check, setup, cost=2.0)
+    mujoco_jobs(setup, jobs)
+    arm7_jobs(setup, jobs)
+    return jobs
+
+
+def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20,
+          executor=None):
+    """Run everything (on ``executor``: ``sweep.cluster``; here by default); return the doc."""
+    runs = _jobs(setup, n_monte_carlo, seed, n_continuous).run(executor)
+    scenarios = scenario_summaries(setup, list(SCENARIOS), runs)
+    uncertainty = uncertainty_summaries(setup, MASS_FACTORS, runs)
+    ex2_doc, ex2, ex2_family = example2_summary(runs)
     paper_k = theorem_block(setup, K_GAIN_EQ_203)
     section4_k = theorem_block(setup, K_GAIN_SECTION_4)
     configured = theorem_block(setup, setup.k_gain)
@@ -55,10 +76,10 @@ def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20):
                                  **{case: blocks for case, (_, blocks) in entry.items()}}
                         for factor, (_, entry) in uncertainty.items()},
         'bounds': all_bounds(setup, scenarios, uncertainty),
-        'monte_carlo': monte_carlo(setup, 'feedback_linearization', n_monte_carlo, seed),
-        'monte_carlo_lqr': monte_carlo(setup, 'lqr', n_monte_carlo, seed),
-        'monte_carlo_continuous': monte_carlo_continuous(setup, n_continuous, seed),
-        'sampled_data': sampled_data_check(setup),
+        'monte_carlo': monte_carlo_summary('feedback_linearization', n_monte_carlo, seed, runs),
+        'monte_carlo_lqr': monte_carlo_summary('lqr', n_monte_carlo, seed, runs),
+        'monte_carlo_continuous': monte_carlo_continuous_summary(n_continuous, seed, runs),
+        'sampled_data': runs['sampled_data'],
         'example2': ex2_doc,
     }
     doc['uncertainty']['1'] = {'mass_factor': 1.0, 'nominal': {
@@ -66,7 +87,8 @@ def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20):
         'disturbed': {block: doc['scenarios']['fig2_disturbed'][block]
                       for block in ('continuous', 'sampled')}}
     doc['convergence'] = convergence(doc)
-    mujoco_flma, arm7 = run_mujoco_flma(setup), run_arm7(setup)
+    mujoco_flma = {plant: runs['mujoco', plant] for plant in MUJOCO_PLANTS}
+    arm7 = arm7_summary(setup, runs)
     doc['mujoco'] = mujoco_block(setup, mujoco_flma, arm7)
     raw = {'scenarios': scenarios, 'uncertainty': uncertainty, 'example2': ex2,
            'example2_family': ex2_family, 'mujoco': mujoco_flma, 'arm7': arm7[1]}

@@ -11,6 +11,8 @@ from flma_ros.tools.reproduce.figures import write_figures
 from flma_ros.tools.reproduce.report import (README_BEGIN, README_END, update_readme,
                                              write_report)
 from flma_ros.tools.reproduce.scenarios import Setup
+from flma_ros.tools.sweep.cluster import executor as sweep_executor
+from flma_ros.tools.sweep.study import StudyError
 
 
 # -- command line ---------------------------------------------------------------------------------
@@ -31,6 +33,11 @@ def _parser():
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
     parser.add_argument('--readme', default=None, metavar='FILE',
                         help='also rewrite the results block of this README')
+    parser.add_argument('--workers', type=int, default=None, metavar='N',
+                        help='Dask LocalCluster workers for the runs (default: the cores); 0: '
+                             'this process, without Dask')
+    parser.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                        help='a running Dask scheduler for the runs (as sweep --scheduler)')
     return parser
 
 
@@ -40,6 +47,8 @@ def main(argv=None) -> int:
     try:
         if args.monte_carlo < 1:
             raise ValueError(f'--monte-carlo must be at least 1, got {args.monte_carlo}')
+        if args.workers is not None and args.workers < 0:
+            raise ValueError(f'--workers must be at least 0, got {args.workers}')
         if args.monte_carlo_continuous < 0:
             raise ValueError('--monte-carlo-continuous must be at least 0, got '
                              f'{args.monte_carlo_continuous}')
@@ -53,7 +62,16 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as exc:
         print(f'reproduce: {exc}', file=sys.stderr)
         return 2
-    doc, raw = build(setup, args.monte_carlo, args.seed, args.monte_carlo_continuous)
+    try:
+        executor = sweep_executor(args.scheduler, args.workers)
+    except StudyError as exc:
+        print(f'reproduce: {exc}', file=sys.stderr)
+        return 2
+    try:
+        doc, raw = build(setup, args.monte_carlo, args.seed, args.monte_carlo_continuous,
+                         executor)
+    finally:
+        executor.close()
     files = [] if args.no_figures else write_figures(
         out, raw['scenarios'], raw['example2'], doc=doc, uncertainty=raw['uncertainty'],
         ex2_family=raw['example2_family'], mujoco=raw['mujoco'], arm7=raw['arm7'])

@@ -16,6 +16,7 @@ from flma_ros.params import flatten, node_settings
 from flma_ros.sim.disturbance import Disturbance
 from flma_ros.sim.simulate import initial_state, simulate, simulate_continuous
 from flma_ros.theory.theorem1 import attractor_radius, flma_theorem
+from flma_ros.tools.reproduce.jobs import Jobs
 import numpy as np
 
 DURATION = 10.0
@@ -166,22 +167,33 @@ def _integrator(method: str, continuous: bool, setup: Setup) -> str:
             'substep(s) per period')
 
 
-def run_scenarios(setup: Setup, names=None):
-    """
-    Simulate every scenario (or those named) continuous and sampled.
+#: relative cost of a job (largest first keeps the workers busy to the end)
+COST = {'continuous': 6.0, 'sliding_mode_continuous': 30.0, 'fuzzy_continuous': 12.0,
+        'sampled': 3.0}
 
-    Returns {name: ({'continuous': result, 'sampled': result}, summary)}; the
-    summary keeps the sampled numbers at its top level (the document's
-    earlier layout) and both blocks under ``continuous`` and ``sampled``.
-    """
-    out = {}
-    for name in (names or SCENARIOS):
+
+def scenario_jobs(setup: Setup, jobs, names):
+    """Queue the continuous and sampled runs of the scenarios ``names`` on ``jobs``."""
+    for name in names:
         method, eps, disturbed = SCENARIOS[name]
-        results, blocks = {}, {}
-        for block in ('continuous', 'sampled'):
-            result = run_block(setup, method, eps, disturbed, block == 'continuous',
-                               SCENARIO_SETTINGS.get(name))
-            results[block] = result
+        overrides = SCENARIO_SETTINGS.get(name)
+        jobs.add((name, 'continuous'), run_block, setup, method, eps, disturbed, True,
+                 overrides, cost=COST.get(f'{method}_continuous', COST['continuous']))
+        if method == 'feedback_linearization' and not overrides:
+            jobs.flma((name, 'sampled'), eps, disturbed)
+        else:
+            jobs.add((name, 'sampled'), run_block, setup, method, eps, disturbed, False,
+                     overrides, cost=COST['sampled'])
+
+
+def scenario_summaries(setup: Setup, names, runs: dict) -> dict:
+    """Return {name: ({'continuous': result, 'sampled': result}, summary)} from the runs."""
+    out = {}
+    for name in names:
+        method, eps, disturbed = SCENARIOS[name]
+        results = {block: runs[name, block] for block in ('continuous', 'sampled')}
+        blocks = {}
+        for block, result in results.items():
             blocks[block] = scenario_metrics(result, eps if eps is not None else 0.01, disturbed,
                                              setup)
             blocks[block]['integrator'] = _integrator(method, block == 'continuous', setup)
@@ -193,23 +205,53 @@ def run_scenarios(setup: Setup, names=None):
     return out
 
 
+def run_scenarios(setup: Setup, names=None, executor=None):
+    """
+    Simulate every scenario (or those named) continuous and sampled.
+
+    Returns {name: ({'continuous': result, 'sampled': result}, summary)}; the
+    summary keeps the sampled numbers at its top level (the document's
+    earlier layout) and both blocks under ``continuous`` and ``sampled``.
+    ``executor``: where the runs go (``jobs.Jobs``); this process by default.
+    """
+    names = list(names or SCENARIOS)
+    jobs = Jobs(setup, DURATION)
+    scenario_jobs(setup, jobs, names)
+    return scenario_summaries(setup, names, jobs.run(executor))
+
+
 def model_error(plant: ArmModel, model: ArmModel, result) -> np.ndarray:
     """Return theta_un(t) = q''_plant - q''_model under the recorded torque, (K, 4)."""
     return plant.forward_dynamics(result.q, result.qd, result.tau) \
         - model.forward_dynamics(result.q, result.qd, result.tau)
 
 
-def run_uncertainty(setup: Setup, factors=MASS_FACTORS):
-    """Run the proposed controller (eps = 0.01) on plants with scaled masses and inertias."""
+def uncertainty_plant(setup: Setup, factor: float) -> ArmModel:
+    """Return the plant with masses and inertias ``factor`` times the model's (theta_un)."""
+    return ArmModel(setup.model.params.scaled(factor - 1.0))
+
+
+def uncertainty_jobs(setup: Setup, jobs, factors=MASS_FACTORS):
+    """Queue the proposed controller's runs on the plants with scaled masses and inertias."""
+    for factor in factors:
+        plant = uncertainty_plant(setup, factor)
+        for disturbed in (False, True):
+            jobs.add(('uncertainty', factor, disturbed, 'continuous'), run_block, setup,
+                     'feedback_linearization', 0.01, disturbed, True, None, plant,
+                     cost=COST['continuous'])
+            jobs.flma(('uncertainty', factor, disturbed, 'sampled'), 0.01, disturbed, factor)
+
+
+def uncertainty_summaries(setup: Setup, factors, runs: dict) -> dict:
+    """Return {factor: (plant, {case: (results, blocks)})} from the runs."""
     out = {}
     for factor in factors:
-        plant = ArmModel(setup.model.params.scaled(factor - 1.0))
+        plant = uncertainty_plant(setup, factor)
         entry = {}
         for disturbed in (False, True):
             results, blocks = {}, {}
             for block in ('continuous', 'sampled'):
-                result = run_block(setup, 'feedback_linearization', 0.01, disturbed,
-                                   block == 'continuous', plant=plant)
+                result = runs['uncertainty', factor, disturbed, block]
                 results[block] = result
                 blocks[block] = scenario_metrics(result, 0.01, disturbed, setup)
                 theta_un = model_error(plant, setup.model, result)
@@ -219,3 +261,10 @@ def run_uncertainty(setup: Setup, factors=MASS_FACTORS):
             entry['disturbed' if disturbed else 'nominal'] = (results, blocks)
         out[f'{factor:g}'] = (plant, entry)
     return out
+
+
+def run_uncertainty(setup: Setup, factors=MASS_FACTORS, executor=None):
+    """Run the proposed controller (eps = 0.01) on plants with scaled masses and inertias."""
+    jobs = Jobs(setup, DURATION)
+    uncertainty_jobs(setup, jobs, factors)
+    return uncertainty_summaries(setup, factors, jobs.run(executor))

@@ -19,8 +19,10 @@ from flma_ros.theory.theorem1 import (ACCELERATION_CHANNELS, appendix_bounds, Bo
                                       channel_matrix, flma_lyapunov, flma_theorem,
                                       flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4,
                                       PAPER_SECTION_4)
+from flma_ros.tools.reproduce.jobs import Jobs, MC_PART, monte_carlo_part
 from flma_ros.tools.reproduce.scenarios import (CONTINUOUS, DURATION, model_error, SCENARIOS,
                                                 Setup)
+from flma_ros.tools.sweep.study import box_states as sweep_box_states
 import numpy as np
 
 #: Monte Carlo box of initial states (uniform).
@@ -134,59 +136,91 @@ def convergence(doc: dict) -> dict:
 
 def box_states(n: int, seed: int):
     """Return n uniform states of the Monte Carlo box; the first m of n are a draw of m."""
-    rng = np.random.default_rng(seed)
-    low = np.array([BOX['theta'][0]] * 4 + [BOX['theta_dot'][0]] * 4)
-    high = np.array([BOX['theta'][1]] * 4 + [BOX['theta_dot'][1]] * 4)
-    states = low + (high - low) * rng.random((n, 8))
-    return states[:, :4], states[:, 4:]
+    return sweep_box_states(n, seed, BOX['theta'], BOX['theta_dot'], 4)
 
 
-def monte_carlo(setup: Setup, method: str, n: int, seed: int, tolerance: float = 1e-3):
-    """Simulate n initial states of the box theta in [-pi, pi], theta' in [-5, 5] at once."""
+def monte_carlo_jobs(setup: Setup, jobs, method: str, n: int, seed: int):
+    """Queue the sampled Monte Carlo runs of ``method`` in batches of ``MC_PART`` states."""
     q0, qd0 = box_states(n, seed)
-    controller = setup.controller_for(method, 0.01 if method == 'feedback_linearization' else None)
-    started = time.perf_counter()
-    result = simulate(controller, setup.reference, q0, qd0, DURATION, setup.period,
-                      plant=setup.model, substeps=setup.substeps,
-                      record_every=int(round(DURATION / setup.period)))
-    elapsed = time.perf_counter() - started
-    y = result.reference_position[-1]
-    e = np.abs(metrics.output_error(result.q[-1], result.qd[-1], y)).max(axis=-1)
-    eta = np.abs(metrics.position_error(result.q[-1], y)).max(axis=-1)
-    e = np.where(result.diverged, np.inf, e)
-    converged = (e < tolerance) & (eta < 10.0 * tolerance) & ~result.diverged
+    for start in range(0, n, MC_PART):
+        part = slice(start, min(n, start + MC_PART))
+        jobs.add(('monte_carlo', method, start), monte_carlo_part, setup, method, q0[part],
+                 qd0[part], DURATION, cost=10.0 * (part.stop - part.start) / MC_PART)
+
+
+def monte_carlo_summary(method: str, n: int, seed: int, runs: dict, tolerance: float = 1e-3):
+    """Return the Monte Carlo entry of the JSON document from its batches."""
+    parts = [runs['monte_carlo', method, start] for start in range(0, n, MC_PART)]
+    e, eta, diverged = (np.concatenate([p[i] for p in parts]) for i in range(3))
+    e = np.where(diverged, np.inf, e)
+    converged = (e < tolerance) & (eta < 10.0 * tolerance) & ~diverged
     return {'controller': method, 'n': n, 'seed': seed, 'tolerance': tolerance,
             'box': {key: list(value) for key, value in BOX.items()},
             'criterion': f'at 10 s max abs(sigma - y) < {tolerance:g} and max abs(theta - y) '
                          f'< {10 * tolerance:g}',
             'loop': 'sampled', 'converged_fraction': float(np.mean(converged)),
-            'diverged': int(np.sum(result.diverged)),
+            'diverged': int(np.sum(diverged)),
             'worst_output_error_final': float(np.max(e)) if np.all(np.isfinite(e)) else None,
             'worst_eta_final': float(np.max(eta)),
-            'wall_time_s': elapsed}
+            'wall_time_s': float(sum(p[3] for p in parts))}
 
 
-def monte_carlo_continuous(setup: Setup, n: int, seed: int, tolerance: float = 1e-3):
-    """Run the first n states of the Monte Carlo box through the continuous-time loop."""
-    q0, qd0 = box_states(max(n, 1), seed)
+def monte_carlo(setup: Setup, method: str, n: int, seed: int, tolerance: float = 1e-3,
+                executor=None):
+    """Simulate n initial states of the box theta in [-pi, pi], theta' in [-5, 5] in batches."""
+    jobs = Jobs(setup, DURATION)
+    monte_carlo_jobs(setup, jobs, method, n, seed)
+    return monte_carlo_summary(method, n, seed, jobs.run(executor), tolerance)
+
+
+def continuous_states(setup: Setup, q0, qd0):
+    """Run states through the continuous-time loop; return [(e, eta, ok)] at 10 s."""
     controller = setup.controller_for('feedback_linearization', 0.01, continuous=True)
-    worst_e, worst_eta, converged, diverged = 0.0, 0.0, 0, 0
-    started = time.perf_counter()
-    for i in range(n):
-        result = simulate_continuous(controller, setup.reference, q0[i], qd0[i], DURATION,
+    out = []
+    for q, qd in zip(q0, qd0):
+        result = simulate_continuous(controller, setup.reference, q, qd, DURATION,
                                      plant=setup.model, **dict(CONTINUOUS, output_period=0.01))
         y = result.reference_position[-1]
         e = float(np.abs(metrics.output_error(result.q[-1], result.qd[-1], y)).max())
         eta = float(np.abs(metrics.position_error(result.q[-1], y)).max())
-        ok = not result.diverged and result.t[-1] >= DURATION - 1e-9
-        diverged += int(not ok)
-        converged += int(ok and e < tolerance and eta < 10.0 * tolerance)
-        worst_e, worst_eta = max(worst_e, e), max(worst_eta, eta)
+        out.append((e, eta, not result.diverged and result.t[-1] >= DURATION - 1e-9))
+    return out
+
+
+def monte_carlo_continuous_jobs(setup: Setup, jobs, n: int, seed: int, per_job: int = 5):
+    """Queue the first n states of the Monte Carlo box in continuous time, a few per job."""
+    q0, qd0 = box_states(max(n, 1), seed)
+    for start in range(0, n, per_job):
+        part = slice(start, min(n, start + per_job))
+        jobs.add(('monte_carlo_continuous', start), _timed, continuous_states, setup, q0[part],
+                 qd0[part], cost=1.0 * (part.stop - part.start))
+
+
+def _timed(fn, *args):
+    started = time.perf_counter()
+    return fn(*args), time.perf_counter() - started
+
+
+def monte_carlo_continuous_summary(n: int, seed: int, runs: dict, tolerance: float = 1e-3):
+    """Return the continuous Monte Carlo entry of the JSON document."""
+    parts = [runs['monte_carlo_continuous', start] for start in range(0, n, 5)]
+    states = [state for part, _ in parts for state in part]
+    converged = sum(ok and e < tolerance and eta < 10.0 * tolerance for e, eta, ok in states)
     return {'controller': 'feedback_linearization', 'n': n, 'seed': seed,
             'tolerance': tolerance, 'loop': 'continuous', 'states': 'the first n of the box draws',
-            'converged_fraction': converged / n if n else None, 'diverged': diverged,
-            'worst_output_error_final': worst_e, 'worst_eta_final': worst_eta,
-            'wall_time_s': time.perf_counter() - started}
+            'converged_fraction': converged / n if n else None,
+            'diverged': sum(not ok for _, _, ok in states),
+            'worst_output_error_final': max([e for e, _, _ in states], default=0.0),
+            'worst_eta_final': max([eta for _, eta, _ in states], default=0.0),
+            'wall_time_s': float(sum(t for _, t in parts))}
+
+
+def monte_carlo_continuous(setup: Setup, n: int, seed: int, tolerance: float = 1e-3,
+                           executor=None):
+    """Run the first n states of the Monte Carlo box through the continuous-time loop."""
+    jobs = Jobs(setup, DURATION)
+    monte_carlo_continuous_jobs(setup, jobs, n, seed)
+    return monte_carlo_continuous_summary(n, seed, jobs.run(executor), tolerance)
 
 
 def sampled_data_check(setup: Setup) -> dict:
@@ -224,15 +258,27 @@ def sampled_data_check(setup: Setup) -> dict:
     }
 
 
-def example2_results() -> tuple:
-    """Return Example 2's numbers (eq. 266, x(0) = 0), its run and its eps family (eq. 248)."""
-    ex2 = example2.simulate(DURATION)
-    family, runs = [], {}
+def example2_family_run(eps: float):
+    """Return Example 2's run for one eps of eq. (248)'s family (20 s)."""
+    gains = (52.0 / eps**2, 52.0 / eps)                          # eq. (248), d = 2
+    return example2.simulate(2.0 * DURATION, gains=gains, samples=20001)
+
+
+def example2_jobs(jobs):
+    """Queue Example 2's runs: eq. (266) and the eps family."""
+    jobs.add(('example2', None), example2.simulate, DURATION, cost=2.0)
     for eps in EXAMPLE2_EPS:
-        gains = (52.0 / eps**2, 52.0 / eps)                          # eq. (248), d = 2
-        run = example2.simulate(2.0 * DURATION, gains=gains, samples=20001)
-        runs[eps] = run
-        family.append({'eps': eps, 'gains': list(gains),
+        jobs.add(('example2', eps), example2_family_run, eps, cost=25.0 * 0.01 / eps)
+
+
+def example2_summary(runs: dict) -> tuple:
+    """Return Example 2's numbers (eq. 266, x(0) = 0), its run and its eps family (eq. 248)."""
+    ex2 = runs['example2', None]
+    family, family_runs = [], {}
+    for eps in EXAMPLE2_EPS:
+        run = runs['example2', eps]
+        family_runs[eps] = run
+        family.append({'eps': eps, 'gains': [52.0 / eps**2, 52.0 / eps],
                        'amplitude_after_10s': metrics.peak_after(
                            run.t, run.tracking_error[:, None], DURATION)})
     doc = {
@@ -242,4 +288,11 @@ def example2_results() -> tuple:
         'initial_state': [0.0, 0.0], 'gains': list(example2.GAINS_EQ_266),
         'noise_amplitude': 0.1, 'eps_family': family,
     }
-    return doc, ex2, runs
+    return doc, ex2, family_runs
+
+
+def example2_results(executor=None) -> tuple:
+    """Return Example 2's numbers (eq. 266, x(0) = 0), its run and its eps family (eq. 248)."""
+    jobs = Jobs(None, DURATION)
+    example2_jobs(jobs)
+    return example2_summary(jobs.run(executor))

@@ -11,6 +11,7 @@ import math
 
 from flma_ros.sim.disturbance import Disturbance
 from flma_ros.sim.simulate import simulate
+from flma_ros.tools.reproduce.jobs import Jobs, mujoco_batch
 from flma_ros.tools.reproduce.scenarios import DURATION, scenario_metrics, SCENARIOS, Setup
 import numpy as np
 
@@ -83,7 +84,35 @@ def capped_result(result, limit):
     return replace(result, tau=np.clip(result.tau, -limit, limit))
 
 
-def run_mujoco_flma(setup: Setup, plants=None, names=MUJOCO_SCENARIOS):
+def mujoco_plant_runs(setup: Setup, plant: str, names) -> dict:
+    """Run the scenarios ``names`` on one MuJoCo FLMA plant as a batch of engines."""
+    _, effects, limit = MUJOCO_PLANTS[plant]
+    engines, laws = [], []
+    for name in names:
+        method, eps, disturbed = SCENARIOS[name]
+        engines.append(flma_mujoco_engine(setup, disturbed, effects, limit))
+        laws.append(setup.controller_for(method, eps))
+    entry = {}
+    results = mujoco_batch(setup, engines, laws, DURATION)
+    for name, engine, result in zip(names, engines, results):
+        _, eps, disturbed = SCENARIOS[name]
+        capped = capped_result(result, engine.effort_limit)
+        summary = scenario_metrics(capped, eps, disturbed, setup)
+        summary.update(saturation(result, engine.effort_limit))
+        summary['effort_limit'] = limit
+        summary['integrator'] = _engine_integrator(engine)
+        entry[name] = (capped, summary)
+    return entry
+
+
+def mujoco_jobs(setup: Setup, jobs, plants=None, names=MUJOCO_SCENARIOS):
+    """Queue each MuJoCo plant's scenarios (one batch of engines per plant)."""
+    for plant in plants or MUJOCO_PLANTS:
+        jobs.add(('mujoco', plant), mujoco_plant_runs, setup, plant, tuple(names),
+                 cost=4.0 * len(names))
+
+
+def run_mujoco_flma(setup: Setup, plants=None, names=MUJOCO_SCENARIOS, executor=None):
     """
     Run the proposed controller's scenarios on the MuJoCo FLMA, sampled at the configured rate.
 
@@ -91,23 +120,10 @@ def run_mujoco_flma(setup: Setup, plants=None, names=MUJOCO_SCENARIOS):
     changes. Returns {plant: {scenario: (result, metrics)}}; each result's ``tau`` is the
     torque the engine applied, the metrics add the requested torque and its saturation.
     """
-    out = {}
-    for plant in plants or MUJOCO_PLANTS:
-        _, effects, limit = MUJOCO_PLANTS[plant]
-        entry = {}
-        for name in names:
-            method, eps, disturbed = SCENARIOS[name]
-            engine = flma_mujoco_engine(setup, disturbed, effects, limit)
-            result = simulate(setup.controller_for(method, eps), setup.reference, setup.q0,
-                              setup.qd0, DURATION, setup.period, plant=engine)
-            capped = capped_result(result, engine.effort_limit)
-            summary = scenario_metrics(capped, eps, disturbed, setup)
-            summary.update(saturation(result, engine.effort_limit))
-            summary['effort_limit'] = limit
-            summary['integrator'] = _engine_integrator(engine)
-            entry[name] = (capped, summary)
-        out[plant] = entry
-    return out
+    jobs = Jobs(setup, DURATION)
+    mujoco_jobs(setup, jobs, plants, names)
+    runs = jobs.run(executor)
+    return {plant: runs['mujoco', plant] for plant in plants or MUJOCO_PLANTS}
 
 
 def arm7_setup(setup: Setup):
@@ -164,28 +180,33 @@ def tracking_metrics(result, engine, description, amplitude) -> dict:
     }
 
 
-def run_arm7(setup: Setup, plants=ARM7_PLANTS, eps_values=ARM7_EPS):
-    """
-    Run the proposed controller on arm7 tracking ``ARM7_REFERENCE`` from rest on it.
-
-    Feedback linearization with Pinocchio's model of arm7 (fingers locked), the configured
-    alpha, the exact gain and target ``position`` (sigma_ref = y + y': theta tracks y).
-    Returns (settings, {plant: {eps: (result, metrics)}}).
-    """
+def arm7_run(setup: Setup, plant: str, eps: float):
+    """Run the proposed controller on arm7 (one plant, one eps); return (result, metrics)."""
     from flma_ros.control import FeedbackLinearization
     description, model, reference = arm7_setup(setup)
     start = reference.sample(0.0)
-    out = {}
+    engine = arm7_engine(setup, description, model, plant)
+    controller = FeedbackLinearization(model, eps, setup.alpha, 'exact', setup.period,
+                                       target='position')
+    result = simulate(controller, reference, start.position, start.velocity, DURATION,
+                      setup.period, plant=engine)
+    return (capped_result(result, engine.effort_limit),
+            tracking_metrics(result, engine, description, ARM7_REFERENCE['amplitude']))
+
+
+def arm7_jobs(setup: Setup, jobs, plants=ARM7_PLANTS, eps_values=ARM7_EPS):
+    """Queue arm7's runs, one job per plant and eps."""
     for plant in plants:
-        out[plant] = {}
         for eps in eps_values:
-            engine = arm7_engine(setup, description, model, plant)
-            controller = FeedbackLinearization(model, eps, setup.alpha, 'exact', setup.period,
-                                               target='position')
-            result = simulate(controller, reference, start.position, start.velocity, DURATION,
-                              setup.period, plant=engine)
-            out[plant][f'{eps:g}'] = (capped_result(result, engine.effort_limit), tracking_metrics(
-                result, engine, description, ARM7_REFERENCE['amplitude']))
+            jobs.add(('arm7', plant, eps), arm7_run, setup, plant, eps, cost=8.0)
+
+
+def arm7_summary(setup: Setup, runs: dict, plants=ARM7_PLANTS, eps_values=ARM7_EPS):
+    """Return (settings, {plant: {eps: (result, metrics)}}) of arm7's runs."""
+    description, model, reference = arm7_setup(setup)
+    start = reference.sample(0.0)
+    out = {plant: {f'{eps:g}': runs['arm7', plant, eps] for eps in eps_values}
+           for plant in plants}
     t = np.linspace(0.0, DURATION, 10001)
     ref = reference.sample(t)
     lower, upper = description.position_limits()
@@ -204,6 +225,19 @@ def run_arm7(setup: Setup, plants=ARM7_PLANTS, eps_values=ARM7_EPS):
         'inertia_diagonal_at_start': np.diag(model.inertia(start.position)).tolist(),
     }
     return settings, out
+
+
+def run_arm7(setup: Setup, plants=ARM7_PLANTS, eps_values=ARM7_EPS, executor=None):
+    """
+    Run the proposed controller on arm7 tracking ``ARM7_REFERENCE`` from rest on it.
+
+    Feedback linearization with Pinocchio's model of arm7 (fingers locked), the configured
+    alpha, the exact gain and target ``position`` (sigma_ref = y + y': theta tracks y).
+    Returns (settings, {plant: {eps: (result, metrics)}}).
+    """
+    jobs = Jobs(setup, DURATION)
+    arm7_jobs(setup, jobs, plants, eps_values)
+    return arm7_summary(setup, jobs.run(executor), plants, eps_values)
 
 
 def mujoco_block(setup: Setup, flma: dict, arm7: tuple) -> dict:

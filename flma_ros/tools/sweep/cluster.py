@@ -28,6 +28,7 @@ PROBE = {'model': 256, 'mujoco': 4}
 #: wall time a batch aims at [s]
 TARGET_S = 30.0
 MAX_BATCH = 8192
+EFFICIENT = 2048
 
 
 def _task(mapping: dict, source: str, run_ids, start: int, stop: int):
@@ -75,6 +76,10 @@ class InProcess:
         """Return the oldest finished task's result."""
         return self._done.pop(0)
 
+    def gather(self, calls):
+        """Return [fn(*args) for (fn, args) in calls], run here one after the other."""
+        return [fn(*args) for fn, args in calls]
+
     def close(self):
         """Nothing to stop."""
 
@@ -115,6 +120,11 @@ class DaskCluster:
         """Return the result of the next batch to finish (re-raising its error)."""
         _, result = next(self._futures)
         return result
+
+    def gather(self, calls):
+        """Return [fn(*args) for (fn, args) in calls], run on the cluster's workers."""
+        futures = [self.client.submit(fn, *args, pure=False) for fn, args in calls]
+        return self.client.gather(futures)
 
     def close(self):
         """Close the client, and the LocalCluster with its worker processes if it started one."""
@@ -168,10 +178,15 @@ class Progress:
 
 
 def batch_size(seconds_per_run: float, remaining: int, workers: int) -> int:
-    """Return the runs of the next batches: about TARGET_S each, a few per worker at least."""
+    """
+    Return the runs of the next batches: about TARGET_S each, and a few per worker.
+
+    Never below ``EFFICIENT`` runs (the batch simulator's columns need a few hundred runs
+    to pay for numpy's call overhead) unless that takes longer than TARGET_S.
+    """
     by_time = TARGET_S / max(seconds_per_run, 1e-9)
-    by_balance = remaining / (3.0 * workers)
-    return int(max(1, min(MAX_BATCH, by_time, math.ceil(by_balance))))
+    by_balance = math.ceil(remaining / (3.0 * workers))
+    return int(max(1, min(MAX_BATCH, by_time, max(by_balance, min(EFFICIENT, by_time)))))
 
 
 def _pick(queue, plan, cost, probing, fixed_size):
