@@ -176,8 +176,8 @@ def _advance(plant, t, q, qd, applied, period, substeps, disturbance, integrator
 
 def _stop_diverged(q, qd, q_new, qd_new, alive, diverged, max_speed, batch):
     """Return (q, qd, diverged, alive) after stopping the runs that left the finite states."""
-    bad = ~(np.isfinite(q_new).all(axis=-1) & np.isfinite(qd_new).all(axis=-1)
-            & (np.nan_to_num(np.abs(qd_new), nan=np.inf).max(axis=-1) <= max_speed))
+    # a nan speed fails the comparison (the max of a row with a nan is nan)
+    bad = ~(np.isfinite(q_new).all(axis=-1) & (np.abs(qd_new).max(axis=-1) <= max_speed))
     bad &= alive
     if np.any(bad):
         diverged = diverged | bad

@@ -21,8 +21,8 @@ from flma_ros.sim.disturbance import Disturbance
 from flma_ros.sim.loop_effects import LoopEffects, run_keys
 import numpy as np
 
-#: Monte Carlo states per job
-MC_PART = 500
+#: Monte Carlo states per job (one lane of the batch simulator)
+MC_PART = 1000
 
 
 def run_settings(setup, law, disturbed: bool, duration: float) -> dict:

@@ -145,7 +145,7 @@ def monte_carlo_jobs(setup: Setup, jobs, method: str, n: int, seed: int):
     for start in range(0, n, MC_PART):
         part = slice(start, min(n, start + MC_PART))
         jobs.add(('monte_carlo', method, start), monte_carlo_part, setup, method, q0[part],
-                 qd0[part], DURATION, cost=10.0 * (part.stop - part.start) / MC_PART)
+                 qd0[part], DURATION, cost=20.0 * (part.stop - part.start) / 1000)
 
 
 def monte_carlo_summary(method: str, n: int, seed: int, runs: dict, tolerance: float = 1e-3):

@@ -78,8 +78,13 @@ def theoretical_delay_limit(study: Study, key: str, values):
     return np.array(out)
 
 
+def _numeric(values) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+
 def _cells(table, x: str, y: str, metric: str, statistic: str):
-    xs, ys = sorted(set(table[x])), sorted(set(table[y]))
+    xs, ys = sorted(set(table[x]), key=str if not _numeric(table[x]) else None), \
+        sorted(set(table[y]), key=str if not _numeric(table[y]) else None)
     value = np.full((len(ys), len(xs)), math.nan)
     diverged = np.zeros_like(value)
     xi = {v: i for i, v in enumerate(xs)}
@@ -103,6 +108,8 @@ def _map(study: Study, table, x: str, y: str, metric: str, statistic: str, folde
     from matplotlib.colors import LogNorm
     import matplotlib.pyplot as plt
     xs, ys, value, diverged = _cells(table, x, y, metric, statistic)
+    labels = [None if _numeric(v) else [str(c) for c in v] for v in (xs, ys)]
+    xs, ys = (list(range(len(v))) if labels[i] else v for i, v in enumerate((xs, ys)))
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     positive = value[np.isfinite(value)]
     norm = LogNorm() if positive.size and (positive > 0).all() and \
@@ -133,6 +140,10 @@ def _map(study: Study, table, x: str, y: str, metric: str, statistic: str, folde
             axis('log')
     ax.set_xlim(edges[0][0], edges[0][-1])
     ax.set_ylim(edges[1][0], edges[1][-1])
+    if labels[0]:
+        ax.set_xticks(xs, labels[0])
+    if labels[1]:
+        ax.set_yticks(ys, labels[1])
     ax.set_xlabel(x)
     ax.set_ylabel(y)
     ax.set_title(f'{study.name}: {metric}; grey: diverged')

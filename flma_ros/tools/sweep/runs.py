@@ -181,7 +181,7 @@ class _Batch:
             return self._engines(factors, disturbance)
         if self.arm:
             model = self.model
-            mass, inertia, _ = (float(f[0]) for f in factors)
+            mass = float(factors[0][0])
             if mass != 1.0:
                 model = model.scaled(mass - 1.0)
             return model.frozen() if hasattr(model, 'frozen') else model
@@ -267,10 +267,11 @@ def check_group(study: Study, run_ids) -> None:
                              'viscous damping only)')
         if batch.engine == 'model' and batch.floats('plant.armature').any():
             raise ValueError('plant.armature needs plant.engine mujoco')
-        mass, inertia, com = (float(batch.floats(k)[0]) for k in FACTORS)
-        if (batch.engine == 'mujoco' or batch.arm) and (mass != inertia or com != 1.0):
-            raise ValueError('a URDF arm or MuJoCo scales masses and inertias together: give '
-                             'plant.inertia_factor = plant.mass_factor and no plant.com_factor')
+        _, inertia, com = (float(batch.floats(k)[0]) for k in FACTORS)
+        if (batch.engine == 'mujoco' or batch.arm) and (inertia != 1.0 or com != 1.0):
+            raise ValueError('on a URDF arm or MuJoCo, plant.mass_factor scales masses and '
+                             'inertias together: plant.inertia_factor and plant.com_factor '
+                             "need the FLMA's closed form")
         if batch.engine == 'mujoco' and not batch.arm and ArmSettings.default() != \
                 batch.model.params:
             raise ValueError('engine mujoco simulates urdf/flma.urdf')

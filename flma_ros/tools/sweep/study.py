@@ -63,7 +63,8 @@ KEYS: Dict[str, Key] = {
     'loop.effort_limit': Key('float', 0.0, 0.0, (), 'torque budget per joint [N m] (0: none)'),
     'plant.engine': Key('str', 'model', None, ('model', 'mujoco'), 'plant engine'),
     'plant.arm': Key('str', '', None, (), "a URDF file; '': the packaged FLMA (closed form)"),
-    'plant.mass_factor': Key('float', 1.0, 0.0, (), "plant masses / the model's"),
+    'plant.mass_factor': Key('float', 1.0, 0.0, (), "plant masses / the model's (a URDF "
+                             'arm, MuJoCo: masses and inertias)'),
     'plant.inertia_factor': Key('float', 1.0, 0.0, (), "plant inertias / the model's"),
     'plant.com_factor': Key('float', 1.0, 0.0, (), "plant centre-of-mass distances / the model's "
                             '(closed form only)'),
