@@ -39,17 +39,18 @@ def study(runs: int) -> Study:
                               'diverged']})
 
 
-def in_process(runs: int) -> float:
-    """Return the batch simulator's rate in this process (run-steps/s)."""
+def in_process(runs: int) -> tuple:
+    """Return the batch simulator's rate in this process (run-steps/s): (wall, CPU time)."""
     s = study(runs)
     plan = check_study(s)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     simulate_runs(s, plan.order)
-    return s.n_runs * STEPS / (time.perf_counter() - started)
+    return (s.n_runs * STEPS / (time.perf_counter() - started),
+            s.n_runs * STEPS / (time.process_time() - cpu))
 
 
 def on_dask(runs: int, workers: int) -> tuple:
-    """Return (rate in run-steps/s, wall time) of the study on a LocalCluster of ``workers``."""
+    """Return (wall rate, rate per CPU second of the tasks, wall time) on ``workers`` workers."""
     s = study(runs)
     plan = check_study(s)
     cluster = DaskCluster(None, workers)
@@ -64,7 +65,7 @@ def on_dask(runs: int, workers: int) -> tuple:
             wall = time.perf_counter() - started
     finally:
         cluster.close()
-    return s.n_runs * STEPS / wall, wall
+    return s.n_runs * STEPS / wall, s.n_runs * STEPS / cluster.cpu_seconds, wall
 
 
 def main(argv=None) -> int:
@@ -76,33 +77,37 @@ def main(argv=None) -> int:
     parser.add_argument('--full', action='store_true', help='also run 10^5 runs on 2 workers')
     args = parser.parse_args(argv)
     load = os.getloadavg()
-    single = in_process(args.probe)
-    one, wall_one = on_dask(args.runs, 1)
-    two, wall_two = on_dask(args.runs, 2)
+    single, single_cpu = in_process(args.probe)
+    one, one_cpu, wall_one = on_dask(args.runs, 1)
+    two, two_cpu, wall_two = on_dask(args.runs, 2)
     print(f'load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; after: '
           f'{" ".join(f"{v:.2f}" for v in os.getloadavg())} (2 cores)')
     print()
-    print('| run | runs | wall time | run-steps/s | per core |')
-    print('| --- | --- | --- | --- | --- |')
+    print('| run | runs | wall time | run-steps/s (wall) | per core (wall) | per CPU second |')
+    print('| --- | --- | --- | --- | --- | --- |')
     print(f'| batch simulator, this process, no Dask | {args.probe} | '
-          f'{args.probe * STEPS / single:.1f} s | {single:.3g} | {single:.3g} |')
-    print(f'| LocalCluster, 1 worker | {args.runs} | {wall_one:.1f} s | {one:.3g} | {one:.3g} |')
+          f'{args.probe * STEPS / single:.1f} s | {single:.3g} | {single:.3g} | '
+          f'{single_cpu:.3g} |')
+    print(f'| LocalCluster, 1 worker | {args.runs} | {wall_one:.1f} s | {one:.3g} | {one:.3g} | '
+          f'{one_cpu:.3g} |')
     print(f'| LocalCluster, 2 workers | {args.runs} | {wall_two:.1f} s | {two:.3g} | '
-          f'{two / 2:.3g} |')
+          f'{two / 2:.3g} | {two_cpu:.3g} |')
     if args.full:
-        full, wall_full = on_dask(100_000, 2)
+        full, full_cpu, wall_full = on_dask(100_000, 2)
         print(f'| LocalCluster, 2 workers | 100000 | {wall_full:.1f} s | {full:.3g} | '
-              f'{full / 2:.3g} |')
+              f'{full / 2:.3g} | {full_cpu:.3g} |')
     print()
     needed = 1e5 * STEPS / 600.0
     print('| target | measured | met |')
     print('| --- | --- | --- |')
     print(f'| 10^5 runs in < 10 min on 2 cores (needs {needed:.3g} run-steps/s) | '
-          f'{1e5 * STEPS / two / 60:.1f} min at {two:.3g} run-steps/s | '
+          f'{1e5 * STEPS / two / 60:.1f} min at {two:.3g} run-steps/s (2 idle cores at the '
+          f"tasks' rate per CPU second: {1e5 * STEPS / (2 * two_cpu) / 60:.1f} min) | "
           f'{"yes" if two >= needed else "no"} |')
-    print(f'| Dask per core within 1.5x of in process | {single / (two / 2):.2f}x | '
+    print(f'| Dask per core within 1.5x of in process (wall) | {single / (two / 2):.2f}x | '
           f'{"yes" if single / (two / 2) <= 1.5 else "no"} |')
-    print(f'| 2 workers vs 1 >= 1.8x | {two / one:.2f}x | {"yes" if two / one >= 1.8 else "no"} |')
+    print(f'| 2 workers vs 1 >= 1.8x (wall) | {two / one:.2f}x | '
+          f'{"yes" if two / one >= 1.8 else "no"} |')
     return 0
 
 

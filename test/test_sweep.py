@@ -346,7 +346,8 @@ def test_the_report_maps_two_axes_with_both_boundaries(tmp_path):
     assert (tmp_path / 'out' / 'figures' / 'map.png').stat().st_size > 10_000
     # worst runs first: the diverged ones, with their settings
     table = report.split('## Worst runs', 1)[1]
-    first = [line for line in table.splitlines() if line.startswith('| ') and 'run_id' not in line]
+    first = [line for line in table.splitlines()
+             if line.startswith('| ') and 'run_id' not in line and '---' not in line]
     assert first[0].endswith('| yes |')
 
 

@@ -89,6 +89,12 @@ def _run(study: Study, args, out: Path, plan) -> int:
             print('sweep: interrupted; the finished batches are kept: --resume runs the rest',
                   file=sys.stderr)
             return 130
+        except StudyError:
+            raise
+        except Exception as exc:        # a batch that failed on a worker: one line, not a trace
+            print(f'sweep: a batch failed ({type(exc).__name__}: {exc}); the finished batches '
+                  'are kept: --resume runs the rest', file=sys.stderr)
+            return 1
         finally:
             run.close()
     if not args.no_report:

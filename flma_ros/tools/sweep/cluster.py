@@ -32,12 +32,12 @@ EFFICIENT = 2048
 
 
 def _task(mapping: dict, source: str, run_ids, start: int, stop: int):
-    """Simulate one batch on a worker; return (start, stop, columns, wall time)."""
+    """Simulate one batch on a worker; return (start, stop, columns, wall time, CPU time)."""
     from flma_ros.tools.sweep.runs import simulate_runs
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     study = _study(mapping, source)
     columns, _ = simulate_runs(study, run_ids)
-    return start, stop, columns, time.perf_counter() - started
+    return start, stop, columns, time.perf_counter() - started, time.process_time() - cpu
 
 
 _STUDIES = {}
@@ -67,6 +67,7 @@ class InProcess:
 
     def __init__(self):
         self._done = []
+        self.cpu_seconds = 0.0            # CPU time of the batches run so far
 
     def submit(self, *args):
         """Run the task now; keep its result for ``next``."""
@@ -94,6 +95,7 @@ class DaskCluster:
             raise StudyError('sweep needs dask and distributed: pip install dask distributed '
                              '(or --workers 0)') from None
         self.cluster = None
+        self.cpu_seconds = 0.0            # CPU time the workers spent on the batches so far
         bokeh = importlib.util.find_spec('bokeh') is not None
         try:
             if address:
@@ -231,8 +233,9 @@ def execute(plan, spans, run, write: Callable, progress: Progress, probe: Callab
                 queue.remove(span)
             else:
                 span[0] = stop
-        start, stop, columns, seconds = run.result()
+        start, stop, columns, seconds, cpu = run.result()
         in_flight -= 1
+        run.cpu_seconds += cpu
         group = int(plan.group[start])
         if group not in cost:
             cost[group] = seconds / (stop - start)

@@ -112,6 +112,9 @@ class _Batch:
         self.study = study
         self.ids = np.asarray(run_ids, dtype=np.int64)
         self.values = study.settings(self.ids)
+        columns = group_columns(study, self.ids, self.values)
+        if any((column != column[0]).any() for column in columns):
+            raise ValueError('a batch holds runs of one group only (runs.plan)')
         self.method = str(self.first('controller.method'))
         self.engine = str(self.first('plant.engine'))
         self.arm = str(self.first('plant.arm'))
