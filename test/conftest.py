@@ -36,7 +36,8 @@ SLOW_TESTS = ('test_design.py::test_flma_spec', 'test_n_joints.py::test_lqr_line
               'test_analysis.py::test_csv_is_named_after_the_bag',
               'test_analysis.py::test_every_output_is_on_the_time_base',
               'test_sweep.py::test_a_study_killed_half_way',
-              'test_sweep.py::test_a_local_cluster_runs_the_study')
+              'test_sweep.py::test_a_local_cluster_runs_the_study',
+              'test_sweep.py::test_scheduler_sends')
 
 
 def pytest_collection_modifyitems(config, items):

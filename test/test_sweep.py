@@ -357,3 +357,21 @@ def test_the_theoretical_delay_limit_is_the_sampled_criterion(eps):
     loop_gain = -math.expm1(-50.0 * 1e-3 / eps)
     expected = max(d for d in range(200) if loop_gain < 2 * math.sin(math.pi / (2 * (2 * d + 1))))
     assert sigma_delay_limit(50.0, eps, 1e-3, 'exact') == expected
+
+
+def test_scheduler_sends_the_batches_to_an_existing_cluster(tmp_path, capsys):
+    distributed = pytest.importorskip('distributed')
+    small = dict(STUDY, grid=dict(STUDY['grid'], **{'controller.eps': [1.0]}), draws=1)
+    path = tmp_path / 'small.yaml'
+    path.write_text(yaml.safe_dump(small, sort_keys=False))
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        code, _ = _main(path, '--out', tmp_path / 'out', '--scheduler', cluster.scheduler_address,
+                        '--batch-size', '20', '--no-report')
+        assert code == 0
+        transitions = cluster.scheduler.transition_counter     # the cluster ran the batches
+    assert 'workers: 1; dashboard: ' in capsys.readouterr().out and transitions > 0
+    np.testing.assert_allclose(load(tmp_path / 'out').column('iae').to_numpy(),
+                               _rerun_column(small, 'iae'), rtol=1e-12)
+    code, err = _main(path, '--out', tmp_path / 'other', '--scheduler', 'tcp://127.0.0.1:9')
+    assert code == 2 and err.startswith('sweep: --scheduler tcp://127.0.0.1:9: cannot connect')
