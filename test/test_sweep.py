@@ -348,7 +348,7 @@ def test_the_report_maps_two_axes_with_both_boundaries(tmp_path):
     table = report.split('## Worst runs', 1)[1]
     first = [line for line in table.splitlines()
              if line.startswith('| ') and 'run_id' not in line and '---' not in line]
-    assert first[0].endswith('| yes |')
+    assert '| yes |' in first[0] and '| no |' in first[-1]
 
 
 @pytest.mark.parametrize('eps', [0.003, 0.01, 0.1])

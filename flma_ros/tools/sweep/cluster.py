@@ -25,6 +25,11 @@ from flma_ros.tools.sweep.study import Study, StudyError
 
 #: runs of a group's first batch, by engine (its wall time sizes the others)
 PROBE = {'model': 256, 'mujoco': 4}
+#: the LocalCluster workers' environment: one thread each, and glibc's malloc left to keep
+#: the freed temporaries (Dask's default MALLOC_TRIM_THRESHOLD_ of 64 KiB returns them to the
+#: system after every numpy operation of a batch: 200 times the page faults, 25 % slower)
+WORKER_ENVIRON = {'MALLOC_TRIM_THRESHOLD_': 128 << 20, 'MALLOC_MMAP_THRESHOLD_': 32 << 20,
+                  'OMP_NUM_THREADS': 1, 'MKL_NUM_THREADS': 1, 'OPENBLAS_NUM_THREADS': 1}
 #: wall time a batch aims at [s]
 TARGET_S = 30.0
 MAX_BATCH = 8192
@@ -102,13 +107,16 @@ class DaskCluster:
                 self.client = distributed.Client(address, timeout='10s')
             else:
                 import logging
-                self.cluster = distributed.LocalCluster(
-                    n_workers=workers, threads_per_worker=1, processes=True,
-                    dashboard_address=':0' if bokeh else None, silence_logs=logging.ERROR)
+                import dask
+                with dask.config.set({'distributed.nanny.pre-spawn-environ': WORKER_ENVIRON}):
+                    self.cluster = distributed.LocalCluster(
+                        n_workers=workers, threads_per_worker=1, processes=True,
+                        dashboard_address=':0' if bokeh else None, silence_logs=logging.ERROR)
                 self.client = distributed.Client(self.cluster)
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, RuntimeError) as exc:
             self.close()
-            raise StudyError(f'--scheduler {address}: cannot connect ({exc})') from None
+            raise StudyError(f'--scheduler {address}: cannot connect ({exc})' if address else
+                             f'cannot start a LocalCluster of {workers} workers ({exc})') from None
         self.n_workers = max(1, len(self.client.scheduler_info().get('workers', {})))
         self.dashboard = (self.client.dashboard_link if bokeh else
                           'off (the Dask dashboard needs bokeh: pip install bokeh)')

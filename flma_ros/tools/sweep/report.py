@@ -214,12 +214,16 @@ def _fmt(value) -> str:
 
 
 def _worst(table, metric: str, count: int = WORST) -> np.ndarray:
-    """Return the positions of the worst runs: diverged first (earliest), then largest metric."""
+    """Return the worst runs: the earliest to diverge (half), then the largest metric."""
     diverged = np.asarray(table['diverged'], dtype=bool)
     m = np.asarray(table[metric], dtype=float) if metric in table else np.zeros(diverged.size)
     at = np.asarray(table['diverged_at'], dtype=float)
-    key = np.where(diverged, -1e300 + np.nan_to_num(at), -np.nan_to_num(m, nan=-np.inf))
-    return np.argsort(key, kind='stable')[:count]
+    early = np.nonzero(diverged)[0]
+    early = early[np.argsort(at[early], kind='stable')]
+    finite = np.nonzero(~diverged)[0]
+    largest = finite[np.argsort(-np.nan_to_num(m[finite], nan=-np.inf), kind='stable')]
+    first = early[:max(count - largest.size, count // 2)]
+    return np.concatenate([first, largest[:count - first.size]])
 
 
 def _settings_lines(study: Study) -> list:
@@ -273,8 +277,9 @@ def write_report(out, study: Study) -> Path:
                   'value.', '', f'![curves](figures/{figures[-1].name})', '']
     keys = [k for k in study.varying if k in table]
     columns = ['run_id'] + keys + (['initial_state'] if 'initial_state' in table else []) \
-        + [metric, 'diverged']
-    lines += ['## Worst runs', '', f'By {metric} (diverged runs first); re-run any one alone: '
+        + [metric, 'diverged', 'diverged_at']
+    lines += ['## Worst runs', '', f'The earliest to diverge, then the largest {metric}; re-run '
+              'any one alone: '
               f'`sweep {study.source} --rerun ID` writes its time series.', '',
               '| ' + ' | '.join(columns) + ' |', '|' + ' --- |' * len(columns)]
     for i in _worst(table, metric):
