@@ -375,3 +375,14 @@ def test_scheduler_sends_the_batches_to_an_existing_cluster(tmp_path, capsys):
                                _rerun_column(small, 'iae'), rtol=1e-12)
     code, err = _main(path, '--out', tmp_path / 'other', '--scheduler', 'tcp://127.0.0.1:9')
     assert code == 2 and err.startswith('sweep: --scheduler tcp://127.0.0.1:9: cannot connect')
+
+
+def test_the_report_maps_categorical_axes(tmp_path):
+    study = {'name': 'methods', 'duration': 0.05, 'grid': {
+        'controller.method': ['feedback_linearization', 'pd'], 'loop.delay': [0, 1]},
+        'metrics': ['output_error_final', 'diverged']}
+    path = tmp_path / 'methods.yaml'
+    path.write_text(yaml.safe_dump(study, sort_keys=False))
+    code, err = _main(path, '--out', tmp_path / 'out', '--workers', '0')
+    assert code == 0, err
+    assert (tmp_path / 'out' / 'figures' / 'map.png').stat().st_size > 10_000
