@@ -9,8 +9,9 @@ batch and returns its rows; this process writes each batch as it arrives
 (``dataset``), so the workers need no shared file system.
 
 Batch sizes come from the cost of a run: each group starts with a small probe batch;
-its wall time per run then sizes the group's batches to about ``TARGET_S`` seconds
-each, at most ``LANE``-multiples of ``MAX_BATCH`` runs and at least a few batches per
+its CPU time per run (wall time would grow with the machine's load and shrink the
+batches below what vectorises well) then sizes the group's batches to about
+``TARGET_S`` seconds of CPU each, at most ``LANE``-multiples of ``MAX_BATCH`` runs and at least a few batches per
 worker, so that every worker stays busy to the end.
 """
 
@@ -246,7 +247,7 @@ def execute(plan, spans, run, write: Callable, progress: Progress, probe: Callab
         run.cpu_seconds += cpu
         group = int(plan.group[start])
         if group not in cost:
-            cost[group] = seconds / (stop - start)
+            cost[group] = cpu / (stop - start)       # CPU time: the same on a loaded machine
             probing.discard(group)
         write(start, stop, columns, seconds)
         done += stop - start
