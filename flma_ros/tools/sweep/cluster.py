@@ -11,8 +11,9 @@ batch and returns its rows; this process writes each batch as it arrives
 Batch sizes come from the cost of a run: each group starts with a small probe batch;
 its CPU time per run (wall time would grow with the machine's load and shrink the
 batches below what vectorises well) then sizes the group's batches to about
-``TARGET_S`` seconds of CPU each, at most ``LANE``-multiples of ``MAX_BATCH`` runs and at least a few batches per
-worker, so that every worker stays busy to the end.
+``TARGET_S`` seconds of CPU each (at least ``EFFICIENT`` runs where that fits, at most
+``MAX_BATCH``), and to a few batches per worker at the end, so that every worker stays
+busy to the end.
 """
 
 import importlib.util
