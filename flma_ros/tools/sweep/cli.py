@@ -6,7 +6,8 @@ from pathlib import Path
 import sys
 
 from flma_ros.tools.cli import ArgumentParser
-from flma_ros.tools.sweep.cluster import cores, execute, executor, PROBE, Progress
+from flma_ros.tools.sweep.cluster import (cores, EFFICIENT_BY_ENGINE, execute, executor, PROBE,
+                                          Progress)
 from flma_ros.tools.sweep.dataset import Dataset
 from flma_ros.tools.sweep.report import write_report
 from flma_ros.tools.sweep.runs import check_study, rerun
@@ -84,7 +85,8 @@ def _run(study: Study, args, out: Path, plan) -> int:
                 'plant.engine', plan.order[start:start + 1])[0]) for start in plan.starts[:-1]}
             execute(plan, spans, run, dataset.write, Progress(study.n_runs, done),
                     lambda group: PROBE[engines[group]], args.batch_size,
-                    (study.mapping, study.source))
+                    (study.mapping, study.source),
+                    lambda group: EFFICIENT_BY_ENGINE[engines[group]])
         except KeyboardInterrupt:
             print('sweep: interrupted; the finished batches are kept: --resume runs the rest',
                   file=sys.stderr)

@@ -25,8 +25,10 @@ from typing import Callable, Optional
 
 from flma_ros.tools.sweep.study import Study, StudyError
 
-#: runs of a group's first batch, by engine (its wall time sizes the others)
+#: runs of a group's first batch, by engine (its CPU time sizes the others), and the
+#: smallest batch that vectorises well
 PROBE = {'model': 256, 'mujoco': 4}
+EFFICIENT_BY_ENGINE = {'model': 2048, 'mujoco': 16}
 #: the LocalCluster workers' environment: one thread each, and glibc's malloc left to keep
 #: the freed temporaries (Dask's default MALLOC_TRIM_THRESHOLD_ of 64 KiB returns them to the
 #: system after every numpy operation of a batch: 200 times the page faults, 25 % slower)
@@ -189,16 +191,19 @@ class Progress:
         self.stream.flush()
 
 
-def batch_size(seconds_per_run: float, remaining: int, workers: int) -> int:
+def batch_size(seconds_per_run: float, remaining: int, workers: int,
+               efficient: int = EFFICIENT) -> int:
     """
     Return the runs of the next batches: about TARGET_S each, and a few per worker.
 
-    Never below ``EFFICIENT`` runs (the batch simulator's columns need a few hundred runs
-    to pay for numpy's call overhead) unless that takes longer than TARGET_S.
+    At least ``efficient`` runs (the batch simulator's columns need a couple of thousand
+    runs to pay for numpy's call overhead: 1024 runs do 30 % less per CPU second than
+    2048) unless that takes more than ten times TARGET_S.
     """
     by_time = TARGET_S / max(seconds_per_run, 1e-9)
     by_balance = math.ceil(remaining / (3.0 * workers))
-    return int(max(1, min(MAX_BATCH, by_time, max(by_balance, min(EFFICIENT, by_time)))))
+    return int(max(1, min(MAX_BATCH, max(min(efficient, 10.0 * by_time),
+                                         min(by_time, by_balance)))))
 
 
 def _pick(queue, plan, cost, probing, fixed_size):
@@ -211,7 +216,7 @@ def _pick(queue, plan, cost, probing, fixed_size):
 
 
 def execute(plan, spans, run, write: Callable, progress: Progress, probe: Callable,
-            fixed_size: Optional[int] = None, task_args=()):
+            fixed_size: Optional[int] = None, task_args=(), efficient: Callable = None):
     """
     Run the plan positions ``spans`` [(start, stop)] on ``run`` (an executor), writing each.
 
@@ -220,6 +225,7 @@ def execute(plan, spans, run, write: Callable, progress: Progress, probe: Callab
     batches per worker are in flight. Returns the runs done.
     """
     queue = [list(span) for span in spans]
+    efficient = efficient or (lambda group: EFFICIENT)
     cost, probing = {}, set()
     in_flight, done = 0, progress.done
     remaining = sum(stop - start for start, stop in spans)
@@ -232,7 +238,7 @@ def execute(plan, spans, run, write: Callable, progress: Progress, probe: Callab
             if fixed_size:
                 size = fixed_size
             elif group in cost:
-                size = batch_size(cost[group], remaining, run.n_workers)
+                size = batch_size(cost[group], remaining, run.n_workers, efficient(group))
             else:
                 size = probe(group)
                 probing.add(group)
