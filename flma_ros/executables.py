@@ -15,4 +15,5 @@ EXECUTABLES = {
     'control_node': 'flma_ros.ros.nodes.control_node:main',
     'analyze': 'flma_ros.tools.analyze.cli:main',
     'design': 'flma_ros.tools.design:main',
+    'sweep': 'flma_ros.tools.sweep.cli:main',
 }
