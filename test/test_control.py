@@ -9,7 +9,9 @@ from flma_ros.control import (ComputedTorquePD, ConstantReference, FeedbackLinea
                               reference_from_mapping, SampledReference, SinusoidReference)
 from flma_ros.control.fuzzy import CENTRES, FuzzyInference, LABELS, RULES
 from flma_ros.control.lqr import linearize
-from flma_ros.control.sampling import max_stable_loop_gain, sigma_gain, stability_margin
+from flma_ros.control.sampling import (delayed_loop_radius, max_stable_delay,
+                                       max_stable_loop_gain, sigma_gain,
+                                       sigma_loop_delay_limit, stability_margin)
 from flma_ros.params import ControllerSettings, ReferenceSettings
 from flma_ros.sim.simulate import initial_state, simulate
 from helpers import assert_reference_derivatives
@@ -121,6 +123,80 @@ def test_exact_gain_with_delay_is_checked():
     assert all(m.stable for m in margin)
     with pytest.raises(ValueError, match='delay of 1 period'):
         FeedbackLinearization(MODEL, 0.4, 50.0, 'continuous', period=1e-2, delay=1)
+
+
+def _sigma_roots_stable(loop_gain, delay):
+    """Return whether z^(d+1) - z^d + K T has every root inside the unit circle (np.roots)."""
+    coefficients = np.zeros(delay + 2)
+    coefficients[:2] = 1.0, -1.0
+    coefficients[-1] += loop_gain
+    return np.abs(np.roots(coefficients)).max() < 1.0
+
+
+def _scan_limit(stable):
+    """Return the largest d before the first unstable one, scanning d = 0, 1, 2, ..."""
+    if not stable(0):
+        return None
+    d = 0
+    while stable(d + 1):
+        d += 1
+    return d
+
+
+@pytest.mark.parametrize('eps, period, expected', [(0.01, 1e-3, 1), (1.0, 1e-3, 31),
+                                                   (0.1, 1e-3, None), (0.05, 5e-3, None),
+                                                   (0.1, 1e-2, None), (3.0, 1e-3, None)])
+def test_the_sigma_loop_delay_limit_is_the_last_stable_delay(eps, period, expected):
+    # the closed form (arcsine) against a scan of the characteristic roots, one delay at a time
+    loop_gain = sigma_gain(50.0, eps, period, 'exact') * period
+    scanned = _scan_limit(lambda d: _sigma_roots_stable(loop_gain, d))
+    assert sigma_loop_delay_limit(50.0, eps, period, 'exact') == scanned
+    if expected is not None:                     # the values the plant's refusal uses (issue 21)
+        assert scanned == expected
+    # and the general search on the same loop (x = e, phi = 1, gamma = T, gain K)
+    assert max_stable_delay(1.0, period, loop_gain / period) == scanned
+
+
+def test_the_sigma_loop_delay_limit_is_none_when_unstable_without_delay():
+    # the printed gain alpha / eps = 5000 1/s at 1 kHz: K T = 5
+    assert sigma_loop_delay_limit(50.0, 0.01, 1e-3, 'continuous') is None
+    assert max_stable_delay(1.0, 1e-3, 5000.0) is None
+
+
+def _pd_polynomial_stable(kp, kd, period, delay):
+    """Return whether det(z^(d+1) I - z^d phi + gamma k) has every root inside |z| < 1."""
+    from numpy.polynomial import polynomial as P
+    phi = np.array([[1.0, period], [0.0, 1.0]])
+    gamma = np.array([0.5 * period * period, period])
+    k = np.array([kp, kd])
+
+    def entry(i, j):           # coefficients, lowest power first
+        c = np.zeros(delay + 2)
+        c[delay] -= phi[i, j]
+        if i == j:
+            c[delay + 1] += 1.0
+        c[0] += gamma[i] * k[j]
+        return c
+
+    det = P.polysub(P.polymul(entry(0, 0), entry(1, 1)), P.polymul(entry(0, 1), entry(1, 0)))
+    return np.abs(P.polyroots(det)).max() < 1.0
+
+
+@pytest.mark.parametrize('kp, kd', [(100.0, 20.0), (2500.0, 100.0), (1e4, 300.0)])
+def test_the_general_delay_search_agrees_with_the_characteristic_polynomial(kp, kd):
+    period = 1e-3
+    scanned = _scan_limit(lambda d: _pd_polynomial_stable(kp, kd, period, d))
+    phi = np.array([[1.0, period], [0.0, 1.0]])
+    gamma = np.array([[0.5 * period * period], [period]])
+    assert max_stable_delay(phi, gamma, [[kp, kd]]) == scanned
+    assert ComputedTorquePD(MODEL, kp, kd).delay_limit(period) == scanned
+    assert delayed_loop_radius(phi, gamma, [[kp, kd]], scanned) < 1.0
+    assert delayed_loop_radius(phi, gamma, [[kp, kd]], scanned + 1) >= 1.0
+
+
+def test_the_delay_search_stops_at_most():
+    # a loop that tolerates any delay below the cap (a tiny gain)
+    assert max_stable_delay(1.0, 1e-3, 1e-3, most=40) == 40
 
 
 def test_position_target_tracks_a_sinusoid_in_theta():

@@ -131,13 +131,18 @@ def max_stable_delay(phi, gamma, gain, most: int = 1000):
 
     None when it is unstable without delay; ``most`` when it is stable up to there.
     The loops here lose stability once and for all as the delay grows, so the
-    boundary is found by bisection.
+    boundary is bracketed by doubling the delay from 1 and then found by
+    bisection: about 2 log2(limit) spectral radii, none of a loop much longer
+    than twice the limit (the loop of delay d has n + d m states).
     """
     if delayed_loop_radius(phi, gamma, gain, 0) >= 1.0:
         return None
-    if delayed_loop_radius(phi, gamma, gain, most) < 1.0:
-        return most
-    stable, unstable = 0, most
+    stable, unstable = 0, 1
+    while delayed_loop_radius(phi, gamma, gain, min(unstable, most)) < 1.0:
+        if unstable >= most:
+            return most
+        stable, unstable = unstable, 2 * unstable
+    unstable = min(unstable, most)
     while unstable - stable > 1:
         middle = (stable + unstable) // 2
         if delayed_loop_radius(phi, gamma, gain, middle) < 1.0:
@@ -152,10 +157,22 @@ def sigma_loop_delay_limit(alpha: float, eps: float, period: float,
     """
     Return the largest delay (periods) the sigma-error loop of eq. (161) tolerates, or None.
 
-    e[k+1] = e[k] - K T e[k-d]: stable iff K T < 2 sin(pi / (2 (2d + 1))). With
-    the exact gain at 1 kHz, alpha = 50: 1 period at eps = 0.01 (spectral
-    radius 0.9966), 31 at eps = 1.
+    e[k+1] = e[k] - K T e[k-d]: stable iff K T < 2 sin(pi / (2 (2d + 1))), a
+    bound that falls as d grows, so the largest such d follows from the
+    arcsine, checked against the bound itself at the boundary. With the exact
+    gain at 1 kHz, alpha = 50: 1 period at eps = 0.01 (spectral radius
+    0.9966), 31 at eps = 1. None when the loop is unstable without delay
+    (K T >= 2).
     """
     period = positive('period', period)
-    gain = sigma_gain(alpha, eps, period, discretization)
-    return max_stable_delay(1.0, period, gain)
+    loop_gain = sigma_gain(alpha, eps, period, discretization) * period
+    if loop_gain >= max_stable_loop_gain(0):
+        return None
+    # K T < 2 sin(pi / (2 (2d + 1)))  <=>  2d + 1 < pi / (2 arcsin(K T / 2))
+    estimate = int((math.pi / (2.0 * math.asin(loop_gain / 2.0)) - 1.0) / 2.0)
+    delay = max(estimate - 1, 0)
+    while loop_gain < max_stable_loop_gain(delay + 1):
+        delay += 1
+    while delay > 0 and loop_gain >= max_stable_loop_gain(delay):
+        delay -= 1
+    return delay
