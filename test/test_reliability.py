@@ -447,10 +447,10 @@ def test_joint_state_handler_maps_by_name_and_never_lets_bad_values_through(draw
 @given(st.lists(floats, max_size=6))
 def test_command_handler_never_lets_bad_values_through(data):
     try:
-        values, answers = command_array(Float64MultiArray(data=data), 4)
+        values, answers, acts = command_array(Float64MultiArray(data=data), 4)
     except ValueError:
         return
-    assert values.shape == (4,) and np.isfinite(values).all() and answers is None
+    assert values.shape == (4,) and np.isfinite(values).all() and answers is None and acts is None
 
 
 def _joint_state_bytes(k):

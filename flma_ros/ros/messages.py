@@ -1,7 +1,7 @@
 """Conversions between the standard ROS 2 messages and numpy arrays, with validation."""
 
 import struct
-from typing import Sequence
+from typing import NamedTuple, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 import numpy as np
@@ -10,8 +10,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 #: a JointState with more names is refused before any work (a robot has far fewer)
 MAX_JOINT_NAMES = 1000
-#: an effort command's layout label: the stamp of the state it answers
+#: an effort command's layout label: ``answers=<ns>``, the stamp of the state it answers,
+#: and, when it is meant for a later period, `` acts=<ns>``, the stamp of that period
 ANSWERS = 'answers='
+ACTS = 'acts='
 
 
 def tracking_error_labels(n_joints: int) -> tuple:
@@ -116,6 +118,28 @@ class JointStateReader:
         return stamp_ns(msg.header.stamp), position, velocity
 
 
+class EffortCommand(NamedTuple):
+    """An effort command as ``command_array`` reads it."""
+
+    tau: np.ndarray
+    answers: Optional[int]          # stamp [ns] of the state it answers (None: not said)
+    acts: Optional[int]             # stamp [ns] of the period it is meant for (None: not said)
+
+
+def command_label(answers: int, acts: Optional[int] = None) -> str:
+    """
+    Return the layout label of a command answering state ``answers`` meant for ``acts``.
+
+    ``acts`` is written only when it names a later period than the state's
+    own: a command without it is meant for the period of the state it
+    answers, as before ``acts`` existed.
+    """
+    label = f'{ANSWERS}{int(answers)}'
+    if acts is not None and int(acts) != int(answers):
+        label += f' {ACTS}{int(acts)}'
+    return label
+
+
 class CommandWriter:
     """Effort commands (``command_message``) written into one reused message."""
 
@@ -124,10 +148,10 @@ class CommandWriter:
         self._dim = MultiArrayDimension(size=n_joints, stride=n_joints)
         self.msg.layout.dim = [self._dim]
 
-    def write(self, tau, answers: int) -> Float64MultiArray:
-        """Return the message holding ``tau`` and the stamp of the state it answers."""
+    def write(self, tau, answers: int, acts: Optional[int] = None) -> Float64MultiArray:
+        """Return the message holding ``tau``, the state it answers and the period it is for."""
         self.msg.data = tau.tolist() if isinstance(tau, np.ndarray) else [float(v) for v in tau]
-        self._dim.label = f'{ANSWERS}{int(answers)}'
+        self._dim.label = command_label(answers, acts)
         self.msg.layout.dim = [self._dim]
         return self.msg
 
@@ -160,23 +184,40 @@ def joint_state(stamp: int, joint_names: Sequence[str], position, velocity=(),
     return msg
 
 
-def command_message(tau, answers: int) -> Float64MultiArray:
+def command_message(tau, answers: int, acts: Optional[int] = None) -> Float64MultiArray:
     """
-    Return an effort command: the torques, and the stamp of the state they answer.
+    Return an effort command: the torques, the state they answer, the period they are for.
 
     The data are the torques alone, as ros2_control's JointGroupEffortController
-    takes them; the stamp (integer nanoseconds) is the layout's label
-    ``answers=<ns>``, which such a controller ignores.
+    takes them; the stamps (integer nanoseconds) are in the layout's label
+    ``answers=<ns>`` or ``answers=<ns> acts=<ns>`` (``command_label``), which
+    such a controller ignores.
     """
     msg = float_array(tau)
-    msg.layout.dim = [MultiArrayDimension(label=f'{ANSWERS}{int(answers)}', size=len(msg.data),
-                                          stride=len(msg.data))]
+    msg.layout.dim = [MultiArrayDimension(label=command_label(answers, acts),
+                                          size=len(msg.data), stride=len(msg.data))]
     return msg
 
 
-def command_array(msg: Float64MultiArray, n_joints: int):
+def _label_stamps(label: str):
+    """Return (answers, acts) of a command's layout label; None for what it does not say."""
+    fields = {}
+    for token in label.split():
+        for key in (ANSWERS, ACTS):
+            if token.startswith(key):
+                try:
+                    fields[key] = int(token[len(key):])
+                except ValueError:
+                    pass
+    return fields.get(ANSWERS), fields.get(ACTS)
+
+
+def command_array(msg: Float64MultiArray, n_joints: int) -> EffortCommand:
     """
-    Return (torques, stamp of the state answered or None) of an effort command.
+    Return (torques, stamp of the state answered, stamp of the period meant) of a command.
+
+    Either stamp is None where the label does not say it (a ros2_control-style
+    controller writes no label: its commands act at once).
 
     Raises
     ------
@@ -189,13 +230,10 @@ def command_array(msg: Float64MultiArray, n_joints: int):
     values = np.asarray(msg.data, dtype=float)
     if not np.isfinite(values).all():
         raise ValueError('command contains non-finite values')
-    answers = None
-    if len(msg.layout.dim) == 1 and msg.layout.dim[0].label.startswith(ANSWERS):
-        try:
-            answers = int(msg.layout.dim[0].label[len(ANSWERS):])
-        except ValueError:
-            answers = None
-    return values, answers
+    answers = acts = None
+    if len(msg.layout.dim) == 1:
+        answers, acts = _label_stamps(msg.layout.dim[0].label)
+    return EffortCommand(values, answers, acts)
 
 
 def float_array(values, labels: Sequence[str] = ()) -> Float64MultiArray:
