@@ -143,9 +143,14 @@ class LagWindow:
     def __init__(self, size: int):
         self._lags = deque(maxlen=max(int(size), 1))
         self.largest = None
+        self.last = None                # the newest state counted
 
-    def add(self, lag: int) -> None:
-        """Count the lag of one answered state."""
+    def add(self, lag: int, answered: Optional[int] = None) -> None:
+        """Count the lag of one answered state (once: a state ``answered`` again is not)."""
+        if answered is not None:
+            if self.last is not None and answered <= self.last:
+                return
+            self.last = answered
         self._lags.append(int(lag))
         self.largest = lag if self.largest is None else max(self.largest, lag)
 

@@ -1,0 +1,131 @@
+"""
+The realtime loop offline: commands that reach the plant periods late, the schedule, prediction.
+
+``run_delayed_loop`` is the plant node's realtime cycle with the transport
+replaced by a lag per state: the commands answering state k reach the plant
+``lags[k]`` periods later (0: in time for period k), in the order they were
+sent, as a reliable DDS writer delivers them. The plant keeps them in a
+``CommandSchedule`` and integrates period m with the command it chooses
+(refusing, with ``limit``, one whose residual delay is beyond the
+controller's limit: it brakes for that period); the controller answers
+every state with a ``Predictor`` of horizon ``horizon``: a number of periods
+(0: none), or a ``Horizon`` that the plant's lag report updates every
+``report`` periods (p99 of the last second's lags, as the plant node's
+/diagnostics say it) and that each state's applied torque raises (as the
+controller node does it). As in the plant node, the clock starts with the
+answer to state 0, so that period 0 has its command whatever the lag. Used
+by the tests and ``bench/bench_delay.py``.
+"""
+
+from typing import NamedTuple, Optional
+
+from flma_ros.control.base import Controller
+from flma_ros.control.prediction import Horizon, Predictor
+from flma_ros.loop.schedule import BRAKE, COMMAND, CommandSchedule, LagWindow, PeriodCounts
+from flma_ros.sim.model_engine import integrate_period
+from flma_ros.sim.simulate import SimulationResult
+import numpy as np
+
+
+class DelayedRun(NamedTuple):
+    """A run of ``run_delayed_loop``: the trajectories and how its periods were integrated."""
+
+    result: SimulationResult
+    counts: PeriodCounts
+    horizons: np.ndarray            # the horizon each state was answered with
+
+
+def _lag(lags, k: int) -> int:
+    if np.ndim(lags) == 0:
+        return int(lags)
+    return int(lags[min(k, len(lags) - 1)])
+
+
+def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float,
+                     period: float, lags=0, horizon=0, limit: Optional[int] = None,
+                     plant=None, substeps: int = 1, effort_limit: Optional[float] = None,
+                     max_speed: float = 1e3, report: int = 200) -> DelayedRun:
+    """
+    Simulate the realtime loop with late commands; return the run and its period counts.
+
+    Parameters
+    ----------
+    controller, reference, q0, qd0, duration, period
+        As ``flma_ros.sim.simulate.simulate`` (one run).
+    lags : int or sequence of int
+        Periods between state k and the arrival of its commands (one value: all).
+    horizon : int or Horizon
+        The controller's prediction horizon (0: the command is for the state's
+        period), or the ``Horizon`` that chooses it.
+    limit : int, optional
+        The plant refuses a command whose residual delay is beyond this (brakes).
+    plant : ArmDynamics, optional
+        The simulated arm (the controller's model by default), RK4 with ``substeps``.
+    effort_limit : float, optional
+        Torques are clipped to +-effort_limit [N m] by the controller.
+    max_speed : float
+        A joint speed beyond this [rad/s] stops the run as diverged.
+    report : int
+        Periods between the plant's lag reports (a ``Horizon`` only).
+
+    """
+    model = controller.model
+    plant = plant if plant is not None else model
+    n_steps = int(round(duration / period))
+
+    def law(j, q, qd):
+        t = j * period
+        tau = controller.torque(t, q, qd, reference.sample(t))
+        return tau if effort_limit is None else np.clip(tau, -effort_limit, effort_limit)
+
+    predictor = Predictor(law, model, period, substeps)
+    chooser = horizon if isinstance(horizon, Horizon) else None
+    schedule, counts = CommandSchedule(lead=n_steps + 1000), PeriodCounts()
+    window = LagWindow(int(round(1.0 / period)))
+    in_flight = []                               # (arrival period, acts, tau, answers), in order
+    q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
+    rec = {name: np.full((n_steps + 1, q.size), np.nan) for name in ('q', 'qd', 'tau')}
+    horizons = np.zeros(n_steps, dtype=int)
+    diverged, arrival, tau = False, 0, None
+    for k in range(n_steps + 1):
+        rec['q'][k], rec['qd'][k] = q, qd
+        if k == n_steps:
+            break
+        if chooser is not None:
+            if k and k % report == 0:
+                chooser.update(window.percentile(99), k * period)
+            if tau is not None:
+                chooser.raise_for(predictor.late_delay(k - 1, tau))
+        horizons[k] = chooser.value if chooser is not None else int(horizon)
+        arrival = max(arrival, 0 if k == 0 else k + _lag(lags, k))    # in order; clock: state 0
+        in_flight += [(arrival, acts, u, k) for acts, u in predictor.answer(k, q, qd,
+                                                                           horizons[k])]
+        while in_flight and in_flight[0][0] <= k:
+            first, acts, u, answers = in_flight.pop(0)
+            if schedule.add(u, answers, acts, first) == '':
+                window.add(first - answers, answers)
+        choice = schedule.choose(k, limit)
+        counts.count(choice.action, choice.residual)
+        if choice.action == COMMAND:
+            tau = choice.entry.tau
+            q_new, qd_new = integrate_period(plant, k * period, q, qd, tau, period, substeps)
+        else:
+            tau = np.zeros_like(q)
+            if choice.action == BRAKE:          # the joints stop and hold
+                q_new, qd_new = q, np.zeros_like(qd)
+            else:
+                q_new, qd_new = integrate_period(plant, k * period, q, qd, tau, period, substeps)
+        rec['tau'][k] = tau
+        if not (np.isfinite(q_new).all() and np.isfinite(qd_new).all()
+                and np.abs(qd_new).max() <= max_speed):
+            diverged = True
+            break
+        q, qd = q_new, qd_new
+    last = k + 1
+    t = np.arange(last) * period
+    ref = reference.sample(t)
+    result = SimulationResult(t, rec['q'][:last], rec['qd'][:last], rec['tau'][:last],
+                              np.asarray(ref.position), np.asarray(ref.velocity), diverged,
+                              {'controller': controller.describe(), 'period': period,
+                               'limit': limit, 'duration': duration})
+    return DelayedRun(result, counts, horizons[:last])
