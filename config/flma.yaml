@@ -23,8 +23,9 @@
     # Control and integration rate [Hz]: the control period is 1 / rate.
     rate: 1000.0
     # Torques are clipped to +-effort_limit [N m] per joint (0: the URDF's
-    # <limit effort>, none where it has none).
+    # <limit effort>; a joint with neither is refused unless unlimited_effort).
     effort_limit: [0.0]
+    unlimited_effort: false
     # A joint speed [rad/s] or position [rad, m] beyond these is not physical.
     max_speed: 1000.0
     max_position: 1000.0
@@ -95,6 +96,11 @@
       sliding_mode:
         gain: [5.0]
         boundary_layer: 0.0
+      # Realtime: answer state k with the torque for period k + h, predicted with the
+      # controller's model (auto: h from the lag the plant reports; fixed: max_horizon).
+      prediction:
+        mode: auto
+        max_horizon: 50
     delay: 0
     watchdog_timeout: 0.5
     watchdog_action: stop

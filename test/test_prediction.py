@@ -143,13 +143,32 @@ def test_a_growing_horizon_answers_the_new_periods_and_a_shrinking_one_the_last(
     assert predictor.horizon == 2
 
 
-def test_a_gap_in_the_states_rebuilds_and_horizon_zero_is_the_law_itself():
+def test_lost_states_within_the_window_are_skipped_and_a_longer_gap_rebuilds():
+    law = _law()
+    every, skipping = Predictor(law, MODEL, PERIOD), Predictor(law, MODEL, PERIOD)
+    q, qd = initial_state()
+    sent = dict(every.answer(0, q, qd, 4))
+    skipping.answer(0, q, qd, 4)                               # window: periods 1-4
+    for k in (1, 2, 3):                                        # states as predicted
+        q_k, qd_k = every._q[0].copy(), every._qd[0].copy()
+        sent.update(every.answer(k, q_k, qd_k, 4))
+    steps = skipping.model_steps
+    # states 1 and 2 lost: state 3 is in the window, and periods 5, 6 never had a command
+    later = skipping.answer(3, q_k, qd_k, 4)
+    assert [p for p, _ in later] == [5, 6, 7]
+    assert skipping.rebuilds == 1 and skipping.model_steps == steps + 3
+    for period, tau in later:                                 # as if they had come
+        np.testing.assert_allclose(tau, sent[period], rtol=1e-12, atol=1e-9)
+    assert [p for p, _ in skipping.answer(20, q, qd, 4)] == [20, 21, 22, 23, 24]   # beyond
+    assert skipping.rebuilds == 2
+
+
+def test_horizon_zero_is_the_law_itself():
     law = _law()
     predictor = Predictor(law, MODEL, PERIOD)
     q, qd = initial_state()
     predictor.answer(0, q, qd, 2)
-    assert [p for p, _ in predictor.answer(5, q, qd, 2)] == [5, 6, 7]        # states 1-4 lost
-    assert predictor.rebuilds == 2
+    predictor.answer(5, q, qd, 2)
     [(period, tau)] = predictor.answer(6, q, qd, 0)
     assert period == 6 and np.array_equal(tau, law(6, q, qd))
     assert predictor.horizon == 0 and predictor.answer(7, q, qd, 3)[0][0] == 7   # rebuilt

@@ -7,9 +7,13 @@
   turned frame, so that a positive angle raises the arm (theta_2 is the
   elevation of link 2 above the horizontal, eq. 26).
   Keep in step with config/flma.yaml: test/test_model.py checks that the two agree.
-  The paper sets no torque or position limit: the limits below are placeholders that
-  URDF requires, wide enough never to act in the paper's scenarios (the Fig. 2 run peaks
-  at about 6000 N m): a plant engine caps torques at <limit effort> unless told otherwise.
+  The paper sets no torque or position limit. Effort: 50000 N m per joint, above the
+  largest torque any of the paper's scenarios asks (Fig. 2, eps = 0.01: 30153 N m in
+  continuous time, 5986 N m sampled at 1 kHz; docs/results/results.json), so that it never
+  acts in them, and finite, so that a loop gone wrong applies at most that; the plant and
+  the controller cap torques at <limit effort> unless effort_limit says otherwise
+  (docs/arms.md). Position and velocity: placeholders that URDF requires, wide enough
+  never to act (no engine enforces the velocity; MuJoCo the positions with joint_limits).
 -->
 <robot name="flma">
   <material name="aluminium"><color rgba="0.75 0.77 0.80 1.0"/></material>
@@ -28,7 +32,7 @@
     <child link="link1"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1000" upper="1000" effort="100000" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="50000" velocity="100"/>
   </joint>
 
   <link name="link1">
@@ -49,7 +53,7 @@
     <child link="link2"/>
     <origin xyz="0 0 1.0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1000" upper="1000" effort="100000" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="50000" velocity="100"/>
   </joint>
 
   <link name="link2">
@@ -75,7 +79,7 @@
     <child link="link3"/>
     <origin xyz="1.0 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1000" upper="1000" effort="100000" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="50000" velocity="100"/>
   </joint>
 
   <link name="link3">
@@ -101,7 +105,7 @@
     <child link="link4"/>
     <origin xyz="1.0 0 0" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1000" upper="1000" effort="100000" velocity="100"/>
+    <limit lower="-1000" upper="1000" effort="50000" velocity="100"/>
   </joint>
 
   <link name="link4">

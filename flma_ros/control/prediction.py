@@ -15,10 +15,11 @@ The cost is O(1) model steps per state: the predicted window x_k..x_{k+h-1}
 is kept between states; state k corrects it with the innovation
 x_k - x_k_predicted (position error growing at the velocity error over the
 window, velocity error constant: dq + j T dqd, dqd) and one RK4 step
-extends it. It is rebuilt (h steps) only at the first state, after a gap in
-the states, and when h grows it is extended by the new periods; the first
-state after a (re)build is answered with the commands of every period
-k..k+h, so that no period lacks one.
+extends it. After states were lost it goes on from the first state that
+came, when the window still covers it; it is rebuilt (h steps) only at the
+first state and after a gap longer than the window, and when h grows it is
+extended by the new periods; the first state after a (re)build is answered
+with the commands of every period k..k+h, so that no period lacks one.
 
 ``Horizon`` chooses h: ``off`` (0: answer for the state's own period),
 ``fixed`` (``max_horizon``), or ``auto``, from the lag the plant reports
@@ -138,8 +139,10 @@ class Predictor:
         if horizon <= 0:
             self.reset()
             return [(k, self._command(k, q, qd))]
-        if self._next != k or self._u is None:
+        if self._u is None or not self._next <= k < self._next + len(self._u):
             return self._rebuild(k, q, qd, horizon)
+        skipped = k - self._next              # states lost: the window still covers state k
+        self._q, self._qd, self._u = self._q[skipped:], self._qd[skipped:], self._u[skipped:]
         self._correct(q, qd)
         kept = len(self._u)
         if horizon < kept:                      # shrink: the period k + h is in the window

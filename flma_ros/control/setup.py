@@ -5,8 +5,10 @@ One place builds it for every runner: the controller node, ``control_node``
 and the offline tools. ``controller_setup`` takes any settings with the
 groups ``robot``, ``loop``, ``arm``, ``disturbance``, ``controller`` and
 ``commanding``. ``describe`` is what the controller publishes, latched, on
-/flma/controller_settings: every setting, and Theorem 1's rate, radius and
-verdict for it.
+/flma/controller_settings: every setting, Theorem 1's rate, radius and
+verdict for it, and ``max_delay_periods``, the largest delay the sampled law
+tolerates (``Controller.delay_limit``; None: it has no such criterion),
+beyond which the plant refuses a command as too old.
 """
 
 from typing import NamedTuple, Optional
@@ -18,7 +20,7 @@ from flma_ros.control.factory import make_controller
 from flma_ros.control.reference import make_reference
 from flma_ros.params.checks import per_joint
 from flma_ros.sim.disturbance import Disturbance
-from flma_ros.sim.engine import effort_limits
+from flma_ros.sim.engine import loop_effort_limits
 from flma_ros.theory.theorem1 import attractor_radius, flma_theorem
 import numpy as np
 
@@ -46,6 +48,7 @@ def describe(settings, controller: Controller, reference, joint_names) -> dict:
            'k_gain': law.k_gain, 'discretization': law.discretization, 'target': law.target}
     out.update(controller.describe())
     out.update({'reference': reference.describe(), 'rate': settings.loop.rate,
+                'max_delay_periods': controller.delay_limit(1.0 / settings.loop.rate),
                 'joint_names': list(joint_names),
                 'disturbance': None if disturbance is None else disturbance.describe(),
                 'radius': None, 'radius_source': f'not applicable to method {law.method}',
@@ -78,8 +81,7 @@ def controller_setup(settings) -> ControllerSetup:
     reference = make_reference(settings.controller.reference, n)
     safe = per_joint('safe_torque', commanding.safe_torque, n_joints=n) \
         if commanding.watchdog_action == 'safe_torque' else None
-    caps = effort_limits(n, per_joint('effort_limit', settings.loop.effort_limit, n_joints=n),
-                         description.effort_limits())
+    caps = loop_effort_limits(description, settings.loop)
     return ControllerSetup(names, description.locked_joint_names, model, controller, reference,
                            caps if np.isfinite(caps).any() else None, safe,
                            describe(settings, controller, reference, names))

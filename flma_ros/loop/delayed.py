@@ -4,10 +4,10 @@ The realtime loop offline: commands that reach the plant periods late, the sched
 ``run_delayed_loop`` is the plant node's realtime cycle with the transport
 replaced by a lag per state: the commands answering state k reach the plant
 ``lags[k]`` periods later (0: in time for period k), in the order they were
-sent, as a reliable DDS writer delivers them. The plant keeps them in a
-``CommandSchedule`` and integrates period m with the command it chooses
-(refusing, with ``limit``, one whose residual delay is beyond the
-controller's limit: it brakes for that period); the controller answers
+sent, as a reliable DDS writer delivers them. The plant decides each period
+as the node does (``flma_ros.loop.cycle.PlantCycle``: the command its
+schedule chooses, refused with ``limit`` when its residual delay is beyond
+the controller's limit: it brakes for that period); the controller answers
 every state with a ``Predictor`` of horizon ``horizon``: a number of periods
 (0: none), or a ``Horizon`` that the plant's lag report updates every
 ``report`` periods (p99 of the last second's lags, as the plant node's
@@ -21,7 +21,8 @@ from typing import NamedTuple, Optional
 
 from flma_ros.control.base import Controller
 from flma_ros.control.prediction import Horizon, Predictor
-from flma_ros.loop.schedule import BRAKE, COMMAND, CommandSchedule, LagWindow, PeriodCounts
+from flma_ros.loop.cycle import PlantCycle
+from flma_ros.loop.schedule import BRAKE, COMMAND, PeriodCounts
 from flma_ros.sim.model_engine import integrate_period
 from flma_ros.sim.simulate import SimulationResult
 import numpy as np
@@ -80,8 +81,8 @@ def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float
 
     predictor = Predictor(law, model, period, substeps)
     chooser = horizon if isinstance(horizon, Horizon) else None
-    schedule, counts = CommandSchedule(lead=n_steps + 1000), PeriodCounts()
-    window = LagWindow(int(round(1.0 / period)))
+    cycle = PlantCycle(1.0 / period, lead=n_steps + 1000)
+    cycle.limit = limit
     in_flight = []                               # (arrival period, acts, tau, answers), in order
     q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
     rec = {name: np.full((n_steps + 1, q.size), np.nan) for name in ('q', 'qd', 'tau')}
@@ -93,28 +94,22 @@ def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float
             break
         if chooser is not None:
             if k and k % report == 0:
-                chooser.update(window.percentile(99), k * period)
+                chooser.update(cycle.lags.percentile(99), k * period)
             if tau is not None:
                 chooser.raise_for(predictor.late_delay(k - 1, tau))
         horizons[k] = chooser.value if chooser is not None else int(horizon)
         arrival = max(arrival, 0 if k == 0 else k + _lag(lags, k))    # in order; clock: state 0
-        in_flight += [(arrival, acts, u, k) for acts, u in predictor.answer(k, q, qd,
-                                                                           horizons[k])]
+        sent = predictor.answer(k, q, qd, horizons[k])
+        in_flight += [(arrival, acts, u, k) for acts, u in sent]
         while in_flight and in_flight[0][0] <= k:
             first, acts, u, answers = in_flight.pop(0)
-            if schedule.add(u, answers, acts, first) == '':
-                window.add(first - answers, answers)
-        choice = schedule.choose(k, limit)
-        counts.count(choice.action, choice.residual)
-        if choice.action == COMMAND:
-            tau = choice.entry.tau
-            q_new, qd_new = integrate_period(plant, k * period, q, qd, tau, period, substeps)
+            cycle.receive(u, answers, acts, first)
+        decision = cycle.choose(k)
+        if decision.action == BRAKE:             # the joints stop and hold
+            tau, q_new, qd_new = np.zeros_like(q), q, np.zeros_like(qd)
         else:
-            tau = np.zeros_like(q)
-            if choice.action == BRAKE:          # the joints stop and hold
-                q_new, qd_new = q, np.zeros_like(qd)
-            else:
-                q_new, qd_new = integrate_period(plant, k * period, q, qd, tau, period, substeps)
+            tau = decision.tau if decision.action == COMMAND else np.zeros_like(q)
+            q_new, qd_new = integrate_period(plant, k * period, q, qd, tau, period, substeps)
         rec['tau'][k] = tau
         if not (np.isfinite(q_new).all() and np.isfinite(qd_new).all()
                 and np.abs(qd_new).max() <= max_speed):
@@ -128,4 +123,4 @@ def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float
                               np.asarray(ref.position), np.asarray(ref.velocity), diverged,
                               {'controller': controller.describe(), 'period': period,
                                'limit': limit, 'duration': duration})
-    return DelayedRun(result, counts, horizons[:last])
+    return DelayedRun(result, cycle.periods, horizons[:last])

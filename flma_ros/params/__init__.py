@@ -22,8 +22,8 @@ reference).
 from flma_ros.params.arm import ArmSettings, DisturbanceSettings, MujocoSettings, RobotSettings
 from flma_ros.params.checks import distinct, not_empty
 from flma_ros.params.control import (CommandingSettings, ControllerSettings, FuzzySettings,
-                                     LqrSettings, PdSettings, ReferenceSettings,
-                                     SlidingModeSettings)
+                                     LqrSettings, PdSettings, PredictionSettings,
+                                     ReferenceSettings, SlidingModeSettings)
 from flma_ros.params.docs import (format_value, help_text, main_help, parameter_table, TABLE_BEGIN,
                                   TABLE_END, write_table)
 from flma_ros.params.files import (default_config_path, node_defaults, node_settings,
@@ -38,7 +38,8 @@ from flma_ros.params.spec import (ARRAY_KINDS, flatten, Group, group, KINDS, par
 __all__ = [
     'ArmSettings', 'DisturbanceSettings', 'MujocoSettings', 'RobotSettings', 'distinct',
     'not_empty', 'CommandingSettings', 'ControllerSettings', 'FuzzySettings', 'LqrSettings',
-    'PdSettings', 'ReferenceSettings', 'SlidingModeSettings', 'format_value', 'help_text',
+    'PdSettings', 'PredictionSettings', 'ReferenceSettings', 'SlidingModeSettings',
+    'format_value', 'help_text',
     'main_help', 'parameter_table', 'TABLE_BEGIN', 'TABLE_END', 'write_table',
     'default_config_path', 'node_defaults', 'node_settings', 'read_parameter_file',
     'share_directory', 'SHARED_NODE', 'yaml_problem', 'LoopSettings', 'SchedulingSettings',

@@ -96,6 +96,21 @@ class SlidingModeSettings(Group):
 
 
 @dataclass(frozen=True)
+class PredictionSettings(Group):
+    """Prediction over the delay: commands meant for the period they will act in."""
+
+    PREFIX: ClassVar[str] = 'controller.prediction.'
+
+    mode: str = param('str', 'auto: predict over the lag the plant reports (its p99 over the '
+                      'last second, plus one period; raised at once by a command that acted '
+                      'late; none while every command comes in time, as in lockstep); fixed: '
+                      'over max_horizon periods; off: answer each state for its own period',
+                      choices=('auto', 'fixed', 'off'))
+    max_horizon: int = param('int', 'the largest prediction horizon (auto), or the horizon '
+                             '(fixed)', 'periods', minimum=0, maximum=1000)
+
+
+@dataclass(frozen=True)
 class ControllerSettings(Group):
     """The control law: the paper's feedback linearization (eqs. 155-170) or a baseline."""
 
@@ -119,6 +134,7 @@ class ControllerSettings(Group):
     lqr: LqrSettings = group(LqrSettings)
     pd: PdSettings = group(PdSettings)
     sliding_mode: SlidingModeSettings = group(SlidingModeSettings)
+    prediction: PredictionSettings = group(PredictionSettings)
 
 
 @dataclass(frozen=True)

@@ -14,9 +14,13 @@ class LoopSettings(Group):
     rate: float = param('float', 'control and integration rate; the control period is 1 / rate',
                         'Hz', minimum=0.0, exclusive_minimum=True, read_only=True)
     effort_limit: tuple = param('floats', 'torques are clipped to +-limit, per joint (one value: '
-                                "every joint; 0: the URDF's <limit effort> for that joint, "
-                                'none if it has none): by the controller before it publishes, '
-                                'by the plant before it applies', 'N m', minimum=0.0)
+                                "every joint; 0: the URDF's <limit effort> for that joint): by "
+                                'the controller before it publishes, by the plant before it '
+                                'applies', 'N m', minimum=0.0)
+    unlimited_effort: bool = param('bool', 'a controlled joint with neither an effort_limit '
+                                   'nor a URDF <limit effort> (absent or 0) runs without a '
+                                   'torque limit; false: such a joint is refused at start',
+                                   read_only=True)
     max_speed: float = param('float', 'a joint speed beyond this is not physical: the '
                              'controller refuses such a state, the plant stops as diverged',
                              'rad/s', minimum=0.0, exclusive_minimum=True)

@@ -31,3 +31,12 @@ def plant_published(msg: DiagnosticArray, previous=None):
                 if kv.key == 'states_published' and kv.value.isdigit():
                     previous = int(kv.value)
     return previous
+
+
+def plant_value(msg: DiagnosticArray, key: str):
+    """Return the value (a string) of ``key`` in the plant's newest status in ``msg``, or None."""
+    found = None
+    for status in msg.status:
+        if status.name == PLANT_STATUS:
+            found = next((kv.value for kv in status.values if kv.key == key), found)
+    return found

@@ -117,6 +117,13 @@ class JointStateReader:
             raise ValueError('velocity contains non-finite values')
         return stamp_ns(msg.header.stamp), position, velocity
 
+    def effort(self, msg: JointState):
+        """Return the effort of the last message read, in joint order, or None if it has none."""
+        if self._order is None or len(msg.effort) != len(msg.name) or msg.name != self._names:
+            return None
+        effort = np.asarray(msg.effort, dtype=float)[self._order]
+        return effort if np.isfinite(effort).all() else None
+
 
 class EffortCommand(NamedTuple):
     """An effort command as ``command_array`` reads it."""

@@ -218,14 +218,18 @@ class FlmaNode(Node):
         """Publish ``status()`` on /diagnostics every ``period`` seconds of steady time."""
         self.create_timer(period, self.publish_diagnostics, clock=self.steady_clock)
 
+    def diagnostics_stamp(self):
+        """Return the stamp of a /diagnostics message: now, on the node's clock."""
+        return self.get_clock().now().to_msg()
+
     def diagnostic_array(self) -> DiagnosticArray:
-        """Return the node's status as a DiagnosticArray stamped now."""
+        """Return the node's status as a DiagnosticArray stamped ``diagnostics_stamp()``."""
         level, message, values = self.status()
         status = DiagnosticStatus(name=self.STATUS_NAME, hardware_id='flma', level=LEVELS[level],
                                   message=message)
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = self.diagnostics_stamp()
         return msg
 
     def publish_diagnostics(self) -> DiagnosticArray:

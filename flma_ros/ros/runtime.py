@@ -2,7 +2,7 @@
 The ``main`` every node executable shares: process set-up, the executor, spin, wind down.
 
 Process-wide choices are made here, in ``run``, and nowhere in a library
-object: the Fast DDS transport and profile defaults in the environment, the
+object: the Fast DDS transport and default profile in the environment, the
 garbage collector frozen and switched off after start-up (the nodes collect
 at moments of their choosing: ``flma_ros.ros.scheduling.CollectorSchedule``),
 stderr held back while rcl parses the command line.
@@ -17,7 +17,7 @@ import sys
 import time
 from typing import Callable, List, Optional, Sequence
 
-from flma_ros.params import main_help
+from flma_ros.params import main_help, share_directory
 from flma_ros.ros import node as base
 from flma_ros.ros.node import ConfigurationError
 import rclpy
@@ -31,6 +31,11 @@ from rclpy.signals import SignalHandlerOptions
 #: takes the variable with subnet discovery only: with LOCALHOST it sets shared memory and
 #: UDPv4 itself.
 BUILTIN_TRANSPORTS = 'UDPv4'
+#: the package's Fast DDS profile (config/, installed to share/flma_ros/config/): a lost
+#: sample is noticed and repaired within a control period (docs/network.md)
+PROFILE = 'fastdds_loop.xml'
+#: where Fast DDS looks for its default profiles: 2.x (Jazzy), then 3.x
+PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
 #: winding down: a node that received something less than QUIET seconds ago is still busy,
 #: and is given up to DRAIN_LIMIT seconds to work off what it had queued
@@ -126,9 +131,17 @@ def set_process_defaults() -> None:
 
     Fast DDS's transport is ``BUILTIN_TRANSPORTS`` unless the environment chose
     one (rmw_fastrtps honours it with subnet discovery; with LOCALHOST it
-    chooses shared memory and UDPv4 itself).
+    chooses shared memory and UDPv4 itself). Its default profiles are the
+    package's ``config/fastdds_loop.xml`` (``PROFILE``) unless the environment
+    names a file: ``FASTRTPS_DEFAULT_PROFILES_FILE`` is what Fast DDS 2.14
+    (Jazzy) reads, ``FASTDDS_DEFAULT_PROFILES_FILE`` what Fast DDS 3 reads;
+    either set, even empty (Fast DDS's own defaults), leaves the choice alone.
     """
     os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', BUILTIN_TRANSPORTS)
+    if not any(name in os.environ for name in PROFILE_VARIABLES):
+        profile = share_directory() / 'config' / PROFILE
+        if profile.is_file():
+            os.environ[PROFILE_VARIABLES[0]] = str(profile)
 
 
 def init(argv: Sequence[str]) -> Optional[str]:

@@ -33,6 +33,34 @@ def effort_limits(n_joints: int, override=None, urdf_limits: Optional[Sequence[f
     return np.where(given > 0.0, given, urdf)
 
 
+def loop_effort_limits(description, loop) -> np.ndarray:
+    """
+    Return the torque cap per controlled joint of a loop: its settings, else the URDF's.
+
+    ``loop``: the ``loop`` settings group (``effort_limit``, ``unlimited_effort``).
+    A joint for which neither gives a limit has none only when
+    ``unlimited_effort`` says so; otherwise it is refused.
+
+    Raises
+    ------
+    ValueError
+        One line naming the joints without a limit and what to set.
+
+    """
+    n = description.n_joints
+    caps = effort_limits(n, per_joint('effort_limit', loop.effort_limit, n_joints=n),
+                         description.effort_limits())
+    missing = [name for name, cap in zip(description.joint_names, caps) if math.isinf(cap)]
+    if missing and not loop.unlimited_effort:
+        joints = ', '.join(missing)
+        raise ValueError(f"{'joint' if len(missing) == 1 else 'joints'} {joints} of "
+                         f'{description.source} {"has" if len(missing) == 1 else "have"} no '
+                         'effort limit (<limit effort> absent or 0): give effort_limit for '
+                         f'{"it" if len(missing) == 1 else "them"} [N m], or set '
+                         'unlimited_effort: true')
+    return caps
+
+
 class PlantEngine(ABC):
     """
     A simulated arm: ``reset(q, qd)``, then ``step(t, tau, period)`` once per control period.

@@ -13,7 +13,7 @@ from flma_ros.arm import arm_description, arm_model, packaged_flma
 from flma_ros.params import ArmSettings
 from flma_ros.params.checks import per_joint
 from flma_ros.sim.disturbance import Disturbance
-from flma_ros.sim.engine import effort_limits, PlantEngine
+from flma_ros.sim.engine import loop_effort_limits, PlantEngine
 from flma_ros.sim.model_engine import model_engine
 from flma_ros.sim.mujoco_engine import MujocoEngine
 import numpy as np
@@ -46,8 +46,7 @@ def plant_setup(settings) -> PlantSetup:
     period = 1.0 / settings.loop.rate
     description = arm_description(settings.robot)
     n = description.n_joints
-    caps = effort_limits(n, per_joint('effort_limit', settings.loop.effort_limit, n_joints=n),
-                         description.effort_limits())
+    caps = loop_effort_limits(description, settings.loop)
     disturbance = Disturbance.from_settings(settings.disturbance, n)
     if plant.engine == 'model':
         model = arm_model(settings.robot, settings.arm, description)

@@ -4,7 +4,8 @@
 Takes the same --ros-args as the three nodes (one parameter file serves all).
 Ends when the plant's ``duration`` is over (or on Ctrl-C / SIGTERM), closes
 the bag and prints a summary: final errors, time of entry into the
-attractor, message counts and the bag's path.
+attractor, message counts and the bag's path. Exits 1 when the plant
+diverged or stalled, as ``plant`` does.
 """
 
 import json
@@ -39,10 +40,19 @@ def print_summary(nodes) -> None:
 
 
 def main(args=None) -> int:
-    """Run the closed loop in one process."""
-    return run('bringup', [lambda: PlantNode(readers=2), ControllerNode, MonitorNode], args,
-               until=lambda nodes: nodes[0].finished, linger=0.5, after=print_summary,
+    """Run the closed loop in one process; 1 when the plant diverged or stalled, as ``plant``."""
+    nodes = []
+
+    def summary(built):
+        nodes.extend(built)
+        print_summary(built)
+
+    code = run('bringup', [lambda: PlantNode(readers=2), ControllerNode, MonitorNode], args,
+               until=lambda built: built[0].finished, linger=0.5, after=summary,
                description=__doc__, nodes=['plant', 'controller', 'monitor'])
+    if code == 0 and nodes and (nodes[0].diverged or nodes[0].stalled):
+        return 1
+    return code
 
 
 if __name__ == '__main__':

@@ -9,7 +9,14 @@ JointGroupEffortController convention) once per state received, and
 y_track', stamped like the state it answers). What it runs (the method,
 every setting, Theorem 1's verdict for it) is published latched on
 /flma/controller_settings (std_msgs/String, JSON) at start and after every
-accepted parameter change. A malformed or non-finite state is rejected
+accepted parameter change, with the largest delay the sampled law tolerates
+(``max_delay_periods``, beyond which the plant refuses a command). In
+realtime it predicts over the delay (``controller.prediction``,
+``flma_ros.control.prediction``): it answers state k with the torque for
+period k + h, evaluated at the state its model predicts for that period, and
+says so in the command's label (``acts=``); ``auto`` chooses h from the lag
+the plant reports on /diagnostics and from the torques the states say were
+applied. A malformed or non-finite state is rejected
 with a throttled warning and counted in /diagnostics; no non-finite or
 over-limit torque is ever published. When states stop for
 ``watchdog_timeout`` seconds the controller stops commanding
@@ -21,9 +28,10 @@ import json
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from flma_ros.control.prediction import Horizon, Predictor
 from flma_ros.control.setup import controller_setup, ControllerSetup
 from flma_ros.params import ControllerNodeSettings
-from flma_ros.ros.diagnostics import plant_ended
+from flma_ros.ros.diagnostics import plant_ended, plant_value
 from flma_ros.ros.messages import CommandWriter, float_array, JointStateReader, positions_of
 from flma_ros.ros.node import FlmaNode
 from flma_ros.ros.qos import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, STATUS_QOS
@@ -47,6 +55,9 @@ class ControllerNode(FlmaNode):
         self.commands_published = 0
         self.last_problem = ''
         self._last_state = None             # monotonic time of the last valid state
+        self.plant_lag = None               # the plant's answer_lag_p99, as last reported
+        self.horizon = None
+        self.predictor = None
         self.stale = False
         self.plant_ended = False            # the plant announced the end of its run
         self.settings_pub = None
@@ -61,6 +72,7 @@ class ControllerNode(FlmaNode):
         self.create_timer(self.settings.status.diagnostics_period, self.on_watchdog,
                           clock=self.steady_clock)
         self.publish_settings()
+        self.get_logger().info(self._start_line())
 
     def build(self, settings: ControllerNodeSettings) -> ControllerSetup:
         """Return the controller, reference and limits the settings describe."""
@@ -71,15 +83,41 @@ class ControllerNode(FlmaNode):
         self._reader = JointStateReader(config.joint_names)
         self._writer = CommandWriter(len(config.joint_names))
         self._reference_msg = JointState(name=list(config.joint_names))
+        self.period_ns = int(round(1e9 / self.settings.loop.rate))
+        prediction = self.settings.controller.prediction
+        previous = self.horizon
+        self.horizon = Horizon(prediction.mode, prediction.max_horizon)
+        if previous is not None and self.plant_lag is not None:
+            self.horizon.update(self.plant_lag, time.monotonic())
+        self.predictor = Predictor(self._law, config.model, self.period_ns * 1e-9)
         if self.settings_pub is not None:
             self.publish_settings()
+
+    def _start_line(self) -> str:
+        law, prediction = self.settings.controller, self.settings.controller.prediction
+        limit = self.config.description.get('max_delay_periods')
+        horizon = {'auto': f' (at most {prediction.max_horizon} periods)',
+                   'fixed': f' ({prediction.max_horizon} periods)'}.get(prediction.mode, '')
+        tolerates = 'has no delay criterion' if limit is None else \
+            f'tolerates {limit} period(s) of delay'
+        return (f'{law.method}, eps {law.eps:g}, at {self.settings.loop.rate:g} Hz for '
+                f'{len(self.config.joint_names)} joints; prediction {prediction.mode}{horizon}; '
+                f'the law {tolerates}')
+
+    def _law(self, period: int, q, qd):
+        """Return the torque for the start of ``period`` (the reference of that time), capped."""
+        cfg = self.config
+        t = period * self.period_ns * 1e-9
+        tau = cfg.controller.torque(t, q, qd, cfg.reference.sample(t))
+        limit = cfg.effort_limit
+        return tau if limit is None else np.clip(tau, -limit, limit)
 
     def publish_settings(self) -> None:
         """Publish what the controller runs on /flma/controller_settings (latched)."""
         self.settings_pub.publish(String(data=json.dumps(self.config.description)))
 
     def on_state(self, msg: JointState):
-        """Compute and publish the torque answering one state."""
+        """Compute and publish the torques answering one state (one, or several predicted)."""
         cfg = self.config
         try:
             stamp, q, qd = self._reader.read(msg)
@@ -97,19 +135,42 @@ class ControllerNode(FlmaNode):
         if self.stale:
             self.stale = False
             self.get_logger().info('joint states are back: commanding again')
-        reference = cfg.reference.sample(stamp * 1e-9)
-        tau = cfg.controller.torque(stamp * 1e-9, q, qd, reference)
-        if not np.isfinite(tau).all():
+        elif self.states_received == 1:
+            self.get_logger().info(f'commanding: the first state is t = {stamp * 1e-9:.3f} s')
+        commands = self._answer(stamp, q, qd, msg)
+        if not all(np.isfinite(tau).all() for _, tau in commands):
+            self.predictor.reset()
             self.last_problem = 'controller produced a non-finite torque'
             self.get_logger().error('controller produced a non-finite torque; not published',
                                     throttle_duration_sec=1.0)
             return
-        self._command(tau, stamp)
+        for acts, tau in commands:
+            self._command(tau, stamp, acts)
+        reference = cfg.reference.sample(stamp * 1e-9)
         ref = self._reference_msg
         ref.header.stamp = msg.header.stamp
         ref.position, ref.velocity = reference.position.tolist(), reference.velocity.tolist()
         self.reference_pub.publish(ref)
         self.collector.tick()
+
+    def _answer(self, stamp: int, q, qd, msg: JointState):
+        """Return [(stamp of the period meant, tau)]: the predictor's, on the loop's periods."""
+        k, off_grid = divmod(stamp, self.period_ns)
+        if off_grid:                      # not a plant of this loop's rate: no periods to name
+            self.predictor.reset()
+            return [(stamp, self._law(stamp / self.period_ns, q, qd))]
+        effort = self._reader.effort(msg)
+        before = self.horizon.value
+        if effort is not None and k > 0:
+            self.horizon.raise_for(self.predictor.late_delay(k - 1, effort))
+        if self.horizon.value != before:
+            self._horizon_changed(before, 'a command acted late')
+        return [(period * self.period_ns, tau)
+                for period, tau in self.predictor.answer(k, q, qd, self.horizon.value)]
+
+    def _horizon_changed(self, before: int, why: str):
+        self.get_logger().info(f'prediction horizon {before} -> {self.horizon.value} periods '
+                               f'({why})', throttle_duration_sec=1.0)
 
     def _check_physical(self, q, qd):
         loop = self.settings.loop
@@ -121,18 +182,26 @@ class ControllerNode(FlmaNode):
             raise ValueError(f'a joint position of {position:.3g} is beyond max_position '
                              f'{loop.max_position:g}')
 
-    def _command(self, tau, stamp=None):
+    def _command(self, tau, stamp=None, acts=None):
         """Publish a torque; ``stamp``: the state it answers (none for the safe torque)."""
         limit = self.config.effort_limit
         if limit is not None:
             tau = np.clip(tau, -limit, limit)
         self.command_pub.publish(float_array(tau) if stamp is None
-                                 else self._writer.write(tau, stamp))
+                                 else self._writer.write(tau, stamp, acts))
         self.commands_published += 1
 
     def on_diagnostics(self, msg: DiagnosticArray):
-        """Note when the plant announces the end of its run (then silence is not a fault)."""
+        """Note the plant's end of run (then silence is not a fault) and its reported lag."""
         self.plant_ended = plant_ended(msg, self.plant_ended)
+        lag = plant_value(msg, 'answer_lag_p99')
+        if lag is None:
+            return
+        self.plant_lag = int(lag) if lag.isdigit() else None
+        before = self.horizon.value
+        self.horizon.update(self.plant_lag, time.monotonic())
+        if self.horizon.value != before:
+            self._horizon_changed(before, f"the plant's lag p99 {self.plant_lag}")
 
     def on_watchdog(self):
         """Stop commanding or send the safe torque while states are stale; publish diagnostics."""
@@ -165,7 +234,9 @@ class ControllerNode(FlmaNode):
     def statistics(self) -> dict:
         """Return the message counts."""
         return {'states_received': self.states_received, 'states_rejected': self.states_rejected,
-                'commands_published': self.commands_published, 'stale': self.stale}
+                'commands_published': self.commands_published, 'stale': self.stale,
+                'horizon': self.horizon.value, 'plant_lag_p99': self.plant_lag,
+                'prediction_rebuilds': self.predictor.rebuilds}
 
 
 def main(args=None) -> int:

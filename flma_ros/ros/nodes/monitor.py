@@ -133,6 +133,8 @@ class MonitorNode(FlmaNode):
         self.plant_published = None     # states that plant published in all
         self._last_input = None          # monotonic time of the last state
         self._received_at = time.monotonic()
+        self.get_logger().info(f'recording to {self.recorder.path} ({monitor.storage}, log time '
+                               f'{monitor.bag_time}); judging against the controller\'s settings')
 
     def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
         """Return the joints and the membership tolerance."""
@@ -175,6 +177,9 @@ class MonitorNode(FlmaNode):
             if topic == JOINT_STATES:
                 stamp, q, qd = joint_arrays(msg, names)
                 log_stamp = stamp
+                if self._last_input is None:
+                    self.get_logger().info(f'recording: the first state is t = '
+                                           f'{stamp * 1e-9:.3f} s')
                 self._last_input = time.monotonic()
                 self.plant_ended = False
                 self._count_gap(stamp)
@@ -234,6 +239,9 @@ class MonitorNode(FlmaNode):
         missing = round((stamp - last) * rate * 1e-9) - 1
         if missing > 0:
             self.states_lost += missing
+            self.get_logger().warning(f'{missing} states never arrived before t = '
+                                      f'{stamp * 1e-9:.3f} s ({self.states_lost} in all): the '
+                                      'monitor fell behind the loop', throttle_duration_sec=1.0)
 
     @property
     def lost(self) -> int:

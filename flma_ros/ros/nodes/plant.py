@@ -6,27 +6,31 @@ the period that ended at the stamp; stamp = simulation time) and /clock;
 subscribes /effort_controller/commands (std_msgs/Float64MultiArray, one
 torque per joint in joint order, as JointGroupEffortController takes them;
 the flma_ros controller also names, in the layout's label, the state each
-command answers).
+command answers and, when it predicted, the period it is meant for).
 
-``mode: realtime`` runs one cycle per period on absolute wall-clock ticks
-(tick k is due at start + k T): state k is published on tick k; period k is
-integrated with the command answering state k if it arrives within
-``command_deadline`` of that publication, else with the newest earlier
-command (a missed deadline, counted), and state k + 1 goes out on tick
-k + 1. ``mode: lockstep`` publishes state k, waits for the command that
-answers it, then integrates: deterministic, and as fast as the loop allows;
-without an answer for ``command_timeout`` it reports ERROR and sends state k
-again, so that a restarted controller picks the run up where it stopped.
-Lockstep also waits for a monitor that falls behind: while a monitor reports
-the states it has received on /flma/monitor_progress, the plant holds the
-next state when it is more than ``MONITOR_LEAD`` states ahead (half the
-loop's history depth, so that the monitor's reader never loses one) and
-goes on when the monitor has caught up half of that, or after
-``MONITOR_PATIENCE`` seconds without progress (WARN, counted: a monitor
-that died is not waited for). Before the plant has heard a monitor's
-progress (discovery), the monitor's reader history is the only buffer.
-Commands answering an older state, duplicates and (in lockstep) commands
-that name no state are dropped and counted. Both modes start once
+``mode: realtime`` runs one cycle per period on its own thread, on a
+``flma_ros.loop.timing.Ticker``: tick k is due at start + k T, and a tick
+more than a period late slips the schedule (counted) instead of running the
+overdue periods back to back, so that the simulated arm never runs faster
+than the clock. State k is published on tick k. The commands received go
+into a schedule by the period they are meant for (``flma_ros.loop.cycle``):
+period k is integrated with the command meant for k that came in time (within
+``command_deadline`` of state k's publication, or before it), else with the
+newest one meant for an earlier period, but only while that one's residual
+delay is within the controller's stability limit (``max_delay_periods`` on
+/flma/controller_settings): beyond it the plant brakes for the period,
+counted and reported. ``mode: lockstep`` publishes state k, waits for the
+command that answers it, then integrates period k with the one meant for k:
+deterministic, and as fast as the loop allows; without an answer for
+``command_timeout`` it warns and sends state k again, so that a restarted
+controller picks the run up where it stopped (ERROR once that lasts
+``STALL_ERROR`` timeouts). Lockstep also waits for a monitor that falls
+behind: while a monitor reports the states it has received on
+/flma/monitor_progress, the plant holds the next state when it is more than
+``MONITOR_LEAD`` states ahead and goes on when the monitor has caught up half
+of that, or after ``MONITOR_PATIENCE`` seconds without progress (WARN,
+counted). Commands answering an older state, duplicates and (in lockstep)
+commands that name no state are dropped and counted. Both modes start once
 /joint_states has ``wait_for_subscribers`` readers and a command publisher
 of the right type exists, plus ``start_delay`` seconds.
 """
@@ -36,29 +40,32 @@ import threading
 import time
 from typing import NamedTuple, Optional
 
-from flma_ros.loop.timing import Histogram
+from flma_ros.loop.cycle import PlantCycle
+from flma_ros.loop.schedule import BRAKE, COMMAND
+from flma_ros.loop.timing import Histogram, Ticker
 from flma_ros.params import PlantNodeSettings
 from flma_ros.ros.diagnostics import PLANT_STATUS
-from flma_ros.ros.messages import command_array, header_stamp_ns, to_stamp
+from flma_ros.ros.lockstep import LockstepPlant
+from flma_ros.ros.messages import command_array, to_stamp
 from flma_ros.ros.node import FlmaNode
-from flma_ros.ros.qos import CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS
+from flma_ros.ros.qos import CLOCK_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS
 from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
-                                 JOINT_STATES, MONITOR_PROGRESS)
+                                 JOINT_STATES)
 from flma_ros.sim.setup import plant_setup, PlantSetup
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, Header, String
+from std_msgs.msg import Float64MultiArray, String
 
 
-#: lockstep: states the plant may run ahead of the newest state the monitor received
-MONITOR_LEAD = LOOP_DEPTH // 2
-#: lockstep: seconds without the monitor's progress before the plant stops waiting for it;
-#: longer than Fast DDS's heartbeat period (3 s), after which a reader that lost a
-#: datagram over UDP asks for it again
-MONITOR_PATIENCE = 5.0
+#: seconds a refusal of a too old command keeps the plant's status at WARN
+REFUSAL_SHOWN = 1.0
+
+#: what the timeout actions do, for the log line
+TIMEOUT_ACTIONS = {'zero': 'applying zero torque', 'hold': 'holding the last command',
+                   'brake': 'braking: the joints stop and hold their position'}
 
 
 class PlantConfig(NamedTuple):
@@ -73,22 +80,7 @@ class PlantConfig(NamedTuple):
         return getattr(self.run, name)
 
 
-class Command(NamedTuple):
-    """A valid command as received."""
-
-    tau: np.ndarray
-    answers: Optional[int]                  # the stamp [ns] of the state it answers
-    received_ns: int                        # monotonic arrival time
-
-
-#: what the timeout actions do, for the log line
-TIMEOUT_ACTIONS = {'zero': 'applying zero torque', 'hold': 'holding the last command',
-                   'brake': 'braking: the joints stop and hold their position'}
-#: the timeout action ``brake`` in place of a command
-BRAKE = Command(np.zeros(0), None, 0)
-
-
-class PlantNode(FlmaNode):
+class PlantNode(LockstepPlant, FlmaNode):
     """
     The simulated arm.
 
@@ -112,29 +104,31 @@ class PlantNode(FlmaNode):
         self.q = self.config.initial_position.copy()
         self.qd = self.config.initial_velocity.copy()
         self.config.engine.reset(self.q, self.qd)
-        n = len(self.config.joint_names)
-        self.applied = np.zeros(n)       # torque applied over the last period
-        self.k = 0                       # index of the last published state
-        self.finished = False
+        self.applied = np.zeros(len(self.config.joint_names))   # torque over the last period
+        self.k = 0                       # next period to integrate (= last state published,
+        self.finished = False            # until period k is integrated)
         self.diverged = False
         self.started = False
         self.counts = dict.fromkeys(('commands_received', 'commands_rejected', 'commands_stale',
-                                     'commands_unmatched', 'commands_late', 'missed_deadlines',
-                                     'command_timeouts', 'states_resent', 'monitor_waits',
+                                     'commands_unmatched', 'commands_late', 'command_timeouts',
+                                     'states_resent', 'monitor_waits',
                                      'monitor_waits_abandoned'), 0)
-        self.delays = {}                 # periods between a state and when its command acts
+        self.cycle = PlantCycle(self.settings.loop.rate, 0 if self.config.deadline_ns else 1,
+                                lead=LOOP_DEPTH)
         self.controller_delay = None     # periods the controller's stability check assumes
         self.command_publishers = 0
         self.last_problem = ''
-        self.first_missed_at = None      # stamp [ns] of the first period integrated late
+        self.timeout_ended_by = None     # stamp [ns] answered by the command that ended one
         self.latency = Histogram(60.0)   # state publication -> its command's arrival
         self.lateness = Histogram()      # tick due time -> tick callback
-        self._command = None             # newest valid command received before the deadline
-        self._late = None                # newest one received after it (for the next period)
-        self._answered = -1              # newest state stamp a command has answered
-        self._integrated = False         # period k has been integrated
+        self.ticker = Ticker(self.config.period_ns)
+        self._sim_time = self.get_parameter('use_sim_time').value
+        self._last_valid_ns = None       # monotonic arrival of the newest valid command
+        self._refused_at = None          # monotonic time of the newest refusal
+        self._integrated = False         # period k - 1 has been integrated, state k not sent
         self._timed_out = False
         self._stalled_since = None       # lockstep: monotonic time of the unanswered state
+        self._stall_reported = None      # lockstep: the stall is an ERROR since then
         self._monitor_stamp = None       # lockstep: newest stamp [ns] the monitor has received
         self._monitor_seen = None        # monotonic time of the monitor's last progress
         self._held_since = None          # lockstep: the next state waits for the monitor
@@ -156,6 +150,7 @@ class PlantNode(FlmaNode):
         self.create_subscription(String, CONTROLLER_SETTINGS, self.on_controller_settings,
                                  LATCHED_QOS)
         self._start_timer = self.create_timer(0.01, self._try_start, clock=self.steady_clock)
+        self.get_logger().info(self._start_line())
 
     def build(self, settings: PlantNodeSettings) -> PlantConfig:
         """Return the plant engine and the run's constants the settings describe."""
@@ -172,16 +167,30 @@ class PlantNode(FlmaNode):
         if hasattr(self, 'q'):
             config.engine.reset(self.q, self.qd)
 
+    def _start_line(self) -> str:
+        plant, cfg = self.settings.plant, self.config
+        names = cfg.joint_names
+        length = f'{plant.duration:g} s' if plant.duration > 0 else 'until stopped'
+        return (f'{plant.mode} at {self.settings.loop.rate:g} Hz, {len(names)} joints '
+                f'({names[0]}..{names[-1]}), engine {plant.engine}, {length}; starts once '
+                f'/joint_states has {self.wait_for} reader(s) and a command publisher exists')
+
+    @property
+    def published(self) -> int:
+        """Return the index of the newest state published."""
+        return self.k - 1 if self._integrated else self.k
+
     @property
     def stamp(self) -> int:
-        """Return the stamp [ns] of state k, the last one published."""
-        return self.k * self.config.period_ns
+        """Return the stamp [ns] of the newest state published."""
+        return self.published * self.config.period_ns
 
     # -- state output ---------------------------------------------------
 
     def publish_state(self):
         """Publish state k on /joint_states and the simulation time on /clock."""
         msg = self.msg
+        self._integrated = False
         msg.header.stamp = to_stamp(self.stamp)
         locked, zeros = self._locked, [0.0] * len(self._locked)
         msg.position = self.q.tolist() + locked
@@ -194,32 +203,30 @@ class PlantNode(FlmaNode):
         self._sent[self.stamp] = self._published_ns      # for the latency of its answer
         if len(self._sent) > 64:
             del self._sent[next(iter(self._sent))]
-        self._integrated = False
         n_steps = self.config.n_steps
         if n_steps is not None and self.k >= n_steps:
             self.finished = True
             self.publish_diagnostics()           # announce the end: readers go quiet, not alarmed
 
-    def integrate(self, command: Optional[Command]) -> bool:
-        """Integrate period k with ``command`` (or the timeout action); False if it diverged."""
+    def integrate(self, now_ns: Optional[int] = None) -> bool:
+        """
+        Integrate period k with what the cycle decides; False if it diverged.
+
+        ``now_ns`` (realtime): the command timeout is checked at that time.
+        """
         cfg, settings = self.config, self.settings
-        if command is BRAKE:                     # the joints stop and hold where they are
+        timeout = self._timeout_action(now_ns) if now_ns is not None else None
+        decision = self.cycle.choose(self.k, timeout)
+        if decision.refused:
+            self._refused(decision.residual)
+        if decision.action == BRAKE:              # the joints stop and hold where they are
             self.qd = np.zeros_like(self.qd)
             self.applied = np.zeros_like(self.q)
             cfg.engine.reset(self.q, self.qd)
             self.k += 1
             self._integrated = True
             return True
-        if command is None:
-            tau = np.zeros_like(self.q)
-        else:
-            tau = command.tau
-            if command.answers is not None:
-                delay = self.k - command.answers // cfg.period_ns
-                self.delays[delay] = self.delays.get(delay, 0) + 1
-                # later than the mode's own delay (0 with a deadline, 1 without): time ran out
-                if delay > (0 if cfg.deadline_ns > 0 else 1) and self.first_missed_at is None:
-                    self.first_missed_at = self.stamp
+        tau = decision.tau if decision.action == COMMAND else np.zeros_like(self.q)
         try:
             with np.errstate(all='ignore'):
                 q, qd, tau = cfg.engine.step(self.k * cfg.period, tau, cfg.period)
@@ -236,6 +243,13 @@ class PlantNode(FlmaNode):
         self.k += 1
         self._integrated = True
         return True
+
+    def _refused(self, residual: int):
+        self._refused_at = time.monotonic()
+        self.get_logger().warning(
+            f'braking at t = {self.k * self.config.period:.3f} s: the newest command is '
+            f'{residual} periods old, the controller tolerates {self.cycle.limit}',
+            throttle_duration_sec=1.0)
 
     # -- start --------------------------------------------------------------
 
@@ -261,36 +275,26 @@ class PlantNode(FlmaNode):
         self._started_ns = self._published_ns
         if self.settings.plant.mode == 'realtime':
             with self._lock:
-                early = self._command                # a controller that commanded before state 0
-                if early is not None and early.answers in (0, None):
-                    self._start_clock(early, time.monotonic_ns())
+                if self.cycle.schedule.newest_answered is not None or len(self.cycle.schedule):
+                    self._start_clock(time.monotonic_ns())    # a controller that commanded first
             self._loop = threading.Thread(target=self._run_realtime, name='plant_cycle',
                                           daemon=True)
             self._loop.start()
         else:
-            self.create_subscription(Header, MONITOR_PROGRESS, self.on_monitor_progress,
-                                     CONTROL_INPUT_QOS, raw=True)
-            self.create_timer(MONITOR_PATIENCE / 10.0, self.on_monitor_check,
-                              clock=self.steady_clock)
-            if self.settings.plant.command_timeout > 0.0:
-                self._stalled_since = time.monotonic()
-                self.create_timer(self.settings.plant.command_timeout / 2.0,
-                                  self.on_stall_check, clock=self.steady_clock)
+            self.start_lockstep()
 
     # -- realtime -----------------------------------------------------------
 
     def _run_realtime(self):
         """
-        Realtime: one cycle per period on this thread, ticks due at absolute times.
+        Realtime: one cycle per period on this thread, on the ticker.
 
         The clock starts when the controller answers state 0 (a handshake:
         state 0 goes out again every command_timeout / 2 until an answer
         comes, since the first commands of a controller can leave before DDS
         has matched it with the plant), or after max(1 s, 2 command_timeout)
-        without one. Tick k is due at start + k T: a late tick runs at once,
-        and the next is still due on time (no drift).
+        without one.
         """
-        period = self.config.period_ns
         resend = max(self.settings.plant.command_timeout / 2.0, 0.01)
         give_up = time.monotonic() + max(1.0, 2.0 * self.settings.plant.command_timeout)
         while not self._first_answer.wait(resend):
@@ -302,210 +306,131 @@ class PlantNode(FlmaNode):
                     break
                 self.counts['states_resent'] += 1
                 self.publish_state()
-        start = self._clock_start_ns
-        tick = 1
+        self.get_logger().info('running: the controller answered state 0, the clock started'
+                               if self._first_answer.is_set() else
+                               'running without a controller (no answer to state 0)')
+        self.ticker.start(self._clock_start_ns)
         while not self.finished:
-            due = start + tick * period
-            wait = due - time.monotonic_ns()
-            if wait > 0:
-                time.sleep(wait * 1e-9)
+            late = self.ticker.wait()
             with self._lock:
                 if self.finished:
                     return
-                self.lateness.add(time.monotonic_ns() - due)
+                self.lateness.add(late)
                 self._tick()
-            tick += 1
 
-    def _start_clock(self, command: Command, now_ns: int):
+    def _start_clock(self, now_ns: int):
         """
         Start the realtime clock on the first command.
 
         It acts in period 0, or in period 1 with command_deadline 0 (one period
         late throughout).
         """
-        if self.config.deadline_ns > 0:
-            self.integrate(command)
-        else:
-            self._command, self._late = None, command
+        if self.config.deadline_ns > 0 and self.cycle.has_own(0):
+            self.integrate()
         self._clock_start_ns = now_ns
         self._first_answer.set()
 
     def _tick(self):
-        """Finish period k (late: with the newest earlier command), publish state k + 1."""
+        """Finish period k (late: as the cycle decides), publish state k + 1."""
         now = time.monotonic_ns()
-        if not self._integrated:
-            command = self._command_for_timeout(now)
-            if self.config.deadline_ns > 0:
-                self.counts['missed_deadlines'] += 1
-                if self.first_missed_at is None:
-                    self.first_missed_at = self.stamp
-            if not self.integrate(command):
-                return
-        if self._late is not None:
-            self._command, self._late = self._late, None
+        if not self._integrated and not self.integrate(now):
+            return
         self.publish_state()
+        if self.cycle.has_own(self.k) and not self.finished:
+            self.integrate(now)                  # its command is here already (predicted)
         self.collector.tick()
 
-    def _command_for_timeout(self, now_ns: int) -> Optional[Command]:
-        """Return the command to hold over period k, or None (zero torque) after a timeout."""
+    def _timeout_action(self, now_ns: int) -> Optional[str]:
+        """Return the timeout action while no valid command came for command_timeout."""
         plant = self.settings.plant
-        command = self._command
         timeout_ns = plant.command_timeout * 1e9
         # counted from the start of the run at the earliest: a start-up grace
-        since = max(self._started_ns, command.received_ns if command else 0)
+        since = max(self._started_ns, self._last_valid_ns or 0)
         stale = timeout_ns > 0 and now_ns - since > timeout_ns
         if stale != self._timed_out:
-            self._timeout_changed(stale, command)
-        if not stale or plant.timeout_action == 'hold':
-            return command
-        return BRAKE if plant.timeout_action == 'brake' else None
+            self._timeout_changed(stale)
+        return plant.timeout_action if stale else None
 
-    def _timeout_changed(self, stale: bool, command: Optional[Command] = None):
+    def _timeout_changed(self, stale: bool, answers: Optional[int] = None):
         """Realtime: log a command timeout that starts (``stale``) or ends, and publish it."""
         plant = self.settings.plant
         if stale:
             self.counts['command_timeouts'] += 1
-            action = TIMEOUT_ACTIONS['zero' if command is None and plant.timeout_action == 'hold'
-                                     else plant.timeout_action]
             self.get_logger().warning(f'no valid command for {plant.command_timeout:g} s: '
-                                      f'{action}')
+                                      f'{TIMEOUT_ACTIONS[plant.timeout_action]}')
         else:
+            self.timeout_ended_by = answers
             self.get_logger().info('commands are back')
         self._timed_out = stale
         self.publish_diagnostics()               # at once, not at the next period
 
-    # -- lockstep ------------------------------------------------------------
-
-    def on_stall_check(self):
-        """Lockstep: without an answer for command_timeout, report it and send the state again."""
-        if self.finished or self._stalled_since is None:
-            return
-        timeout = self.settings.plant.command_timeout
-        if time.monotonic() - self._stalled_since < timeout:
-            return
-        if not self._timed_out:
-            self.counts['command_timeouts'] += 1
-            self.get_logger().error(f'no command answered the state of t = '
-                                    f'{self.stamp * 1e-9:.3f} s for {timeout:g} s: sending it '
-                                    'again until one does')
-            self._timed_out = True
-            self.publish_diagnostics()
-        self.counts['states_resent'] += 1
-        self._stalled_since = time.monotonic()
-        self.publish_state()
-
     # -- commands ---------------------------------------------------------------
 
     def on_command(self, msg: Float64MultiArray):
-        """Take a command: match it to the state it answers, then use it as the mode says."""
+        """Take a command: schedule it by the period it is meant for, then act as the mode says."""
         with self._lock:
             self._take_command(msg)
 
     def _take_command(self, msg: Float64MultiArray):
         now = time.monotonic_ns()
         try:
-            tau, answers = command_array(msg, len(self.config.joint_names))
+            tau, answers, acts = command_array(msg, len(self.config.joint_names))
         except ValueError as exc:
             self._refuse('commands_rejected', f'rejected command: {exc}')
             return
         self.counts['commands_received'] += 1
         lockstep = self.settings.plant.mode == 'lockstep'
-        if answers is None:
-            if lockstep:
-                self._refuse('commands_unmatched', 'dropped a command that names no state '
-                             '(lockstep needs the stamp it answers)')
-                return
-        elif answers > self.stamp or answers % self.config.period_ns:
+        period = self.config.period_ns
+        if answers is None and lockstep:
+            self._refuse('commands_unmatched', 'dropped a command that names no state '
+                         '(lockstep needs the stamp it answers)')
+            return
+        if answers is not None and (answers > self.stamp or answers % period) \
+                or acts is not None and (acts % period or answers is not None and acts < answers):
             self._refuse('commands_unmatched', f'dropped a command answering t = '
-                         f'{answers * 1e-9:.6f} s, not a state this plant published')
+                         f'{(answers or 0) * 1e-9:.6f} s for t = {(acts or 0) * 1e-9:.6f} s, '
+                         'not a state this plant published and a period after it')
             return
-        elif answers <= self._answered:
-            self._refuse('commands_stale', 'dropped a command answering an older state '
-                         '(a duplicate or a late answer)', warn=False)
+        handshake = not lockstep and self.started and not self._first_answer.is_set()
+        first = self._first_period(now, lockstep, handshake)
+        problem = self.cycle.receive(tau, None if answers is None else answers // period,
+                                     None if acts is None else acts // period, first)
+        if problem:
+            self._refuse('commands_stale' if problem == 'stale' else 'commands_unmatched',
+                         f'dropped a command ({problem}: answering an older state, a duplicate '
+                         'or a late answer)' if problem == 'stale' else
+                         'dropped a command meant for a period too far ahead', warn=False)
             return
-        else:
-            self._answered = answers
-        command = Command(tau, answers, now)
+        self._last_valid_ns = now
         if answers in self._sent:
             self.latency.add(now - self._sent[answers])
+        if acts is not None and acts // period < first:
+            self.counts['commands_late'] += 1
         if lockstep:
-            if self.started and not self.finished and answers == self.stamp:
-                self._command = command
-                self._step_lockstep(command)
+            if self.started and not self.finished and answers == self.stamp \
+                    and not self._integrated:
+                self._step_lockstep()
             return
-        if self.started and answers in (0, None) and not self._first_answer.is_set():
+        if self._timed_out:                      # it may act in its period: no tick asks
+            self._timeout_changed(False, answers)
+        if handshake and answers in (0, None):
             # the handshake: the answer to state 0 (or a command that names no state, from a
             # controller that does not) starts the clock, and acts in period 0
-            self._command = command
-            self._start_clock(command, now)
-            return
-        on_time = self._published_ns is not None and \
-            now - self._published_ns <= self.config.deadline_ns
-        if on_time or self._published_ns is None:
-            self._command = command
-            if self._timed_out:                  # it may act in its period: no tick asks
-                self._timeout_changed(False)
-            if self.config.deadline_ns > 0 and answers == self.stamp and not self._integrated \
-                    and self.started and not self.finished:
-                self.integrate(command)
-        else:
-            self.counts['commands_late'] += 1
-            self._late = command
+            self._start_clock(now)
+        elif self.started and not self.finished and not self._integrated \
+                and self._first_answer.is_set() and self.cycle.has_own(self.k) \
+                and first == self.k:
+            self.integrate()                     # in time: its period ends on the next tick
 
-    def _step_lockstep(self, command: Command):
-        if self._timed_out:
-            self._timed_out = False
-            self.get_logger().info(f'a command answered t = {self.stamp * 1e-9:.3f} s: '
-                                   'running again')
-            self.publish_diagnostics()           # the ERROR of the stall ends now, not later
-        if not self.integrate(command):
-            return
-        if self._monitor_behind(MONITOR_LEAD):
-            self.counts['monitor_waits'] += 1
-            self._held_since = time.monotonic()
-            self._stalled_since = None           # nobody is to answer a state not yet sent
-            return
-        self._stalled_since = time.monotonic()
-        self.publish_state()
-        self.collector.tick()
-
-    def _monitor_behind(self, lead: int) -> bool:
-        """Return whether a monitor that reports progress is more than ``lead`` states behind."""
-        if self._monitor_stamp is None or \
-                time.monotonic() - self._monitor_seen > MONITOR_PATIENCE:
-            return False
-        return self.stamp - self._monitor_stamp > lead * self.config.period_ns
-
-    def on_monitor_progress(self, raw: bytes):
-        """Note the newest state the monitor has received; send a held state once it caught up."""
-        try:
-            stamp = header_stamp_ns(raw)
-        except ValueError:
-            return
-        with self._lock:
-            if self._monitor_stamp is None or stamp > self._monitor_stamp:
-                self._monitor_stamp, self._monitor_seen = stamp, time.monotonic()
-            if self._held_since is not None and not self._monitor_behind(MONITOR_LEAD // 2):
-                self._release()
-
-    def on_monitor_check(self):
-        """Stop waiting for a monitor that has made no progress for MONITOR_PATIENCE."""
-        with self._lock:
-            if self._held_since is None or self.finished:
-                return
-            if time.monotonic() - max(self._held_since, self._monitor_seen) > MONITOR_PATIENCE:
-                behind = self.k - self._monitor_stamp // self.config.period_ns
-                self._refuse('monitor_waits_abandoned', f'the monitor made no progress for '
-                             f'{MONITOR_PATIENCE:g} s, {behind} states behind: not waiting '
-                             'for it')
-                self._monitor_stamp = None
-                self._release()
-
-    def _release(self):
-        self._held_since = None
-        self._stalled_since = time.monotonic()
-        self.publish_state()
-        self.collector.tick()
+    def _first_period(self, now_ns: int, lockstep: bool, handshake: bool) -> int:
+        """Return the first period a command arriving now can act in."""
+        if lockstep or not self.started:
+            return self.k
+        if handshake:                            # state 0's publication counts from the answer
+            return 0 if self.config.deadline_ns > 0 else 1
+        if self._integrated:                     # period k is next and has not begun
+            return self.k
+        return self.k if now_ns - self._published_ns <= self.config.deadline_ns else self.k + 1
 
     def _refuse(self, counter: str, problem: str, warn: bool = True):
         self.counts[counter] += 1
@@ -514,11 +439,16 @@ class PlantNode(FlmaNode):
             self.get_logger().warning(problem, throttle_duration_sec=1.0)
 
     def on_controller_settings(self, msg: String):
-        """Note the delay the controller's stability check assumes."""
+        """Note the delay the controller assumes and the largest it tolerates."""
         try:
-            self.controller_delay = int(json.loads(msg.data)['settings']['delay'])
+            settings = json.loads(msg.data)
+            self.controller_delay = int(settings['settings']['delay'])
+            limit = settings.get('max_delay_periods')
+            limit = None if limit is None else int(limit)
         except (ValueError, KeyError, TypeError, AttributeError):
-            self.controller_delay = None
+            self.controller_delay, limit = None, None
+        with self._lock:
+            self.cycle.limit = limit
 
     def stop(self):
         """Stop stepping: no state is published after this; announce it."""
@@ -540,33 +470,47 @@ class PlantNode(FlmaNode):
     @property
     def delay_beyond_assumed(self) -> Optional[bool]:
         """Return whether commands acted later than the controller's stability check assumes."""
-        if self.controller_delay is None or not self.delays:
+        residuals = self.cycle.periods.residual_delays
+        if self.controller_delay is None or not residuals:
             return None
-        return max(self.delays) > self.controller_delay
+        return max(residuals) > self.controller_delay
 
     def status(self):
         """Return the plant's level, message and counts."""
-        max_delay = max(self.delays, default=None)
+        refusing = self._refused_at is not None and \
+            time.monotonic() - self._refused_at < REFUSAL_SHOWN
         if self.diverged:
             level, message = 'ERROR', 'integration diverged: stopped'
         elif self.stalled:
-            level, message = 'ERROR', f'no command for the state of t = {self.stamp * 1e-9:.3f} s'
+            message = f'no command for the state of t = {self.stamp * 1e-9:.3f} s'
+            level = 'ERROR' if self.stall_is_error else 'WARN'
+            message += '' if self.stall_is_error else ': sent again'
         elif self._timed_out:
             level, message = 'WARN', 'command timeout'
         elif self.finished:
             level, message = 'OK', 'finished' if self.statistics()['finished'] else 'stopped'
+        elif refusing:
+            level, message = 'WARN', (f'braking: commands {self.cycle.last_refused[1]} periods '
+                                      f'old, the controller tolerates {self.cycle.limit}')
         elif self.command_publishers > 1:
             level, message = 'WARN', f'{self.command_publishers} command publishers'
         elif self.delay_beyond_assumed:
-            level, message = 'WARN', (f'commands acted up to {max_delay} period(s) late; the '
-                                      f'controller assumes {self.controller_delay}')
+            level, message = 'WARN', (f'commands acted up to '
+                                      f'{max(self.cycle.periods.residual_delays)} period(s) '
+                                      f'late; the controller assumes {self.controller_delay}')
         elif self.last_problem:
             level, message = 'WARN', self.last_problem
         else:
             level, message = 'OK', 'running' if self.started else 'waiting for readers'
-        values = dict(self.statistics(), t=self.k * self.config.period)
+        values = dict(self.statistics(), t=self.published * self.config.period)
         return level, message, {k: v for k, v in values.items()
                                 if k != 'latency_ms_p99_per_minute'}
+
+    def diagnostics_stamp(self):
+        """Return the simulation time of the newest state with use_sim_time, else now."""
+        if self._sim_time:
+            return to_stamp(self.stamp)
+        return super().diagnostics_stamp()
 
     def publish_diagnostics(self):
         """Count the command publishers, then publish the status."""
@@ -577,16 +521,22 @@ class PlantNode(FlmaNode):
         """Return counts and timings for the summary and the benchmark."""
         wall = (self._published_ns - self._started_ns) * 1e-9 if self._started_ns else 0.0
         n_steps = self.config.n_steps
-        out = {'states_published': self.k + 1 if self._started_ns is not None else 0,
+        steps = self.published
+        first_late = self.cycle.first_late
+        out = {'states_published': steps + 1 if self._started_ns is not None else 0,
                'diverged': self.diverged,
-               'finished': n_steps is not None and self.k >= n_steps,   # the whole duration
-               'wall_time_s': wall, 'steps_per_s': self.k / wall if wall > 0 else None}
+               'finished': n_steps is not None and steps >= n_steps,   # the whole duration
+               'wall_time_s': wall, 'steps_per_s': steps / wall if wall > 0 else None}
         out.update(self.counts)
-        out.update({'delay_periods': {str(k): v for k, v in sorted(self.delays.items())},
+        out.update(self.cycle.statistics())
+        out.update({'missed_deadlines': self.cycle.late_periods,
                     'controller_delay': self.controller_delay,
                     'delay_beyond_assumed': self.delay_beyond_assumed,
-                    'first_missed_at': None if self.first_missed_at is None
-                    else self.first_missed_at * 1e-9,
+                    'first_missed_at': None if first_late is None
+                    else first_late * self.config.period,
+                    'ticks_slipped': self.ticker.slips, 'slipped_s': self.ticker.slipped_ns * 1e-9,
+                    'timeout_ended_by': None if self.timeout_ended_by is None
+                    else self.timeout_ended_by * 1e-9,
                     'command_publishers': self.command_publishers,
                     'monitor_progress': None if self._monitor_stamp is None
                     else self._monitor_stamp * 1e-9})

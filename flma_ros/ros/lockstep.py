@@ -1,0 +1,135 @@
+"""
+The lockstep side of the plant: answers awaited, states resent, a monitor that falls behind.
+
+``LockstepPlant`` is a mixin of ``flma_ros.ros.nodes.plant.PlantNode`` (it
+uses the node's state: ``k``, ``stamp``, ``settings``, ``integrate``,
+``publish_state``, ``counts``). Lockstep publishes state k, waits for the
+command that answers it, integrates period k, publishes state k + 1. Without
+an answer for ``command_timeout`` it warns and sends state k again until one
+comes (an ERROR once that lasts ``STALL_ERROR`` timeouts). While a monitor
+reports the states it has received on /flma/monitor_progress, the plant
+holds the next state when it is more than ``MONITOR_LEAD`` states ahead (half
+the loop's history depth, so that the monitor's reader never loses one) and
+goes on when the monitor has caught up half of that, or after
+``MONITOR_PATIENCE`` seconds without progress (WARN, counted: a monitor that
+died is not waited for). Before the plant has heard a monitor's progress
+(discovery), the monitor's reader history is the only buffer.
+"""
+
+import time
+
+from flma_ros.ros.messages import header_stamp_ns
+from flma_ros.ros.qos import CONTROL_INPUT_QOS, LOOP_DEPTH
+from flma_ros.ros.topics import MONITOR_PROGRESS
+from std_msgs.msg import Header
+
+#: lockstep: states the plant may run ahead of the newest state the monitor received
+MONITOR_LEAD = LOOP_DEPTH // 2
+#: lockstep: seconds without the monitor's progress before the plant stops waiting for it;
+#: longer than Fast DDS's heartbeat period (3 s), after which a reader that lost a
+#: datagram over UDP asks for it again
+MONITOR_PATIENCE = 5.0
+#: lockstep: a stall is an ERROR once it lasts this many command timeouts (a resend that
+#: the loop recovers from, a lost datagram repaired late, is a WARN)
+STALL_ERROR = 10
+
+
+class LockstepPlant:
+    """The plant's lockstep behaviour (a mixin of the plant node)."""
+
+    def start_lockstep(self):
+        """Start lockstep after state 0: the monitor's progress, the stall checks."""
+        self.get_logger().info('running: lockstep from state 0')
+        self.create_subscription(Header, MONITOR_PROGRESS, self.on_monitor_progress,
+                                 CONTROL_INPUT_QOS, raw=True)
+        self.create_timer(MONITOR_PATIENCE / 10.0, self.on_monitor_check,
+                          clock=self.steady_clock)
+        if self.settings.plant.command_timeout > 0.0:
+            self._stalled_since = time.monotonic()
+            self.create_timer(self.settings.plant.command_timeout / 2.0,
+                              self.on_stall_check, clock=self.steady_clock)
+
+    def on_stall_check(self):
+        """Lockstep: without an answer for command_timeout, say so and send the state again."""
+        if self.finished or self._stalled_since is None:
+            return
+        timeout = self.settings.plant.command_timeout
+        now = time.monotonic()
+        if now - self._stalled_since < timeout:
+            return
+        if not self._timed_out:
+            self.counts['command_timeouts'] += 1
+            self.get_logger().warning(f'no command answered the state of t = '
+                                      f'{self.stamp * 1e-9:.3f} s for {timeout:g} s: sending it '
+                                      'again until one does')
+            self._timed_out, self._stall_reported = True, now + (STALL_ERROR - 1) * timeout
+            self.publish_diagnostics()
+        elif self._stall_reported is not None and now >= self._stall_reported:
+            self.get_logger().error(f'no command for the state of t = {self.stamp * 1e-9:.3f} s '
+                                    f'for {STALL_ERROR * timeout:g} s: is the controller running?')
+            self._stall_reported = None
+            self.publish_diagnostics()
+        self.counts['states_resent'] += 1
+        self._stalled_since = now
+        self.publish_state()
+
+    @property
+    def stall_is_error(self) -> bool:
+        """Return whether lockstep has waited STALL_ERROR command timeouts for an answer."""
+        return self._timed_out and self._stall_reported is None
+
+    def _step_lockstep(self):
+        if self._timed_out:
+            self._timed_out, self._stall_reported = False, None
+            self.get_logger().info(f'a command answered t = {self.stamp * 1e-9:.3f} s: '
+                                   'running again')
+            self.publish_diagnostics()           # the WARN of the stall ends now, not later
+        if not self.integrate():
+            return
+        if self._monitor_behind(MONITOR_LEAD):
+            self.counts['monitor_waits'] += 1
+            self._held_since = time.monotonic()
+            self._stalled_since = None           # nobody is to answer a state not yet sent
+            return
+        self._stalled_since = time.monotonic()
+        self.publish_state()
+        self.collector.tick()
+
+    def _monitor_behind(self, lead: int) -> bool:
+        """Return whether a monitor that reports progress is more than ``lead`` states behind."""
+        if self._monitor_stamp is None or \
+                time.monotonic() - self._monitor_seen > MONITOR_PATIENCE:
+            return False
+        return self.k * self.config.period_ns - self._monitor_stamp \
+            > lead * self.config.period_ns
+
+    def on_monitor_progress(self, raw: bytes):
+        """Note the newest state the monitor has received; send a held state once it caught up."""
+        try:
+            stamp = header_stamp_ns(raw)
+        except ValueError:
+            return
+        with self._lock:
+            if self._monitor_stamp is None or stamp > self._monitor_stamp:
+                self._monitor_stamp, self._monitor_seen = stamp, time.monotonic()
+            if self._held_since is not None and not self._monitor_behind(MONITOR_LEAD // 2):
+                self._release()
+
+    def on_monitor_check(self):
+        """Stop waiting for a monitor that has made no progress for MONITOR_PATIENCE."""
+        with self._lock:
+            if self._held_since is None or self.finished:
+                return
+            if time.monotonic() - max(self._held_since, self._monitor_seen) > MONITOR_PATIENCE:
+                behind = self.k - self._monitor_stamp // self.config.period_ns
+                self._refuse('monitor_waits_abandoned', f'the monitor made no progress for '
+                             f'{MONITOR_PATIENCE:g} s, {behind} states behind: not waiting '
+                             'for it')
+                self._monitor_stamp = None
+                self._release()
+
+    def _release(self):
+        self._held_since = None
+        self._stalled_since = time.monotonic()
+        self.publish_state()
+        self.collector.tick()
