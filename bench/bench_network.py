@@ -85,9 +85,10 @@ class OneMachine:
     """The three nodes on this machine's own network (shared memory, localhost discovery)."""
 
     def __init__(self, env):
-        self.env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        for name in ('FASTDDS_BUILTIN_TRANSPORTS', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
-            self.env.pop(name, None)
+        # Fast DDS's defaults: the profile variable set empty (the nodes leave it alone)
+        self.env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                        FASTRTPS_DEFAULT_PROFILES_FILE='')
+        self.env.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
 
     def popen(self, host, cmd, env, **kwargs):
         """Start ``cmd`` here (``host`` only names the role)."""
@@ -257,7 +258,7 @@ def main(argv=None) -> int:
         d = args.duration
         configs = [
             ('one machine (shared memory), Fast DDS defaults', 'one machine', 0, None, d, 0.1),
-            ('3 hosts, UDP, Fast DDS defaults', 'hosts', 0, None, d, 0.1),
+            ('3 hosts, UDP, Fast DDS defaults', 'hosts', 0, '', d, 0.1),
             ('3 hosts, UDP, profile', 'hosts', 0, profile, d, 0.1),
             ('3 hosts, UDP, profile, 1 % loss', 'hosts', 1, profile, d, 0.1),
             ('3 hosts, UDP, profile, 10 % loss', 'hosts', 10, profile, d, 0.1),
@@ -268,8 +269,8 @@ def main(argv=None) -> int:
         configs += [(f'3 hosts, UDP, profile with heartbeat {name}, {loss} % loss', 'hosts',
                      loss, path, d, 0.1) for loss in (1, 10) for name, path in variants.items()]
         # Fast DDS's defaults under loss stall for seconds per lost datagram: short runs, once
-        slow = [('3 hosts, UDP, Fast DDS defaults, 1 % loss', 'hosts', 1, None, 0.3, 0.1),
-                ('3 hosts, UDP, Fast DDS defaults, 10 % loss', 'hosts', 10, None, 0.1, 0.1)]
+        slow = [('3 hosts, UDP, Fast DDS defaults, 1 % loss', 'hosts', 1, '', 0.3, 0.1),
+                ('3 hosts, UDP, Fast DDS defaults, 10 % loss', 'hosts', 10, '', 0.1, 0.1)]
         if not netem:
             configs += [(f'3 hosts, UDP, profile, {ms} ms latency', 'hosts-delay', ms, profile,
                          min(d, 1.0), 0.1) for ms in (2, 10)]
@@ -301,9 +302,9 @@ def main(argv=None) -> int:
                      (f'{rate:g} Hz, eps 1, 3 hosts, profile, 10 % loss', 'hosts', 10, profile,
                       1.0, rate),
                      (f'{rate:g} Hz, eps 1, 3 hosts, Fast DDS defaults, 1 % loss', 'hosts', 1,
-                      None, 1.0, rate),
+                      '', 1.0, rate),
                      (f'{rate:g} Hz, eps 1, 3 hosts, Fast DDS defaults, 10 % loss', 'hosts', 10,
-                      None, 1.0, rate)]
+                      '', 1.0, rate)]
         rows += [('1000 Hz, eps 0.01 (Fig. 2), one machine (shared memory)', 'one machine', 0,
                   None, 0.01, 1000.0),
                  ('1000 Hz, eps 0.01 (Fig. 2), 3 hosts, profile', 'hosts', 0, profile, 0.01,

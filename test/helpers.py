@@ -139,3 +139,33 @@ def bag_statuses(messages, name=None):
             if name is None or status.name == name:
                 out.append((log_time, stamp(msg), status))
     return out
+
+
+#: the largest delay [periods] the exact sigma gain tolerates at 1 kHz, alpha = 50 (issue 21:
+#: K T < 2 sin(pi / (2 (2d + 1))) with K T = 1 - exp(-alpha T / eps))
+DELAY_LIMIT_1KHZ = {0.01: 1, 1.0: 31}
+
+
+def check_safe_realtime_run(plant: dict, eps: float, rate: float = 1000.0, states=None):
+    """
+    Check a realtime run's safety and accounting from the plant's summary (and its states).
+
+    It did not diverge; every period was integrated once, with a command within the
+    controller's delay limit, or braked, or without a command; no refused command acted;
+    the simulated arm never ran ahead of the clock. ``states``: JointState messages
+    (a bag's), finite and within the FLMA's effort limit.
+    """
+    assert plant['diverged'] is False, f'diverged: {plant}'
+    limit = DELAY_LIMIT_1KHZ.get(eps) if rate == 1000.0 else plant['max_delay_periods']
+    assert plant['max_delay_periods'] == limit
+    residuals = {int(k): v for k, v in plant['residual_delay_periods'].items()}
+    periods = sum(residuals.values()) + plant['periods_braked'] + plant['periods_without_command']
+    assert periods == plant['states_published'] - 1, plant
+    assert max(residuals, default=0) <= limit, residuals
+    assert plant['commands_too_old'] <= plant['periods_braked']
+    assert plant['ticks_slipped'] >= 0 and plant['slipped_s'] >= 0.0
+    period = 1.0 / rate
+    assert (plant['states_published'] - 1) * period <= plant['wall_time_s'] + period
+    for msg in states or ():
+        assert np.isfinite(msg.position).all() and np.isfinite(msg.velocity).all()
+        assert np.abs(msg.effort).max() <= 50000.0

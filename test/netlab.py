@@ -212,7 +212,9 @@ def loop_environment(env, profile=PROFILE, transports='UDPv4'):
     'DEFAULT' (Fast DDS's own choice: shared memory between processes it takes
     for one host, even across namespaces), or None (the nodes' own default,
     UDPv4: flma_ros.ros.runtime.BUILTIN_TRANSPORTS).
-    ``profile``: the Fast DDS XML profile to load (None: Fast DDS's defaults).
+    ``profile``: the Fast DDS XML profile to load; None: the nodes' own default
+    (the package's profile: flma_ros.ros.runtime.PROFILE); '': Fast DDS's defaults
+    (the variable set empty, which the nodes leave alone).
     """
     env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
     for name in ('ROS_STATIC_PEERS', 'FASTRTPS_DEFAULT_PROFILES_FILE',

@@ -361,10 +361,13 @@ def test_absurd_states_get_no_torque(processes, peer):
 
 
 def test_a_huge_command_stops_the_plant_as_diverged(processes, peer):
+    # capped at the FLMA's effort limit (50000 N m), held (no command timeout): the arm
+    # spins up past max_speed
     peer.listen('/diagnostics', DiagnosticArray)
     pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
     peer.listen('/joint_states', JointState)
-    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0')
+    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
+                            'command_timeout:=0.0')
     peer.spin(30, lambda: len(peer.received['/joint_states']) > 5
               and pub.get_subscription_count() > 0)
     assert pub.get_subscription_count() > 0
@@ -377,6 +380,8 @@ def test_a_huge_command_stops_the_plant_as_diverged(processes, peer):
     levels = [s.level for m in peer.received['/diagnostics'] for s in m.status
               if s.name == 'flma_ros/plant']
     assert DiagnosticStatus.ERROR in levels
+    peer.spin(5, lambda: any(m.effort[0] for m in peer.received['/joint_states']))
+    assert max(abs(m.effort[0]) for m in peer.received['/joint_states']) == 50000.0
 
 
 def test_the_monitor_stays_bounded_without_references(processes, peer):
@@ -416,7 +421,10 @@ def test_a_negative_clock_is_refused_and_the_run_goes_on(processes, peer, tmp_pa
     assert proc.returncode == 0, err
     assert 'rejected a /clock message with time -5 s' in err and 'Traceback' not in err
     summary = json.loads(out[out.index('{'):])
-    assert summary['messages']['/joint_states'] == 2001
+    # every state once, and those a lockstep stall of command_timeout on a loaded machine
+    # sent again
+    assert summary['messages']['/joint_states'] == 2001 + summary['plant']['states_resent']
+    assert summary['plant']['states_published'] == 2001 and summary['states_lost'] == 0
 
 
 def test_the_plant_starts_only_with_a_command_publisher_of_the_right_type(

@@ -28,7 +28,7 @@ import time
 import xml.etree.ElementTree as ElementTree
 
 from flma_ros.ros.qos import LOOP_DEPTH
-from helpers import offline_fig2, read_bag, stamp
+from helpers import check_safe_realtime_run, offline_fig2, read_bag, stamp
 import netlab
 import numpy as np
 import pytest
@@ -214,6 +214,31 @@ def test_realtime_across_three_hosts_converges(lab, loop, tmp_path):
     assert monitor['states_lost'] == 5001 - len(states)
     print(f"realtime: missed deadlines {plant['missed_deadlines']} of 5000, delays "
           f"{plant['delay_periods']}, plant link {lab.counters('plant')}")
+
+
+@pytest.mark.skipif(NFT_REASON is not None, reason=str(NFT_REASON))
+@pytest.mark.parametrize('eps', [0.01, 1.0])
+@pytest.mark.parametrize('percent', [0, 1, 10])
+def test_realtime_across_three_hosts_under_loss_never_diverges(lab, loop, tmp_path, percent,
+                                                               eps):
+    # issue 21: across the hosts commands come periods late (and a lost datagram costs a
+    # heartbeat more); the plant refuses those beyond the controller's delay limit and the
+    # controller predicts over the lag the plant reports
+    bag = tmp_path / 'bag'
+    if percent:
+        lab.loss('plant', percent)
+    outputs = loop.run(plant=['duration:=4.0'], controller=[f'controller.eps:={eps}'],
+                       monitor=[f'bag_path:={bag}'])
+    _check_outputs(outputs)
+    plant = netlab.last_json(outputs['plant'][1])['plant']
+    monitor = netlab.last_json(outputs['monitor'][1])['monitor']
+    states = [m for _, m in read_bag(bag)[0]['/joint_states']]
+    check_safe_realtime_run(plant, eps, states=states)
+    assert plant['states_published'] == 4001
+    assert monitor['states_lost'] == 4001 - len({stamp(m) for m in states})
+    print(f"realtime, {percent} % loss, eps {eps}: braked {plant['periods_braked']}, lag p99 "
+          f"{plant['answer_lag_p99']}, residual delays {plant['residual_delay_periods']}, "
+          f"slips {plant['ticks_slipped']}, final error {monitor.get('output_error_final')}")
 
 
 def _loopback_packets(lab, host):

@@ -3,6 +3,7 @@
 import ast
 import json
 import math
+import os
 from pathlib import Path
 import signal
 
@@ -109,14 +110,19 @@ def test_signal_to_the_monitor_leaves_a_complete_bag(processes, tmp_path, sig):
     # let the source run to its end, then signal the monitor
     plant_out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
-    published = last_json(plant_out)['plant']['states_published']
+    stats = last_json(plant_out)['plant']
+    published = stats['states_published']
     assert published == 1501
     code, monitor_out, err = processes.stop(monitor, sig)
     assert code == 0, err
     assert (bag / 'metadata.yaml').is_file()
     messages, _ = read_bag(bag)
-    assert len(messages['/joint_states']) == published
-    assert last_json(monitor_out)['monitor']['messages']['/joint_states'] == published
+    # every state, and every one the plant sent again (a lockstep stall of command_timeout
+    # on a loaded machine: a WARN, and a second copy in the bag)
+    states = messages['/joint_states']
+    assert sorted({stamp(m) for _, m in states}) == [k * 1_000_000 for k in range(published)]
+    assert len(states) == published + stats['states_resent']
+    assert last_json(monitor_out)['monitor']['messages']['/joint_states'] == len(states)
     processes.stop(controller)
 
 
@@ -241,3 +247,24 @@ def test_the_controller_describes_the_radius_the_monitor_judges_by():
     assert metrics.membership_radius(described['radius'], 1e-3) == described['radius']
     fuzzy = node.build(calm.with_values({'controller.method': 'fuzzy'})).description
     assert fuzzy['radius'] is None and 'not applicable' in fuzzy['radius_source']
+
+
+@pytest.mark.parametrize('environment, expected', [
+    ({}, 'packaged'),
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/my/profile.xml'}, '/my/profile.xml'),
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': ''}, ''),              # Fast DDS's own defaults
+    ({'FASTDDS_DEFAULT_PROFILES_FILE': '/my/profile.xml'}, None),
+])
+def test_the_nodes_load_the_packaged_fast_dds_profile_unless_told_otherwise(
+        monkeypatch, environment, expected):
+    from flma_ros.ros.runtime import set_process_defaults
+    for name in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in environment.items():
+        monkeypatch.setenv(name, value)
+    set_process_defaults()
+    got = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+    if expected == 'packaged':
+        assert Path(got).resolve() == (REPO / 'config' / 'fastdds_loop.xml').resolve()
+    else:
+        assert got == expected

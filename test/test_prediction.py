@@ -201,8 +201,8 @@ def test_the_auto_horizon_follows_the_reported_lag_with_a_margin_and_shrinks_slo
     assert horizon.update(5, 2.0) == 6
 
 
-@pytest.mark.parametrize('mode, expected', [('fixed', 7), ('off', 0)])
-def test_fixed_and_off_horizons_ignore_the_lag(mode, expected):
+@pytest.mark.parametrize('mode, expected', [('fixed', 7), ('none', 0)])
+def test_fixed_and_no_horizons_ignore_the_lag(mode, expected):
     horizon = Horizon(mode, 7)
     assert [horizon.update(lag, t) for t, lag in enumerate((None, 0, 9, 3))] == [expected] * 4
 

@@ -84,7 +84,9 @@ def test_realtime_with_its_deadlines_met_equals_lockstep(processes, tmp_path):
 def test_deadline_zero_acts_one_period_late_and_the_plant_says_the_controller_assumed_none(
         processes, peer, tmp_path):
     peer.listen('/diagnostics', DiagnosticArray)
-    stats, states = _run_on_time(processes, tmp_path, ['command_deadline:=0.0'], peer=peer)
+    # the plant's own delay: the controller does not predict over it
+    stats, states = _run_on_time(processes, tmp_path, ['command_deadline:=0.0'],
+                                 ['controller.prediction.mode:=none'], peer=peer)
     # the result is the offline loop with one period of delay (alpha T / eps = 5 is barely
     # stable there: |z| = 0.997), as far as no command came later still
     n = _compare_until_late(stats, states, offline_fig2(2.0, PERIOD, delay=1, eps=EPS))

@@ -244,20 +244,22 @@ def test_plant_rejects_bad_commands_and_times_out_to_zero_torque(processes, peer
 
 def test_commands_on_time_after_a_timeout_end_it_at_once(processes, peer):
     # 50 Hz with a 16 ms deadline: the peer answers each state within its period, so that
-    # ticks rarely find a period without a command; the answers themselves must end the
-    # timeout, within a few periods of the first of them
+    # ticks rarely find a period without a command; the first answer itself must end the
+    # timeout (the plant says which command did: how many periods that took is the
+    # machine's speed, not the plant's promise)
     period = 0.02
     plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
                             f'rate:={1 / period}', 'command_deadline:=0.016',
                             'command_timeout:=0.2', 'timeout_action:=zero')
     peer.listen('/diagnostics', DiagnosticArray)
     pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 100)
-    answering, newest = [True], [0]
+    answering, newest, first = [True], [0], []
 
     def answer(state):
         newest[0] = max(newest[0], stamp(state))
         if answering[0]:
             pub.publish(command_message(VALID, stamp(state)))
+            first.append(stamp(state))
 
     peer.node.create_subscription(JointState, '/joint_states', answer, 100)
 
@@ -269,13 +271,17 @@ def test_commands_on_time_after_a_timeout_end_it_at_once(processes, peer):
     answering[0] = False
     peer.spin(30, lambda: message() == 'command timeout')
     assert message() == 'command timeout'
-    resumed = newest[0] * 1e-9
+    first.clear()
     answering[0] = True
     peer.spin(30, lambda: message() != 'command timeout')
     status, values = _plant_status(peer)
     assert status.message == 'running'
-    assert float(values['t']) <= resumed + 3 * period, \
-        f'the timeout ended at t = {values["t"]} s, answers came from t = {resumed:.2f} s'
+    # the status that ended it came with the first answer after the timeout, no later one
+    assert first and float(values['timeout_ended_by']) == pytest.approx(first[0] * 1e-9,
+                                                                        abs=1e-12), \
+        f'the timeout ended with the answer to {values["timeout_ended_by"]} s, the first ' \
+        f'answer after it was to {first[0] * 1e-9} s'
+    assert float(values['t']) >= first[0] * 1e-9 - 1e-9         # its state had come
     code, out, err = processes.stop(plant)
     assert code == 0, err
     stats = last_json(out)['plant']

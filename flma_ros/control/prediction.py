@@ -21,7 +21,7 @@ first state and after a gap longer than the window, and when h grows it is
 extended by the new periods; the first state after a (re)build is answered
 with the commands of every period k..k+h, so that no period lacks one.
 
-``Horizon`` chooses h: ``off`` (0: answer for the state's own period),
+``Horizon`` chooses h: ``none`` (0: answer for the state's own period),
 ``fixed`` (``max_horizon``), or ``auto``, from the lag the plant reports
 (``answer_lag_p99``: 99 % of the commands of the last second reached the
 plant within that many periods of their state): 0 while the lag is 0 or
@@ -46,7 +46,7 @@ from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.sim.model_engine import integrate_period
 import numpy as np
 
-MODES = ('auto', 'fixed', 'off')
+MODES = ('auto', 'fixed', 'none')      # not 'off': YAML (and -p) reads off as false
 #: commands kept to tell which one the plant applied (``Predictor.residual``)
 SENT_KEPT = 256
 
@@ -192,11 +192,11 @@ class Predictor:
 
 class Horizon:
     """
-    The prediction horizon [periods]: off, fixed, or auto from the plant's reported lag.
+    The prediction horizon [periods]: none, fixed, or auto from the plant's reported lag.
 
     Parameters
     ----------
-    mode : {'auto', 'fixed', 'off'}
+    mode : {'auto', 'fixed', 'none'}
     max_horizon : int
         ``fixed``: the horizon; ``auto``: the largest.
     hold : float

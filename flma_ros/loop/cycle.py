@@ -56,6 +56,8 @@ class PlantCycle:
         self.first_late = None          # the first period that was late
         self.newest_lead = None         # acts - answers of the newest command (its horizon)
         self.last_refused = None        # (period, residual) of the newest refusal
+        self.reported_lag = None        # the lag p99 the last statistics said
+        self._lag_rose = False          # a lag above it came since
 
     def receive(self, tau, answers: Optional[int], acts: Optional[int], first: int) -> str:
         """Schedule a command that can act from period ``first``; return '' or why not."""
@@ -63,7 +65,22 @@ class PlantCycle:
         if not problem and answers is not None:
             self.lags.add(first - answers, answers)
             self.newest_lead = (answers if acts is None else acts) - answers
+            self._lag_rose |= self.reported_lag is None or first - answers > self.reported_lag
         return problem
+
+    def lag_grew(self) -> bool:
+        """
+        Return whether the lag p99 is above the one last reported (``statistics``).
+
+        The controller predicts over the lag the plant reports: a plant that reports
+        at once when it grows (not only every diagnostics period) spares it periods
+        of commands that come too late.
+        """
+        if not self._lag_rose:
+            return False
+        self._lag_rose = False
+        p99 = self.lags.percentile(99)
+        return p99 is not None and (self.reported_lag is None or p99 > self.reported_lag)
 
     def has_own(self, period: int) -> bool:
         """Return whether the command meant for ``period`` came in time for it."""
@@ -103,12 +120,13 @@ class PlantCycle:
                         refused, late)
 
     def statistics(self) -> dict:
-        """Return the counts for a summary or /diagnostics (plain data)."""
+        """Return the counts for a summary or /diagnostics (plain data): the lag is reported."""
         counts = self.periods
+        self.reported_lag = self.lags.percentile(99)
         return {'residual_delay_periods': {str(k): v
                                            for k, v in sorted(counts.residual_delays.items())},
                 'commands_too_old': counts.too_old, 'periods_braked': counts.braked,
                 'periods_without_command': counts.without_command,
-                'answer_lag_p99': self.lags.percentile(99), 'answer_lag_max': self.lags.largest,
+                'answer_lag_p99': self.reported_lag, 'answer_lag_max': self.lags.largest,
                 'command_horizon': self.newest_lead, 'max_delay_periods': self.limit,
                 'delay_periods': {str(k): v for k, v in sorted(self.delays.items())}}

@@ -11,8 +11,9 @@ the controller's limit: it brakes for that period); the controller answers
 every state with a ``Predictor`` of horizon ``horizon``: a number of periods
 (0: none), or a ``Horizon`` that the plant's lag report updates every
 ``report`` periods (p99 of the last second's lags, as the plant node's
-/diagnostics say it) and that each state's applied torque raises (as the
-controller node does it). As in the plant node, the clock starts with the
+/diagnostics say it; at once, but not within ``report`` / 10 periods of the
+last, when it grew, as the plant node does) and that each state's applied
+torque raises (as the controller node does it). As in the plant node, the clock starts with the
 answer to state 0, so that period 0 has its command whatever the lag. Used
 by the tests and ``bench/bench_delay.py``.
 """
@@ -87,14 +88,15 @@ def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float
     q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
     rec = {name: np.full((n_steps + 1, q.size), np.nan) for name in ('q', 'qd', 'tau')}
     horizons = np.zeros(n_steps, dtype=int)
-    diverged, arrival, tau = False, 0, None
+    diverged, arrival, tau, reported = False, 0, None, 0
     for k in range(n_steps + 1):
         rec['q'][k], rec['qd'][k] = q, qd
         if k == n_steps:
             break
         if chooser is not None:
-            if k and k % report == 0:
-                chooser.update(cycle.lags.percentile(99), k * period)
+            if k - reported >= report or (k - reported >= report // 10 and cycle.lag_grew()):
+                chooser.update(cycle.statistics()['answer_lag_p99'], k * period)
+                reported = k
             if tau is not None:
                 chooser.raise_for(predictor.late_delay(k - 1, tau))
         horizons[k] = chooser.value if chooser is not None else int(horizon)

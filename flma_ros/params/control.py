@@ -104,8 +104,8 @@ class PredictionSettings(Group):
     mode: str = param('str', 'auto: predict over the lag the plant reports (its p99 over the '
                       'last second, plus one period; raised at once by a command that acted '
                       'late; none while every command comes in time, as in lockstep); fixed: '
-                      'over max_horizon periods; off: answer each state for its own period',
-                      choices=('auto', 'fixed', 'off'))
+                      'over max_horizon periods; none: answer each state for its own period',
+                      choices=('auto', 'fixed', 'none'))
     max_horizon: int = param('int', 'the largest prediction horizon (auto), or the horizon '
                              '(fixed)', 'periods', minimum=0, maximum=1000)
 

@@ -110,7 +110,9 @@ class ControllerNode(FlmaNode):
         t = period * self.period_ns * 1e-9
         tau = cfg.controller.torque(t, q, qd, cfg.reference.sample(t))
         limit = cfg.effort_limit
-        return tau if limit is None else np.clip(tau, -limit, limit)
+        if limit is None or not np.isfinite(tau).all():      # never published (on_state)
+            return tau
+        return np.clip(tau, -limit, limit)
 
     def publish_settings(self) -> None:
         """Publish what the controller runs on /flma/controller_settings (latched)."""

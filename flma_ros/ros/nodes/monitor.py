@@ -134,7 +134,7 @@ class MonitorNode(FlmaNode):
         self._last_input = None          # monotonic time of the last state
         self._received_at = time.monotonic()
         self.get_logger().info(f'recording to {self.recorder.path} ({monitor.storage}, log time '
-                               f'{monitor.bag_time}); judging against the controller\'s settings')
+                               f'{monitor.bag_time}); it judges by what the controller publishes')
 
     def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
         """Return the joints and the membership tolerance."""

@@ -62,6 +62,8 @@ from std_msgs.msg import Float64MultiArray, String
 
 #: seconds a refusal of a too old command keeps the plant's status at WARN
 REFUSAL_SHOWN = 1.0
+#: a lag p99 that grew is published at once, but not within this many seconds of the last
+LAG_REPORT_GAP = 0.02
 
 #: what the timeout actions do, for the log line
 TIMEOUT_ACTIONS = {'zero': 'applying zero torque', 'hold': 'holding the last command',
@@ -125,6 +127,7 @@ class PlantNode(LockstepPlant, FlmaNode):
         self._sim_time = self.get_parameter('use_sim_time').value
         self._last_valid_ns = None       # monotonic arrival of the newest valid command
         self._refused_at = None          # monotonic time of the newest refusal
+        self._diagnostics_ns = 0         # monotonic time of the newest /diagnostics
         self._integrated = False         # period k - 1 has been integrated, state k not sent
         self._timed_out = False
         self._stalled_since = None       # lockstep: monotonic time of the unanswered state
@@ -402,6 +405,8 @@ class PlantNode(LockstepPlant, FlmaNode):
                          'dropped a command meant for a period too far ahead', warn=False)
             return
         self._last_valid_ns = now
+        if self.cycle.lag_grew() and now - self._diagnostics_ns > LAG_REPORT_GAP * 1e9:
+            self.publish_diagnostics()           # the controller predicts over the new lag
         if answers in self._sent:
             self.latency.add(now - self._sent[answers])
         if acts is not None and acts // period < first:
@@ -515,6 +520,7 @@ class PlantNode(LockstepPlant, FlmaNode):
     def publish_diagnostics(self):
         """Count the command publishers, then publish the status."""
         self.command_publishers = self._command_publishers()
+        self._diagnostics_ns = time.monotonic_ns()
         return super().publish_diagnostics()
 
     def statistics(self) -> dict:
