@@ -157,11 +157,17 @@ def check_safe_realtime_run(plant: dict, eps: float, rate: float = 1000.0, state
     """
     assert plant['diverged'] is False, f'diverged: {plant}'
     limit = DELAY_LIMIT_1KHZ.get(eps) if rate == 1000.0 else plant['max_delay_periods']
-    assert plant['max_delay_periods'] == limit
-    residuals = {int(k): v for k, v in plant['residual_delay_periods'].items()}
-    periods = sum(residuals.values()) + plant['periods_braked'] + plant['periods_without_command']
-    assert periods == plant['states_published'] - 1, plant
+    # no command acted later than the law tolerates (a plant without residual delays in its
+    # summary, the one before issue 21, applied every command with its whole delay)
+    residuals = {int(k): v for k, v in plant.get('residual_delay_periods',
+                                                 plant['delay_periods']).items()}
     assert max(residuals, default=0) <= limit, residuals
+    assert plant['max_delay_periods'] == limit
+    periods = sum(residuals.values()) + plant['periods_braked'] + plant['periods_without_command']
+    # a run stopped early may have integrated the period of its last state already (its
+    # command had come): the next state was not published yet
+    published = plant['states_published']
+    assert periods == published - 1 or not plant['finished'] and periods == published, plant
     assert plant['commands_too_old'] <= plant['periods_braked']
     assert plant['ticks_slipped'] >= 0 and plant['slipped_s'] >= 0.0
     period = 1.0 / rate
