@@ -216,9 +216,10 @@ def test_realtime_across_three_hosts_converges(lab, loop, tmp_path):
           f"{plant['delay_periods']}, plant link {lab.counters('plant')}")
 
 
-@pytest.mark.skipif(NFT_REASON is not None, reason=str(NFT_REASON))
 @pytest.mark.parametrize('eps', [0.01, 1.0])
-@pytest.mark.parametrize('percent', [0, 1, 10])
+@pytest.mark.parametrize('percent', [0, pytest.param(1, marks=pytest.mark.skipif(
+    NFT_REASON is not None, reason=str(NFT_REASON))), pytest.param(10, marks=pytest.mark.skipif(
+        NFT_REASON is not None, reason=str(NFT_REASON)))])
 def test_realtime_across_three_hosts_under_loss_never_diverges(lab, loop, tmp_path, percent,
                                                                eps):
     # issue 21: across the hosts commands come periods late (and a lost datagram costs a

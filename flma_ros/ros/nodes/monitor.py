@@ -121,7 +121,8 @@ class MonitorNode(FlmaNode):
         self.received = dict.fromkeys(inputs, 0)
         self.invalid = 0
         self.unpaired = 0               # states or references dropped without their partner
-        self.states_lost = 0            # states the monitor never received (stamp gaps)
+        self.states_lost = 0            # states the monitor never received (stamp gaps seen)
+        self.states_received = 0        # distinct states received
         self.states_repeated = 0        # states received again (a lockstep plant resending)
         self._last_stamp = None         # newest state stamp: "now" in simulation time
         self.last_problem = ''
@@ -228,29 +229,38 @@ class MonitorNode(FlmaNode):
         self.plant_published = plant_published(msg, self.plant_published)
 
     def _count_gap(self, stamp: int):
-        """Count the states missing between this one and the previous (by the loop's period)."""
-        last, self._last_stamp = self._last_stamp, stamp
-        rate = (self.controller_settings or {}).get('rate')
-        if last is None or not rate:
-            return
-        if stamp <= last:
+        """Count a new state (or one received again); warn of those missing before it."""
+        last = self._last_stamp
+        if last is not None and stamp <= last:
             self.states_repeated += 1
             return
-        missing = round((stamp - last) * rate * 1e-9) - 1
+        self._last_stamp = stamp
+        self.states_received += 1
+        rate = (self.controller_settings or {}).get('rate')
+        if not rate:
+            return
+        missing = round((stamp - last) * rate * 1e-9) - 1 if last is not None \
+            else round(stamp * rate * 1e-9)
         if missing > 0:
             self.states_lost += missing
             self.get_logger().warning(f'{missing} states never arrived before t = '
-                                      f'{stamp * 1e-9:.3f} s ({self.states_lost} in all): the '
+                                      f'{stamp * 1e-9:.3f} s ({self.lost} in all): the '
                                       'monitor fell behind the loop', throttle_duration_sec=1.0)
 
     @property
     def lost(self) -> int:
-        """Return the states never received: gaps, and the end of the run that never came."""
+        """
+        Return the states never received: before the newest one, and the end that never came.
+
+        Counted from the states received once each (in order, keep-last), so that
+        states lost before the controller's settings told the rate count too; the
+        end is known from the plant's final count.
+        """
         rate = (self.controller_settings or {}).get('rate')
-        if self.plant_published is None or not rate or self._last_stamp is None:
+        if not rate or self._last_stamp is None:
             return self.states_lost
-        last = round(self._last_stamp * rate * 1e-9)
-        return self.states_lost + max(0, self.plant_published - 1 - last)
+        newest = round(self._last_stamp * rate * 1e-9)
+        return max(newest + 1, self.plant_published or 0) - self.states_received
 
     def _pair(self, stamp: int, state=None, reference=None):
         """Match a state and the reference with the same stamp, whichever comes first."""
