@@ -50,12 +50,13 @@ def run(eps: float, delay: int, mode: str, duration: float) -> dict:
     controller = FeedbackLinearization(model, eps, 50.0, 'exact', period=PERIOD)
     limit = controller.delay_limit(PERIOD)
     q0, qd0 = initial_state()
-    options = {'hold, no refusal': dict(horizon=0, limit=None),
-               'hold, refusal': dict(horizon=0, limit=limit),
-               'prediction h = d': dict(horizon=delay, limit=limit),
-               'prediction auto': dict(horizon=Horizon('auto', 1000), limit=limit),
-               'auto, model 20 % off': dict(horizon=Horizon('auto', 1000), limit=limit,
-                                            plant=model.scaled(0.2))}[mode]
+    auto = Horizon('auto', 1000)
+    options = {'hold, no refusal': {'horizon': 0, 'limit': None},
+               'hold, refusal': {'horizon': 0, 'limit': limit},
+               'prediction h = d': {'horizon': delay, 'limit': limit},
+               'prediction auto': {'horizon': auto, 'limit': limit},
+               'auto, model 20 % off': {'horizon': auto, 'limit': limit,
+                                        'plant': model.scaled(0.2)}}[mode]
     result = run_delayed_loop(controller, ConstantReference(math.pi / 6), q0, qd0, duration,
                               PERIOD, lags=delay, **options)
     run_, counts = result.result, result.counts
@@ -101,9 +102,10 @@ def main(argv=None) -> int:
             print(f'| {d} | ' + ' | '.join(cell(results[eps][mode][d]) for mode in MODES)
                   + ' |', flush=True)
     if args.json:
-        Path(args.json).write_text(json.dumps({f'{eps:g}': {mode: {str(d): v for d, v in r.items()}
-                                                           for mode, r in by_mode.items()}
-                                               for eps, by_mode in results.items()}, indent=1))
+        plain = {f'{eps:g}': {mode: {str(d): v for d, v in by_delay.items()}
+                              for mode, by_delay in by_mode.items()}
+                 for eps, by_mode in results.items()}
+        Path(args.json).write_text(json.dumps(plain, indent=1))
     return 0
 
 

@@ -49,7 +49,7 @@ def run(eps: float, seconds: float, busy: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         spinners = [subprocess.Popen([sys.executable, '-c', 'while 1: pass'])
                     for _ in range(busy)]
-        pipes = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        pipes = {'stdout': subprocess.PIPE, 'stderr': subprocess.PIPE, 'text': True, 'env': env}
         controller = subprocess.Popen(_node('controller', f'controller.eps:={eps}'), **pipes)
         monitor = subprocess.Popen(_node('monitor', f'bag_path:={tmp}/bag'), **pipes)
         try:
@@ -77,11 +77,12 @@ def row(result: dict) -> str:
     periods = max(plant.get('states_published', 1) - 1, 1)
     residuals = {int(k): v for k, v in plant.get('residual_delay_periods', {}).items()}
     late = sum(v for k, v in residuals.items() if k > 0)
+    diverged = 'yes' if plant.get('diverged') else 'no'
     return (f"| {result['eps']:g} | {result['busy']} | {result['load_before']:.1f} | "
-            f"{'yes' if plant.get('diverged') else 'no'} (exit {result['code']}) | "
+            f"{diverged} (exit {result['code']}) | "
             f"{100 * plant.get('periods_braked', 0) / periods:.1f} % "
             f"({plant.get('commands_too_old', 0)} too old) | "
-            f"{100 * late / periods:.1f} % (max {max(residuals, default=0)}) | "
+            f'{100 * late / periods:.1f} % (max {max(residuals, default=0)}) | '
             f"{plant.get('ticks_slipped')} ({plant.get('slipped_s', 0):.1f} s) | "
             f"{plant.get('answer_lag_p99')} / {plant.get('answer_lag_max')} | "
             f"{ctrl.get('horizon')} | {monitor.get('output_error_final', float('nan')):.1e} / "
@@ -97,7 +98,7 @@ def main(argv=None) -> int:
     parser.add_argument('--repeats', type=int, default=1, help='runs per eps (1)')
     parser.add_argument('--json', metavar='FILE', help='also write every result to FILE')
     args = parser.parse_args(argv)
-    print(f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} CPUs, "
+    print(f'{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} CPUs, '
           f'{args.seconds:g} s at 1 kHz per run', flush=True)
     results = []
     for _ in range(args.repeats):
