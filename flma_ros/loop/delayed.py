@@ -43,6 +43,23 @@ def _lag(lags, k: int) -> int:
     return int(lags[min(k, len(lags) - 1)])
 
 
+def _law(controller: Controller, reference, period: float, effort_limit: Optional[float]):
+    """Return the predictor's law: the torque at the start of period j, clipped."""
+    def law(j, q, qd):
+        t = j * period
+        tau = controller.torque(t, q, qd, reference.sample(t))
+        return tau if effort_limit is None else np.clip(tau, -effort_limit, effort_limit)
+    return law
+
+
+def _integrate(plant, decision, t: float, q, qd, period: float, substeps: int):
+    """Return (torque, q, qd) after one period as the plant integrates ``decision``."""
+    if decision.action == BRAKE:                 # the joints stop and hold
+        return np.zeros_like(q), q, np.zeros_like(qd)
+    tau = decision.tau if decision.action == COMMAND else np.zeros_like(q)
+    return (tau,) + tuple(integrate_period(plant, t, q, qd, tau, period, substeps))
+
+
 def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float,
                      period: float, lags=0, horizon=0, limit: Optional[int] = None,
                      plant=None, substeps: int = 1, effort_limit: Optional[float] = None,
@@ -62,7 +79,9 @@ def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float
     limit : int, optional
         The plant refuses a command whose residual delay is beyond this (brakes).
     plant : ArmDynamics, optional
-        The simulated arm (the controller's model by default), RK4 with ``substeps``.
+        The simulated arm (the controller's model by default).
+    substeps : int
+        RK4 steps per period, of the plant and of the controller's prediction.
     effort_limit : float, optional
         Torques are clipped to +-effort_limit [N m] by the controller.
     max_speed : float
@@ -74,13 +93,8 @@ def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float
     model = controller.model
     plant = plant if plant is not None else model
     n_steps = int(round(duration / period))
-
-    def law(j, q, qd):
-        t = j * period
-        tau = controller.torque(t, q, qd, reference.sample(t))
-        return tau if effort_limit is None else np.clip(tau, -effort_limit, effort_limit)
-
-    predictor = Predictor(law, model, period, substeps)
+    predictor = Predictor(_law(controller, reference, period, effort_limit), model, period,
+                          substeps)
     chooser = horizon if isinstance(horizon, Horizon) else None
     cycle = PlantCycle(1.0 / period, lead=n_steps + 1000)
     cycle.limit = limit
@@ -106,12 +120,8 @@ def run_delayed_loop(controller: Controller, reference, q0, qd0, duration: float
         while in_flight and in_flight[0][0] <= k:
             first, acts, u, answers = in_flight.pop(0)
             cycle.receive(u, answers, acts, first)
-        decision = cycle.choose(k)
-        if decision.action == BRAKE:             # the joints stop and hold
-            tau, q_new, qd_new = np.zeros_like(q), q, np.zeros_like(qd)
-        else:
-            tau = decision.tau if decision.action == COMMAND else np.zeros_like(q)
-            q_new, qd_new = integrate_period(plant, k * period, q, qd, tau, period, substeps)
+        tau, q_new, qd_new = _integrate(plant, cycle.choose(k), k * period, q, qd, period,
+                                        substeps)
         rec['tau'][k] = tau
         if not (np.isfinite(q_new).all() and np.isfinite(qd_new).all()
                 and np.abs(qd_new).max() <= max_speed):
