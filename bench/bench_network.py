@@ -262,6 +262,8 @@ def main(argv=None) -> int:
             ('3 hosts, UDP, profile', 'hosts', 0, profile, d, 0.1),
             ('3 hosts, UDP, profile, 1 % loss', 'hosts', 1, profile, d, 0.1),
             ('3 hosts, UDP, profile, 10 % loss', 'hosts', 10, profile, d, 0.1),
+            ("3 hosts, UDP, the nodes' defaults (the profile), 10 % loss", 'hosts', 10, None,
+             d, 0.1),
             ('3 hosts, UDP, profile, 10 % loss, command_timeout 0.01 s', 'hosts', 10, profile,
              d, 0.01),
             ('3 hosts, UDP, profile, 10 % loss, command_timeout 0.004 s', 'hosts', 10, profile,

@@ -120,3 +120,35 @@ def test_bad_scheduling_is_one_line_and_exit_2(processes, parameters, message):
     proc = processes.start('plant', *parameters)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and message in err
+
+
+def test_predicted_commands_that_arrive_before_their_period_equal_the_delay_free_loop(
+        processes, tmp_path):
+    # 100 Hz, eps = 0.1 (alpha T / eps = 5, as the Fig. 2 gain at 1 kHz): the controller
+    # predicts 2 periods ahead and every command has 20 ms to arrive; the model engine is
+    # the controller's own model, so the prediction is exact and the loop equals the
+    # offline one without delay, up to the first period whose command came late
+    rate = ('rate:=100.0', 'controller.eps:=0.1')
+    bag = tmp_path / 'bag'
+    controller = processes.start('controller', FIFO, *rate, 'controller.prediction.mode:=fixed',
+                                 'controller.prediction.max_horizon:=2')
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', 'duration:=2.0', 'wait_for_subscribers:=2', FIFO, *rate,
+                            'command_deadline:=0.008')
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    for proc in (controller, monitor):
+        code, _, proc_err = processes.stop(proc)
+        assert code == 0, proc_err
+    stats = last_json(out)['plant']
+    states = [m for _, m in read_bag(bag)[0]['/joint_states']]
+    assert stats['command_horizon'] == 2 and stats['states_published'] == 201
+    late = stats['first_missed_at']
+    n = len(states) if late is None else int(round(late / 0.01)) + 1
+    assert n >= 100, f'the loop ran late after {n} periods: {stats}'
+    assert [stamp(m) for m in states[:n]] == [k * 10_000_000 for k in range(n)]
+    offline = offline_fig2(2.0, 0.01, eps=0.1)
+    np.testing.assert_allclose([m.position for m in states[:n]], offline.q[:n], rtol=0, atol=1e-9)
+    np.testing.assert_allclose([m.velocity for m in states[:n]], offline.qd[:n], rtol=0,
+                               atol=1e-9)
+    assert stats['residual_delay_periods'].get('0', 0) >= n - 1
