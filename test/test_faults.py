@@ -529,6 +529,19 @@ def test_a_bad_command_line_gets_one_line_and_exit_2(processes, exe, args, messa
     assert err.startswith(f'{exe}: ') and message in err
 
 
+@pytest.mark.parametrize('exe', ['plant', 'controller'])
+def test_a_joint_without_an_effort_limit_is_refused_in_one_line(processes, tmp_path, exe):
+    urdf = tmp_path / 'arm.urdf'
+    urdf.write_text((HERE.parent / 'urdf' / 'flma.urdf').read_text().replace(
+        'effort="50000"', 'effort="0"', 1))
+    proc = processes.start(exe, f'urdf_path:={urdf}')
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert err.strip() == (f'{exe}: joint joint1 of {urdf} has no effort limit (<limit effort> '
+                           'absent or 0): give effort_limit for it [N m], or set '
+                           'unlimited_effort: true')
+
+
 def test_a_bad_monitor_parameter_leaves_no_bag(processes, tmp_path):
     bag = tmp_path / 'bag'
     proc = processes.start('monitor', f'bag_path:={bag}', 'nice:=abc')

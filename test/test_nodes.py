@@ -268,3 +268,25 @@ def test_the_nodes_load_the_packaged_fast_dds_profile_unless_told_otherwise(
         assert Path(got).resolve() == (REPO / 'config' / 'fastdds_loop.xml').resolve()
     else:
         assert got == expected
+
+
+def test_with_sim_time_the_plants_diagnostics_are_stamped_as_its_states(processes, tmp_path):
+    # the launch file sets use_sim_time where the plant publishes /clock: the plant's
+    # /diagnostics then carry the simulation time of its newest state, the clock of
+    # /joint_states, not its wall clock nor its own /clock as it heard it back
+    bag = tmp_path / 'bag'
+    controller = processes.start('controller', 'use_sim_time:=true')
+    monitor = processes.start('monitor', f'bag_path:={bag}', 'use_sim_time:=true')
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=1.0', 'use_sim_time:=true',
+                            'wait_for_subscribers:=2')
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    for proc in (controller, monitor):
+        code, _, proc_err = processes.stop(proc)
+        assert code == 0, proc_err
+    statuses = [(stamp_ns, {kv.key: kv.value for kv in status.values})
+                for _, stamp_ns, status in bag_statuses(read_bag(bag)[0], 'flma_ros/plant')]
+    running = [(s, v) for s, v in statuses if float(v['t']) > 0]
+    assert running, 'no status of the running plant was recorded'
+    for stamp_ns, values in running:
+        assert stamp_ns == round(float(values['t']) * 1e9)

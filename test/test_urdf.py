@@ -202,3 +202,34 @@ def test_bad_sources_are_named(tmp_path):
         ArmDescription.from_file(ARM7, ARM7_JOINTS).lock_positions([0.0])
     with pytest.raises(JointNameError, match='not locked joints'):
         ArmDescription.from_file(ARM7, ARM7_JOINTS).lock_positions({'joint1': 0.0})
+
+
+def _loop(effort_limit=(0.0,), unlimited=False):
+    from flma_ros.params import LoopSettings
+    return LoopSettings.default().replace(effort_limit=tuple(effort_limit),
+                                          unlimited_effort=unlimited)
+
+
+def test_the_flma_has_a_finite_effort_limit_above_the_papers_peak():
+    from flma_ros.sim.engine import loop_effort_limits
+    caps = loop_effort_limits(ArmDescription.load(), _loop())
+    # above the largest torque of the paper's scenarios: Fig. 2 in continuous time asks
+    # 30153 N m (docs/results/results.json), sampled at 1 kHz 5986 N m
+    assert caps.tolist() == [50000.0] * 4 and caps.min() > 30153.0
+
+
+def test_a_joint_without_an_effort_limit_is_refused_unless_the_user_says():
+    from flma_ros.sim.engine import loop_effort_limits
+    text = FLMA.read_text().replace('effort="50000"', 'effort="0"', 2)  # joint1, joint2
+    description = ArmDescription(text, source='arm.urdf')
+    with pytest.raises(ValueError) as raised:
+        loop_effort_limits(description, _loop())
+    message = str(raised.value)
+    assert message == ('joints joint1, joint2 of arm.urdf have no effort limit (<limit effort> '
+                       'absent or 0): give effort_limit for them [N m], or set '
+                       'unlimited_effort: true')
+    # a limit for those joints, or the word that they have none
+    assert loop_effort_limits(description, _loop([10.0, 20.0, 0.0, 0.0])).tolist() == \
+        [10.0, 20.0, 50000.0, 50000.0]
+    assert loop_effort_limits(description, _loop(unlimited=True)).tolist() == \
+        [np.inf, np.inf, 50000.0, 50000.0]
