@@ -19,7 +19,7 @@ memory, localhost discovery). The three hosts share this machine's CPUs.
 
 Needs root (network namespaces) and the nft client (apt-get install nftables).
 Usage: python bench/bench_network.py [--repeats N] [--duration S] [--realtime S]
-       [--quick] [--json FILE]
+       [--quick] [--only lockstep|realtime] [--json FILE]
 """
 
 from datetime import datetime, timezone
@@ -197,8 +197,12 @@ def realtime(where, loss, profile, seconds, eps, rate):
     worst = max((float(np.abs(np.array(states[s].position) + np.array(states[s].velocity)
                               - np.array(references[s].position)).max()) for s in after),
                 default=math.nan)
+    residuals = [int(d) for d in plant.get('residual_delay_periods', {})]
     return {'steps': steps, 'missed': plant.get('missed_deadlines'),
             'missed_pct': 100.0 * plant.get('missed_deadlines', 0) / steps,
+            'braked_pct': 100.0 * plant.get('periods_braked', 0) / steps,
+            'lag_p99': plant.get('answer_lag_p99'), 'residual_max': max(residuals, default=None),
+            'slipped': plant.get('ticks_slipped'),
             'delay_p50': delay_quantile(0.5), 'delay_p99': delay_quantile(0.99),
             'delay_max': ordered[-1] if ordered else None,
             'latency_p50': plant.get('latency_ms_p50'), 'latency_p99': plant.get('latency_ms_p99'),
@@ -238,6 +242,8 @@ def main(argv=None) -> int:
                         help='seconds of each realtime run (default 10)')
     parser.add_argument('--quick', action='store_true',
                         help='1 repeat, 2 s lockstep, 5 s realtime, no heartbeat sweep')
+    parser.add_argument('--only', choices=('lockstep', 'realtime'),
+                        help='run only the lockstep rows (and the data paths) or the realtime')
     parser.add_argument('--json', metavar='FILE', help='also write every result to FILE')
     args = parser.parse_args(argv)
     for reason in (netlab.namespaces_unavailable(), netlab.nft_unavailable()):
@@ -276,7 +282,7 @@ def main(argv=None) -> int:
         if not netem:
             configs += [(f'3 hosts, UDP, profile, {ms} ms latency', 'hosts-delay', ms, profile,
                          min(d, 1.0), 0.1) for ms in (2, 10)]
-        for repeat in range(args.repeats):
+        for repeat in range(args.repeats if args.only != 'realtime' else 0):
             batch = configs + (slow if repeat == 0 else [])
             for name, where, loss, prof, duration, timeout in batch:
                 print(f'[{time.monotonic() - started:6.0f} s] lockstep {repeat + 1}: {name}',
@@ -288,7 +294,8 @@ def main(argv=None) -> int:
                 results['lockstep'].setdefault(name, []).append(result)
         # which path the data took
         for name, transports in (('UDPv4 forced', 'UDPv4'),
-                                 ('Fast DDS default transports', 'DEFAULT')):
+                                 ('Fast DDS default transports', 'DEFAULT')) \
+                if args.only != 'realtime' else ():
             print(f'[{time.monotonic() - started:6.0f} s] path: {name}', file=sys.stderr,
                   flush=True)
             results['paths'][name] = lockstep('hosts', 0, profile, 1.0, transports=transports)
@@ -311,9 +318,13 @@ def main(argv=None) -> int:
                   None, 0.01, 1000.0),
                  ('1000 Hz, eps 0.01 (Fig. 2), 3 hosts, profile', 'hosts', 0, profile, 0.01,
                   1000.0),
+                 ('1000 Hz, eps 0.01 (Fig. 2), 3 hosts, profile, 1 % loss', 'hosts', 1, profile,
+                  0.01, 1000.0),
+                 ('1000 Hz, eps 0.01 (Fig. 2), 3 hosts, profile, 10 % loss', 'hosts', 10,
+                  profile, 0.01, 1000.0),
                  ('250 Hz, eps 0.01 (Fig. 2), 3 hosts, profile', 'hosts', 0, profile, 0.01,
                   250.0)]
-        for repeat in range(args.repeats):
+        for repeat in range(args.repeats if args.only != 'lockstep' else 0):
             for name, where, loss, prof, eps, rate in rows:
                 print(f'[{time.monotonic() - started:6.0f} s] realtime {repeat + 1}: {name}',
                       file=sys.stderr, flush=True)
@@ -385,9 +396,10 @@ def print_tables(results, args, netem):
               f"{'yes' if exact else 'NO'}"
               + (f'; the monitor lost {lost} (it fell behind)' if lost else '') + ' |')
     print()
-    print('| realtime | missed deadlines | delay [periods] p50 / p99 / max | '
-          'max abs(sigma - y) after 1 s | at the end | monitor lost |')
-    print('| --- | --- | --- | --- | --- | --- |')
+    print('| realtime | periods late | braked | lag p99 [periods] | largest residual delay | '
+          'delay [periods] p50 / p99 / max | max abs(sigma - y) after 1 s | at the end | '
+          'monitor lost |')
+    print('| --- | --- | --- | --- | --- | --- | --- | --- | --- |')
     for name, runs in results['realtime'].items():
         diverged = [r for r in runs if r['diverged'] or r['code']]
         fine = [r for r in runs if r not in diverged]
@@ -397,7 +409,10 @@ def print_tables(results, args, netem):
                       + (f'; {errors}' if errors else ''))
         final = f"{max(r['sigma_error_final'] for r in fine):.1e}" if fine else '-'
         print(f"| {name} | {_median_range([r['missed_pct'] for r in runs], '{:.1f}')} % of "
-              f"{runs[0]['steps']} | {_median_range([r['delay_p50'] for r in runs])} / "
+              f"{runs[0]['steps']} | {_median_range([r['braked_pct'] for r in runs], '{:.1f}')} "
+              f"% | {_median_range([r['lag_p99'] for r in runs])} | "
+              f"{max((r['residual_max'] or 0) for r in runs)} | "
+              f"{_median_range([r['delay_p50'] for r in runs])} / "
               f"{_median_range([r['delay_p99'] for r in runs])} / "
               f"{max((r['delay_max'] or 0) for r in runs)} | {errors} | {final} | "
               f"{_median_range([r['monitor_lost'] for r in runs])} |")
