@@ -19,7 +19,7 @@ memory, localhost discovery). The three hosts share this machine's CPUs.
 
 Needs root (network namespaces) and the nft client (apt-get install nftables).
 Usage: python bench/bench_network.py [--repeats N] [--duration S] [--realtime S]
-       [--quick] [--only lockstep|realtime] [--json FILE]
+       [--quick] [--only lockstep|realtime] [--match TEXT] [--json FILE]
 """
 
 from datetime import datetime, timezone
@@ -244,6 +244,8 @@ def main(argv=None) -> int:
                         help='1 repeat, 2 s lockstep, 5 s realtime, no heartbeat sweep')
     parser.add_argument('--only', choices=('lockstep', 'realtime'),
                         help='run only the lockstep rows (and the data paths) or the realtime')
+    parser.add_argument('--match', default='', metavar='TEXT',
+                        help='run only the rows whose name contains TEXT')
     parser.add_argument('--json', metavar='FILE', help='also write every result to FILE')
     args = parser.parse_args(argv)
     for reason in (netlab.namespaces_unavailable(), netlab.nft_unavailable()):
@@ -283,7 +285,7 @@ def main(argv=None) -> int:
             configs += [(f'3 hosts, UDP, profile, {ms} ms latency', 'hosts-delay', ms, profile,
                          min(d, 1.0), 0.1) for ms in (2, 10)]
         for repeat in range(args.repeats if args.only != 'realtime' else 0):
-            batch = configs + (slow if repeat == 0 else [])
+            batch = [c for c in configs + (slow if repeat == 0 else []) if args.match in c[0]]
             for name, where, loss, prof, duration, timeout in batch:
                 print(f'[{time.monotonic() - started:6.0f} s] lockstep {repeat + 1}: {name}',
                       file=sys.stderr, flush=True)
@@ -295,7 +297,7 @@ def main(argv=None) -> int:
         # which path the data took
         for name, transports in (('UDPv4 forced', 'UDPv4'),
                                  ('Fast DDS default transports', 'DEFAULT')) \
-                if args.only != 'realtime' else ():
+                if args.only != 'realtime' and not args.match else ():
             print(f'[{time.monotonic() - started:6.0f} s] path: {name}', file=sys.stderr,
                   flush=True)
             results['paths'][name] = lockstep('hosts', 0, profile, 1.0, transports=transports)
@@ -325,7 +327,7 @@ def main(argv=None) -> int:
                  ('250 Hz, eps 0.01 (Fig. 2), 3 hosts, profile', 'hosts', 0, profile, 0.01,
                   250.0)]
         for repeat in range(args.repeats if args.only != 'lockstep' else 0):
-            for name, where, loss, prof, eps, rate in rows:
+            for name, where, loss, prof, eps, rate in (r for r in rows if args.match in r[0]):
                 print(f'[{time.monotonic() - started:6.0f} s] realtime {repeat + 1}: {name}',
                       file=sys.stderr, flush=True)
                 results['realtime'].setdefault(name, []).append(
