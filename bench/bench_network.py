@@ -19,7 +19,7 @@ memory, localhost discovery). The three hosts share this machine's CPUs.
 
 Needs root (network namespaces) and the nft client (apt-get install nftables).
 Usage: python bench/bench_network.py [--repeats N] [--duration S] [--realtime S]
-       [--quick] [--json FILE]
+       [--quick] [--only lockstep|realtime] [--match TEXT] [--json FILE]
 """
 
 from datetime import datetime, timezone
@@ -85,9 +85,10 @@ class OneMachine:
     """The three nodes on this machine's own network (shared memory, localhost discovery)."""
 
     def __init__(self, env):
-        self.env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        for name in ('FASTDDS_BUILTIN_TRANSPORTS', 'FASTRTPS_DEFAULT_PROFILES_FILE'):
-            self.env.pop(name, None)
+        # Fast DDS's defaults: the profile variable set empty (the nodes leave it alone)
+        self.env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                        FASTRTPS_DEFAULT_PROFILES_FILE='')
+        self.env.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
 
     def popen(self, host, cmd, env, **kwargs):
         """Start ``cmd`` here (``host`` only names the role)."""
@@ -196,8 +197,12 @@ def realtime(where, loss, profile, seconds, eps, rate):
     worst = max((float(np.abs(np.array(states[s].position) + np.array(states[s].velocity)
                               - np.array(references[s].position)).max()) for s in after),
                 default=math.nan)
+    residuals = [int(d) for d in plant.get('residual_delay_periods', {})]
     return {'steps': steps, 'missed': plant.get('missed_deadlines'),
             'missed_pct': 100.0 * plant.get('missed_deadlines', 0) / steps,
+            'braked_pct': 100.0 * plant.get('periods_braked', 0) / steps,
+            'lag_p99': plant.get('answer_lag_p99'), 'residual_max': max(residuals, default=None),
+            'slipped': plant.get('ticks_slipped'),
             'delay_p50': delay_quantile(0.5), 'delay_p99': delay_quantile(0.99),
             'delay_max': ordered[-1] if ordered else None,
             'latency_p50': plant.get('latency_ms_p50'), 'latency_p99': plant.get('latency_ms_p99'),
@@ -237,6 +242,10 @@ def main(argv=None) -> int:
                         help='seconds of each realtime run (default 10)')
     parser.add_argument('--quick', action='store_true',
                         help='1 repeat, 2 s lockstep, 5 s realtime, no heartbeat sweep')
+    parser.add_argument('--only', choices=('lockstep', 'realtime'),
+                        help='run only the lockstep rows (and the data paths) or the realtime')
+    parser.add_argument('--match', default='', metavar='TEXT',
+                        help='run only the rows whose name contains TEXT')
     parser.add_argument('--json', metavar='FILE', help='also write every result to FILE')
     args = parser.parse_args(argv)
     for reason in (netlab.namespaces_unavailable(), netlab.nft_unavailable()):
@@ -257,10 +266,12 @@ def main(argv=None) -> int:
         d = args.duration
         configs = [
             ('one machine (shared memory), Fast DDS defaults', 'one machine', 0, None, d, 0.1),
-            ('3 hosts, UDP, Fast DDS defaults', 'hosts', 0, None, d, 0.1),
+            ('3 hosts, UDP, Fast DDS defaults', 'hosts', 0, '', d, 0.1),
             ('3 hosts, UDP, profile', 'hosts', 0, profile, d, 0.1),
             ('3 hosts, UDP, profile, 1 % loss', 'hosts', 1, profile, d, 0.1),
             ('3 hosts, UDP, profile, 10 % loss', 'hosts', 10, profile, d, 0.1),
+            ("3 hosts, UDP, the nodes' defaults (the profile), 10 % loss", 'hosts', 10, None,
+             d, 0.1),
             ('3 hosts, UDP, profile, 10 % loss, command_timeout 0.01 s', 'hosts', 10, profile,
              d, 0.01),
             ('3 hosts, UDP, profile, 10 % loss, command_timeout 0.004 s', 'hosts', 10, profile,
@@ -268,13 +279,13 @@ def main(argv=None) -> int:
         configs += [(f'3 hosts, UDP, profile with heartbeat {name}, {loss} % loss', 'hosts',
                      loss, path, d, 0.1) for loss in (1, 10) for name, path in variants.items()]
         # Fast DDS's defaults under loss stall for seconds per lost datagram: short runs, once
-        slow = [('3 hosts, UDP, Fast DDS defaults, 1 % loss', 'hosts', 1, None, 0.3, 0.1),
-                ('3 hosts, UDP, Fast DDS defaults, 10 % loss', 'hosts', 10, None, 0.1, 0.1)]
+        slow = [('3 hosts, UDP, Fast DDS defaults, 1 % loss', 'hosts', 1, '', 0.3, 0.1),
+                ('3 hosts, UDP, Fast DDS defaults, 10 % loss', 'hosts', 10, '', 0.1, 0.1)]
         if not netem:
             configs += [(f'3 hosts, UDP, profile, {ms} ms latency', 'hosts-delay', ms, profile,
                          min(d, 1.0), 0.1) for ms in (2, 10)]
-        for repeat in range(args.repeats):
-            batch = configs + (slow if repeat == 0 else [])
+        for repeat in range(args.repeats if args.only != 'realtime' else 0):
+            batch = [c for c in configs + (slow if repeat == 0 else []) if args.match in c[0]]
             for name, where, loss, prof, duration, timeout in batch:
                 print(f'[{time.monotonic() - started:6.0f} s] lockstep {repeat + 1}: {name}',
                       file=sys.stderr, flush=True)
@@ -285,7 +296,8 @@ def main(argv=None) -> int:
                 results['lockstep'].setdefault(name, []).append(result)
         # which path the data took
         for name, transports in (('UDPv4 forced', 'UDPv4'),
-                                 ('Fast DDS default transports', 'DEFAULT')):
+                                 ('Fast DDS default transports', 'DEFAULT')) \
+                if args.only != 'realtime' and not args.match else ():
             print(f'[{time.monotonic() - started:6.0f} s] path: {name}', file=sys.stderr,
                   flush=True)
             results['paths'][name] = lockstep('hosts', 0, profile, 1.0, transports=transports)
@@ -301,17 +313,21 @@ def main(argv=None) -> int:
                      (f'{rate:g} Hz, eps 1, 3 hosts, profile, 10 % loss', 'hosts', 10, profile,
                       1.0, rate),
                      (f'{rate:g} Hz, eps 1, 3 hosts, Fast DDS defaults, 1 % loss', 'hosts', 1,
-                      None, 1.0, rate),
+                      '', 1.0, rate),
                      (f'{rate:g} Hz, eps 1, 3 hosts, Fast DDS defaults, 10 % loss', 'hosts', 10,
-                      None, 1.0, rate)]
+                      '', 1.0, rate)]
         rows += [('1000 Hz, eps 0.01 (Fig. 2), one machine (shared memory)', 'one machine', 0,
                   None, 0.01, 1000.0),
                  ('1000 Hz, eps 0.01 (Fig. 2), 3 hosts, profile', 'hosts', 0, profile, 0.01,
                   1000.0),
+                 ('1000 Hz, eps 0.01 (Fig. 2), 3 hosts, profile, 1 % loss', 'hosts', 1, profile,
+                  0.01, 1000.0),
+                 ('1000 Hz, eps 0.01 (Fig. 2), 3 hosts, profile, 10 % loss', 'hosts', 10,
+                  profile, 0.01, 1000.0),
                  ('250 Hz, eps 0.01 (Fig. 2), 3 hosts, profile', 'hosts', 0, profile, 0.01,
                   250.0)]
-        for repeat in range(args.repeats):
-            for name, where, loss, prof, eps, rate in rows:
+        for repeat in range(args.repeats if args.only != 'lockstep' else 0):
+            for name, where, loss, prof, eps, rate in (r for r in rows if args.match in r[0]):
                 print(f'[{time.monotonic() - started:6.0f} s] realtime {repeat + 1}: {name}',
                       file=sys.stderr, flush=True)
                 results['realtime'].setdefault(name, []).append(
@@ -382,9 +398,10 @@ def print_tables(results, args, netem):
               f"{'yes' if exact else 'NO'}"
               + (f'; the monitor lost {lost} (it fell behind)' if lost else '') + ' |')
     print()
-    print('| realtime | missed deadlines | delay [periods] p50 / p99 / max | '
-          'max abs(sigma - y) after 1 s | at the end | monitor lost |')
-    print('| --- | --- | --- | --- | --- | --- |')
+    print('| realtime | periods late | braked | lag p99 [periods] | largest residual delay | '
+          'delay [periods] p50 / p99 / max | max abs(sigma - y) after 1 s | at the end | '
+          'monitor lost |')
+    print('| --- | --- | --- | --- | --- | --- | --- | --- | --- |')
     for name, runs in results['realtime'].items():
         diverged = [r for r in runs if r['diverged'] or r['code']]
         fine = [r for r in runs if r not in diverged]
@@ -394,7 +411,10 @@ def print_tables(results, args, netem):
                       + (f'; {errors}' if errors else ''))
         final = f"{max(r['sigma_error_final'] for r in fine):.1e}" if fine else '-'
         print(f"| {name} | {_median_range([r['missed_pct'] for r in runs], '{:.1f}')} % of "
-              f"{runs[0]['steps']} | {_median_range([r['delay_p50'] for r in runs])} / "
+              f"{runs[0]['steps']} | {_median_range([r['braked_pct'] for r in runs], '{:.1f}')} "
+              f"% | {_median_range([r['lag_p99'] for r in runs])} | "
+              f"{max((r['residual_max'] or 0) for r in runs)} | "
+              f"{_median_range([r['delay_p50'] for r in runs])} / "
               f"{_median_range([r['delay_p99'] for r in runs])} / "
               f"{max((r['delay_max'] or 0) for r in runs)} | {errors} | {final} | "
               f"{_median_range([r['monitor_lost'] for r in runs])} |")

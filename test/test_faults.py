@@ -363,10 +363,13 @@ def test_absurd_states_get_no_torque(processes, peer):
 
 
 def test_a_huge_command_stops_the_plant_as_diverged(processes, peer):
+    # capped at the FLMA's effort limit (50000 N m), held (no command timeout): the arm
+    # spins up past max_speed
     peer.listen('/diagnostics', DiagnosticArray)
     pub = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
     peer.listen('/joint_states', JointState)
-    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0')
+    plant = processes.start('plant', 'wait_for_subscribers:=1', 'start_delay:=0.0',
+                            'command_timeout:=0.0')
     peer.spin(30, lambda: len(peer.received['/joint_states']) > 5
               and pub.get_subscription_count() > 0)
     assert pub.get_subscription_count() > 0
@@ -379,6 +382,8 @@ def test_a_huge_command_stops_the_plant_as_diverged(processes, peer):
     levels = [s.level for m in peer.received['/diagnostics'] for s in m.status
               if s.name == 'flma_ros/plant']
     assert DiagnosticStatus.ERROR in levels
+    peer.spin(5, lambda: any(m.effort[0] for m in peer.received['/joint_states']))
+    assert max(abs(m.effort[0]) for m in peer.received['/joint_states']) == 50000.0
 
 
 def test_the_monitor_stays_bounded_without_references(processes, peer):
@@ -418,7 +423,10 @@ def test_a_negative_clock_is_refused_and_the_run_goes_on(processes, peer, tmp_pa
     assert proc.returncode == 0, err
     assert 'rejected a /clock message with time -5 s' in err and 'Traceback' not in err
     summary = json.loads(out[out.index('{'):])
-    assert summary['messages']['/joint_states'] == 2001
+    # every state once, and those a lockstep stall of command_timeout on a loaded machine
+    # sent again
+    assert summary['messages']['/joint_states'] == 2001 + summary['plant']['states_resent']
+    assert summary['plant']['states_published'] == 2001 and summary['states_lost'] == 0
 
 
 def test_the_plant_starts_only_with_a_command_publisher_of_the_right_type(
@@ -571,6 +579,19 @@ def test_a_bad_command_line_gets_one_line_and_exit_2(processes, exe, args, messa
     assert proc.returncode == 2, err
     assert len(err.strip().splitlines()) == 1, err
     assert err.startswith(f'{exe}: ') and message in err
+
+
+@pytest.mark.parametrize('exe', ['plant', 'controller'])
+def test_a_joint_without_an_effort_limit_is_refused_in_one_line(processes, tmp_path, exe):
+    urdf = tmp_path / 'arm.urdf'
+    urdf.write_text((HERE.parent / 'urdf' / 'flma.urdf').read_text().replace(
+        'effort="50000"', 'effort="0"', 1))
+    proc = processes.start(exe, f'urdf_path:={urdf}')
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert err.strip() == (f'{exe}: joint joint1 of {urdf} has no effort limit (<limit effort> '
+                           'absent or 0): give effort_limit for it [N m], or set '
+                           'unlimited_effort: true')
 
 
 def test_a_bad_monitor_parameter_leaves_no_bag(processes, tmp_path):

@@ -3,6 +3,7 @@
 import ast
 import json
 import math
+import os
 from pathlib import Path
 import signal
 
@@ -109,14 +110,19 @@ def test_signal_to_the_monitor_leaves_a_complete_bag(processes, tmp_path, sig):
     # let the source run to its end, then signal the monitor
     plant_out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
-    published = last_json(plant_out)['plant']['states_published']
+    stats = last_json(plant_out)['plant']
+    published = stats['states_published']
     assert published == 1501
     code, monitor_out, err = processes.stop(monitor, sig)
     assert code == 0, err
     assert (bag / 'metadata.yaml').is_file()
     messages, _ = read_bag(bag)
-    assert len(messages['/joint_states']) == published
-    assert last_json(monitor_out)['monitor']['messages']['/joint_states'] == published
+    # every state, and every one the plant sent again (a lockstep stall of command_timeout
+    # on a loaded machine: a WARN, and a second copy in the bag)
+    states = messages['/joint_states']
+    assert sorted({stamp(m) for _, m in states}) == [k * 1_000_000 for k in range(published)]
+    assert len(states) == published + stats['states_resent']
+    assert last_json(monitor_out)['monitor']['messages']['/joint_states'] == len(states)
     processes.stop(controller)
 
 
@@ -279,3 +285,46 @@ def test_the_controller_describes_the_radius_the_monitor_judges_by():
     assert metrics.membership_radius(described['radius'], 1e-3) == described['radius']
     fuzzy = node.build(calm.with_values({'controller.method': 'fuzzy'})).description
     assert fuzzy['radius'] is None and 'not applicable' in fuzzy['radius_source']
+
+
+@pytest.mark.parametrize('environment, expected', [
+    ({}, 'packaged'),
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/my/profile.xml'}, '/my/profile.xml'),
+    ({'FASTRTPS_DEFAULT_PROFILES_FILE': ''}, ''),              # Fast DDS's own defaults
+    ({'FASTDDS_DEFAULT_PROFILES_FILE': '/my/profile.xml'}, None),
+])
+def test_the_nodes_load_the_packaged_fast_dds_profile_unless_told_otherwise(
+        monkeypatch, environment, expected):
+    from flma_ros.ros.runtime import set_process_defaults
+    for name in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in environment.items():
+        monkeypatch.setenv(name, value)
+    set_process_defaults()
+    got = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+    if expected == 'packaged':
+        assert Path(got).resolve() == (REPO / 'config' / 'fastdds_loop.xml').resolve()
+    else:
+        assert got == expected
+
+
+def test_with_sim_time_the_plants_diagnostics_are_stamped_as_its_states(processes, tmp_path):
+    # the launch file sets use_sim_time where the plant publishes /clock: the plant's
+    # /diagnostics then carry the simulation time of its newest state, the clock of
+    # /joint_states, not its wall clock nor its own /clock as it heard it back
+    bag = tmp_path / 'bag'
+    controller = processes.start('controller', 'use_sim_time:=true')
+    monitor = processes.start('monitor', f'bag_path:={bag}', 'use_sim_time:=true')
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=1.0', 'use_sim_time:=true',
+                            'wait_for_subscribers:=2')
+    out, err = plant.communicate(timeout=120)
+    assert plant.returncode == 0, err
+    for proc in (controller, monitor):
+        code, _, proc_err = processes.stop(proc)
+        assert code == 0, proc_err
+    statuses = [(stamp_ns, {kv.key: kv.value for kv in status.values})
+                for _, stamp_ns, status in bag_statuses(read_bag(bag)[0], 'flma_ros/plant')]
+    running = [(s, v) for s, v in statuses if float(v['t']) > 0]
+    assert running, 'no status of the running plant was recorded'
+    for stamp_ns, values in running:
+        assert stamp_ns == round(float(values['t']) * 1e9)

@@ -40,3 +40,12 @@ def plant_published(msg: DiagnosticArray, previous=None):
                 previous = int(values['states_published']) + \
                     (int(dropped) if dropped.isdigit() else 0)
     return previous
+
+
+def plant_value(msg: DiagnosticArray, key: str):
+    """Return the value (a string) of ``key`` in the plant's newest status in ``msg``, or None."""
+    found = None
+    for status in msg.status:
+        if status.name == PLANT_STATUS:
+            found = next((kv.value for kv in status.values if kv.key == key), found)
+    return found

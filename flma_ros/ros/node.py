@@ -222,15 +222,19 @@ class FlmaNode(Node):
         """Return (status name, level name, message, values) of each part of the node."""
         return [(self.STATUS_NAME, *self.status())]
 
+    def diagnostics_stamp(self):
+        """Return the stamp of a /diagnostics message: now, on the node's clock."""
+        return self.get_clock().now().to_msg()
+
     def diagnostic_array(self) -> DiagnosticArray:
-        """Return the node's status (one per part) as a DiagnosticArray stamped now."""
+        """Return the node's status (one per part) as a DiagnosticArray, ``diagnostics_stamp()``."""
         msg = DiagnosticArray()
         for name, level, message, values in self.statuses():
             status = DiagnosticStatus(name=name, hardware_id='flma', level=LEVELS[level],
                                       message=message)
             status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
             msg.status.append(status)
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = self.diagnostics_stamp()
         return msg
 
     def publish_diagnostics(self) -> DiagnosticArray:

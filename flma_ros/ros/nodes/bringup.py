@@ -40,18 +40,19 @@ def print_summary(nodes) -> None:
 
 
 def main(args=None) -> int:
-    """Run the closed loop in one process; 1 when the plant diverged or stalled, as the plant."""
-    built = []
+    """Run the closed loop in one process; 1 when the plant diverged or stalled, as ``plant``."""
+    nodes = []
 
-    def after(nodes):
-        built.extend(nodes)
-        print_summary(nodes)
+    def summary(built):
+        nodes.extend(built)
+        print_summary(built)
 
     code = run('bringup', [lambda: PlantNode(readers=2), ControllerNode, MonitorNode], args,
-               until=lambda nodes: nodes[0].finished, linger=0.5, after=after,
+               until=lambda built: built[0].finished, linger=0.5, after=summary,
                description=__doc__, nodes=['plant', 'controller', 'monitor'])
-    plant = built[0] if built else None
-    return 1 if code == 0 and plant is not None and (plant.diverged or plant.stalled) else code
+    if code == 0 and nodes and (nodes[0].diverged or nodes[0].stalled):
+        return 1
+    return code
 
 
 if __name__ == '__main__':

@@ -36,9 +36,9 @@ from flma_ros.loop.runner import CycleProcess, ENDED, FAILED, READY, Setup
 from flma_ros.loop.setup import control_setup, ControlSetup
 from flma_ros.params import ControlNodeSettings
 from flma_ros.ros.diagnostics import PLANT_STATUS
+from flma_ros.ros.lockstep import MONITOR_LEAD, MONITOR_PATIENCE
 from flma_ros.ros.messages import stamp_ns
 from flma_ros.ros.node import ConfigurationError, FlmaNode
-from flma_ros.ros.nodes.plant import MONITOR_LEAD, MONITOR_PATIENCE
 from flma_ros.ros.qos import CONTROL_INPUT_QOS, LATCHED_QOS
 from flma_ros.ros.record_publisher import RecordPublisher
 from flma_ros.ros.runtime import run
