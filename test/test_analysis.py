@@ -5,6 +5,8 @@ Every expected value is computed here from the trajectory that was written
 (exponentials, sines), never by the code under test.
 """
 
+import contextlib
+import io
 import json
 import math
 from pathlib import Path
@@ -123,10 +125,18 @@ def write_robot_bag(path, storage='mcap', topic='/joint_states', gripper=True):
     return path
 
 
-def _analyze(*args):
-    """Run analyze as a user does, in its own process."""
-    return subprocess.run([sys.executable, '-m', 'flma_ros', 'analyze', *map(str, args)],
-                          capture_output=True, text=True, timeout=120)
+def _analyze(*args, process=False):
+    """Run analyze with ``args``: in this process, or as a user does, in its own."""
+    if process:
+        return subprocess.run([sys.executable, '-m', 'flma_ros', 'analyze', *map(str, args)],
+                              capture_output=True, text=True, timeout=120)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = analysis.main([str(a) for a in args])
+        except SystemExit as exc:          # argparse's errors
+            code = exc.code
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 def _main(capsys, *args):
@@ -628,7 +638,7 @@ def test_progress_bar_draws_on_a_terminal(capsys):
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_info_prints_what_ros2_bag_info_would(tmp_path, storage):
     bag = write_robot_bag(tmp_path / 'ur', storage)
-    result = _analyze('--info', bag)
+    result = _analyze('--info', bag, process=True)
     assert result.returncode == 0, result.stderr
     out = result.stdout
     first = EPOCH_NS + 200_000
