@@ -378,3 +378,13 @@ def test_velocity_watch_counts_states_beyond_the_velocity_limit():
     assert watch.message() == ("velocity limit exceeded in 2 state(s): joint 'j1' up to 2.5 "
                                '(limit 2)')
     assert watch.report()['velocity_limit_worst_ratio'] == pytest.approx(1.25)
+
+
+def test_engine_model_says_it_leaves_the_urdfs_dynamics_out(tmp_path):
+    model = plant_setup(_settings('plant', TWO_LINK, tmp_path, initial_position=(0.2,)))
+    assert model.warning.startswith("engine model does not simulate the URDF's <dynamics>")
+    assert '(j1, j2)' in model.warning and '\n' not in model.warning
+    mujoco = plant_setup(_settings('plant', TWO_LINK, tmp_path, initial_position=(0.2,),
+                                   engine='mujoco'))
+    assert mujoco.warning == ''                        # MuJoCo simulates them
+    assert plant_setup(_settings('plant', _one_joint(), tmp_path)).warning == ''

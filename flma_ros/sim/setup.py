@@ -31,6 +31,25 @@ class PlantSetup(NamedTuple):
     engine: PlantEngine
     initial_position: np.ndarray
     initial_velocity: np.ndarray
+    warning: str = ''                       # one line the node logs as a WARN at start
+
+
+def unsimulated_dynamics(description) -> str:
+    """
+    Return a one-line warning when engine ``model`` leaves out a URDF's ``<dynamics>``, or ''.
+
+    The model engine integrates the rigid-body model only (docs/arms.md: a smoothed
+    Coulomb term, and the damping of a light joint, are stiff beyond RK4 at the loop's
+    period), while the controller cancels the URDF's damping and friction by default.
+    """
+    terms = zip(description.joint_names, description.damping(), description.friction())
+    stated = [name for name, b, f in terms if b or f]
+    if not stated:
+        return ''
+    return (f"engine model does not simulate the URDF's <dynamics> damping and friction "
+            f"({', '.join(stated)}); MuJoCo does. A controller that cancels them "
+            '(controller.model_damping, controller.model_friction: on by default) leaves '
+            'an offset here: set them false with engine model, or use engine mujoco')
 
 
 def plant_setup(settings) -> PlantSetup:
@@ -54,6 +73,7 @@ def plant_setup(settings) -> PlantSetup:
         if hasattr(model, 'frozen'):
             model = model.frozen()           # the plant's locked joints stay where they are
         engine = model_engine(model, plant.substeps, plant.uncertainty, disturbance, caps)
+        warning = unsimulated_dynamics(description)
     else:
         flma = ArmSettings.default()
         if packaged_flma(settings.robot) and settings.arm.replace(gravity=flma.gravity) != flma:
@@ -66,10 +86,12 @@ def plant_setup(settings) -> PlantSetup:
                               friction=mujoco.friction or None, armature=mujoco.armature,
                               effort_limit=caps, uncertainty=plant.uncertainty,
                               disturbance=disturbance)
+        warning = ''
     initial_position = per_joint('initial_position', plant.initial_position, n_joints=n)
     check_positions(description, initial_position, 'initial_position')
     return PlantSetup(
         description.joint_names, description.locked_joint_names,
         np.asarray(description.lock_positions(None), dtype=float), period,
         int(round(plant.duration / period)) if plant.duration > 0.0 else None, engine,
-        initial_position, per_joint('initial_velocity', plant.initial_velocity, n_joints=n))
+        initial_position, per_joint('initial_velocity', plant.initial_velocity, n_joints=n),
+        warning)

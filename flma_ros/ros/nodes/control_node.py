@@ -91,6 +91,9 @@ class ControlNode(FlmaNode):
         self._start_timer = self.create_timer(0.01, self._try_start, clock=self.steady_clock)
         self.get_logger().info(f'{self._describe()}; waiting for {self.wait_for} reader(s) of '
                                f'{JOINT_STATES}')
+        law = self.settings.controller
+        if self.config.plant.warning and (law.model_damping or law.model_friction):
+            self.get_logger().warning(self.config.plant.warning)
 
     def build(self, settings: ControlNodeSettings) -> ControlSetup:
         """

@@ -154,6 +154,8 @@ class PlantNode(LockstepPlant, FlmaNode):
                                  LATCHED_QOS)
         self._start_timer = self.create_timer(0.01, self._try_start, clock=self.steady_clock)
         self.get_logger().info(self._start_line())
+        if self.config.warning:
+            self.get_logger().warning(self.config.warning)
 
     def build(self, settings: PlantNodeSettings) -> PlantConfig:
         """Return the plant engine and the run's constants the settings describe."""
