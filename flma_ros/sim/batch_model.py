@@ -52,6 +52,9 @@ class BatchArmModel(ArmModel):
         if not models or not all(type(m) is ArmModel or isinstance(m, BatchArmModel)
                                  for m in models):
             raise ValueError('BatchArmModel needs one or more ArmModel (the FLMA closed form)')
+        if any(m.joint_friction is not None for m in models):
+            raise ValueError('BatchArmModel has no joint friction (the model engine '
+                             "integrates the rigid-body model; the sweep's damping is its own)")
         super().__init__(models[0].params)
         rows = np.array([m._constants for m in models], dtype=float)       # (N, 18)
         self.n_runs = None if len(models) == 1 else len(models)
@@ -79,7 +82,8 @@ class BatchArmModel(ArmModel):
         coriolis = self._coriolis_torque(terms, np.asarray(qd).T)
         return DynamicsTerms(self._inertia_array(terms, n_runs),
                              self._stack(coriolis, n_runs),
-                             self._stack((0.0, terms.g2, terms.g3, terms.g4), n_runs))
+                             self._stack((0.0, terms.g2, terms.g3, terms.g4), n_runs),
+                             self._zeros(n_runs, 4))
 
     def forward_columns(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
                         out: np.ndarray) -> np.ndarray:
