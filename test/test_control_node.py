@@ -178,11 +178,12 @@ def test_a_change_before_the_start_is_the_law_of_the_whole_run(processes, peer, 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_a_diverging_run_stops_reports_error_and_exits_1(processes, peer, tmp_path, mode):
     # the plant's masses 10 % of what the controller's model says: torques ten times too large,
-    # clipped at the URDF's limit (scaling the virtual input would keep this arm bounded)
+    # clipped at 1e5 N m (scaling the virtual input, or clipping at the URDF's 5e4 N m, would
+    # keep this arm bounded)
     peer.listen('/diagnostics', DiagnosticArray, 1000)
     peer.listen('/joint_states', JointState, 1000)
     node = processes.start('control_node', f'mode:={mode}', 'duration:=2.0', 'uncertainty:=-0.9',
-                           'controller.saturation:=clip',
+                           'controller.saturation:=clip', 'effort_limit:=[100000.0]',
                            'wait_for_subscribers:=1', FIFO)
     peer.spin(120, lambda: node.poll() is not None)
     out, err = node.communicate(timeout=60)

@@ -210,11 +210,11 @@ def test_bringup_runs_the_demo(processes, tmp_path):
 
 def test_bringup_exits_with_1_when_its_plant_diverges(processes, tmp_path):
     # the plant's masses 10 % of the controller's model: the torques are ten times what the
-    # arm needs, clipped at the URDF's limit (scaling the virtual input instead keeps this arm
-    # bounded), and the loop diverges within a few periods (the plant stops, as diverged)
+    # arm needs, clipped at 1e5 N m (scaling the virtual input instead, or clipping at the
+    # URDF's 5e4 N m, keeps this arm bounded), and the loop diverges within a few periods
     proc = processes.start('bringup', f'bag_path:={tmp_path / "bag"}', 'mode:=lockstep',
                            'duration:=1.0', 'uncertainty:=-0.9',
-                           'controller.saturation:=clip')
+                           'controller.saturation:=clip', 'effort_limit:=[100000.0]')
     out, err = proc.communicate(timeout=120)
     summary = json.loads(out[out.index('{'):])
     assert summary['plant']['diverged'] is True

@@ -75,7 +75,9 @@ def _offline_torque(q, qd, t=0.0, limit=None):
 
 
 def test_controller_rejects_bad_states_and_never_publishes_bad_torque(processes, peer):
-    controller, pub = controller_and_states(processes, peer, 'effort_limit:=50.0')
+    # clipped at the limit (the test of clip; the default scales the virtual input instead)
+    controller, pub = controller_and_states(processes, peer, 'effort_limit:=50.0',
+                                            'controller.saturation:=clip')
     shuffled = {'name': SHUFFLED_ORDER,
                 'position': [SHUFFLED_Q.get(n, 0.02) for n in SHUFFLED_ORDER],
                 'velocity': [SHUFFLED_QD.get(n, -5.0) for n in SHUFFLED_ORDER]}

@@ -211,6 +211,8 @@ class MonitorNode(FlmaNode):
         except ValueError as exc:
             self.invalid += 1
             self.last_problem = f'{topic}: {exc}'
+            if topic == JOINT_STATES:
+                self._count_invalid_state(msg)
             self.get_logger().warning(f'invalid {topic}: {exc}', throttle_duration_sec=1.0)
         self._record(topic, data, log_stamp)
 
@@ -256,6 +258,12 @@ class MonitorNode(FlmaNode):
             self.get_logger().warning(f'{missing} states never arrived before t = '
                                       f'{stamp * 1e-9:.3f} s ({self.lost} in all): the '
                                       'monitor fell behind the loop', throttle_duration_sec=1.0)
+
+    def _count_invalid_state(self, msg):
+        """Count an invalid state as arrived (it was not lost) when its stamp is valid."""
+        stamp = stamp_ns(msg.header.stamp)
+        if stamp >= 0:
+            self._count_gap(stamp)
 
     @property
     def lost(self) -> int:
