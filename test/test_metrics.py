@@ -39,6 +39,15 @@ def test_total_variation_and_errors():
     np.testing.assert_allclose(metrics.position_error([1.0], [1.2]), [-0.2])
 
 
+def test_settling_is_the_time_after_which_the_error_stays_inside_the_band():
+    """An error that enters the 2 % band and leaves it again has not settled at its entry."""
+    first = np.select([T < 1.0, T < 2.0, T < 3.0], [1.0, 0.01, 0.5], 0.01)
+    # negative, and back outside by a hair (0.03 > 0.02 of |e(0)| = 1) from 5 s to 5.5 s
+    second = np.select([T < 1.0, T < 5.0, T < 5.5], [-1.0, -0.019, -0.03], 0.0)
+    settled = metrics.settling_time(T, np.stack([first, second], axis=1))
+    np.testing.assert_allclose(settled, [3.0, 5.5], atol=1e-12)
+
+
 def test_never_settling_is_nan():
     error = np.sin(T)[:, None] + 1.0
     assert math.isnan(metrics.settling_time(T, error)[0])
