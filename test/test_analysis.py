@@ -582,6 +582,32 @@ def test_commands_logged_on_another_clock_are_paired_by_order(tmp_path):
     np.testing.assert_allclose(result.series.torque[:, 0], 2 * result.series.t, rtol=1e-12)
 
 
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_a_command_logged_at_its_state_s_stamp_answers_that_state(tmp_path, storage):
+    """
+    Pair each command with the state it answers when both share one log time.
+
+    The monitor's default ``bag_time: stamp`` logs a command at the stamp of the state it
+    answers: state k and its command have the same log time, and state k must get that
+    command's torque (10 k + joint), not the one of the state before.
+    """
+    with Writer(tmp_path / 'bag', version=9, storage_plugin=_plugin(storage)) as writer:
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        cmd = writer.add_connection('/effort_controller/commands', FA, typestore=TS)
+        for k in range(200):
+            ns = k * 10**6
+            writer.write(js, ns, TS.serialize_cdr(_joint_state(ns, NAMES, np.full(4, 0.1),
+                                                               np.zeros(4)), JS))
+            writer.write(cmd, ns, TS.serialize_cdr(_array(10.0 * k + np.arange(4)), FA))
+    run = read_run(tmp_path / 'bag')
+    assert run.torques.pairing == 'each command answers the latest state logged at or before it'
+    expected = 10.0 * np.arange(200)[:, None] + np.arange(4)
+    np.testing.assert_array_equal(run.torques.per_state, expected)
+    np.testing.assert_array_equal(run.torques.t, np.arange(200) / 1000)
+    np.testing.assert_array_equal(run.torques.values, expected)
+    assert not any('answered a state another command had answered' in n for n in run.notes)
+
+
 def test_csv_is_named_after_the_bag_with_torques_and_no_duplicate_columns(tmp_path, capsys):
     first = write_bag(tmp_path / 'a', custom=PACKAGE)
     second = write_bag(tmp_path / 'b', 'sqlite3', custom=PACKAGE)
@@ -824,8 +850,25 @@ def test_repeated_stamps_keep_the_first(tmp_path, capsys):
                 msg = _joint_state(k * 10**7, NAMES, np.full(4, 1.0 + copy), np.zeros(4))
                 writer.write(js, k * 10**7 + copy, TS.serialize_cdr(msg, JS))
     doc = _doc(capsys, tmp_path / 'bag', '--reference', '1')[0]
-    assert '1 states repeat the stamp of the one before: kept the first' in doc['damage']
+    assert '1 states repeat the stamp of the one before with other values: kept the first' \
+        in doc['damage']
     assert doc['joints'][0]['iae'] == 0.0 and doc['states'] == 101
+
+
+def test_a_resent_state_is_dropped_with_a_note_not_damage(tmp_path, capsys):
+    """A lockstep resend: the same message again (stamp, positions, velocities, efforts)."""
+    with Writer(tmp_path / 'bag', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        for k in range(101):
+            msg = _joint_state(k * 10**7, NAMES, np.full(4, 1.0 + k), np.ones(4), np.ones(4))
+            for _ in range(3 if k in (0, 50) else 1):        # state 0 and 50 sent 3 times
+                writer.write(js, k * 10**7, TS.serialize_cdr(msg, JS))
+    doc = _doc(capsys, tmp_path / 'bag', '--reference', '1')[0]
+    assert "4 states repeat the one before, stamp and values (a lockstep plant's resend): " \
+        'dropped' in doc['notes']
+    assert doc['damage'] == [] and doc['states'] == 101
+    run = read_run(tmp_path / 'bag')
+    np.testing.assert_array_equal(run.q[:, 0], 1.0 + np.arange(101))
 
 
 @pytest.mark.parametrize('text, message', [

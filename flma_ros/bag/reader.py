@@ -291,6 +291,17 @@ def _reference(contents: StorageContents, joints) -> Optional[Reference]:
                      decoded.first_names, len(messages.raws))
 
 
+def _repeats(keep: np.ndarray, *arrays: np.ndarray):
+    """Return (dropped states equal to the first of their stamp, dropped states that differ)."""
+    first = np.nonzero(keep)[0][np.cumsum(keep) - 1]
+    same = np.ones(keep.size, bool)
+    for values in arrays:
+        a, b = values, values[first]
+        same &= ((a == b) | (np.isnan(a) & np.isnan(b))).all(axis=1)
+    dropped = ~keep
+    return int((dropped & same).sum()), int((dropped & ~same).sum())
+
+
 def _window(selection: Selection, t: np.ndarray):
     start = 0.0 if selection.start is None else selection.start
     end = float(t[-1]) if selection.end is None else selection.end
@@ -346,8 +357,13 @@ def read_run(path, selection: Selection = Selection(),
         stamps, log, q, qd, effort = stamps[order], log[order], q[order], qd[order], effort[order]
     keep = np.concatenate([[True], np.diff(stamps) != 0]) if stamps.size else np.zeros(0, bool)
     if not keep.all():
-        damage.append(f'{int((~keep).sum())} states repeat the stamp of the one before: '
-                      'kept the first')
+        resent, other = _repeats(keep, q, qd, effort)
+        if resent:
+            notes.append(f'{resent} states repeat the one before, stamp and values (a lockstep '
+                         "plant's resend): dropped")
+        if other:
+            damage.append(f'{other} states repeat the stamp of the one before with other '
+                          'values: kept the first')
         stamps, log, q, qd, effort = stamps[keep], log[keep], q[keep], qd[keep], effort[keep]
     if stamps.size < 2:
         raise BagError(f'bag {path}: fewer than 2 usable {topic} states'
