@@ -6,6 +6,7 @@ messages and parameter calls, full disks, bad command lines: the loop keeps
 going, and loses nothing it promised.
 """
 
+from contextlib import suppress
 import json
 import math
 from pathlib import Path
@@ -17,8 +18,12 @@ import time
 from conftest import (controller_and_states, Peer, wait_until_the_monitor_hears_the_controller,
                       wait_until_the_plant_hears_the_monitor)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from flma_ros.arm.flma import ArmModel
 from flma_ros.bag.reader import read_run
 from flma_ros.bag.writer import BagRecorder, RESERVE_BYTES, RESERVE_NAME
+from flma_ros.control import ConstantReference, make_controller
+from flma_ros.params import node_defaults
+from flma_ros.ros.messages import command_array, command_message
 from flma_ros.ros.qos import LOOP_DEPTH
 from helpers import last_json, offline_fig2, read_bag, stamp, TYPESTORE
 import numpy as np
@@ -190,6 +195,66 @@ def test_lockstep_resumes_with_a_restarted_controller_and_the_same_result(
     assert [stamp(m) for m in states] == [k * 1_000_000 for k in range(3001)]
     np.testing.assert_allclose([m.position for m in states], offline.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose([m.velocity for m in states], offline.qd, rtol=0, atol=1e-9)
+
+
+def test_a_late_answer_makes_the_plant_resend_and_the_bag_holds_every_state_once(
+        processes, peer, tmp_path):
+    """
+    A controller (the peer) that answers one state late makes the plant send it again.
+
+    The peer holds its answer to the state of t = 0.1 s until that state comes again (the
+    plant's resend after command_timeout), then answers both, the held one first, as a
+    controller that was late and then saw the resend does. The monitor records every state,
+    and every command, once, and counts the resend and the repeated answer.
+    """
+    bag, n, late = tmp_path / 'bag', 301, 100_000_000
+    law = make_controller(node_defaults('controller').controller, ArmModel.paper(), 1e-3)
+    reference = ConstantReference(math.pi / 6)
+    commands = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands',
+                                          LOOP_DEPTH)
+    seen, published = [], [0]
+
+    def answer(msg):
+        k = stamp(msg)
+        seen.append(k)
+        if k == late and seen.count(k) == 1:
+            return                                          # late, this once
+        tau = law.torque(k * 1e-9, np.array(msg.position), np.array(msg.velocity),
+                         reference.sample(k * 1e-9))
+        for _ in range(2 if k == late else 1):             # the held answer, then the resend's
+            commands.publish(command_message(tau, k))
+            published[0] += 1
+
+    peer.node.create_subscription(JointState, '/joint_states', answer, LOOP_DEPTH)
+    peer.listen('/diagnostics', DiagnosticArray)
+    monitor = processes.start('monitor', f'bag_path:={bag}')
+    plant = processes.start('plant', 'mode:=lockstep', f'duration:={(n - 1) * 1e-3}',
+                            'wait_for_subscribers:=2', 'command_timeout:=0.2')
+    peer.spin(180, lambda: plant.poll() is not None)
+    out, err = plant.communicate(timeout=60)
+    assert plant.returncode == 0, err
+    stats = last_json(out)['plant']
+    assert stats['states_published'] == n and stats['command_timeouts'] >= 1
+    assert stats['states_resent'] >= 1 and seen.count(late) >= 2
+    # the monitor says how many resends it heard (all of them: lockstep waits for it)
+    resent = stats['states_resent']
+    assert len(seen) == n + resent                          # the peer heard every one too
+    peer.spin(30, lambda: peer.status('flma_ros/monitor')[1].get('states_resent') == str(resent))
+    assert peer.status('flma_ros/monitor')[1].get('states_resent') == str(resent)
+    code, monitor_out, err = processes.stop(monitor)
+    assert code == 0, err
+    summary = last_json(monitor_out)['monitor']
+    assert summary['states_resent'] == resent and summary['states_lost'] == 0
+    assert summary['answers_repeated']['/effort_controller/commands'] == published[0] - n
+    # every stamp in the bag exactly once, states and commands
+    messages, _ = read_bag(bag)
+    assert [stamp(m) for _, m in messages['/joint_states']] == [k * 10**6 for k in range(n)]
+    answered = [command_array(m, 4).answers for _, m in messages['/effort_controller/commands']]
+    assert answered == [k * 10**6 for k in range(n)]
+    assert summary['messages']['/joint_states'] == n
+    run = read_run(bag)
+    assert run.stamps.size == n and not run.damage
+    assert not any('repeat' in note for note in run.notes)
 
 
 def test_a_stalled_lockstep_run_exits_non_zero(processes, peer):
@@ -423,9 +488,10 @@ def test_a_negative_clock_is_refused_and_the_run_goes_on(processes, peer, tmp_pa
     assert proc.returncode == 0, err
     assert 'rejected a /clock message with time -5 s' in err and 'Traceback' not in err
     summary = json.loads(out[out.index('{'):])
-    # every state once, and those a lockstep stall of command_timeout on a loaded machine
-    # sent again
-    assert summary['messages']['/joint_states'] == 2001 + summary['plant']['states_resent']
+    # every state once, also those a lockstep stall of command_timeout on a loaded machine
+    # sent again (the monitor counts the resends, it does not record them)
+    assert summary['messages']['/joint_states'] == 2001
+    assert summary['states_resent'] <= summary['plant']['states_resent']
     assert summary['plant']['states_published'] == 2001 and summary['states_lost'] == 0
 
 
@@ -494,10 +560,10 @@ def test_a_full_disk_stops_recording_cleanly_and_the_loop_goes_on(processes, pee
         assert len(messages.get(topic, [])) == count, topic
     states = summary['messages']['/joint_states']
     assert 0 < states < published
-    # every state the monitor received is either in the bag or counted as not written (a
-    # lockstep plant may send a state twice, so the monitor can receive more than published)
-    received = states + summary['not_written']['/joint_states']
-    assert published <= received <= published + last_json(out)['plant']['states_resent']
+    # every state is either in the bag or counted as not written, once (a lockstep plant may
+    # send a state twice: the monitor counts the resend, and records the state once)
+    assert states + summary['not_written']['/joint_states'] == published
+    assert not (bag / RESERVE_NAME).exists()          # its room was given back
     processes.stop(controller)
 
 
@@ -548,6 +614,33 @@ def test_a_full_disk_bag_is_closed_in_the_room_of_the_reserve(small_disk, storag
         [n * 10**6 for n in range(written)]
     run = read_run(recorder.path)
     assert run.messages == {'/joint_states': written} and not run.damage
+    assert run.settings.get('method') == 'feedback_linearization'
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_a_bag_on_a_disk_filled_by_another_closes_in_the_room_of_the_reserve(small_disk,
+                                                                            storage):
+    """Closing gives the reserve back first: with no other room, the bag still closes whole."""
+    custom = {'flma_ros': json.dumps({'method': 'feedback_linearization', 'note': 'x' * 32768})}
+    recorder = BagRecorder(small_disk / 'bag', storage, custom, flush_period=0.0)
+    recorder.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+    for k in range(100):
+        recorder.write('/joint_states', k * 10**6, _recorded_state(k))
+    recorder.flush()
+    # another program takes every byte left: only the reserve's room is there for closing
+    with open(small_disk / 'filler', 'wb', buffering=0) as filler:
+        with suppress(OSError):
+            while True:
+                filler.write(b'\1' * 4096)
+    assert shutil.disk_usage(small_disk).free == 0
+    recorder.close()
+    assert recorder.failure is None and recorder.counts['/joint_states'] == 100
+    assert sorted(p.name for p in recorder.path.iterdir()) == \
+        sorted(['metadata.yaml', f'bag.{"mcap" if storage == "mcap" else "db3"}'])
+    messages, _ = read_bag(recorder.path)
+    assert [stamp(m) for _, m in messages['/joint_states']] == [n * 10**6 for n in range(100)]
+    run = read_run(recorder.path)
+    assert run.messages == {'/joint_states': 100} and not run.damage
     assert run.settings.get('method') == 'feedback_linearization'
 
 

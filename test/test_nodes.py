@@ -61,7 +61,7 @@ def test_lockstep_equals_the_offline_simulation(processes, peer, tmp_path):
     assert plant.returncode == 0, plant_err
     code, controller_out, err = processes.stop(controller)
     assert code == 0, err
-    code, _, err = processes.stop(monitor, signal.SIGTERM)
+    code, monitor_out, err = processes.stop(monitor, signal.SIGTERM)
     assert code == 0, err
 
     offline = offline_fig2(duration)
@@ -77,11 +77,16 @@ def test_lockstep_equals_the_offline_simulation(processes, peer, tmp_path):
     effort = np.array([m.effort for m in states])
     np.testing.assert_allclose(effort[1:], offline.tau[:-1], rtol=1e-12, atol=1e-9)
 
-    # every message published is in the bag
+    # every message published is in the bag, once: a state the plant sent again after
+    # command_timeout (a loaded machine) and the controller's second answer to it are
+    # counted by the monitor, not recorded
     plant_stats = last_json(plant_out)['plant']
     controller_stats = last_json(controller_out)['controller']
+    summary = last_json(monitor_out)['monitor']
     assert plant_stats['states_published'] == n == len(states)
-    assert controller_stats['commands_published'] == n
+    assert summary['states_resent'] <= plant_stats['states_resent']
+    assert controller_stats['commands_published'] == \
+        n + summary['answers_repeated']['/effort_controller/commands']
     assert len(messages['/effort_controller/commands']) == n
     assert len(messages['/flma/reference']) == n
     assert len(messages['/flma/tracking_error']) == n
@@ -117,12 +122,13 @@ def test_signal_to_the_monitor_leaves_a_complete_bag(processes, tmp_path, sig):
     assert code == 0, err
     assert (bag / 'metadata.yaml').is_file()
     messages, _ = read_bag(bag)
-    # every state, and every one the plant sent again (a lockstep stall of command_timeout
-    # on a loaded machine: a WARN, and a second copy in the bag)
+    # every state once, in order, also those the plant sent again (a lockstep stall of
+    # command_timeout on a loaded machine: a WARN; the monitor counts the resend)
     states = messages['/joint_states']
-    assert sorted({stamp(m) for _, m in states}) == [k * 1_000_000 for k in range(published)]
-    assert len(states) == published + stats['states_resent']
-    assert last_json(monitor_out)['monitor']['messages']['/joint_states'] == len(states)
+    assert [stamp(m) for _, m in states] == [k * 1_000_000 for k in range(published)]
+    summary = last_json(monitor_out)['monitor']
+    assert summary['messages']['/joint_states'] == len(states)
+    assert summary['states_resent'] <= stats['states_resent']
     processes.stop(controller)
 
 
@@ -203,7 +209,9 @@ def test_bringup_runs_the_demo(processes, tmp_path):
     assert proc.returncode == 0, err
     summary = json.loads(out[out.index('{'):])
     assert summary['bag'] == str(bag)
+    # every state once, also one a lockstep stall on a loaded machine sent again
     assert summary['messages']['/joint_states'] == 1001
+    assert summary['states_resent'] <= summary['plant']['states_resent']
     assert summary['output_error_final'] < 1e-6
     assert summary['t_final'] == pytest.approx(1.0)
 

@@ -24,6 +24,15 @@ SIGTERM; its log time is the messages' stamp (simulation time; ``bag_time:
 receive`` for the arrival time), and its
 custom data ``flma_ros`` (JSON) holds the controller's settings as last
 published.
+
+A resend is recorded once: a lockstep plant that waited ``command_timeout``
+for an answer sends the pending state again, the same message with the same
+stamp, and the controller answers it again. A state with the stamp of the
+newest state, a reference with the stamp of the newest reference, and a
+labelled command that repeats (state answered, period meant) of one already
+received for the newest state answered, are counted (``states_resent``,
+``answers_repeated``) and neither judged nor written to the bag: the bag
+holds every state once.
 """
 
 from datetime import datetime, timezone
@@ -79,6 +88,28 @@ class MonitorConfig(NamedTuple):
     velocity_limits: tuple                  # the URDF's <limit velocity> (inf: none)
 
 
+class Repeats:
+    """Tell a message that repeats one of the newest stamp (a resend, or an answer to one)."""
+
+    def __init__(self):
+        self.stamp = None           # the newest stamp
+        self._keys = set()          # what came with it (a command's period meant)
+        self.count = 0              # repeats seen
+
+    def repeats(self, stamp, key=None) -> bool:
+        """Return whether (stamp, key) came already with the newest stamp; count it if so."""
+        if stamp is None:
+            return False
+        if stamp != self.stamp:
+            self.stamp, self._keys = stamp, {key}
+            return False
+        if key in self._keys:
+            self.count += 1
+            return True
+        self._keys.add(key)
+        return False
+
+
 class TrackingError(NamedTuple):
     """The tracking error of one state."""
 
@@ -127,7 +158,9 @@ class MonitorNode(FlmaNode):
         self.unpaired = 0               # states or references dropped without their partner
         self.states_lost = 0            # states the monitor never received (stamp gaps seen)
         self.states_received = 0        # distinct states received
-        self.states_repeated = 0        # states received again (a lockstep plant resending)
+        self.states_out_of_order = 0    # older than the newest (a restarted or second plant)
+        # resends and the answers to them: counted, not recorded
+        self.repeats = {JOINT_STATES: Repeats(), REFERENCE: Repeats(), COMMANDS: Repeats()}
         self._last_stamp = None         # newest state stamp: "now" in simulation time
         self.last_problem = ''
         self.last_error = None          # TrackingError of the newest pair
@@ -192,6 +225,8 @@ class MonitorNode(FlmaNode):
                                            f'{stamp * 1e-9:.3f} s')
                 self._last_input = time.monotonic()
                 self.plant_ended = False
+                if self.repeats[topic].repeats(stamp):
+                    return                          # a resend: the bag has it already
                 self._count_gap(stamp)
                 self._report_progress(msg)
                 self.velocity.check(qd)
@@ -199,9 +234,13 @@ class MonitorNode(FlmaNode):
             elif topic == REFERENCE:
                 stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
                 log_stamp = stamp
+                if self.repeats[topic].repeats(stamp):
+                    return                          # the answer to a resend
                 self._pair(stamp, reference=y)
             elif topic == COMMANDS:
-                log_stamp = command_array(msg, len(names))[1]
+                _, log_stamp, acts = command_array(msg, len(names))
+                if self.repeats[topic].repeats(log_stamp, acts):
+                    return                          # the answer to a resend
             elif topic == CONTROLLER_SETTINGS:
                 self._take_settings(msg.data)
             elif topic == DIAGNOSTICS:
@@ -242,7 +281,7 @@ class MonitorNode(FlmaNode):
         """Count a new state (or one received again); warn of those missing before it."""
         last = self._last_stamp
         if last is not None and stamp <= last:
-            self.states_repeated += 1
+            self.states_out_of_order += 1
             return
         self._last_stamp = stamp
         self.states_received += 1
@@ -368,6 +407,7 @@ class MonitorNode(FlmaNode):
                   'references': self.received[REFERENCE],
                   'commands': self.received[COMMANDS], 'invalid_inputs': self.invalid,
                   'states_lost': self.lost, 'plant_published': self.plant_published,
+                  'states_resent': self.repeats[JOINT_STATES].count,
                   'unpaired': self.unpaired,
                   'pending': len(self._states) + len(self._references),
                   'written': sum(self.recorder.counts.values()),
@@ -384,7 +424,10 @@ class MonitorNode(FlmaNode):
                'radius': None if math.isnan(radius) else radius,
                'attractor_tolerance': self.config.tolerance,
                'inside_radius': self.inside_radius, 'invalid_inputs': self.invalid,
-               'states_lost': self.lost, 'states_repeated': self.states_repeated,
+               'states_lost': self.lost, 'states_resent': self.repeats[JOINT_STATES].count,
+               'answers_repeated': {topic: self.repeats[topic].count
+                                    for topic in (REFERENCE, COMMANDS)},
+               'states_out_of_order': self.states_out_of_order,
                'plant_published': self.plant_published, 'unpaired': self.unpaired,
                **self.velocity.report()}
         if self.last_error:
