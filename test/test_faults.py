@@ -618,8 +618,7 @@ def test_a_full_disk_bag_is_closed_in_the_room_of_the_reserve(small_disk, storag
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_a_bag_on_a_disk_filled_by_another_closes_in_the_room_of_the_reserve(small_disk,
-                                                                            storage):
+def test_a_bag_on_a_disk_another_filled_closes_in_the_reserve_s_room(small_disk, storage):
     """Closing gives the reserve back first: with no other room, the bag still closes whole."""
     custom = {'flma_ros': json.dumps({'method': 'feedback_linearization', 'note': 'x' * 32768})}
     recorder = BagRecorder(small_disk / 'bag', storage, custom, flush_period=0.0)

@@ -291,15 +291,30 @@ def _reference(contents: StorageContents, joints) -> Optional[Reference]:
                      decoded.first_names, len(messages.raws))
 
 
-def _repeats(keep: np.ndarray, *arrays: np.ndarray):
-    """Return (dropped states equal to the first of their stamp, dropped states that differ)."""
+def _drop_repeats(arrays, notes: list, damage: list):
+    """
+    Return (stamps, log, q, qd, effort) without the states that repeat the stamp before.
+
+    One equal to the first of its stamp is a lockstep plant's resend (a note);
+    one with other values is damage. The first of each stamp is kept.
+    """
+    stamps = arrays[0]
+    keep = np.concatenate([[True], np.diff(stamps) != 0]) if stamps.size else np.zeros(0, bool)
+    if keep.all():
+        return arrays
     first = np.nonzero(keep)[0][np.cumsum(keep) - 1]
     same = np.ones(keep.size, bool)
-    for values in arrays:
-        a, b = values, values[first]
-        same &= ((a == b) | (np.isnan(a) & np.isnan(b))).all(axis=1)
-    dropped = ~keep
-    return int((dropped & same).sum()), int((dropped & ~same).sum())
+    for values in arrays[2:]:
+        same &= ((values == values[first]) | (np.isnan(values) & np.isnan(values[first]))) \
+            .all(axis=1)
+    resent, other = int((~keep & same).sum()), int((~keep & ~same).sum())
+    if resent:
+        notes.append(f'{resent} states repeat the one before, stamp and values (a lockstep '
+                     "plant's resend): dropped")
+    if other:
+        damage.append(f'{other} states repeat the stamp of the one before with other values: '
+                      'kept the first')
+    return tuple(values[keep] for values in arrays)
 
 
 def _window(selection: Selection, t: np.ndarray):
@@ -355,16 +370,7 @@ def read_run(path, selection: Selection = Selection(),
                       'by stamp')
         order = np.argsort(stamps, kind='stable')
         stamps, log, q, qd, effort = stamps[order], log[order], q[order], qd[order], effort[order]
-    keep = np.concatenate([[True], np.diff(stamps) != 0]) if stamps.size else np.zeros(0, bool)
-    if not keep.all():
-        resent, other = _repeats(keep, q, qd, effort)
-        if resent:
-            notes.append(f'{resent} states repeat the one before, stamp and values (a lockstep '
-                         "plant's resend): dropped")
-        if other:
-            damage.append(f'{other} states repeat the stamp of the one before with other '
-                          'values: kept the first')
-        stamps, log, q, qd, effort = stamps[keep], log[keep], q[keep], qd[keep], effort[keep]
+    stamps, log, q, qd, effort = _drop_repeats((stamps, log, q, qd, effort), notes, damage)
     if stamps.size < 2:
         raise BagError(f'bag {path}: fewer than 2 usable {topic} states'
                        + (f' ({"; ".join(damage)})' if damage else ''))
