@@ -24,6 +24,7 @@ from flma_ros.bag.writer import BagRecorder, RESERVE_BYTES, RESERVE_NAME
 from flma_ros.control import ConstantReference, make_controller
 from flma_ros.params import node_defaults
 from flma_ros.ros.messages import command_array, command_message
+from flma_ros.ros.nodes.monitor import content, Repeats
 from flma_ros.ros.qos import LOOP_DEPTH
 from helpers import last_json, offline_fig2, read_bag, stamp, TYPESTORE
 import numpy as np
@@ -255,6 +256,27 @@ def test_a_late_answer_makes_the_plant_resend_and_the_bag_holds_every_state_once
     run = read_run(bag)
     assert run.stamps.size == n and not run.damage
     assert not any('repeat' in note for note in run.notes)
+
+
+def test_the_monitor_tells_a_resend_by_its_contents():
+    """A resend is the same names and values with the newest stamp; other values are not."""
+    def state(position):
+        return JointState(name=NAMES, position=position, velocity=[0.0] * 4,
+                          effort=[1.0] * 4)
+
+    repeats = Repeats()
+    assert not repeats.repeats(100, content(state([0.1] * 4)))
+    assert repeats.repeats(100, content(state([0.1] * 4)))          # another object, equal
+    assert not repeats.repeats(100, content(state([0.2] * 4)))      # a second plant's: kept
+    assert repeats.repeats(100, content(state([0.2] * 4)))
+    assert not repeats.repeats(101, content(state([0.1] * 4)))      # a new stamp
+    assert not repeats.repeats(100, content(state([0.1] * 4)))      # only the newest counts
+    assert not repeats.repeats(None, ()) and not repeats.repeats(None, ())  # unlabelled
+    assert repeats.count == 2
+    first, again = command_message([1.0, 2.0, 3.0, 4.0], 100), command_message([1.0] * 4, 100)
+    assert content(first) == content(command_message([1.0, 2.0, 3.0, 4.0], 100))
+    assert content(first) != content(again)
+    assert content(first) != content(command_message([1.0, 2.0, 3.0, 4.0], 100, 200))
 
 
 def test_a_stalled_lockstep_run_exits_non_zero(processes, peer):

@@ -27,12 +27,14 @@ published.
 
 A resend is recorded once: a lockstep plant that waited ``command_timeout``
 for an answer sends the pending state again, the same message with the same
-stamp, and the controller answers it again. A state with the stamp of the
-newest state, a reference with the stamp of the newest reference, and a
-labelled command that repeats (state answered, period meant) of one already
-received for the newest state answered, are counted (``states_resent``,
+stamp, and the controller answers it again. A state equal (names and
+values; not the bytes, whose CDR padding is not set) to one received with
+the newest state's stamp, a reference equal to one with the
+newest reference's stamp, and a labelled command equal to one received for
+the newest state answered, are counted (``states_resent``,
 ``answers_repeated``) and neither judged nor written to the bag: the bag
-holds every state once.
+holds every state once. A message with a repeated stamp and other bytes (a
+second plant, a controller with other settings) is recorded.
 """
 
 from datetime import datetime, timezone
@@ -89,15 +91,15 @@ class MonitorConfig(NamedTuple):
 
 
 class Repeats:
-    """Tell a message that repeats one of the newest stamp (a resend, or an answer to one)."""
+    """Tell a message equal to one of the newest stamp (a resend, or an answer to one)."""
 
     def __init__(self):
         self.stamp = None           # the newest stamp
-        self._keys = set()          # what came with it (a command's period meant)
+        self._keys = set()          # the contents (``content``) that came with it
         self.count = 0              # repeats seen
 
-    def repeats(self, stamp, key=None) -> bool:
-        """Return whether (stamp, key) came already with the newest stamp; count it if so."""
+    def repeats(self, stamp, key: tuple) -> bool:
+        """Return whether ``key`` came already with the newest stamp; count it if so."""
         if stamp is None:
             return False
         if stamp != self.stamp:
@@ -108,6 +110,13 @@ class Repeats:
             return True
         self._keys.add(key)
         return False
+
+
+def content(msg) -> tuple:
+    """Return what a JointState or Float64MultiArray says (its names or label, its values)."""
+    if isinstance(msg, JointState):
+        return (tuple(msg.name), tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
+    return (tuple(d.label for d in msg.layout.dim), tuple(msg.data))
 
 
 class TrackingError(NamedTuple):
@@ -225,7 +234,7 @@ class MonitorNode(FlmaNode):
                                            f'{stamp * 1e-9:.3f} s')
                 self._last_input = time.monotonic()
                 self.plant_ended = False
-                if self.repeats[topic].repeats(stamp):
+                if self.repeats[topic].repeats(stamp, content(msg)):
                     return                          # a resend: the bag has it already
                 self._count_gap(stamp)
                 self._report_progress(msg)
@@ -234,12 +243,12 @@ class MonitorNode(FlmaNode):
             elif topic == REFERENCE:
                 stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
                 log_stamp = stamp
-                if self.repeats[topic].repeats(stamp):
+                if self.repeats[topic].repeats(stamp, content(msg)):
                     return                          # the answer to a resend
                 self._pair(stamp, reference=y)
             elif topic == COMMANDS:
-                _, log_stamp, acts = command_array(msg, len(names))
-                if self.repeats[topic].repeats(log_stamp, acts):
+                log_stamp = command_array(msg, len(names))[1]
+                if self.repeats[topic].repeats(log_stamp, content(msg)):
                     return                          # the answer to a resend
             elif topic == CONTROLLER_SETTINGS:
                 self._take_settings(msg.data)
