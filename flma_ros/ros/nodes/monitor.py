@@ -24,6 +24,17 @@ SIGTERM; its log time is the messages' stamp (simulation time; ``bag_time:
 receive`` for the arrival time), and its
 custom data ``flma_ros`` (JSON) holds the controller's settings as last
 published.
+
+A resend is recorded once: a lockstep plant that waited ``command_timeout``
+for an answer sends the pending state again, the same message with the same
+stamp, and the controller answers it again. A state equal (names and
+values; not the bytes, whose CDR padding is not set) to one received with
+the newest state's stamp, a reference equal to one with the
+newest reference's stamp, and a labelled command equal to one received for
+the newest state answered, are counted (``states_resent``,
+``answers_repeated``) and neither judged nor written to the bag: the bag
+holds every state once. A message with a repeated stamp and other bytes (a
+second plant, a controller with other settings) is recorded.
 """
 
 from datetime import datetime, timezone
@@ -79,6 +90,35 @@ class MonitorConfig(NamedTuple):
     velocity_limits: tuple                  # the URDF's <limit velocity> (inf: none)
 
 
+class Repeats:
+    """Tell a message equal to one of the newest stamp (a resend, or an answer to one)."""
+
+    def __init__(self):
+        self.stamp = None           # the newest stamp
+        self._keys = set()          # the contents (``content``) that came with it
+        self.count = 0              # repeats seen
+
+    def repeats(self, stamp, key: tuple) -> bool:
+        """Return whether ``key`` came already with the newest stamp; count it if so."""
+        if stamp is None:
+            return False
+        if stamp != self.stamp:
+            self.stamp, self._keys = stamp, {key}
+            return False
+        if key in self._keys:
+            self.count += 1
+            return True
+        self._keys.add(key)
+        return False
+
+
+def content(msg) -> tuple:
+    """Return what a JointState or Float64MultiArray says (its names or label, its values)."""
+    if isinstance(msg, JointState):
+        return (tuple(msg.name), tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
+    return (tuple(d.label for d in msg.layout.dim), tuple(msg.data))
+
+
 class TrackingError(NamedTuple):
     """The tracking error of one state."""
 
@@ -127,7 +167,9 @@ class MonitorNode(FlmaNode):
         self.unpaired = 0               # states or references dropped without their partner
         self.states_lost = 0            # states the monitor never received (stamp gaps seen)
         self.states_received = 0        # distinct states received
-        self.states_repeated = 0        # states received again (a lockstep plant resending)
+        self.states_out_of_order = 0    # older than the newest (a restarted or second plant)
+        # resends and the answers to them: counted, not recorded
+        self.repeats = {JOINT_STATES: Repeats(), REFERENCE: Repeats(), COMMANDS: Repeats()}
         self._last_stamp = None         # newest state stamp: "now" in simulation time
         self.last_problem = ''
         self.last_error = None          # TrackingError of the newest pair
@@ -192,6 +234,8 @@ class MonitorNode(FlmaNode):
                                            f'{stamp * 1e-9:.3f} s')
                 self._last_input = time.monotonic()
                 self.plant_ended = False
+                if self.repeats[topic].repeats(stamp, content(msg)):
+                    return                          # a resend: the bag has it already
                 self._count_gap(stamp)
                 self._report_progress(msg)
                 self.velocity.check(qd)
@@ -199,9 +243,13 @@ class MonitorNode(FlmaNode):
             elif topic == REFERENCE:
                 stamp, y, _ = joint_arrays(msg, names, need_velocity=False)
                 log_stamp = stamp
+                if self.repeats[topic].repeats(stamp, content(msg)):
+                    return                          # the answer to a resend
                 self._pair(stamp, reference=y)
             elif topic == COMMANDS:
                 log_stamp = command_array(msg, len(names))[1]
+                if self.repeats[topic].repeats(log_stamp, content(msg)):
+                    return                          # the answer to a resend
             elif topic == CONTROLLER_SETTINGS:
                 self._take_settings(msg.data)
             elif topic == DIAGNOSTICS:
@@ -244,7 +292,7 @@ class MonitorNode(FlmaNode):
         """Count a new state (or one received again); warn of those missing before it."""
         last = self._last_stamp
         if last is not None and stamp <= last:
-            self.states_repeated += 1
+            self.states_out_of_order += 1
             return
         self._last_stamp = stamp
         self.states_received += 1
@@ -376,6 +424,7 @@ class MonitorNode(FlmaNode):
                   'references': self.received[REFERENCE],
                   'commands': self.received[COMMANDS], 'invalid_inputs': self.invalid,
                   'states_lost': self.lost, 'plant_published': self.plant_published,
+                  'states_resent': self.repeats[JOINT_STATES].count,
                   'unpaired': self.unpaired,
                   'pending': len(self._states) + len(self._references),
                   'written': sum(self.recorder.counts.values()),
@@ -392,7 +441,10 @@ class MonitorNode(FlmaNode):
                'radius': None if math.isnan(radius) else radius,
                'attractor_tolerance': self.config.tolerance,
                'inside_radius': self.inside_radius, 'invalid_inputs': self.invalid,
-               'states_lost': self.lost, 'states_repeated': self.states_repeated,
+               'states_lost': self.lost, 'states_resent': self.repeats[JOINT_STATES].count,
+               'answers_repeated': {topic: self.repeats[topic].count
+                                    for topic in (REFERENCE, COMMANDS)},
+               'states_out_of_order': self.states_out_of_order,
                'plant_published': self.plant_published, 'unpaired': self.unpaired,
                **self.velocity.report()}
         if self.last_error:
