@@ -116,6 +116,14 @@
     watchdog_timeout: 0.5
     watchdog_action: stop
     safe_torque: [0.0]
+    # Trajectories on /controller/joint_trajectory (docs/control.md): a start up to
+    # start_tolerance [s] in the past starts now; per joint path and goal errors
+    # |theta - y| [rad] (0: not checked); goal_time [s] after the last point (0: no limit).
+    trajectory:
+      start_tolerance: 0.1
+      path_tolerance: [0.0]
+      goal_tolerance: [0.05]
+      goal_time: 0.0
 
     # -- plant --------------------------------------------------------------
     # model: the controller's own kind of model (closed form, or Pinocchio for a

@@ -2,7 +2,8 @@
 The control law's parameters (``controller.*``) and the controller node's own.
 
 The method, eps, alpha, the reference and each baseline's gains; what the
-controller node does besides the law (``commanding``: delay, watchdog).
+controller node does besides the law (``commanding``: delay, watchdog;
+``trajectory``: the start and the tolerances of trajectories).
 """
 
 from dataclasses import dataclass
@@ -163,6 +164,24 @@ class ControllerSettings(Group):
     pd: PdSettings = group(PdSettings)
     sliding_mode: SlidingModeSettings = group(SlidingModeSettings)
     prediction: PredictionSettings = group(PredictionSettings)
+
+
+@dataclass(frozen=True)
+class TrajectorySettings(Group):
+    """Trajectories on ~/joint_trajectory: their start and tolerances (the controller node)."""
+
+    PREFIX: ClassVar[str] = 'trajectory.'
+
+    start_tolerance: float = param('float', 'a trajectory may start this far in the past (it '
+                                   'then starts now); further: refused', 's', minimum=0.0)
+    path_tolerance: tuple = param('floats', 'largest |theta - y| per joint from the start to '
+                                  'the last point, else aborted (0: not checked)', 'rad',
+                                  minimum=0.0)
+    goal_tolerance: tuple = param('floats', 'the goal is reached when |theta - y_last| is '
+                                  'within this on every joint (0: not checked)', 'rad',
+                                  minimum=0.0)
+    goal_time: float = param('float', 'the goal must be reached within this after the last '
+                             "point's time, else late (0: no limit)", 's', minimum=0.0)
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Dict
 
 from flma_ros.params.arm import ArmSettings, DisturbanceSettings, MujocoSettings, RobotSettings
-from flma_ros.params.control import CommandingSettings, ControllerSettings
+from flma_ros.params.control import CommandingSettings, ControllerSettings, TrajectorySettings
 from flma_ros.params.loop import LoopSettings, SchedulingSettings, StatusSettings
 from flma_ros.params.spec import Group, group, param, SettingsError, Spec, suggestion
 
@@ -107,6 +107,7 @@ class ControllerNodeSettings(Group):
     disturbance: DisturbanceSettings = group(DisturbanceSettings)
     controller: ControllerSettings = group(ControllerSettings)
     commanding: CommandingSettings = group(CommandingSettings)
+    trajectory: TrajectorySettings = group(TrajectorySettings)
     scheduling: SchedulingSettings = group(SchedulingSettings)
     status: StatusSettings = group(StatusSettings)
 

@@ -227,7 +227,7 @@ class FlmaNode(Node):
         return self.get_clock().now().to_msg()
 
     def diagnostic_array(self) -> DiagnosticArray:
-        """Return the node's status (one per part) as a DiagnosticArray, ``diagnostics_stamp()``."""
+        """Return the node's status (one per part) as a DiagnosticArray, stamped now."""
         msg = DiagnosticArray()
         for name, level, message, values in self.statuses():
             status = DiagnosticStatus(name=name, hardware_id='flma', level=LEVELS[level],
