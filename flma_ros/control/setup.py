@@ -38,6 +38,7 @@ class ControllerSetup(NamedTuple):
     effort_limit: Optional[np.ndarray]      # per joint, inf where unlimited; None: no limit
     safe_torque: Optional[np.ndarray]       # None: watchdog_action stop
     description: dict                       # published on /flma/controller_settings
+    arm: object = None                      # the ArmDescription (its joint limits)
 
 
 def describe(settings, controller: Controller, reference, joint_names) -> dict:
@@ -90,4 +91,4 @@ def controller_setup(settings) -> ControllerSetup:
         if commanding.watchdog_action == 'safe_torque' else None
     return ControllerSetup(names, description.locked_joint_names, model, controller, reference,
                            caps if np.isfinite(caps).any() else None, safe,
-                           describe(settings, controller, reference, names))
+                           describe(settings, controller, reference, names), description)

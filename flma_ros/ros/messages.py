@@ -3,12 +3,15 @@
 from typing import NamedTuple, Optional, Sequence
 
 from builtin_interfaces.msg import Time
+from flma_ros.control.trajectory import TrajectoryData, TrajectoryPoint
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 #: a JointState with more names is refused before any work (a robot has far fewer)
 MAX_JOINT_NAMES = 1000
+#: a JointTrajectory with more points is refused before any work
+MAX_POINTS = 100_000
 #: an effort command's layout label: ``answers=<ns>``, the stamp of the state it answers,
 #: and, when it is meant for a later period, `` acts=<ns>``, the stamp of that period
 ANSWERS = 'answers='
@@ -268,3 +271,22 @@ def float_array(values, labels: Sequence[str] = ()) -> Float64MultiArray:
         msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(labels),
                                               stride=len(labels))]
     return msg
+
+
+def trajectory_data(msg) -> TrajectoryData:
+    """
+    Return a trajectory_msgs/JointTrajectory as plain data (validated by ``make_trajectory``).
+
+    ``header.stamp`` becomes the start in seconds on the states' clock (0: now);
+    each point's ``time_from_start`` seconds after it. A message with more joint
+    names or points than ``MAX_JOINT_NAMES`` / ``MAX_POINTS`` is refused before
+    any work.
+    """
+    if len(msg.joint_names) > MAX_JOINT_NAMES or len(msg.points) > MAX_POINTS:
+        raise ValueError(f'trajectory has {len(msg.joint_names)} joint names and '
+                         f'{len(msg.points)} points: at most {MAX_JOINT_NAMES} and '
+                         f'{MAX_POINTS}')
+    points = [TrajectoryPoint(p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
+                              list(p.positions), list(p.velocities), list(p.accelerations))
+              for p in msg.points]
+    return TrajectoryData(list(msg.joint_names), points, stamp_ns(msg.header.stamp) * 1e-9)

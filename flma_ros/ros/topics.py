@@ -16,6 +16,11 @@ TRACKING_ERROR = '/flma/tracking_error'
 JOINT_TRACKING_ERROR = '/flma/joint_tracking_error'
 #: what the controller runs (std_msgs/String, JSON), latched (transient local)
 CONTROLLER_SETTINGS = '/flma/controller_settings'
+#: what happened to the trajectories the controller received (std_msgs/String, JSON, one
+#: event per message: accepted, refused, reached, aborted_path_error, late), latched
+TRAJECTORY_STATUS = '/flma/trajectory_status'
+#: the controller's trajectory input (trajectory_msgs/JointTrajectory), in its namespace
+JOINT_TRAJECTORY = '~/joint_trajectory'
 #: the stamp of the newest state the monitor has received (std_msgs/Header), every
 #: PROGRESS_EVERY states: a lockstep plant holds its states while the monitor falls behind
 MONITOR_PROGRESS = '/flma/monitor_progress'
@@ -37,4 +42,5 @@ TYPES = {
     TRACKING_ERROR: FLOAT64_ARRAY_TYPE,
     JOINT_TRACKING_ERROR: JOINT_STATE_TYPE,
     CONTROLLER_SETTINGS: STRING_TYPE,
+    TRAJECTORY_STATUS: STRING_TYPE,
 }

@@ -22,6 +22,19 @@ over-limit torque is ever published. When states stop for
 ``watchdog_timeout`` seconds the controller stops commanding
 (``watchdog_action: stop``) or sends ``safe_torque`` each watchdog tick
 (``watchdog_action: safe_torque``), and reports ERROR until they return.
+
+Trajectories (trajectory_msgs/JointTrajectory on ~/joint_trajectory,
+``flma_ros.control.trajectory``) replace the tracked reference from their
+start, continuous in y and y'; ``header.stamp`` is on the states' clock (0:
+the newest state's time). A bad one gets one WARN line and is dropped, the
+current one going on. Each trajectory's path and goal tolerances
+(``trajectory.*``) are judged state by state; aborted (path error) or late,
+the controller holds the position of that state. Every event (accepted,
+refused, reached, aborted_path_error, late) is published latched on
+/flma/trajectory_status (std_msgs/String, JSON) and the counts on
+/diagnostics. A parameter change (``controller.method`` too) acts from the
+next state on, at the trajectory's current sample; the settings published
+say after which state (``applied_after_stamp``).
 """
 
 import json
@@ -30,17 +43,23 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros.control.prediction import Horizon, Predictor
 from flma_ros.control.setup import controller_setup, ControllerSetup
+from flma_ros.control.trajectory import hold, make_trajectory
+from flma_ros.control.trajectory_goal import EXECUTING, GoalWatch, REACHED, Tolerances
 from flma_ros.params import ControllerNodeSettings
+from flma_ros.params.checks import per_joint
 from flma_ros.ros.diagnostics import plant_ended, plant_value
-from flma_ros.ros.messages import CommandWriter, float_array, JointStateReader, positions_of
+from flma_ros.ros.messages import (CommandWriter, float_array, JointStateReader, positions_of,
+                                   trajectory_data)
 from flma_ros.ros.node import FlmaNode
 from flma_ros.ros.qos import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, STATUS_QOS
 from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import apply_scheduling, CollectorSchedule
-from flma_ros.ros.topics import COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES, REFERENCE
+from flma_ros.ros.topics import (COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
+                                 JOINT_TRAJECTORY, REFERENCE, TRAJECTORY_STATUS)
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
+from trajectory_msgs.msg import JointTrajectory
 
 
 class ControllerNode(FlmaNode):
@@ -61,6 +80,12 @@ class ControllerNode(FlmaNode):
         self.stale = False
         self.plant_ended = False            # the plant announced the end of its run
         self.settings_pub = None
+        self.trajectory = None              # the reference of the last trajectory (or its hold)
+        self.goal = None                    # its GoalWatch
+        self.trajectories = {'accepted': 0, 'refused': 0}
+        self.last_trajectory_problem = ''
+        self._last_stamp = None             # ns of the newest valid state
+        self._reference_settings = None
         super().__init__(**kwargs)
         self.scheduling = apply_scheduling(self, self.settings.scheduling)
         self.collector = CollectorSchedule()
@@ -69,6 +94,8 @@ class ControllerNode(FlmaNode):
         self.settings_pub = self.create_publisher(String, CONTROLLER_SETTINGS, LATCHED_QOS)
         self.create_subscription(JointState, JOINT_STATES, self.on_state, CONTROL_INPUT_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS, self.on_diagnostics, STATUS_QOS)
+        self.trajectory_pub = self.create_publisher(String, TRAJECTORY_STATUS, LATCHED_QOS)
+        self.create_subscription(JointTrajectory, JOINT_TRAJECTORY, self.on_trajectory, 10)
         self.create_timer(self.settings.status.diagnostics_period, self.on_watchdog,
                           clock=self.steady_clock)
         self.publish_settings()
@@ -76,7 +103,14 @@ class ControllerNode(FlmaNode):
 
     def build(self, settings: ControllerNodeSettings) -> ControllerSetup:
         """Return the controller, reference and limits the settings describe."""
-        return controller_setup(settings)
+        config = controller_setup(settings)
+        tolerances(settings, len(config.joint_names))         # refused here when malformed
+        return config
+
+    @property
+    def reference(self):
+        """Return what is tracked: the trajectory's reference, else ``controller.reference``."""
+        return self.trajectory if self.trajectory is not None else self.config.reference
 
     def apply(self, config: ControllerSetup) -> None:
         """Run the new configuration from the next state on, and say so."""
@@ -90,6 +124,14 @@ class ControllerNode(FlmaNode):
         if previous is not None and self.plant_lag is not None:
             self.horizon.update(self.plant_lag, time.monotonic())
         self.predictor = Predictor(self._law, config.model, self.period_ns * 1e-9)
+        self.tolerances = tolerances(self.settings, len(config.joint_names))
+        if self.trajectory is not None and self.settings.controller.reference != \
+                self._reference_settings:
+            self.trajectory = self.goal = None          # the reference set is tracked again
+            self.get_logger().info('controller.reference changed: the trajectory is dropped')
+        self._reference_settings = self.settings.controller.reference
+        if self.goal is not None:
+            self.goal.tolerances = self.tolerances
         if self.settings_pub is not None:
             self.publish_settings()
 
@@ -108,7 +150,7 @@ class ControllerNode(FlmaNode):
         """Return the torque for the start of ``period`` (the reference of that time), capped."""
         cfg = self.config
         t = period * self.period_ns * 1e-9
-        tau = cfg.controller.torque(t, q, qd, cfg.reference.sample(t))
+        tau = cfg.controller.torque(t, q, qd, self.reference.sample(t))
         limit = cfg.effort_limit
         if limit is None or not np.isfinite(tau).all():      # never published (on_state)
             return tau
@@ -116,7 +158,8 @@ class ControllerNode(FlmaNode):
 
     def publish_settings(self) -> None:
         """Publish what the controller runs on /flma/controller_settings (latched)."""
-        self.settings_pub.publish(String(data=json.dumps(self.config.description)))
+        description = dict(self.config.description, applied_after_stamp=self._last_stamp)
+        self.settings_pub.publish(String(data=json.dumps(description)))
 
     def on_state(self, msg: JointState):
         """Compute and publish the torques answering one state (one, or several predicted)."""
@@ -132,6 +175,8 @@ class ControllerNode(FlmaNode):
             self.get_logger().warning(f'rejected joint state: {exc}', throttle_duration_sec=1.0)
             return
         self.states_received += 1
+        self._last_stamp = stamp
+        self._judge(stamp * 1e-9, q)
         self._last_state = time.monotonic()
         self.plant_ended = False
         if self.stale:
@@ -148,7 +193,7 @@ class ControllerNode(FlmaNode):
             return
         for acts, tau in commands:
             self._command(tau, stamp, acts)
-        reference = cfg.reference.sample(stamp * 1e-9)
+        reference = self.reference.sample(stamp * 1e-9)
         ref = self._reference_msg
         ref.header.stamp = msg.header.stamp
         ref.position, ref.velocity = reference.position.tolist(), reference.velocity.tolist()
@@ -193,6 +238,52 @@ class ControllerNode(FlmaNode):
                                  else self._writer.write(tau, stamp, acts))
         self.commands_published += 1
 
+    # -- trajectories -------------------------------------------------------------------
+
+    def on_trajectory(self, msg: JointTrajectory):
+        """Track a new trajectory from its start, or refuse it with one line."""
+        now = 0.0 if self._last_stamp is None else self._last_stamp * 1e-9
+        cfg = self.config
+        try:
+            reference = make_trajectory(trajectory_data(msg), cfg.joint_names, now,
+                                        self.reference, cfg.arm,
+                                        self.settings.trajectory.start_tolerance)
+        except ValueError as exc:
+            self.trajectories['refused'] += 1
+            self.last_trajectory_problem = str(exc)
+            self.get_logger().warning(f'refused a trajectory: {exc}')
+            self._event('refused', now, reason=str(exc))
+            return
+        self.trajectory = reference
+        self.goal = GoalWatch(reference, self.tolerances, cfg.joint_names)
+        self.trajectories['accepted'] += 1
+        self.get_logger().info(f'trajectory of {reference.times.size} point(s) '
+                               f'({reference.interpolation}) from t = {reference.start:.3f} s '
+                               f'to {reference.end:.3f} s')
+        self._event('accepted', now, start=reference.start, end=reference.end,
+                    interpolation=reference.interpolation,
+                    joint_names=list(msg.joint_names))
+
+    def _judge(self, t: float, q):
+        """Judge the state against the trajectory's tolerances; hold the position on a fault."""
+        outcome = self.goal.check(t, q) if self.goal is not None else None
+        if outcome is None:
+            return
+        if outcome.result == REACHED:
+            self.get_logger().info(outcome.message())
+        else:
+            self.get_logger().warning(outcome.message())
+            self.trajectory = hold(q)
+        self._event(outcome.result, t, joint=outcome.joint, error=outcome.error,
+                    largest_path_error=self.goal.largest_path_error)
+
+    def _event(self, event: str, t: float, **values):
+        """Publish one trajectory event on /flma/trajectory_status (latched)."""
+        data = {'event': event, 'time': t, **values,
+                'accepted': self.trajectories['accepted'],
+                'refused': self.trajectories['refused']}
+        self.trajectory_pub.publish(String(data=json.dumps(data)))
+
     def on_diagnostics(self, msg: DiagnosticArray):
         """Note the plant's end of run (then silence is not a fault) and its reported lag."""
         self.plant_ended = plant_ended(msg, self.plant_ended)
@@ -223,6 +314,8 @@ class ControllerNode(FlmaNode):
         """Return the controller's level, message and counts."""
         if self.stale:
             level, message = 'ERROR', 'joint states stale'
+        elif self.goal is not None and self.goal.state not in (EXECUTING, REACHED):
+            level, message = 'WARN', self.goal.outcome.message()
         elif self.states_rejected and self.last_problem:
             level, message = 'WARN', f'rejected joint states: {self.last_problem}'
         elif self.config.controller.report().get('torque_clipped_periods'):
@@ -243,7 +336,20 @@ class ControllerNode(FlmaNode):
                 'commands_published': self.commands_published, 'stale': self.stale,
                 'horizon': self.horizon.value, 'plant_lag_p99': self.plant_lag,
                 'prediction_rebuilds': self.predictor.rebuilds,
+                'trajectory': 'none' if self.goal is None else self.goal.state,
+                'trajectories_accepted': self.trajectories['accepted'],
+                'trajectories_refused': self.trajectories['refused'],
+                'last_trajectory_problem': self.last_trajectory_problem,
                 **self.config.controller.report()}     # effort limits: counts since built
+
+
+def tolerances(settings, n_joints: int) -> Tolerances:
+    """Return the ``trajectory.*`` tolerances per joint (ValueError: a wrong length)."""
+    trajectory = settings.trajectory
+    return Tolerances(per_joint('trajectory.path_tolerance', trajectory.path_tolerance,
+                                n_joints=n_joints),
+                      per_joint('trajectory.goal_tolerance', trajectory.goal_tolerance,
+                                n_joints=n_joints), trajectory.goal_time)
 
 
 def main(args=None) -> int:

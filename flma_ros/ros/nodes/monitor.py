@@ -2,7 +2,8 @@
 ``monitor``: tracking errors, attractor membership and a rosbag2 recording of the loop.
 
 Subscribes /joint_states, /flma/reference, /effort_controller/commands,
-/flma/controller_settings, every node's /diagnostics and, with
+/flma/controller_settings, /flma/trajectory_status (the controller's
+trajectory events, recorded), every node's /diagnostics and, with
 ``record_clock``, /clock (raw: the bag holds the bytes as received). For each
 reference it pairs the state with the same stamp and publishes
 /flma/tracking_error (std_msgs/Float64MultiArray labelled e_i = sigma_i -
@@ -48,7 +49,7 @@ from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import lower_priority
 from flma_ros.ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
                                  JOINT_TRACKING_ERROR, MONITOR_PROGRESS, PROGRESS_EVERY, REFERENCE,
-                                 TRACKING_ERROR, TYPES)
+                                 TRACKING_ERROR, TRAJECTORY_STATUS, TYPES)
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
@@ -58,7 +59,7 @@ from std_msgs.msg import Float64MultiArray, Header, String
 #: what the monitor subscribes to (and records as received): message class and QoS
 INPUTS = {JOINT_STATES: (JointState, LOOP_QOS), REFERENCE: (JointState, LOOP_QOS),
           COMMANDS: (Float64MultiArray, LOOP_QOS),
-          CONTROLLER_SETTINGS: (String, LATCHED_QOS),
+          CONTROLLER_SETTINGS: (String, LATCHED_QOS), TRAJECTORY_STATUS: (String, LATCHED_QOS),
           DIAGNOSTICS: (DiagnosticArray, STATUS_QOS), CLOCK: (Clock, CLOCK_QOS)}
 #: the loop's own topics, at its rate
 LOOP_TOPICS = (JOINT_STATES, REFERENCE, COMMANDS)
@@ -206,6 +207,8 @@ class MonitorNode(FlmaNode):
                 self._take_settings(msg.data)
             elif topic == DIAGNOSTICS:
                 self._take_diagnostics(msg)
+            elif topic == TRAJECTORY_STATUS:
+                pass                        # recorded as it is: the trajectories' events
             else:
                 log_stamp = stamp_ns(msg.clock)
         except ValueError as exc:
