@@ -4,7 +4,7 @@ import json
 import math
 
 from builtin_interfaces.msg import Duration, Time
-from conftest import wait_until_the_monitor_hears_the_controller
+from conftest import controller_and_states, wait_until_the_monitor_hears_the_controller
 from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros.control.setup import controller_setup
 from flma_ros.control.trajectory import make_trajectory, TrajectoryData, TrajectoryPoint
@@ -12,7 +12,7 @@ from flma_ros.params import node_defaults
 from flma_ros.ros.messages import command_array
 from flma_ros.ros.qos import LATCHED_QOS
 from flma_ros.sim.simulate import simulate
-from helpers import pinocchio_arm, read_bag, stamp
+from helpers import level, pinocchio_arm, read_bag, stamp, WARN
 import numpy as np
 import pinocchio as pin
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -242,3 +242,39 @@ def test_a_replacement_is_continuous_bad_ones_are_refused_and_the_law_switches_m
                - 20.0 * (qd - tracked(t, 1)))
         np.testing.assert_allclose(commands[s], pin.rnea(*arm, q, qd, acc), rtol=1e-9,
                                    atol=1e-7)
+
+
+def test_a_path_error_aborts_the_trajectory_and_the_controller_holds_the_position(
+        processes, peer):
+    from sensor_msgs.msg import JointState
+    controller, states = controller_and_states(processes, peer, *CONTROLLER)
+    references = peer.listen('/flma/reference', JointState)
+    received = peer.received['/flma/reference']
+    driver = Driver(peer)
+    assert references.get_publisher_count() > 0
+
+    def send_states(ks):
+        for k in ks:                      # an arm stuck at pi/6: it cannot follow
+            states.publish(JointState(header=message([], k * 1e-3).header, name=NAMES,
+                                      position=[Y0] * 4, velocity=[0.0] * 4))
+            peer.spin(0.003)
+
+    send_states(range(10))
+    peer.spin(10, lambda: len(received) >= 10)
+    driver.send(message([(0.5, [1.0, Y0, Y0, Y0])]), 'accepted')    # from now: t = 9 ms
+    send_states(range(10, 200))
+    peer.spin(10, lambda: any(e['event'] == 'aborted_path_error' for e in driver.events))
+    outcome = [e for e in driver.events if e['event'] == 'aborted_path_error']
+    assert outcome and outcome[0]['joint'] == 'joint1' and outcome[0]['error'] > 0.01
+    aborted = outcome[0]['time']
+    y = {stamp(m): np.asarray(m.position) for m in received}
+    moved = [y[s][0] for s in y if 0.009 < s * 1e-9 < aborted]
+    assert moved and max(moved) > Y0 + 0.009                 # it was moving away
+    held = [y[s] for s in y if s * 1e-9 >= aborted]
+    assert len(held) > 100
+    np.testing.assert_array_equal(held, np.full((len(held), 4), Y0))  # the state's position
+    peer.spin(5, lambda: peer.status('flma_ros/controller')[1].get('trajectory') ==
+              'aborted_path_error')
+    status, values = peer.status('flma_ros/controller')
+    assert values['trajectory'] == 'aborted_path_error' and level(status) == WARN
+    processes.stop(controller)
