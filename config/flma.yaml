@@ -124,6 +124,9 @@
       path_tolerance: [0.0]
       goal_tolerance: [0.05]
       goal_time: 0.0
+    # The controller is a managed node: active (configured and activated at start) |
+    # unconfigured (ros2 lifecycle set /controller configure, then activate).
+    start_state: active
 
     # -- plant --------------------------------------------------------------
     # model: the controller's own kind of model (closed form, or Pinocchio for a

@@ -278,3 +278,46 @@ def test_a_path_error_aborts_the_trajectory_and_the_controller_holds_the_positio
     status, values = peer.status('flma_ros/controller')
     assert values['trajectory'] == 'aborted_path_error' and level(status) == WARN
     processes.stop(controller)
+
+
+def test_the_controller_is_a_managed_node_commanding_only_while_active(processes, peer):
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from sensor_msgs.msg import JointState
+    controller, states = controller_and_states(processes, peer, 'start_state:=unconfigured')
+    commands = peer.received['/effort_controller/commands']
+    k = iter(range(100_000))
+
+    def answered(n=20):
+        """Send n states; return how many commands came back."""
+        before = len(commands)
+        for _ in range(n):
+            states.publish(JointState(header=message([], next(k) * 1e-3).header, name=NAMES,
+                                      position=[Y0] * 4, velocity=[0.0] * 4))
+            peer.spin(0.003)
+        peer.spin(1.0, lambda: len(commands) - before >= n)
+        return len(commands) - before
+
+    def state():
+        return peer.call(GetState, '/controller/get_state', GetState.Request()).current_state.label
+
+    def change(transition):
+        response = peer.call(ChangeState, '/controller/change_state',
+                             ChangeState.Request(transition=Transition(id=transition)))
+        assert response is not None and response.success, transition
+
+    assert state() == 'unconfigured' and answered() == 0
+    change(Transition.TRANSITION_CONFIGURE)
+    assert state() == 'inactive' and answered() == 0
+    change(Transition.TRANSITION_ACTIVATE)
+    assert state() == 'active' and answered() == 20
+    change(Transition.TRANSITION_DEACTIVATE)
+    assert state() == 'inactive' and answered() == 0
+    peer.spin(5, lambda: peer.status('flma_ros/controller')[1].get('active') == 'False')
+    assert peer.status('flma_ros/controller')[1]['active'] == 'False'
+    change(Transition.TRANSITION_ACTIVATE)
+    assert answered() == 20
+    change(Transition.TRANSITION_DEACTIVATE)
+    change(Transition.TRANSITION_CLEANUP)
+    assert state() == 'unconfigured' and answered() == 0
+    processes.stop(controller)

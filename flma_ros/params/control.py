@@ -3,7 +3,7 @@ The control law's parameters (``controller.*``) and the controller node's own.
 
 The method, eps, alpha, the reference and each baseline's gains; what the
 controller node does besides the law (``commanding``: delay, watchdog;
-``trajectory``: the start and the tolerances of trajectories).
+``trajectory``: the start and the tolerances of trajectories; its lifecycle).
 """
 
 from dataclasses import dataclass
@@ -182,6 +182,16 @@ class TrajectorySettings(Group):
                                   minimum=0.0)
     goal_time: float = param('float', 'the goal must be reached within this after the last '
                              "point's time, else late (0: no limit)", 's', minimum=0.0)
+
+
+@dataclass(frozen=True)
+class LifecycleSettings(Group):
+    """The controller as a managed (rclpy.lifecycle) node."""
+
+    start_state: str = param('str', 'active: configured and activated at start (commanding at '
+                             'once); unconfigured: waiting for configure and activate through '
+                             '~/change_state (ros2 lifecycle set)', read_only=True,
+                             choices=('active', 'unconfigured'))
 
 
 @dataclass(frozen=True)

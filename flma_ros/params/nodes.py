@@ -9,7 +9,8 @@ from dataclasses import dataclass
 from typing import Dict
 
 from flma_ros.params.arm import ArmSettings, DisturbanceSettings, MujocoSettings, RobotSettings
-from flma_ros.params.control import CommandingSettings, ControllerSettings, TrajectorySettings
+from flma_ros.params.control import (CommandingSettings, ControllerSettings, LifecycleSettings,
+                                     TrajectorySettings)
 from flma_ros.params.loop import LoopSettings, SchedulingSettings, StatusSettings
 from flma_ros.params.spec import Group, group, param, SettingsError, Spec, suggestion
 
@@ -108,6 +109,7 @@ class ControllerNodeSettings(Group):
     controller: ControllerSettings = group(ControllerSettings)
     commanding: CommandingSettings = group(CommandingSettings)
     trajectory: TrajectorySettings = group(TrajectorySettings)
+    lifecycle: LifecycleSettings = group(LifecycleSettings)
     scheduling: SchedulingSettings = group(SchedulingSettings)
     status: StatusSettings = group(StatusSettings)
 

@@ -57,13 +57,14 @@ from flma_ros.ros.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.ros.topics import (COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
                                  JOINT_TRAJECTORY, REFERENCE, TRAJECTORY_STATUS)
 import numpy as np
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 
-class ControllerNode(FlmaNode):
-    """The feedback controller (any of the core's methods)."""
+class ControllerNode(FlmaNode, LifecycleNode):
+    """The feedback controller (any of the core's methods), a managed node."""
 
     NODE = 'controller'
     STATUS_NAME = 'flma_ros/controller'
@@ -86,6 +87,7 @@ class ControllerNode(FlmaNode):
         self.last_trajectory_problem = ''
         self._last_stamp = None             # ns of the newest valid state
         self._reference_settings = None
+        self.active = False                 # lifecycle state active: commanding
         super().__init__(**kwargs)
         self.scheduling = apply_scheduling(self, self.settings.scheduling)
         self.collector = CollectorSchedule()
@@ -100,6 +102,11 @@ class ControllerNode(FlmaNode):
                           clock=self.steady_clock)
         self.publish_settings()
         self.get_logger().info(self._start_line())
+        if self.settings.lifecycle.start_state == 'active':
+            self.trigger_configure()
+            self.trigger_activate()
+        else:
+            self.get_logger().info('unconfigured: waiting for configure and activate')
 
     def build(self, settings: ControllerNodeSettings) -> ControllerSetup:
         """Return the controller, reference and limits the settings describe."""
@@ -130,6 +137,7 @@ class ControllerNode(FlmaNode):
             self.trajectory = self.goal = None          # the reference set is tracked again
             self.get_logger().info('controller.reference changed: the trajectory is dropped')
         self._reference_settings = self.settings.controller.reference
+        self._built_from = self.settings
         if self.goal is not None:
             self.goal.tolerances = self.tolerances
         if self.settings_pub is not None:
@@ -161,8 +169,53 @@ class ControllerNode(FlmaNode):
         description = dict(self.config.description, applied_after_stamp=self._last_stamp)
         self.settings_pub.publish(String(data=json.dumps(description)))
 
+    # -- lifecycle ------------------------------------------------------------------------
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        """Build the model and the law from the current parameters."""
+        if self.settings is not self._built_from:       # else built at start from these
+            try:
+                config = self.build(self.settings)
+            except ValueError as exc:
+                self.get_logger().error(f'cannot configure: {exc}')
+                return TransitionCallbackReturn.FAILURE
+            self.config = config
+            self.apply(config)
+        self._built_from = None                          # the next configure builds again
+        return super().on_configure(state)
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        """Command from the next state on."""
+        self.active, self._last_state, self.stale = True, None, False
+        self.predictor.reset()
+        self.get_logger().info('active: commanding from the next state')
+        return super().on_activate(state)
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        """Stop commanding (the plant's timeout action takes over); drop the trajectory."""
+        self._stop('inactive')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        """Drop the trajectory (the parameters stay declared)."""
+        self._stop('unconfigured')
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        """Stop commanding for good."""
+        self._stop('finalized')
+        return super().on_shutdown(state)
+
+    def _stop(self, state: str):
+        if self.active:
+            self.get_logger().info(f'{state}: stopped commanding')
+        self.active = False
+        self.trajectory = self.goal = None
+
     def on_state(self, msg: JointState):
         """Compute and publish the torques answering one state (one, or several predicted)."""
+        if not self.active:
+            return
         cfg = self.config
         try:
             stamp, q, qd = self._reader.read(msg)
@@ -245,6 +298,8 @@ class ControllerNode(FlmaNode):
         now = 0.0 if self._last_stamp is None else self._last_stamp * 1e-9
         cfg = self.config
         try:
+            if not self.active:
+                raise ValueError('the controller is not active')
             reference = make_trajectory(trajectory_data(msg), cfg.joint_names, now,
                                         self.reference, cfg.arm,
                                         self.settings.trajectory.start_tolerance)
@@ -299,8 +354,8 @@ class ControllerNode(FlmaNode):
     def on_watchdog(self):
         """Stop commanding or send the safe torque while states are stale; publish diagnostics."""
         timeout = self.settings.commanding.watchdog_timeout
-        if self._last_state is not None and time.monotonic() - self._last_state > timeout \
-                and not self.plant_ended:
+        if self.active and self._last_state is not None \
+                and time.monotonic() - self._last_state > timeout and not self.plant_ended:
             if not self.stale:
                 self.stale = True
                 self.get_logger().error(f'no joint state for {timeout:g} s: '
@@ -312,7 +367,9 @@ class ControllerNode(FlmaNode):
 
     def status(self):
         """Return the controller's level, message and counts."""
-        if self.stale:
+        if not self.active:
+            level, message = 'OK', 'not active: not commanding'
+        elif self.stale:
             level, message = 'ERROR', 'joint states stale'
         elif self.goal is not None and self.goal.state not in (EXECUTING, REACHED):
             level, message = 'WARN', self.goal.outcome.message()
@@ -336,6 +393,7 @@ class ControllerNode(FlmaNode):
                 'commands_published': self.commands_published, 'stale': self.stale,
                 'horizon': self.horizon.value, 'plant_lag_p99': self.plant_lag,
                 'prediction_rebuilds': self.predictor.rebuilds,
+                'active': self.active,
                 'trajectory': 'none' if self.goal is None else self.goal.state,
                 'trajectories_accepted': self.trajectories['accepted'],
                 'trajectories_refused': self.trajectories['refused'],
