@@ -25,6 +25,7 @@ joint_trajectory_controller (docs/control.md, "Trajectories"):
   the first point, through the same interpolation).
 """
 
+import bisect
 import copy
 from typing import NamedTuple, Optional, Sequence
 
@@ -87,12 +88,22 @@ class TrajectoryReference:
                                                    self.positions, self.velocities,
                                                    self.accelerations)
         self._derivatives = (self._spline.derivative(1), self._spline.derivative(2))
+        # the scalar path (one sample per state): per interval, the power-form coefficients of
+        # y, y', y'' side by side (lower degrees padded with zeros): one product per sample
+        degree = self._spline.c.shape[0] - 1
+        blocks = np.zeros((self.times.size, degree + 1, 3 * self.n_joints))
+        for m, piece in enumerate((self._spline, *self._derivatives)):
+            rows = piece.c.shape[0]
+            blocks[:, degree + 1 - rows:, m * self.n_joints:(m + 1) * self.n_joints] = \
+                np.moveaxis(piece.c, 0, 1)
+        self._blocks, self._powers = blocks, np.arange(degree, -1, -1)
+        self._breaks = self._spline.x.tolist()
         zeros = np.zeros(self.n_joints)
         self._hold = ReferenceSample(self.positions[-1].copy(), zeros, zeros.copy())
 
     def sample(self, t) -> ReferenceSample:
         """Return y, y', y'' at time(s) t."""
-        if np.ndim(t) == 0:
+        if isinstance(t, float) or np.ndim(t) == 0:
             t = float(t)
             if t < self.start:
                 return self.before.sample(t) if self.before is not None else \
@@ -100,8 +111,7 @@ class TrajectoryReference:
                                     np.zeros(self.n_joints))
             if t > self.end:
                 return self._hold
-            return ReferenceSample(self._spline(t), self._derivatives[0](t),
-                                   self._derivatives[1](t))
+            return self._at(t)
         t = np.asarray(t, dtype=float)
         tc = np.clip(t, self.start, self.end)
         inside = ((t >= self.start) & (t <= self.end))[..., None]
@@ -117,6 +127,13 @@ class TrajectoryReference:
             for array, value in zip(out, ahead):
                 array[early] = value
         return ReferenceSample(*out)
+
+    def _at(self, t: float) -> ReferenceSample:
+        """Return y, y', y'' at one t in [start, end] (the PPolys' own values, evaluated here)."""
+        i = min(max(bisect.bisect_right(self._breaks, t) - 1, 0), len(self._breaks) - 2)
+        values = np.power(t - self._breaks[i], self._powers) @ self._blocks[i]
+        n = self.n_joints
+        return ReferenceSample(values[:n], values[n:2 * n], values[2 * n:])
 
     def spline_range(self) -> np.ndarray:
         """Return the lowest and the highest y_i from the start on, shape (2, n)."""
