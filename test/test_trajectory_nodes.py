@@ -10,7 +10,7 @@ from flma_ros.control.setup import controller_setup
 from flma_ros.control.trajectory import make_trajectory, TrajectoryData, TrajectoryPoint
 from flma_ros.params import node_defaults
 from flma_ros.ros.messages import command_array
-from flma_ros.ros.qos import LATCHED_QOS
+from flma_ros.ros.qos import EVENTS_QOS
 from flma_ros.sim.simulate import simulate
 from helpers import level, pinocchio_arm, read_bag, stamp, WARN
 import numpy as np
@@ -70,7 +70,7 @@ class Driver:
         self.events = []
         peer.node.create_subscription(String, '/flma/trajectory_status',
                                       lambda m: self.events.append(json.loads(m.data)),
-                                      LATCHED_QOS)
+                                      EVENTS_QOS)
         peer.spin(30, lambda: self.pub.get_subscription_count() > 0)
         assert self.pub.get_subscription_count() > 0, 'the controller never matched'
 
@@ -104,16 +104,22 @@ def stop(processes, *procs):
         assert code == 0, err
 
 
+def by_stamp(messages, topic):
+    """Return (t, position, velocity) of a JointState topic, one per stamp, in order."""
+    # a lockstep plant that waited command_timeout sends a state again (and the
+    # controller answers it again): the same message, counted once here
+    unique = {stamp(m): m for _, m in reversed(messages[topic])}
+    stamps = sorted(unique)
+    return (np.array(stamps) * 1e-9, np.array([unique[s].position for s in stamps]),
+            np.array([unique[s].velocity for s in stamps]))
+
+
 def states_of(messages):
-    states = [m for _, m in messages['/joint_states']]
-    t = np.array([stamp(m) for m in states]) * 1e-9
-    return t, np.array([m.position for m in states]), np.array([m.velocity for m in states])
+    return by_stamp(messages, '/joint_states')
 
 
 def reference_of(messages):
-    refs = [m for _, m in messages['/flma/reference']]
-    return (np.array([stamp(m) for m in refs]) * 1e-9, np.array([m.position for m in refs]),
-            np.array([m.velocity for m in refs]))
+    return by_stamp(messages, '/flma/reference')
 
 
 def test_a_three_point_trajectory_is_followed_reached_and_equal_to_the_offline_run(
@@ -121,6 +127,7 @@ def test_a_three_point_trajectory_is_followed_reached_and_equal_to_the_offline_r
     bag = tmp_path / 'bag'
     controller = processes.start('controller', *CONTROLLER)
     monitor = processes.start('monitor', f'bag_path:={bag}', 'storage:=sqlite3')
+    wait_until_the_monitor_hears_the_controller(peer)       # it records the events too
     driver = Driver(peer)
     accepted = driver.send(message(POINTS_A, START_A), 'accepted')
     assert accepted['interpolation'] == 'cubic' and accepted['start'] == START_A
@@ -174,6 +181,7 @@ def test_a_replacement_is_continuous_bad_ones_are_refused_and_the_law_switches_m
     bag = tmp_path / 'bag'
     controller = processes.start('controller', *CONTROLLER)
     monitor = processes.start('monitor', f'bag_path:={bag}', 'storage:=sqlite3')
+    wait_until_the_monitor_hears_the_controller(peer)       # it records the events too
     driver = Driver(peer)
     driver.send(message(POINTS_A, START_A), 'accepted')
     switch_b = 0.65                                       # A is moving fast here

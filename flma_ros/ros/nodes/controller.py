@@ -51,7 +51,7 @@ from flma_ros.ros.diagnostics import plant_ended, plant_value
 from flma_ros.ros.messages import (CommandWriter, float_array, JointStateReader, positions_of,
                                    trajectory_data)
 from flma_ros.ros.node import FlmaNode
-from flma_ros.ros.qos import CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_QOS, STATUS_QOS
+from flma_ros.ros.qos import CONTROL_INPUT_QOS, EVENTS_QOS, LATCHED_QOS, LOOP_QOS, STATUS_QOS
 from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import apply_scheduling, CollectorSchedule
 from flma_ros.ros.topics import (COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
@@ -96,7 +96,7 @@ class ControllerNode(FlmaNode, LifecycleNode):
         self.settings_pub = self.create_publisher(String, CONTROLLER_SETTINGS, LATCHED_QOS)
         self.create_subscription(JointState, JOINT_STATES, self.on_state, CONTROL_INPUT_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS, self.on_diagnostics, STATUS_QOS)
-        self.trajectory_pub = self.create_publisher(String, TRAJECTORY_STATUS, LATCHED_QOS)
+        self.trajectory_pub = self.create_publisher(String, TRAJECTORY_STATUS, EVENTS_QOS)
         self.create_subscription(JointTrajectory, JOINT_TRAJECTORY, self.on_trajectory, 10)
         self.create_timer(self.settings.status.diagnostics_period, self.on_watchdog,
                           clock=self.steady_clock)

@@ -43,8 +43,8 @@ from flma_ros.ros.diagnostics import plant_ended, plant_published
 from flma_ros.ros.messages import (command_array, float_array, joint_arrays, joint_state, stamp_ns,
                                    tracking_error_labels)
 from flma_ros.ros.node import ConfigurationError, FlmaNode
-from flma_ros.ros.qos import (CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS,
-                              STATUS_QOS)
+from flma_ros.ros.qos import (CLOCK_QOS, CONTROL_INPUT_QOS, EVENTS_QOS, LATCHED_QOS, LOOP_DEPTH,
+                              LOOP_QOS, STATUS_QOS)
 from flma_ros.ros.runtime import run
 from flma_ros.ros.scheduling import lower_priority
 from flma_ros.ros.topics import (CLOCK, COMMANDS, CONTROLLER_SETTINGS, DIAGNOSTICS, JOINT_STATES,
@@ -59,7 +59,7 @@ from std_msgs.msg import Float64MultiArray, Header, String
 #: what the monitor subscribes to (and records as received): message class and QoS
 INPUTS = {JOINT_STATES: (JointState, LOOP_QOS), REFERENCE: (JointState, LOOP_QOS),
           COMMANDS: (Float64MultiArray, LOOP_QOS),
-          CONTROLLER_SETTINGS: (String, LATCHED_QOS), TRAJECTORY_STATUS: (String, LATCHED_QOS),
+          CONTROLLER_SETTINGS: (String, LATCHED_QOS), TRAJECTORY_STATUS: (String, EVENTS_QOS),
           DIAGNOSTICS: (DiagnosticArray, STATUS_QOS), CLOCK: (Clock, CLOCK_QOS)}
 #: the loop's own topics, at its rate
 LOOP_TOPICS = (JOINT_STATES, REFERENCE, COMMANDS)
