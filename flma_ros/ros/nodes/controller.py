@@ -35,6 +35,11 @@ refused, reached, aborted_path_error, late) is published latched on
 /diagnostics. A parameter change (``controller.method`` too) acts from the
 next state on, at the trajectory's current sample; the settings published
 say after which state (``applied_after_stamp``).
+
+A managed node (rclpy.lifecycle): ``start_state: active`` configures and
+activates it at start; ``unconfigured`` waits for ``~/change_state``. Only
+while active does it answer states (and take trajectories); deactivated, the
+plant's timeout action takes over.
 """
 
 import json
