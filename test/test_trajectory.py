@@ -199,3 +199,21 @@ def test_a_path_error_aborts_and_a_goal_not_reached_in_time_is_late():
     assert w.check(NOW + 1.4, np.array(GOOD) + 0.02) is None
     outcome = w.check(NOW + 1.51, np.array(GOOD) + [0.0, 0.0, 0.03, 0.0])
     assert outcome.result == 'late' and outcome.joint == 'joint3'
+
+
+def test_a_joint_trajectory_message_becomes_the_plain_data_with_seconds():
+    from builtin_interfaces.msg import Duration, Time
+    from flma_ros.ros.messages import MAX_POINTS, trajectory_data
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    msg = JointTrajectory(joint_names=['joint2', 'joint1'])
+    msg.header.stamp = Time(sec=3, nanosec=250_000_000)
+    msg.points = [JointTrajectoryPoint(positions=[0.1, 0.2], velocities=[0.0, 1.0],
+                                       time_from_start=Duration(sec=1, nanosec=500_000_000))]
+    data = trajectory_data(msg)
+    assert data.joint_names == ['joint2', 'joint1'] and data.start == 3.25
+    point = data.points[0]
+    assert point.time_from_start == 1.5 and list(point.positions) == [0.1, 0.2]
+    assert list(point.velocities) == [0.0, 1.0] and list(point.accelerations) == []
+    msg.points = [JointTrajectoryPoint()] * (MAX_POINTS + 1)
+    with pytest.raises(ValueError, match='at most'):
+        trajectory_data(msg)
