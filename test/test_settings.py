@@ -243,3 +243,34 @@ def test_the_docs_parameter_table_is_the_settings_layer():
     start = page.index(layer.TABLE_BEGIN) + len(layer.TABLE_BEGIN)
     assert page[start:page.index(layer.TABLE_END)].strip() == layer.parameter_table()
     assert page.count('| `') >= len(layer.known_parameters())
+
+
+def test_a_run_time_typo_is_answered_with_the_nearest_name(peer):
+    """``ros2 param set /controller controller.esp 0.05``: the start-up check's answer."""
+    from flma_ros.ros.nodes.controller import ControllerNode
+    node = ControllerNode(context=peer.context)
+    peer.executor.add_node(node)
+    try:
+        # in-process, as a node's code would
+        result = node.set_parameters([Parameter('controller.esp', value=0.05)])[0]
+        assert not result.successful
+        assert result.reason == ("unknown parameter 'controller.esp' "
+                                 "(did you mean 'controller.eps'?)")
+        assert not node.has_parameter('controller.esp')
+        # over the parameter service, as ros2 param set does
+        answer = peer.call(SetParameters, '/controller/set_parameters', SetParameters.Request(
+            parameters=[Parameter('controller.esp', value=0.05).to_parameter_msg(),
+                        Parameter('bag_path', value='/tmp/x').to_parameter_msg()]),
+            timeout=30).results
+        assert [r.successful for r in answer] == [False, False]
+        assert answer[0].reason == ("unknown parameter 'controller.esp' "
+                                    "(did you mean 'controller.eps'?)")
+        assert answer[1].reason == "parameter 'bag_path' is the monitor's, not the controller's"
+        assert not node.has_parameter('bag_path')
+        # the right name still goes through
+        good = node.set_parameters([Parameter('controller.eps', value=0.05)])[0]
+        assert good.successful, good.reason
+        assert node.settings.controller.eps == 0.05
+    finally:
+        peer.executor.remove_node(node)
+        node.destroy_node()

@@ -32,7 +32,8 @@ from flma_ros.params.loop import LoopSettings, SchedulingSettings, StatusSetting
 from flma_ros.params.nodes import (check_names, ControllerNodeSettings, ControlNodeSettings,
                                    is_ros_parameter,
                                    known_parameters, MonitorNodeSettings, MonitorSettings, NODES,
-                                   PlantNodeSettings, PlantSettings, ROS_PARAMETERS)
+                                   PlantNodeSettings, PlantSettings, ROS_PARAMETERS,
+                                   unknown_parameter)
 from flma_ros.params.spec import (ARRAY_KINDS, flatten, Group, group, KINDS, param, SettingsError,
                                   Spec, suggestion)
 
@@ -47,6 +48,7 @@ __all__ = [
     'StatusSettings', 'check_names', 'ControllerNodeSettings', 'ControlNodeSettings',
     'is_ros_parameter',
     'known_parameters', 'MonitorNodeSettings', 'MonitorSettings', 'NODES',
-    'PlantNodeSettings', 'PlantSettings', 'ROS_PARAMETERS', 'ARRAY_KINDS', 'flatten', 'Group',
+    'PlantNodeSettings', 'PlantSettings', 'ROS_PARAMETERS', 'unknown_parameter',
+    'ARRAY_KINDS', 'flatten', 'Group',
     'group', 'KINDS', 'param', 'SettingsError', 'Spec', 'suggestion',
 ]

@@ -154,6 +154,22 @@ def is_ros_parameter(name: str) -> bool:
     return name in ROS_PARAMETERS or name.startswith(ROS_PARAMETER_PREFIXES)
 
 
+def unknown_parameter(node: str, name: str) -> str:
+    """
+    Return why ``node`` has no parameter ``name``, with the nearest known name.
+
+    ``unknown parameter 'controller.esp' (did you mean 'controller.eps'?)``, or
+    ``parameter 'bag_path' is the monitor's, not the controller's`` for a name
+    that only other nodes of the package have.
+    """
+    owners = [other for other, settings in NODES.items()
+              if other != node and name in settings.specs()]
+    if owners:
+        return f"parameter {name!r} is the {' and the '.join(owners)}'s, not the {node}'s"
+    hint = suggestion(name, NODES[node].specs()) or suggestion(name, known_parameters())
+    return f'unknown parameter {name!r}{hint}'
+
+
 def check_names(node: str, names) -> None:
     """
     Refuse a parameter no node of the package has; accept other nodes' silently.
@@ -164,10 +180,8 @@ def check_names(node: str, names) -> None:
         ``unknown parameter 'controller.esp' (did you mean 'controller.eps'?)``.
 
     """
-    own = NODES[node].specs()
     known = known_parameters()
     for name in names:
         if name in known or is_ros_parameter(name):
             continue
-        hint = suggestion(name, own) or suggestion(name, known)
-        raise SettingsError(f'unknown parameter {name!r}{hint}')
+        raise SettingsError(unknown_parameter(node, name))

@@ -6,7 +6,8 @@ name no node of the package has (with the nearest known name), ignores
 those of the package's other nodes, validates every value, declares each
 parameter with a descriptor (description and unit, type, range,
 read-only), guards run-time changes (refused with the reason, or applied
-as a whole), and publishes its status on /diagnostics. A node subclass
+as a whole; an unknown name with the nearest known one, as at start-up),
+and publishes its status on /diagnostics. A node subclass
 only says how to build its configuration from its settings and how to
 apply it.
 """
@@ -121,6 +122,10 @@ class FlmaNode(Node):
     STATUS_NAME = ''
 
     def __init__(self, **kwargs):
+        # rclpy refuses an undeclared name before any callback runs, with the reason
+        # 'Invalid access to undeclared parameter(s): []'; allowed here, ``_on_set`` refuses
+        # it with the nearest known name, as at start-up (nothing undeclared is ever set)
+        kwargs.setdefault('allow_undeclared_parameters', True)
         super().__init__(self.NODE, **kwargs)
         self.clock_rejected = 0
         problem = compat.check()
@@ -184,6 +189,10 @@ class FlmaNode(Node):
         return out
 
     def _on_set(self, parameters: List[Parameter]) -> SetParametersResult:
+        unknown = [p.name for p in parameters if not self.has_parameter(p.name)]
+        if unknown:
+            return SetParametersResult(successful=False,
+                                       reason=layer.unknown_parameter(self.NODE, unknown[0]))
         changes = {p.name: plain(p.value) for p in parameters if p.name in self._specs}
         if not changes:
             return SetParametersResult(successful=True)
@@ -227,7 +236,7 @@ class FlmaNode(Node):
         return self.get_clock().now().to_msg()
 
     def diagnostic_array(self) -> DiagnosticArray:
-        """Return the node's status (one per part) as a DiagnosticArray, ``diagnostics_stamp()``."""
+        """Return the node's status (one per part), stamped by ``diagnostics_stamp()``."""
         msg = DiagnosticArray()
         for name, level, message, values in self.statuses():
             status = DiagnosticStatus(name=name, hardware_id='flma', level=LEVELS[level],
