@@ -144,7 +144,7 @@
     timeout_action: brake
 
     # -- monitor ------------------------------------------------------------
-    bag_path: ''
+    bag_path: 'runs/{utc}/bag'
     storage: mcap
     stale_timeout: 0.5
     nice: 5

@@ -83,7 +83,8 @@ def generate_launch_description():
                               description='realtime or lockstep'),
         DeclareLaunchArgument('engine', default_value='model', choices=['model', 'mujoco'],
                               description='plant engine: model or mujoco'),
-        DeclareLaunchArgument('bag_path', default_value='',
-                              description='bag folder (default runs/<UTC time>/bag)'),
+        DeclareLaunchArgument('bag_path', default_value='runs/{utc}/bag',
+                              description='bag folder ({utc}: the start time; empty: record '
+                                          'nothing)'),
         OpaqueFunction(function=_nodes),
     ])

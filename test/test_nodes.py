@@ -328,3 +328,44 @@ def test_with_sim_time_the_plants_diagnostics_are_stamped_as_its_states(processe
     assert running, 'no status of the running plant was recorded'
     for stamp_ns, values in running:
         assert stamp_ns == round(float(values['t']) * 1e9)
+
+
+def test_an_empty_bag_path_records_nothing_and_the_monitor_still_judges(
+        peer, tmp_path, monkeypatch):
+    """``bag_path:=''``: no bag anywhere, the tracking errors published, the status judged."""
+    from flma_ros.ros.messages import joint_state
+    from flma_ros.ros.nodes.monitor import MonitorNode
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray, String
+    monkeypatch.chdir(tmp_path)                      # the old default wrote runs/<UTC>/bag here
+    node = MonitorNode(context=peer.context, parameter_overrides=[Parameter('bag_path',
+                                                                            value='')])
+    peer.executor.add_node(node)
+    peer.listen('/flma/tracking_error', Float64MultiArray)
+    errors = peer.received['/flma/tracking_error']
+    try:
+        names = node.config.joint_names
+        node.on_raw('/flma/controller_settings', serialize_message(String(
+            data=json.dumps({'radius': 0.0, 'rate': 1000.0, 'target': 'sigma'}))))
+        for k in range(3):
+            stamp = k * 1_000_000
+            q = [0.5 + 0.1 * 0.5 ** k] * len(names)
+            node.on_raw('/joint_states', serialize_message(
+                joint_state(stamp, names, q, [0.0] * len(names))))
+            node.on_raw('/flma/reference', serialize_message(
+                joint_state(stamp, names, [0.5] * len(names), [0.0] * len(names))))
+        peer.spin(10, lambda: len(errors) >= 3)
+        assert len(errors) == 3
+        # sigma - y = 0.1 * 0.5**k per joint, by hand
+        assert list(errors[-1].data[:len(names)]) == pytest.approx([0.025] * len(names))
+        level, message, values = node.status()
+        # ||[e; eta]|| with e = eta = 0.025 on every joint
+        assert level == 'OK' and values['states'] == 3
+        assert values['norm'] == pytest.approx(0.025 * math.sqrt(2 * len(names)))
+        summary = node.summary()
+        assert summary['bag'] is None and summary['recording'] == 'off (bag_path empty)'
+    finally:
+        peer.executor.remove_node(node)
+        node.destroy_node()
+    assert list(tmp_path.iterdir()) == []            # nothing written, not even a folder

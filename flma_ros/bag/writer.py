@@ -6,7 +6,8 @@ timestamps, through ``storage_mcap.McapFile`` (the ``mcap`` package's
 Writer on a stream the recorder owns) or ``storage_sqlite3.Sqlite3File``
 (Python's sqlite3, rosbag2's schema); ``close`` finishes the storage and
 writes ``metadata.yaml`` (``metadata.bagfile_information``, with the custom
-data). A bag path is never overwritten (``unused_path``).
+data). A bag path is never overwritten (``unused_path``). ``NoRecording``
+stands in for it where nothing is to be recorded.
 
 What survives a SIGKILL: ``flush`` (called every ``flush_period`` seconds by
 ``write``) ends the MCAP chunk in progress and hands it to the OS, or commits
@@ -209,3 +210,32 @@ class BagRecorder:
             self._fail(err)
             return
         self.closed = True
+
+
+class NoRecording:
+    """
+    The recorder of a monitor told to record nothing (``bag_path`` empty).
+
+    It has ``BagRecorder``'s interface: every message is dropped, not counted
+    (``counts`` and ``not_written`` stay empty), nothing touches the disk.
+    """
+
+    path = None
+    failure = None
+    closed = True
+
+    def __init__(self):
+        self.counts: Dict[str, int] = {}
+        self.not_written: Dict[str, int] = {}
+
+    def add_topic(self, topic: str, msgtype: str):
+        """Take note of nothing."""
+
+    def set_custom_data(self, key: str, value: str):
+        """Keep nothing."""
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes):
+        """Drop the message."""
+
+    def close(self):
+        """Nothing to finish."""

@@ -66,8 +66,10 @@ class PlantSettings(Group):
 class MonitorSettings(Group):
     """The monitor: what it records and how it judges the errors."""
 
-    bag_path: str = param('str', 'bag folder (empty: runs/<UTC time>/bag); an existing path is '
-                          'never overwritten (_1, _2, ... is appended)', read_only=True)
+    bag_path: str = param('str', 'bag folder ({utc} is replaced by the start time, '
+                          '20261217T233046Z); an existing path is never overwritten (_1, _2, '
+                          '... is appended); empty: record nothing (the monitor still judges '
+                          'and publishes)', read_only=True)
     storage: str = param('str', 'bag storage', choices=('mcap', 'sqlite3'), read_only=True)
     stale_timeout: float = param('float', 'no joint state for this long: ERROR on /diagnostics',
                                  's', minimum=0.0, exclusive_minimum=True)

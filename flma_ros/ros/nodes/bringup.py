@@ -35,7 +35,8 @@ def print_summary(nodes) -> None:
         print(f"t = {summary['t_final']:.3f} s: max |sigma - y| = "
               f"{summary['output_error_final']:.3g}, max |theta - y| = {summary['eta_final']:.3g};"
               f' attractor {membership}')
-    print(f"bag: {summary.get('bag')}", flush=True)
+    if monitor is not None:
+        print(f"bag: {summary['bag'] or 'none (bag_path empty: nothing recorded)'}", flush=True)
     print(json.dumps(summary, indent=2), flush=True)
 
 

@@ -20,7 +20,8 @@ ERROR when inputs stop while the plant runs, are invalid, or the recording
 failed. A joint faster than the URDF's ``<limit velocity>`` is counted and
 reported (WARN, ``flma_ros.arm.limits.VelocityWatch``). The bag (mcap or
 sqlite3) is closed, with a valid metadata.yaml, on shutdown, SIGINT or
-SIGTERM; its log time is the messages' stamp (simulation time; ``bag_time:
+SIGTERM (``bag_path`` empty: no bag, the rest as ever); its log time is the
+messages' stamp (simulation time; ``bag_time:
 receive`` for the arrival time), and its
 custom data ``flma_ros`` (JSON) holds the controller's settings as last
 published.
@@ -36,7 +37,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros import metrics
 from flma_ros.arm import arm_description
 from flma_ros.arm.limits import VelocityWatch
-from flma_ros.bag.writer import BagRecorder
+from flma_ros.bag.writer import BagRecorder, NoRecording
 from flma_ros.params import MonitorNodeSettings
 from flma_ros.ros.diagnostics import plant_ended, plant_published
 from flma_ros.ros.messages import (command_array, float_array, joint_arrays, joint_state, stamp_ns,
@@ -66,9 +67,9 @@ LOOP_TOPICS = (JOINT_STATES, REFERENCE, COMMANDS)
 PUBLISHED = (TRACKING_ERROR, JOINT_TRACKING_ERROR)
 
 
-def default_bag_path() -> str:
-    """Return ``runs/<UTC time>/bag``."""
-    return f'runs/{datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")}/bag'
+def bag_path(setting: str) -> str:
+    """Return the ``bag_path`` setting, ``{utc}`` replaced by the UTC time (20261217T233046Z)."""
+    return setting.replace('{utc}', datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ'))
 
 
 class MonitorConfig(NamedTuple):
@@ -100,7 +101,8 @@ class MonitorNode(FlmaNode):
         super().__init__(**kwargs)
         monitor = self.settings.monitor
         try:
-            self.recorder = BagRecorder(monitor.bag_path or default_bag_path(), monitor.storage)
+            self.recorder = BagRecorder(bag_path(monitor.bag_path), monitor.storage) \
+                if monitor.bag_path else NoRecording()
         except (ValueError, OSError) as err:
             raise ConfigurationError(f'cannot create the bag: {err}') from err
         # recording is less urgent than control: on a busy machine the loop gets the CPU
@@ -138,8 +140,9 @@ class MonitorNode(FlmaNode):
         self.plant_published = None     # states that plant published in all
         self._last_input = None          # monotonic time of the last state
         self._received_at = time.monotonic()
-        self.get_logger().info(f'recording to {self.recorder.path} ({monitor.storage}, log time '
-                               f'{monitor.bag_time}); it judges by what the controller publishes')
+        recording = f'recording to {self.recorder.path} ({monitor.storage}, log time ' \
+            f'{monitor.bag_time})' if monitor.bag_path else 'recording nothing (bag_path empty)'
+        self.get_logger().info(f'{recording}; it judges by what the controller publishes')
 
     def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
         """Return the joints and the membership tolerance."""
@@ -378,7 +381,10 @@ class MonitorNode(FlmaNode):
     def summary(self) -> dict:
         """Return final errors, attractor entry time, message counts and the bag path."""
         radius = self.radius
-        out = {'bag': str(self.recorder.path), 'messages': dict(self.recorder.counts),
+        path = self.recorder.path
+        out = {'bag': None if path is None else str(path),
+               'recording': 'on' if path is not None else 'off (bag_path empty)',
+               'messages': dict(self.recorder.counts),
                'not_written': dict(self.recorder.not_written),
                'recording_failure': self.recorder.failure,
                'radius': None if math.isnan(radius) else radius,
