@@ -70,22 +70,25 @@ def peak_after(t, error, start: float) -> float:
     return float(window.max()) if window.size else math.nan
 
 
-def settling_time(t, error, band: float = 0.02) -> np.ndarray:
+def settling_time(t, error, band: float = 0.02, hold: float = 0.0) -> np.ndarray:
     """
     Return, per joint, the time after which |e| stays within band * |e(t0)|.
 
     A joint whose error starts at 0 has settling time t0; one that never
-    settles within the record gets nan.
+    settles within the record gets nan, and so does one that is outside the
+    band within the last ``hold`` (a fraction of the record's duration) of
+    the record: a last sample that happens to be inside proves nothing.
     """
     t, error = _check_time(t, error)
     error = error.reshape(t.size, -1)
     limit = band * np.abs(error[0])
+    latest = t[-1] - hold * (t[-1] - t[0])
     result = np.empty(error.shape[1])
     for j in range(error.shape[1]):
         outside = np.nonzero(np.abs(error[:, j]) > limit[j])[0]
         if outside.size == 0:
             result[j] = t[0]
-        elif outside[-1] == t.size - 1:
+        elif outside[-1] == t.size - 1 or (hold > 0.0 and t[outside[-1] + 1] > latest):
             result[j] = math.nan
         else:
             result[j] = t[outside[-1] + 1]
@@ -138,13 +141,26 @@ def membership_report(radius: float, tolerance: float, entry_time=None) -> str:
 
 def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
     """
-    Return, per joint, the exponential rate lambda of a least-squares fit |e| ~ c exp(-lambda t).
+    Return, per joint, the exponential rate lambda of |e| ~ c exp(-lambda t), fitted robustly.
 
-    Fitted over the samples between the first time |e| falls below half its
-    initial value and the last time it is above ``max(floor, 10 * final |e|)``
-    (to the end of the record if the error is still decreasing there and that
-    level is not below 5 % of the initial error); nan where fewer than 3
-    samples qualify.
+    From the first time |e| falls below half its initial value:
+
+    - |e| non-increasing from there (a clean decay): a least-squares line
+      through log |e| (to the end of the record if the error is still
+      decreasing there and 10 times its final value is not below 5 % of the
+      initial one, else up to the last time |e| is above ``max(floor, 10 *
+      final |e|)``);
+    - otherwise (a decay with an oscillation or a residual that does not
+      decay): the upper envelope E(t) = max |e(s)| over s >= t (non-increasing,
+      it touches the peaks) is fitted with c exp(-lambda t) + r, r >= 0 the
+      residual level, by least squares on log E (each decade weighs the same)
+      over the samples with E > ``floor``, then refined by a weighted line
+      through log(E - r) where E > 4 r. A 2 mrad oscillation on a 0.5
+      exp(-1.5 t) decay moves the rate by less than 4 % (tested; a line
+      through log |e| gave 0.36-0.51 there).
+
+    nan where fewer than 3 samples qualify. No sample of value 0 reaches a
+    logarithm.
     """
     t, error = _check_time(t, error)
     error = np.abs(error.reshape(t.size, -1))
@@ -153,18 +169,64 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
         e = error[:, j]
         if e[0] <= floor:
             continue
-        start = np.argmax(e <= 0.5 * e[0])
-        level = max(floor, 10.0 * e[-1])
-        if level >= 0.05 * e[0] and np.all(np.diff(e[start:]) <= 0.0):
-            stop = e.size                      # still decaying at the end: fit to the end
-        else:
-            above = np.nonzero(e > level)[0]
-            stop = above[-1] + 1 if above.size else 0
-        if e[start] > 0.5 * e[0] or stop - start < 3:
+        start = int(np.argmax(e <= 0.5 * e[0]))
+        if e[start] > 0.5 * e[0]:
             continue
-        slope = np.polyfit(t[start:stop], np.log(e[start:stop]), 1)[0]
-        rates[j] = -slope
+        if np.all(np.diff(e[start:]) <= 0.0):
+            rates[j] = _line_rate(t, e, start, floor)
+        else:
+            rates[j] = _envelope_rate(t[start:], e[start:], floor)
     return rates
+
+
+def _line_rate(t, e, start: int, floor: float) -> float:
+    """Return the rate of a line through log |e| (fitted_rate's clean decay)."""
+    level = max(floor, 10.0 * e[-1])
+    if level >= 0.05 * e[0]:
+        stop = e.size                          # still decaying at the end: fit to the end
+    else:
+        above = np.nonzero(e > level)[0]
+        stop = above[-1] + 1 if above.size else 0
+    if stop - start < 3 or np.any(e[start:stop] <= 0.0):
+        return math.nan
+    return -float(np.polyfit(t[start:stop], np.log(e[start:stop]), 1)[0])
+
+
+#: the envelope fit uses at most this many samples, evenly spaced (the fit's cost)
+ENVELOPE_SAMPLES = 2000
+
+
+def _envelope_rate(t, e, floor: float) -> float:
+    """Return lambda of c exp(-lambda t) + r fitted to log of the upper envelope of |e|."""
+    from scipy.optimize import least_squares
+    envelope = np.maximum.accumulate(e[::-1])[::-1]
+    keep = np.nonzero(envelope > floor)[0]
+    if keep.size < 3:
+        return math.nan
+    keep = keep[np.unique(np.linspace(0, keep.size - 1, ENVELOPE_SAMPLES).astype(int))]
+    tt, log_e = t[keep] - t[keep[0]], np.log(envelope[keep])
+    guess = max(-float(np.polyfit(tt, log_e, 1)[0]), 1e-6 / max(tt[-1], 1e-12))
+    top = float(envelope[keep[0]])
+
+    def residuals(p):
+        log_c, rate, r = p
+        return np.log(np.exp(log_c - rate * tt) + r) - log_e
+
+    fit = least_squares(residuals, [math.log(top), guess, 0.0],
+                        bounds=([-np.inf, -np.inf, 0.0], [np.inf, np.inf, top]),
+                        x_scale=[1.0, guess, top])
+    if not fit.success:
+        return math.nan
+    # refined where the decay stands out of the residual (the envelope is a staircase where
+    # they meet): a line through log(E - r), each sample weighted by how far it stands out
+    # (full weight from 1000 r on, none below 3 r)
+    r = float(fit.x[2])
+    excess = envelope[keep] - r
+    use = excess > 3.0 * r
+    if r > 0.0 and use.sum() >= 3:
+        weight = np.minimum(1.0, excess[use] / (1000.0 * r))
+        return -float(np.polyfit(tt[use], np.log(excess[use]), 1, w=weight)[0])
+    return float(fit.x[1])
 
 
 #: Chattering measures: the torque's content above this frequency [Hz] (see ``chattering``).

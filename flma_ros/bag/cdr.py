@@ -311,3 +311,16 @@ def decode_float_arrays(raws: Sequence[bytes]) -> np.ndarray:
         if values is not None and values.size == width:
             out[i] = values
     return out
+
+
+def decode_string(raw: bytes) -> str:
+    """Return the text of a std_msgs/String message (CDR: header, uint32 length, bytes, NUL)."""
+    if len(raw) < 8:
+        raise CdrError('a std_msgs/String message shorter than its header')
+    size = _u32(raw, 4)
+    if size < 1 or 8 + size > len(raw):
+        raise CdrError('a std_msgs/String message whose length does not fit')
+    try:
+        return raw[8:8 + size - 1].decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise CdrError(f'a std_msgs/String message that is not UTF-8 ({exc})') from None

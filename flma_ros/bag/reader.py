@@ -12,6 +12,8 @@ the messages decoded by ``flma_ros.bag.cdr``.
 
 from dataclasses import dataclass, field
 from datetime import datetime
+import json
+import math
 from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
@@ -22,8 +24,8 @@ from flma_ros.bag.errors import BagError
 from flma_ros.bag.metadata import (BagSettings, Metadata, MetadataError, parse_settings,
                                    read_metadata, TopicInfo)
 from flma_ros.bag.storage import read_storage, storage_files, storage_kind
-from flma_ros.ros.topics import (COMMANDS, FLOAT64_ARRAY_TYPE, JOINT_STATE_TYPE, JOINT_STATES,
-                                 REFERENCE)
+from flma_ros.ros.topics import (COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
+                                 JOINT_STATE_TYPE, JOINT_STATES, REFERENCE, STRING_TYPE)
 import numpy as np
 
 #: a gap is a step between states longer than this many median periods
@@ -36,8 +38,20 @@ class Selection:
 
     topic: str = JOINT_STATES
     joints: Optional[Tuple[str, ...]] = None     # default: the metadata's, else the first state's
-    start: Optional[float] = None                # s from the run's first state
+    start: Optional[float] = None                # s on ``time_base``
     end: Optional[float] = None
+    #: 'first': s from the run's first state; 'stamp': the bag's own stamps (s since the epoch,
+    #: or since the simulation's start for a bag of simulation time)
+    time_base: str = 'first'
+    #: the topic of the desired positions (sensor_msgs/JointState), paired by stamp
+    reference_topic: str = REFERENCE
+
+
+class SettingsVersion(NamedTuple):
+    """One /flma/controller_settings message of the bag: what the controller ran from ``t``."""
+
+    t: float                    # [s] the first state after it was recorded (0: from the start)
+    settings: dict              # the JSON object as published
 
 
 class Gap(NamedTuple):
@@ -90,6 +104,9 @@ class Run:
     notes: Tuple[str, ...] = ()             # normal facts worth saying (other joints, ...)
     damage: Tuple[str, ...] = ()            # what was wrong with the bag, and what was done
     window: Tuple[float, float] = (0.0, 0.0)
+    #: every version of /flma/controller_settings recorded, in order (empty: none)
+    settings_versions: Tuple[SettingsVersion, ...] = ()
+    reference_topic: str = REFERENCE
 
 
 # -- reading the storage -----------------------------------------------------------
@@ -281,8 +298,8 @@ def _torques(contents: StorageContents, joints, settings, t, state_log, effort):
     return None, notes, damage
 
 
-def _reference(contents: StorageContents, joints) -> Optional[Reference]:
-    messages = contents.topics.get(REFERENCE)
+def _reference(contents: StorageContents, joints, topic: str) -> Optional[Reference]:
+    messages = contents.topics.get(topic)
     if messages is None or not messages.raws:
         return None
     decoded = bag_cdr.decode_joint_states(messages.raws, joints)
@@ -291,10 +308,43 @@ def _reference(contents: StorageContents, joints) -> Optional[Reference]:
                      decoded.first_names, len(messages.raws))
 
 
-def _window(selection: Selection, t: np.ndarray):
-    start = 0.0 if selection.start is None else selection.start
-    end = float(t[-1]) if selection.end is None else selection.end
+def _window(selection: Selection, t: np.ndarray, t0: int):
+    """Return the window on the run's time base (s from its first state), and its states."""
+    shift = t0 / 1e9 if selection.time_base == 'stamp' else 0.0
+    start = 0.0 if selection.start is None else selection.start - shift
+    end = float(t[-1]) if selection.end is None else selection.end - shift
     return start, end, (t >= start) & (t <= end)
+
+
+def _window_text(selection: Selection, start: float, end: float, t0: int) -> str:
+    if selection.time_base == 'stamp':
+        return (f'the window [{selection.start if selection.start is not None else "-"}, '
+                f'{selection.end if selection.end is not None else "-"}] s of the stamps '
+                f'(the first state is stamped {t0 / 1e9:.9f} s)')
+    return (f'the window [{start:g}, {end:g}] s from the first state (give --time-base '
+            'stamp for times in the stamps)')
+
+
+def _settings_versions(contents: StorageContents, t: np.ndarray, log: np.ndarray):
+    """Return the controller's settings versions, each from the first state recorded after."""
+    messages = contents.topics.get(CONTROLLER_SETTINGS)
+    if messages is None:
+        return (), []
+    versions, damage = [], []
+    order = np.argsort(messages.log_times, kind='stable')
+    for n, i in enumerate(order):
+        try:
+            settings = json.loads(bag_cdr.decode_string(messages.raws[i]))
+        except (ValueError, BagError):
+            damage.append(f'a {CONTROLLER_SETTINGS} message is not a JSON object: skipped')
+            continue
+        if not isinstance(settings, dict):
+            damage.append(f'a {CONTROLLER_SETTINGS} message is not a JSON object: skipped')
+            continue
+        after = np.nonzero(log > messages.log_times[i])[0]
+        start = 0.0 if not versions else (float(t[after[0]]) if after.size else math.inf)
+        versions.append(SettingsVersion(start, settings))
+    return tuple(versions), damage
 
 
 def read_run(path, selection: Selection = Selection(),
@@ -311,7 +361,8 @@ def read_run(path, selection: Selection = Selection(),
     """
     path = Path(path)
     topic = selection.topic
-    wanted = {topic: JOINT_STATE_TYPE, REFERENCE: JOINT_STATE_TYPE, COMMANDS: FLOAT64_ARRAY_TYPE}
+    wanted = {topic: JOINT_STATE_TYPE, selection.reference_topic: JOINT_STATE_TYPE,
+              COMMANDS: FLOAT64_ARRAY_TYPE, CONTROLLER_SETTINGS: STRING_TYPE}
     metadata, contents = read_contents(path, wanted, progress)
     settings, problems = parse_settings(metadata.custom if metadata else {})
     damage = contents.damage + problems
@@ -357,9 +408,11 @@ def read_run(path, selection: Selection = Selection(),
     torques, more_notes, more = _torques(contents, joints, settings, t, log, effort)
     notes += more_notes
     damage += more
-    start, end, inside = _window(selection, t)
+    versions, more = _settings_versions(contents, t, log)
+    damage += more
+    start, end, inside = _window(selection, t, t0)
     if inside.sum() < 2:
-        raise BagError(f'bag {path}: the window [{start:g}, {end:g}] s holds '
+        raise BagError(f'bag {path}: {_window_text(selection, start, end, t0)} holds '
                        f'{int(inside.sum())} states (the run lasts {t[-1]:.6g} s)')
     if not inside.all():
         stamps, t, q, qd, effort = stamps[inside], t[inside], q[inside], qd[inside], \
@@ -374,8 +427,9 @@ def read_run(path, selection: Selection = Selection(),
         damage.append(f'{len(found) - 10} more gaps in {topic}')
     storage = metadata.storage if metadata else storage_kind(storage_files(path))
     return Run(path, topic, tuple(joints), joints_source, stamps, t0, t, q, qd, effort,
-               _reference(contents, joints), torques, dict(contents.counts), storage, settings,
-               tuple(found), tuple(notes), tuple(damage), (start, end))
+               _reference(contents, joints, selection.reference_topic), torques,
+               dict(contents.counts), storage, settings, tuple(found), tuple(notes),
+               tuple(damage), (start, end), versions, selection.reference_topic)
 
 
 # -- ros2 bag info -------------------------------------------------------------------

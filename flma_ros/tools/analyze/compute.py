@@ -25,6 +25,8 @@ import numpy as np
 OUTPUT_NAMES = {'sigma': 'sigma = theta + theta_dot', 'position': 'theta'}
 SIGNIFICANT = 6             # digits of measured quantities in the JSON document
 RATE_SIGNIFICANT = 4        # digits of fitted and theoretical rates
+#: settled means inside the band for at least this fraction of the window, up to its end
+SETTLING_HOLD = 0.1
 
 
 @dataclass(frozen=True)
@@ -338,7 +340,7 @@ def analyze_run(run: Run, options: Options = Options()) -> Analysis:
         norm = metrics.error_norm(error, eta)
     else:
         error, norm = eta, metrics.position_norm(eta)
-    settling = metrics.settling_time(t, error)
+    settling = metrics.settling_time(t, error, hold=SETTLING_HOLD)
     transient_end = float(np.nanmax(settling)) if np.isfinite(settling).any() else float(t[-1])
     rates = metrics.fitted_rate(t, error)
     iae, ise = metrics.integral_abs_error(t, error), metrics.integral_square_error(t, error)
@@ -347,10 +349,11 @@ def analyze_run(run: Run, options: Options = Options()) -> Analysis:
         after = t >= (settling[j] if math.isfinite(settling[j]) else t[-1])
         why = {}
         if not math.isfinite(settling[j]):
-            why['settling_time'] = 'the error is not within 2 % of its initial value at the end'
+            why['settling_time'] = ('the error does not stay within the band (2 % of its '
+                                    'initial value) for the last 10 % of the window')
         if not math.isfinite(rates[j]):
-            why['rate_fit'] = ('no exponential decay to fit (fewer than 3 samples between half '
-                               'the initial error and 10 times the final one)')
+            why['rate_fit'] = ('no exponential decay to fit (fewer than 3 samples after the '
+                               'error halved, above its residual level)')
         joints.append(JointMetrics(name, float(abs(error[-1, j])), float(iae[j]), float(ise[j]),
                                    float(np.max(np.abs(error[after, j]))),
                                    _number(settling[j]), _number(rates[j]), why))

@@ -1,0 +1,223 @@
+"""
+``analyze`` on the runs of issue 24: switched settings, residual oscillations, windows, references.
+
+Bags are written with rosbags' Writer; every expected value is computed here
+from the trajectory written, never by the code under test.
+"""
+
+import json
+import math
+import warnings
+
+from flma_ros import metrics
+from flma_ros.tools import analyze as analysis
+import numpy as np
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+JointState = TS.types['sensor_msgs/msg/JointState']
+Header = TS.types['std_msgs/msg/Header']
+Time = TS.types['builtin_interfaces/msg/Time']
+String = TS.types['std_msgs/msg/String']
+JS, STR = JointState.__msgtype__, String.__msgtype__
+NAMES = ['joint1', 'joint2']
+RATE = 1000
+
+
+def _state(ns, names, position, velocity):
+    return TS.serialize_cdr(JointState(
+        header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=''),
+        name=list(names), position=np.asarray(position, float),
+        velocity=np.asarray(velocity, float), effort=np.zeros(0)), JS)
+
+
+def _main(capsys, *args):
+    try:
+        code = analysis.main([str(a) for a in args])
+    except SystemExit as exc:
+        code = exc.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _doc(capsys, *args):
+    code, out, err = _main(capsys, *args, '--json')
+    assert code == 0, err
+    return json.loads(out)['bags'][0]
+
+
+def write_switched_bag(path, versions, end=4.0, t0_ns=0):
+    """q = 0.1 exp(-t) on both joints, reference 0; each version (t, settings) logged at t."""
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        ref = writer.add_connection('/flma/reference', JS, typestore=TS)
+        settings = writer.add_connection('/flma/controller_settings', STR, typestore=TS)
+        writer.set_custom_data('flma_ros', json.dumps(dict(versions[-1][1], output='position',
+                                                           attractor_tolerance=1e-3)))
+        for t, values in versions:      # the monitor logs them at the newest state's stamp
+            writer.write(settings, t0_ns + round(t * 1e9),
+                         TS.serialize_cdr(String(data=json.dumps(values)), STR))
+        for k in range(int(end * RATE) + 1):
+            ns = t0_ns + k * 10**9 // RATE
+            q = 0.1 * math.exp(-k / RATE)
+            writer.write(js, ns, _state(ns, NAMES, [q, q], [-q, -q]))
+            writer.write(ref, ns, _state(ns, NAMES, [0.0, 0.0], [0.0, 0.0]))
+    return path
+
+
+FL = {'method': 'feedback_linearization', 'eps': 0.01, 'radius': 0.0, 'theorem_rate': 3.0,
+      'conditions_met': True, 'target': 'position'}
+PD = {'method': 'pd', 'radius': None, 'radius_source': 'not applicable to pd',
+      'target': 'position'}
+DIVERGED = dict(FL, eps=1.0, conditions_met=False, radius=0.67, theorem_rate=-1.0)
+
+
+def test_a_switched_run_is_split_into_segments_with_their_own_label_and_theorem(
+        tmp_path, capsys):
+    bag = write_switched_bag(tmp_path / 'switched', [(0.0, FL), (1.5, PD), (3.0, DIVERGED)])
+    doc = _doc(capsys, bag)
+    segments = doc['segments']
+    # a version logged at the stamp of state k acts from state k + 1 (1 ms later)
+    assert [(s['start'], s['end']) for s in segments] == [(0.0, 1.5), (1.501, 3.0),
+                                                          (3.001, 4.0)]
+    assert [s['label'] for s in segments] == [
+        'feedback_linearization eps=0.01 (switched)', 'pd (switched)',
+        'feedback_linearization eps=1 (switched)']
+    assert [s['theory']['conditions_met'] for s in segments] == [True, None, False]
+    assert [s['theory']['rate'] for s in segments] == [3.0, None, -1.0]
+    assert segments[1]['attractor']['radius'] is None
+    assert [s['states'] for s in segments] == [1501, 1500, 1000]
+    # each segment's own final error: 0.1 exp(-t_end)
+    assert segments[0]['joints'][0]['output_error_final'] == pytest.approx(
+        0.1 * math.exp(-1.5), rel=1e-5)
+    # the run as a whole is not judged as one converged run
+    assert doc['theory']['rate'] is None and 'segment' in doc['theory']['why']
+    assert doc['attractor']['entry_time'] is None and 'segment' in doc['attractor']['why']
+    assert '3 controller settings versions' in doc['label']
+    code, out, _ = _main(capsys, bag)
+    assert code == 0
+    rows = [line for line in out.splitlines() if line.lstrip().startswith(('1 ', '2 ', '3 '))]
+    assert len(rows) == 3 and 'pd (switched)' in rows[1] and 'False' in rows[2]
+
+
+def test_a_run_with_one_settings_version_has_no_segments(tmp_path, capsys):
+    doc = _doc(capsys, write_switched_bag(tmp_path / 'one', [(0.0, FL)]))
+    assert doc['segments'] == [] and doc['label'] == 'feedback_linearization eps=0.01 (one)'
+    assert doc['theory']['conditions_met'] is True
+
+
+def test_the_rate_of_a_decay_with_a_residual_oscillation():
+    """A true 1.5 1/s decay plus a 2 mrad oscillation: within 10 % (was 0.36-0.51)."""
+    t = np.arange(0, 10001) / 1000.0
+    for frequency in (1.0, 3.0, 7.0):
+        error = 0.5 * np.exp(-1.5 * t) + 0.002 * np.sin(2 * math.pi * frequency * t)
+        rate = metrics.fitted_rate(t, error[:, None])[0]
+        assert rate == pytest.approx(1.5, rel=0.10), frequency
+
+
+def test_settling_is_na_when_the_error_is_outside_the_band_near_the_window_end():
+    """An oscillation that never stays in the band: n/a, not the window's last sample."""
+    t = np.arange(2000, 6000) / 1000.0
+    error = 0.01 * np.sin(2 * math.pi * 1.0 * t) + 0.002
+    # the last sample is inside the band (2 % of e(t0) = 4e-5 about 0), the one before not
+    assert abs(error[-1]) > 0.02 * abs(error[0]) or abs(error[-2]) > 0.02 * abs(error[0])
+    settled = metrics.settling_time(t, error[:, None], hold=0.1)
+    assert math.isnan(settled[0])
+    # a decay that stays inside for the last part of the window still settles
+    decay = np.exp(-3.0 * (t - 2.0))
+    expected = 2.0 + math.log(50) / 3.0
+    assert metrics.settling_time(t, decay[:, None], hold=0.1)[0] == pytest.approx(
+        expected, abs=2e-3)
+
+
+def test_settling_in_a_window_that_ends_outside_the_band_is_na(tmp_path, capsys):
+    """--start 2 --end 6 on a decay with a residual oscillation."""
+    bag = tmp_path / 'osc'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        for k in range(8001):
+            ns, t = k * 10**6, k / 1000.0
+            q = 0.5 * math.exp(-1.5 * t) + 0.002 * math.sin(2 * math.pi * 3.0 * t)
+            writer.write(js, ns, _state(ns, NAMES, [q, q], [0.0, 0.0]))
+    doc = _doc(capsys, bag, '--reference', '0', '--start', '2', '--end', '6')
+    for joint in doc['joints']:
+        assert joint['settling_time'] is None and 'band' in joint['why']['settling_time']
+    # the whole record: the rate of the decay under the oscillation, within 10 %
+    for joint in _doc(capsys, bag, '--reference', '0')['joints']:
+        assert joint['rate_fit'] == pytest.approx(1.5, rel=0.10)
+
+
+EPOCH_NS = 1_734_450_000_000_000_000
+
+
+def test_the_window_in_the_bags_own_stamps(tmp_path, capsys):
+    bag = write_switched_bag(tmp_path / 'epoch', [(0.0, FL)], t0_ns=EPOCH_NS)
+    start, end = EPOCH_NS / 1e9 + 1.0, EPOCH_NS / 1e9 + 3.0
+    doc = _doc(capsys, bag, '--time-base', 'stamp', '--start', repr(start), '--end', repr(end))
+    assert doc['window'] == pytest.approx([1.0, 3.0], abs=1e-6)
+    assert doc['states'] == 2001
+    code, _, err = _main(capsys, bag, '--start', repr(start))
+    assert code == 1 and 'holds 0 states' in err and '--time-base stamp' in err
+
+
+def test_no_numpy_warning_reaches_the_output(tmp_path, capsys):
+    """An encoder's quantized error through exactly 0 (log of 0 in the fit): no warning."""
+    bag = tmp_path / 'zero'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        for k in range(3001):
+            ns, t = k * 10**6, k / 1000.0
+            q = round((0.3 * math.exp(-2.0 * t) + 0.002 * math.sin(20.0 * t)) / 1e-4) * 1e-4
+            writer.write(js, ns, _state(ns, NAMES, [q, 0.0], [0.0, 0.0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')              # any warning fails the run
+        code, out, err = _main(capsys, bag, '--reference', '0', '--json')
+    assert code == 0, err
+    assert 'Warning' not in err and 'Warning' not in out
+
+
+def write_trajectory_bag(path, extra_joint=True):
+    """Desired x_d = 0.5 sin t on /arm/desired; the arm lags: q = x_d + 0.2 exp(-2 t)."""
+    names = NAMES + (['gripper'] if extra_joint else [])
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        desired = writer.add_connection('/arm/desired', JS, typestore=TS)
+        for k in range(3001):
+            ns, t = k * 10**6, k / 1000.0
+            xd = 0.5 * math.sin(t)
+            q = xd + 0.2 * math.exp(-2.0 * t)
+            writer.write(js, ns, _state(ns, names, [q, q] + [0.04] * extra_joint,
+                                        [0.0] * len(names)))
+            # the desired positions in another order than the states
+            writer.write(desired, ns, _state(ns, NAMES[::-1], [xd, xd], [0.0, 0.0]))
+    return path
+
+
+def test_a_trajectory_bag_is_judged_against_its_reference_topic(tmp_path, capsys):
+    bag = write_trajectory_bag(tmp_path / 'traj')
+    doc = _doc(capsys, bag, '--reference-topic', '/arm/desired')
+    assert doc['joint_names'] == NAMES               # the joints the reference names
+    assert doc['reference_source'].startswith('/arm/desired')
+    for joint in doc['joints']:
+        assert joint['output_error_final'] == pytest.approx(0.2 * math.exp(-6.0), rel=1e-5)
+        assert joint['rate_fit'] == pytest.approx(2.0, rel=1e-3)
+    code, _, err = _main(capsys, bag, '--reference-topic', '/arm/nothing')
+    assert code == 1 and '/arm/nothing' in err
+
+
+def test_a_reference_with_fewer_values_than_the_topic_is_matched_by_name(tmp_path, capsys):
+    bag = write_trajectory_bag(tmp_path / 'gripper')
+    # 2 values for the topic's 3 joints, matched to --joints by name
+    doc = _doc(capsys, bag, '--joints', 'joint2,joint1', '--reference', '0.1,0.2')
+    assert doc['joint_names'] == ['joint2', 'joint1']
+    final = 0.5 * math.sin(3.0) + 0.2 * math.exp(-6.0)
+    assert doc['joints'][0]['output_error_final'] == pytest.approx(abs(final - 0.1), rel=1e-5)
+    assert doc['joints'][1]['output_error_final'] == pytest.approx(abs(final - 0.2), rel=1e-5)
+    # by name without --joints: the named joints are the ones analysed
+    doc = _doc(capsys, bag, '--reference', 'joint1=0.2,joint2=0.1')
+    assert doc['joint_names'] == ['joint1', 'joint2']
+    assert doc['joints'][0]['output_error_final'] == pytest.approx(abs(final - 0.2), rel=1e-5)
+    code, _, err = _main(capsys, bag, '--reference', '0.1,0.2')
+    assert code == 1 and '2 values for 3 joints' in err and '--joints' in err
