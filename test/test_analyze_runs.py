@@ -49,7 +49,7 @@ def _doc(capsys, *args):
 
 
 def write_switched_bag(path, versions, end=4.0, t0_ns=0):
-    """Write q = 0.1 exp(-t) on both joints, reference 0; each version (t, settings) logged at t."""
+    """Write q = 0.1 exp(-t) on both joints, reference 0; each version (t, settings) at t."""
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         js = writer.add_connection('/joint_states', JS, typestore=TS)
         ref = writer.add_connection('/flma/reference', JS, typestore=TS)
