@@ -347,6 +347,32 @@ def _settings_versions(contents: StorageContents, t: np.ndarray, log: np.ndarray
     return tuple(versions), damage
 
 
+def _joints_asked(selection: Selection, contents: StorageContents, states: TopicMessages):
+    """Return (joints, source) of --joints or of the user's reference topic, else (None, '')."""
+    if selection.joints is not None:
+        return selection.joints, '--joints'
+    desired = contents.topics.get(selection.reference_topic)
+    if selection.reference_topic == REFERENCE or not desired or not desired.raws:
+        return None, ''
+    # a reference topic of the user's: its joints are the ones it gives a reference for, in
+    # the states' order
+    named = set(bag_cdr.decode_joint_states(desired.raws[:1]).first_names)
+    first = bag_cdr.decode_joint_states(states.raws[:1]).first_names
+    joints = tuple(n for n in first if n in named) or tuple(sorted(named))
+    return (joints, f'the first {selection.reference_topic} message') if joints else (None, '')
+
+
+def _no_states(path: Path, topic: str, contents: StorageContents, damage) -> BagError:
+    """Return the error of a bag without states on ``topic``, naming its JointState topics."""
+    why = f' ({"; ".join(damage)})' if damage else ''
+    kind = contents.types.get(topic)
+    if kind and kind != JOINT_STATE_TYPE:
+        return BagError(f'bag {path}: {topic} is {kind}, not {JOINT_STATE_TYPE}')
+    others = sorted(name for name, kind in contents.types.items() if kind == JOINT_STATE_TYPE)
+    hint = f'; its {JOINT_STATE_TYPE} topics: {", ".join(others)} (--topic)' if others else ''
+    return BagError(f'bag {path} has no {topic} ({JOINT_STATE_TYPE}) messages{why}{hint}')
+
+
 def read_run(path, selection: Selection = Selection(),
              progress: ProgressCallback = None) -> Run:
     """
@@ -368,14 +394,10 @@ def read_run(path, selection: Selection = Selection(),
     damage = contents.damage + problems
     states = contents.topics.get(topic)
     if states is None or not states.raws:
-        why = f' ({"; ".join(damage)})' if damage else ''
-        kind = contents.types.get(topic)
-        if kind and kind != JOINT_STATE_TYPE:
-            raise BagError(f'bag {path}: {topic} is {kind}, not {JOINT_STATE_TYPE}')
-        others = sorted(name for name, kind in contents.types.items() if kind == JOINT_STATE_TYPE)
-        hint = f'; its {JOINT_STATE_TYPE} topics: {", ".join(others)} (--topic)' if others else ''
-        raise BagError(f'bag {path} has no {topic} ({JOINT_STATE_TYPE}) messages{why}{hint}')
-    decoded, joints_source, more = _decode_states(path, topic, states, selection.joints, settings)
+        raise _no_states(path, topic, contents, damage)
+    joints, joints_source = _joints_asked(selection, contents, states)
+    decoded, source, more = _decode_states(path, topic, states, joints, settings)
+    joints_source = joints_source or source
     damage += more
     joints = decoded.joints
     finite = np.isfinite(decoded.position).all(axis=1)

@@ -12,7 +12,7 @@ import json
 import math
 from pathlib import Path
 import sys
-from typing import Tuple
+from typing import Dict, Tuple, Union
 
 from flma_ros.bag.metadata import OUTPUTS
 from flma_ros.bag.reader import bag_info, BagError, format_info, read_run, Selection
@@ -49,15 +49,26 @@ class Progress:
 
 # -- command line ---------------------------------------------------------------------
 
-def _reference_values(text: str) -> np.ndarray:
+def _reference_values(text: str) -> Union[np.ndarray, Dict[str, float]]:
+    """Return the values of ``--reference``: numbers, or ``{joint: value}`` of name=value pairs."""
+    items = [item.strip() for item in text.split(',')]
+    named = all('=' in item for item in items)
     try:
-        values = [float(v) for v in text.split(',')]
+        if named:
+            pairs = [item.split('=', 1) for item in items]
+            names = [name.strip() for name, _ in pairs]
+            if not all(names) or len(set(names)) != len(names):
+                raise ValueError
+            values = [float(value) for _, value in pairs]
+        else:
+            values = [float(v) for v in items]
     except ValueError:
-        raise argparse.ArgumentTypeError(f'--reference must be one number or one per joint, '
-                                         f'separated by commas, got {text!r}') from None
+        raise argparse.ArgumentTypeError(f'--reference must be one number or one per joint (or '
+                                         f'joint=value pairs), separated by commas, got '
+                                         f'{text!r}') from None
     if not all(math.isfinite(v) for v in values):
         raise argparse.ArgumentTypeError(f'--reference must be finite, got {text!r}')
-    return np.asarray(values)
+    return dict(zip(names, values)) if named else np.asarray(values)
 
 
 def _non_negative_float(text: str) -> float:
@@ -99,12 +110,21 @@ def _parser():
                         help="joints to analyse, comma-separated (default: the bag's flma_ros "
                              'joint_names, else those of the first state)')
     parser.add_argument('--start', type=_non_negative_float, default=None, metavar='S',
-                        help='analyse from S seconds after the first state')
+                        help='analyse from S seconds (on --time-base)')
     parser.add_argument('--end', type=_non_negative_float, default=None, metavar='S',
-                        help='analyse up to S seconds after the first state')
+                        help='analyse up to S seconds (on --time-base)')
+    parser.add_argument('--time-base', choices=('first', 'stamp'), default='first',
+                        help='what --start and --end count from: first = seconds from the '
+                             "run's first state (default), stamp = the bag's own stamps "
+                             '(seconds since the epoch for a real robot)')
     parser.add_argument('--reference', type=_reference_values, default=None,
-                        help='constant reference, one value or one per joint separated by '
-                             f"commas (wins over the bag's {REFERENCE} and settings)")
+                        help='constant reference: one value, one per joint, or joint=value '
+                             "pairs, separated by commas (wins over the bag's "
+                             f'{REFERENCE} and settings)')
+    parser.add_argument('--reference-topic', type=_topic, default=None, metavar='T',
+                        help='the desired positions, sensor_msgs/JointState, paired with the '
+                             'states by stamp and matched by joint name (default '
+                             f'{REFERENCE}); without --joints, its joints are analysed')
     parser.add_argument('--output', choices=OUTPUTS, default=None,
                         help='tracked output: sigma = theta + theta_dot or position (default: '
                              "what the bag's flma_ros metadata says the controller tracked, "
@@ -126,13 +146,20 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.start is not None and args.end is not None and args.start >= args.end:
         parser.error(f'--start {args.start:g} must be before --end {args.end:g}')
+    if args.reference is not None and args.reference_topic is not None:
+        parser.error('give --reference or --reference-topic, not both')
+    joints = args.joints
+    if isinstance(args.reference, dict) and joints is None:
+        joints = tuple(args.reference)          # the joints the reference names
     try:
         if args.info:
             for n, bag in enumerate(args.bags):
                 print(('\n' if n else '') + format_info(bag_info(bag)))
             return 0
-        selection = Selection(args.topic, args.joints, args.start, args.end)
-        options = Options(args.reference, args.output, args.radius, args.tolerance)
+        selection = Selection(args.topic, joints, args.start, args.end, args.time_base,
+                              args.reference_topic or REFERENCE)
+        options = Options(args.reference, args.output, args.radius, args.tolerance,
+                          args.reference_topic)
         results = [analyze_run(read_run(bag, selection, Progress(f'reading {bag}')), options)
                    for bag in args.bags]
         for folder, write, what in ((args.csv, write_csv, 'CSV files'),

@@ -11,15 +11,17 @@ All metrics are ``flma_ros.metrics``, the same functions the monitor and
 ``reproduce`` use. ``Analysis.as_dict`` rounds to what the data supports.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
-from typing import Dict, NamedTuple, Optional, Tuple
+from typing import Dict, NamedTuple, Optional, Tuple, Union
 
 from flma_ros import metrics
 from flma_ros.bag.reader import BagError, Run
 from flma_ros.control import reference_from_mapping
 from flma_ros.ros.topics import REFERENCE
+from flma_ros.tools.analyze import segments
 import numpy as np
 
 OUTPUT_NAMES = {'sigma': 'sigma = theta + theta_dot', 'position': 'theta'}
@@ -33,10 +35,11 @@ SETTLING_HOLD = 0.1
 class Options:
     """What the command line overrides; None: from the bag."""
 
-    reference: Optional[np.ndarray] = None
+    reference: Union[None, np.ndarray, Dict[str, float]] = None   # values, or by joint name
     output: Optional[str] = None
     radius: Optional[float] = None
     tolerance: Optional[float] = None
+    reference_topic: Optional[str] = None       # given on the command line: it must be there
 
 
 class Series(NamedTuple):
@@ -109,6 +112,8 @@ class Analysis:
     notes: Tuple[str, ...]
     damage: Tuple[str, ...]
     series: Series = field(repr=False)
+    #: one analysis per controller settings version when they changed (``segments``)
+    segments: Tuple['Analysis', ...] = ()
 
     def as_dict(self) -> dict:
         """Return the JSON document's entry: numbers rounded to what the data supports."""
@@ -158,6 +163,9 @@ class Analysis:
             'gaps': [{'after': _time(g.after), 'length': _time(g.length)} for g in self.gaps],
             'notes': list(self.notes),
             'damage': list(self.damage),
+            'label': self.label,
+            'segments': [dict(index=n + 1, start=_time(s.series.t[0]), end=_time(s.series.t[-1]),
+                              **s.as_dict()) for n, s in enumerate(self.segments)],
         }
 
 
@@ -214,21 +222,41 @@ class _Reference(NamedTuple):
     damage: Tuple[str, ...]
 
 
-def reference_for(run: Run, reference: Optional[np.ndarray]) -> _Reference:
-    """Return the reference at the states: --reference, else /flma/reference, else settings."""
+def _constant(run: Run, reference) -> np.ndarray:
+    """Return ``--reference`` per joint of the run: broadcast, in order, or by name."""
+    joints = len(run.joint_names)
+    if isinstance(reference, dict):
+        missing = [name for name in run.joint_names if name not in reference]
+        if missing:
+            raise BagError(f'--reference names no value for the joints {", ".join(missing)}')
+        return np.array([reference[name] for name in run.joint_names])
+    if reference.size not in (1, joints):
+        raise BagError(f'--reference has {reference.size} values for {joints} joints '
+                       f'({", ".join(run.joint_names)}): give --joints with {reference.size} '
+                       'names, or joint=value pairs')
+    return np.broadcast_to(reference, (joints,))
+
+
+def reference_for(run: Run, reference, topic: Optional[str] = None) -> _Reference:
+    """
+    Return the reference at the states: --reference, else the reference topic, else settings.
+
+    ``topic``: the reference topic the user named (it must be in the bag).
+    """
     n, joints = run.t.size, len(run.joint_names)
     everything = np.ones(n, dtype=bool)
+    name = run.reference_topic
     if reference is not None:
-        if reference.size not in (1, joints):
-            raise BagError(f'--reference has {reference.size} values for {joints} joints')
-        values = np.broadcast_to(reference, (joints,))
-        note = f" (the bag's {REFERENCE} is not used)" if run.reference is not None else ''
+        values = _constant(run, reference)
+        note = f" (the bag's {name} is not used)" if run.reference is not None else ''
         return _Reference(np.tile(values, (n, 1)), np.zeros((n, joints)),
                           '--reference (command line)' + note, everything, ())
+    if run.reference is None and topic is not None:
+        raise BagError(f'bag {run.path} has no {topic} messages (--reference-topic)')
     if run.reference is not None:
         ref = run.reference
         if not ref.stamps.size:
-            raise BagError(f'bag {run.path}: {REFERENCE} names {ref.names} do not match the '
+            raise BagError(f'bag {run.path}: {name} names {ref.names} do not match the '
                            f'joints {list(run.joint_names)}')
         order = np.argsort(ref.stamps, kind='stable')
         stamps = ref.stamps[order]
@@ -237,10 +265,10 @@ def reference_for(run: Run, reference: Optional[np.ndarray]) -> _Reference:
         rows = order[at]
         damage = ()
         if not paired.all():
-            damage = (f'{int((~paired).sum())} states without a {REFERENCE} of the same stamp '
+            damage = (f'{int((~paired).sum())} states without a {name} of the same stamp '
                       'were left out',)
         return _Reference(ref.position[rows], ref.velocity[rows],
-                          f'{REFERENCE} (paired by stamp)', paired, damage)
+                          f'{name} (paired by stamp)', paired, damage)
     settings = run.settings.get('reference')
     if settings:
         try:
@@ -255,7 +283,7 @@ def reference_for(run: Run, reference: Optional[np.ndarray]) -> _Reference:
                           "the bag's flma_ros metadata (reference settings at the state "
                           'stamps)', everything, ())
     raise BagError(f'bag {run.path} has no {REFERENCE} and no flma_ros reference settings: '
-                   'give --reference')
+                   'give --reference or --reference-topic')
 
 
 def _attractor(run: Run, options: Options, t, norm) -> Attractor:
@@ -324,9 +352,42 @@ def bag_name(path: Path) -> str:
 
 
 def analyze_run(run: Run, options: Options = Options()) -> Analysis:
-    """Return the analysis of one run (the run is not changed)."""
+    """
+    Return the analysis of one run (the run is not changed).
+
+    When the controller's settings changed during the run (more than one
+    version of /flma/controller_settings in the bag), each version's part is
+    analysed on its own (``segments``) and the run as a whole gets no label,
+    theorem or attractor of one version: it is never reported as one run.
+    """
+    whole = _analyze(run, options)
+    if len(run.settings_versions) < 2:
+        return whole
+    parts, notes = segments.split(run)
+    analysed = []
+    for part in parts:
+        try:
+            analysed.append(_analyze(part, options))
+        except BagError as exc:
+            notes.append(f'a segment from t = {part.t[0]:.3f} s is not analysed: {exc}')
+    changes = len(run.settings_versions) - 1
+    why = f'the controller settings changed {changes} time(s): judged per segment'
+    methods = ', '.join(dict.fromkeys(str(v.settings.get('method')) for v in
+                                      run.settings_versions))
+    attractor = Attractor(None, 'none', whole.attractor.tolerance,
+                          whole.attractor.tolerance_source, None, None, None, why)
+    return dataclasses.replace(
+        whole, label=f'{len(run.settings_versions)} controller settings versions: {methods} '
+                     f'({bag_name(run.path)})',
+        theory={'rate': None, 'error_rate': None, 'radius': None, 'conditions_met': None,
+                'why': why}, attractor=attractor, segments=tuple(analysed),
+        notes=whole.notes + tuple(notes))
+
+
+def _analyze(run: Run, options: Options) -> Analysis:
+    """Return the analysis of one run, or of one segment of it, as one settings version."""
     output, output_source = choose_output(run, options.output)
-    ref = reference_for(run, options.reference)
+    ref = reference_for(run, options.reference, options.reference_topic)
     keep = ref.paired
     t, q, qd, y = run.t[keep], run.q[keep], run.qd[keep], ref.y[keep]
     if t.size < 2:

@@ -68,10 +68,29 @@ def print_table(results: List[Analysis], out=None):
             print(f"  theory: error rate {th['error_rate']:.4g} 1/s (J rate {th['rate']:.4g}),"
                   f" radius {radius} (conditions met: {th['conditions_met']}); {measured}",
                   file=out)
+        if r.segments:
+            _print_segments(r, out)
         for note in r.notes:
             print(f'  note: {note}', file=out)
         for note in r.damage:
             print(f'  damage: {note}', file=out)
+
+
+def _print_segments(r: Analysis, out):
+    """Print one row per segment of a run whose controller settings changed."""
+    print('  segments: one per controller settings version, each judged on its own', file=out)
+    width = max(len(s.label) for s in r.segments)
+    print(f"  {'#':<3}{'from s':>9} {'to s':>9}  {'label':<{width}}  {'final norm':>10}  "
+          f"{'entered s':>9}  {'rate 1/s':>8}  theorem (J rate, conditions met)", file=out)
+    for n, s in enumerate(r.segments):
+        entry = s.attractor.entry_time
+        entered = 'n/a' if entry is None else f'{entry:.3f}'
+        rate = s.measured['rate']
+        fitted = 'n/a' if rate is None else f'{rate:.4g}'
+        theory = 'n/a' if s.theory['rate'] is None else \
+            f"{s.theory['rate']:.4g}, {s.theory['conditions_met']}"
+        print(f'  {n + 1:<3}{s.series.t[0]:9.3f} {s.series.t[-1]:9.3f}  {s.label:<{width}}  '
+              f'{s.series.norm[-1]:10.3e}  {entered:>9}  {fitted:>8}  {theory}', file=out)
 
 
 def attractor_line(a: Attractor) -> str:
