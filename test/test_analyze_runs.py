@@ -10,6 +10,7 @@ import math
 import warnings
 
 from flma_ros import metrics
+from flma_ros.bag.reader import read_run
 from flma_ros.tools import analyze as analysis
 import numpy as np
 import pytest
@@ -221,3 +222,65 @@ def test_a_reference_with_fewer_values_than_the_topic_is_matched_by_name(tmp_pat
     assert doc['joints'][0]['output_error_final'] == pytest.approx(abs(final - 0.2), rel=1e-5)
     code, _, err = _main(capsys, bag, '--reference', '0.1,0.2')
     assert code == 1 and '2 values for 3 joints' in err and '--joints' in err
+
+
+def _figures(monkeypatch):
+    from matplotlib.figure import Figure
+    figures = {}
+    monkeypatch.setattr(Figure, 'savefig', lambda fig, path, *a, **k: figures.update(
+        {path.name: fig}))
+    monkeypatch.setattr('matplotlib.pyplot.close', lambda fig=None: None)
+    return figures
+
+
+def write_spike_bag(path):
+    """Sigma tracked; the command spikes to -6000 N m in the first ms, then is about 1 N m."""
+    Float64MultiArray = TS.types['std_msgs/msg/Float64MultiArray']
+    Layout = TS.types['std_msgs/msg/MultiArrayLayout']
+    FA = Float64MultiArray.__msgtype__
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        writer.set_custom_data('flma_ros', json.dumps({'output': 'sigma', 'joint_names': NAMES}))
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        cmd = writer.add_connection('/effort_controller/commands', FA, typestore=TS)
+        for k in range(2001):
+            ns, t = k * 10**6, k / 1000.0
+            q = 0.2 * math.exp(-2.0 * t)
+            writer.write(js, ns, _state(ns, NAMES, [q, q], [-2 * q, -2 * q]))
+            tau = -6000.0 if k == 0 else math.sin(t)
+            writer.write(cmd, ns + 1, TS.serialize_cdr(Float64MultiArray(
+                layout=Layout(dim=[], data_offset=0), data=np.array([tau, 0.5 * tau])), FA))
+    return path
+
+
+def test_figures_one_panel_per_joint_torque_on_symlog_and_sigmas_unit(tmp_path, monkeypatch):
+    figures = _figures(monkeypatch)
+    bag = write_spike_bag(tmp_path / 'spike')
+    result = analysis.analyze_run(read_run(bag), analysis.Options(reference=np.array([0.0])))
+    analysis.write_plots([result], tmp_path / 'plots')
+    torques = figures['spike_torques.png'].axes
+    assert len(torques) == len(NAMES)
+    for ax, name in zip(torques, NAMES):
+        assert ax.get_yscale() == 'symlog' and name in ax.get_title() + ax.get_ylabel()
+        # the spike and the steady torque both visible: the axis reaches -6000 and the
+        # linear part covers the steady ~1 N m
+        low, _ = ax.get_ylim()
+        assert low <= -6000.0 * (0.5 if name == NAMES[1] else 1.0)
+    outputs = figures['spike_outputs.png'].axes
+    assert len(outputs) == len(NAMES)
+    for ax in outputs:
+        assert ax.get_ylabel().endswith('[rad + rad/s]') and 'x 1 s' not in ax.get_ylabel()
+        assert any('reference' in t.get_text() for t in ax.get_legend().get_texts())
+
+
+def test_every_csv_column_is_named_with_its_unit_in_a_sidecar(tmp_path, capsys):
+    bag = write_spike_bag(tmp_path / 'spike')
+    code, _, err = _main(capsys, bag, '--reference', '0', '--csv', tmp_path / 'csv')
+    assert code == 0, err
+    header = (tmp_path / 'csv' / 'spike.csv').read_text().splitlines()[0].split(',')
+    legend = json.loads((tmp_path / 'csv' / 'spike.columns.json').read_text())
+    assert list(legend['columns']) == header
+    for column, described in legend['columns'].items():
+        assert described['meaning'] and 'unit' in described, column
+    assert legend['columns']['e_joint1']['meaning'].startswith('sigma - y')
+    assert legend['columns']['tau_joint2']['unit'] == 'N m'
+    assert legend['columns']['qd_joint1']['unit'] == 'rad/s'

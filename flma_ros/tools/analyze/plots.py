@@ -1,9 +1,10 @@
 """
 The figures of ``analyze --plots``: one set per run, and an overlay when there are several.
 
-Per run: the tracked output against its reference, the tracking error (log
-scale), the torques when the bag has them, and the error trajectory with the
-attractor (``_trajectory_figure``); with several runs, one comparison of the
+Per run: the tracked output against its reference (one panel per joint), the
+tracking error (log scale, every joint its own style), the torques when the
+bag has them (one panel per joint, symmetric log scale), and the error
+trajectory with the attractor (``_trajectory_figure``); with several runs, one comparison of the
 tracking errors per common joint. matplotlib is imported only here, when
 figures are written, with the Agg backend.
 """
@@ -46,18 +47,7 @@ def write_plots(results: List[Analysis], folder: Path) -> List[Path]:
         names = [j.name for j in r.joints]
         styles = _styles(len(names), s.t.size)
         sigma = r.output == 'sigma'
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        output = s.q + s.qd if sigma else s.q
-        for j, name in enumerate(names):
-            line, = ax.plot(s.t, output[:, j], label=f'{r.output} {name}', **styles[j])
-            ax.plot(s.t, s.y[:, j], color=line.get_color(), lw=0.8, ls=(0, (1, 2)),
-                    label=f'reference y {name}')
-        ax.set_title(f'tracked output {OUTPUT_NAMES[r.output]} and reference: {r.label}',
-                     fontsize=9)
-        ax.set_xlabel('t [s] (from the first state)')
-        ax.set_ylabel('sigma [rad + rad/s x 1 s]' if sigma else 'theta [rad]')
-        ax.legend(fontsize=7, ncol=2)
-        save(fig, f'{stem}_outputs.png')
+        save(_outputs_figure(plt, r), f'{stem}_outputs.png')
         fig, ax = plt.subplots(figsize=(8, 4.5))
         for j, name in enumerate(names):
             magnitude = np.abs(s.error[:, j])
@@ -65,19 +55,11 @@ def write_plots(results: List[Analysis], folder: Path) -> List[Path]:
         ax.set_title(f'tracking error |{"sigma" if sigma else "theta"} - y| (log scale): '
                      f'{r.label}', fontsize=9)
         ax.set_xlabel('t [s] (from the first state)')
-        ax.set_ylabel(f'|{"sigma" if sigma else "theta"} - y| [rad]')
+        ax.set_ylabel(f'|sigma - y| [{SIGMA_UNIT}]' if sigma else '|theta - y| [rad]')
         ax.legend(fontsize=7)
         save(fig, f'{stem}_errors.png')
         if r.torque_source is not None and s.torque_values.size:
-            fig, ax = plt.subplots(figsize=(8, 4.5))
-            for j, name in enumerate(names):
-                ax.plot(s.torque_t, s.torque_values[:, j], label=name,
-                        **_styles(len(names), s.torque_t.size)[j])
-            ax.set_title(f'torques ({r.torque_source}): {r.label}', fontsize=9)
-            ax.set_xlabel('t [s] (from the first state)')
-            ax.set_ylabel('torque [N m]')
-            ax.legend(fontsize=7)
-            save(fig, f'{stem}_torques.png')
+            save(_torques_figure(plt, r), f'{stem}_torques.png')
         save(_trajectory_figure(plt, r), f'{stem}_trajectory.png')
     if len(results) > 1:
         common = [j.name for j in results[0].joints
@@ -98,6 +80,62 @@ def write_plots(results: List[Analysis], folder: Path) -> List[Path]:
     return files
 
 
+#: the unit of sigma = theta + theta_dot as it is: a sum of an angle and a rate (eq. 113)
+SIGMA_UNIT = 'rad + rad/s'
+
+
+def _panels(plt, n: int, title: str):
+    """Return a figure with one panel per joint, one above the other, sharing t."""
+    fig, axes = plt.subplots(n, 1, figsize=(8, 1.2 + 1.8 * n), sharex=True, squeeze=False)
+    fig.suptitle(title, fontsize=9)
+    return fig, axes[:, 0]
+
+
+def _outputs_figure(plt, r: Analysis):
+    """Return the tracked output and its reference, one panel per joint."""
+    s = r.series
+    sigma = r.output == 'sigma'
+    output = s.q + s.qd if sigma else s.q
+    fig, axes = _panels(plt, len(r.joints), f'tracked output {OUTPUT_NAMES[r.output]} and '
+                                            f'reference: {r.label}')
+    for j, (ax, joint) in enumerate(zip(axes, r.joints)):
+        ax.plot(s.t, output[:, j], label=f'{r.output} {joint.name}', lw=1.2)
+        ax.plot(s.t, s.y[:, j], color='k', lw=0.8, ls=(0, (1, 2)),
+                label=f'reference y {joint.name}')
+        ax.set_ylabel(f'{joint.name}\n' + (f'sigma [{SIGMA_UNIT}]' if sigma else 'theta [rad]'),
+                      fontsize=8)
+        ax.legend(fontsize=7, loc='upper right')
+    for ax in axes:
+        ax.set_xlabel('t [s] (from the first state)', fontsize=7)
+    return fig
+
+
+def _torques_figure(plt, r: Analysis):
+    """
+    Return the torques, one panel per joint, on a symmetric log scale.
+
+    Linear within the largest |torque| after the first 10 % of the record (the
+    steady level), logarithmic beyond: a -6000 N m spike of the first
+    millisecond and a 1 N m steady torque are both readable.
+    """
+    s = r.series
+    fig, axes = _panels(plt, len(r.joints), f'torques ({r.torque_source}, symmetric log scale: '
+                                            f'linear near 0): {r.label}')
+    late = s.torque_t >= s.torque_t[0] + 0.1 * (s.torque_t[-1] - s.torque_t[0])
+    for j, (ax, joint) in enumerate(zip(axes, r.joints)):
+        values = s.torque_values[:, j]
+        steady = np.abs(values[late & np.isfinite(values)])
+        linear = float(steady.max()) if steady.size and steady.max() > 0 else 1.0
+        ax.plot(s.torque_t, values, lw=1.0, label=joint.name)
+        ax.set_yscale('symlog', linthresh=linear, linscale=2.0)
+        ax.axhspan(-linear, linear, color='0.93', lw=0)
+        ax.set_ylabel(f'{joint.name}\ntorque [N m]', fontsize=8)
+        ax.set_title(f'{joint.name}: linear within +-{linear:.3g} N m', fontsize=8)
+    for ax in axes:
+        ax.set_xlabel('t [s] (from the first state)', fontsize=7)
+    return fig
+
+
 def _trajectory_figure(plt, r: Analysis):
     """Return the figure of the norm and of the error trajectory in 3-D (or 2-D)."""
     s, a = r.series, r.attractor
@@ -114,7 +152,7 @@ def _trajectory_figure(plt, r: Analysis):
     if a.entry_time is not None:
         ax.axvline(a.entry_time, color='g', ls=':', lw=0.8, label=f'entry {a.entry_time:.3f} s')
     ax.set_xlabel('t [s] (from the first state)')
-    ax.set_ylabel(f'{norm_name} [rad]')
+    ax.set_ylabel(f'{norm_name} [{SIGMA_UNIT if r.output == "sigma" else "rad"}]')
     ax.legend(fontsize=7)
     n = s.eta.shape[1]
     if n >= 3:
@@ -136,7 +174,7 @@ def _trajectory_figure(plt, r: Analysis):
         else:
             ax2.plot(s.eta[:, 0], s.norm, lw=0.8)
             ax2.set_xlabel(f'theta - y, {r.joints[0].name} [rad]')
-            ax2.set_ylabel(f'{norm_name} [rad]')
+            ax2.set_ylabel(f'{norm_name} [{SIGMA_UNIT if r.output == "sigma" else "rad"}]')
         if ball and n == 2:
             angle = np.linspace(0, 2 * np.pi, 200)
             ax2.plot(a.radius * np.cos(angle), a.radius * np.sin(angle), 'k--', lw=0.8)

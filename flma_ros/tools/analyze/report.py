@@ -3,12 +3,14 @@ What ``analyze`` prints and writes as text: the metrics table and the CSV time s
 
 ``print_table`` is the report without ``--json`` (the per-joint metrics, and
 where every input came from), ``attractor_line`` its one-line attractor
-verdict, ``write_csv`` the ``--csv`` files; ``file_stems`` names each run's
+verdict, ``write_csv`` the ``--csv`` files (each with a ``.columns.json``
+sidecar naming every column, its meaning and unit); ``file_stems`` names each run's
 files, here and in ``plots``. The JSON document is ``Analysis.as_dict``
 (``compute``).
 """
 
 import csv
+import json
 from pathlib import Path
 import sys
 from typing import List
@@ -135,5 +137,32 @@ def write_csv(results: List[Analysis], folder: Path) -> List[Path]:
             writer = csv.writer(handle)
             writer.writerow(header)
             writer.writerows(np.column_stack(columns).tolist())
-        files.append(path)
+        legend = folder / f'{stem}.columns.json'
+        legend.write_text(json.dumps(_legend(r, header, path.name), indent=2) + '\n')
+        files += [path, legend]
     return files
+
+
+#: what each CSV column group holds: (meaning, unit); sigma's unit is a sum (eq. 113)
+COLUMNS = {'t': ('time from the first state (message stamps)', 's'),
+           'q': ('theta, the joint position', 'rad'),
+           'qd': ('theta_dot, the joint velocity', 'rad/s'),
+           'y': ('y, the reference position', 'rad'),
+           'e': ('sigma - y, sigma = theta + theta_dot: the tracked output error (eqs. 113-116)',
+                 'rad + rad/s'),
+           'eta': ('eta = theta - y, the position error (eqs. 135-138)', 'rad'),
+           'tau': ('the torque answering the state (nan: none did)', 'N m')}
+
+
+def _legend(r: Analysis, header: List[str], file: str) -> dict:
+    """Return the sidecar of a CSV file: each column's meaning and unit, in order."""
+    norm = ('||[e; eta]||, the distance to the attractor centre (eq. A.23)', 'rad + rad/s') \
+        if r.output == 'sigma' else ('||theta - y||', 'rad')
+    columns = {}
+    for name in header:
+        group, _, joint = name.partition('_')
+        meaning, unit = norm if name == 'norm' else COLUMNS[group]
+        columns[name] = {'meaning': meaning + (f', joint {joint}' if joint else ''),
+                         'unit': unit}
+    return {'file': file, 'bag': str(r.path), 'output': r.output,
+            'columns': columns}
