@@ -284,3 +284,38 @@ def test_every_csv_column_is_named_with_its_unit_in_a_sidecar(tmp_path, capsys):
     assert legend['columns']['e_joint1']['meaning'].startswith('sigma - y')
     assert legend['columns']['tau_joint2']['unit'] == 'N m'
     assert legend['columns']['qd_joint1']['unit'] == 'rad/s'
+
+
+@pytest.mark.parametrize('form', ['labelled', 'jointstate'])
+def test_the_monitors_joint_errors_are_read_in_the_old_and_the_new_form(tmp_path, capsys, form):
+    """/flma/joint_tracking_error: Float64MultiArray now, JointState in older bags."""
+    Float64MultiArray = TS.types['std_msgs/msg/Float64MultiArray']
+    Layout = TS.types['std_msgs/msg/MultiArrayLayout']
+    Dim = TS.types['std_msgs/msg/MultiArrayDimension']
+    FA = Float64MultiArray.__msgtype__
+    bag = tmp_path / form
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        errors = writer.add_connection('/flma/joint_tracking_error',
+                                       FA if form == 'labelled' else JS, typestore=TS)
+        for k in range(1001):
+            ns, t = k * 10**6, k / 1000.0
+            q = 0.1 * math.exp(-t)
+            writer.write(js, ns, _state(ns, NAMES, [q, 2 * q], [-q, -2 * q]))
+            # reference 0: e = sigma - y = q + qd = 0, eta = q; the monitor's errors a bit off
+            e, eta = [1e-7, 2e-7], [q, 2 * q + 3e-6]
+            if form == 'labelled':         # joints in another order than the states
+                dims = [Dim(label='e,eta,norm_share', size=3, stride=6),
+                        Dim(label='joint2,joint1', size=2, stride=2)]
+                data = [e[1], e[0], eta[1], eta[0], 0.0, 0.0]
+                raw = TS.serialize_cdr(Float64MultiArray(layout=Layout(dim=dims, data_offset=0),
+                                                         data=np.array(data)), FA)
+            else:
+                raw = _state(ns, NAMES, e, eta)        # position = e, velocity = eta
+            writer.write(errors, ns, raw)
+    doc = _doc(capsys, bag, '--reference', '0', '--output', 'sigma')
+    monitor = doc['monitor_errors']
+    assert monitor['paired'] == 1001 and monitor['messages'] == 1001
+    assert monitor['form'].startswith('std_msgs/msg/Float64MultiArray' if form == 'labelled'
+                                      else 'sensor_msgs/JointState')
+    assert monitor['max_difference'] == pytest.approx(3e-6, rel=1e-3)

@@ -343,7 +343,9 @@ def test_an_empty_bag_path_records_nothing_and_the_monitor_still_judges(
                                                                             value='')])
     peer.executor.add_node(node)
     peer.listen('/flma/tracking_error', Float64MultiArray)
+    peer.listen('/flma/joint_tracking_error', Float64MultiArray)
     errors = peer.received['/flma/tracking_error']
+    joint_errors = peer.received['/flma/joint_tracking_error']
     try:
         names = node.config.joint_names
         node.on_raw('/flma/controller_settings', serialize_message(String(
@@ -355,8 +357,14 @@ def test_an_empty_bag_path_records_nothing_and_the_monitor_still_judges(
                 joint_state(stamp, names, q, [0.0] * len(names))))
             node.on_raw('/flma/reference', serialize_message(
                 joint_state(stamp, names, [0.5] * len(names), [0.0] * len(names))))
-        peer.spin(10, lambda: len(errors) >= 3)
+        peer.spin(10, lambda: len(errors) >= 3 and len(joint_errors) >= 3)
         assert len(errors) == 3
+        # per joint, on a type that means errors: rows e, eta, norm share, columns the joints
+        layout = joint_errors[-1].layout.dim
+        assert [d.label for d in layout] == ['e,eta,norm_share', ','.join(names)]
+        assert [d.size for d in layout] == [3, len(names)]
+        assert list(joint_errors[-1].data) == pytest.approx(
+            [0.025] * len(names) * 2 + [0.025 * math.sqrt(2.0)] * len(names))
         # sigma - y = 0.1 * 0.5**k per joint, by hand
         assert list(errors[-1].data[:len(names)]) == pytest.approx([0.025] * len(names))
         level, message, values = node.status()

@@ -324,3 +324,25 @@ def decode_string(raw: bytes) -> str:
         return raw[8:8 + size - 1].decode('utf-8')
     except UnicodeDecodeError as exc:
         raise CdrError(f'a std_msgs/String message that is not UTF-8 ({exc})') from None
+
+
+def decode_joint_errors(raws: Sequence[bytes], joints: Sequence[str]):
+    """
+    Return (e, eta) of /flma/joint_tracking_error Float64MultiArray messages for ``joints``.
+
+    The layout names the rows (``JOINT_ERROR_QUANTITIES``) and the joints;
+    a message without all of ``joints``, or not so labelled, gives nan rows.
+    """
+    n = len(joints)
+    e, eta = np.full((len(raws), n), np.nan), np.full((len(raws), n), np.nan)
+    for i, raw in enumerate(raws):
+        try:
+            msg = TYPESTORE.deserialize_cdr(raw, FLOAT64_ARRAY_TYPE)
+            rows, columns = msg.layout.dim
+            quantities, names = rows.label.split(','), columns.label.split(',')
+            data = np.asarray(msg.data, dtype=float).reshape(len(quantities), len(names))
+            at = [names.index(name) for name in joints]
+            e[i], eta[i] = data[quantities.index('e'), at], data[quantities.index('eta'), at]
+        except Exception:  # noqa: B902 - not this layout, or corrupt: a nan row
+            continue
+    return e, eta

@@ -7,14 +7,14 @@ whether a topic of a type is asked for.
 """
 
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Mapping, Optional
+from typing import Callable, Dict, List, Mapping, Optional, Tuple, Union
 
 from flma_ros.bag.errors import BagError
 
 #: called as (done, total) while a storage file is read
 ProgressCallback = Optional[Callable[[int, int], None]]
-#: topic -> message type to keep (None: every topic)
-Wanted = Optional[Mapping[str, str]]
+#: topic -> message type (or a tuple of types) to keep (None: every topic)
+Wanted = Optional[Mapping[str, Union[str, Tuple[str, ...]]]]
 
 
 @dataclass
@@ -38,7 +38,8 @@ class StorageContents:
 
 def wants(wanted: Wanted, topic: str, msgtype: str) -> bool:
     """Return whether the messages of ``topic`` with type ``msgtype`` are to be kept."""
-    return wanted is None or wanted.get(topic) == msgtype
+    want = None if wanted is None else wanted.get(topic)
+    return wanted is None or want == msgtype or (isinstance(want, tuple) and msgtype in want)
 
 
 class StorageError(BagError):

@@ -25,9 +25,13 @@ from flma_ros.bag.metadata import (BagSettings, Metadata, MetadataError, parse_s
                                    read_metadata, TopicInfo)
 from flma_ros.bag.storage import read_storage, storage_files, storage_kind
 from flma_ros.ros.topics import (COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
-                                 JOINT_STATE_TYPE, JOINT_STATES, REFERENCE, STRING_TYPE)
+                                 JOINT_STATE_TYPE, JOINT_STATES, JOINT_TRACKING_ERROR,
+                                 REFERENCE, STRING_TYPE)
 import numpy as np
 
+#: the topics read beside the states and the reference when the bag has them
+OPTIONAL = {COMMANDS: FLOAT64_ARRAY_TYPE, CONTROLLER_SETTINGS: STRING_TYPE,
+            JOINT_TRACKING_ERROR: (FLOAT64_ARRAY_TYPE, JOINT_STATE_TYPE)}
 #: a gap is a step between states longer than this many median periods
 GAP_FACTOR = 5.0
 
@@ -71,6 +75,16 @@ class Reference(NamedTuple):
     messages: int
 
 
+class MonitorErrors(NamedTuple):
+    """What the monitor published on /flma/joint_tracking_error, for the run's joints."""
+
+    form: str                   # the message type: the current one, or the JointState of old
+    stamps: np.ndarray          # int64 ns: JointState's stamps, else the log times (the
+    e: np.ndarray               # monitor logs them at the state's stamp); e = sigma - y
+    eta: np.ndarray             # theta - y
+    messages: int
+
+
 class Torques(NamedTuple):
     """The torques of a run, on the run's time base."""
 
@@ -107,6 +121,7 @@ class Run:
     #: every version of /flma/controller_settings recorded, in order (empty: none)
     settings_versions: Tuple[SettingsVersion, ...] = ()
     reference_topic: str = REFERENCE
+    monitor_errors: Optional[MonitorErrors] = None
 
 
 # -- reading the storage -----------------------------------------------------------
@@ -308,6 +323,25 @@ def _reference(contents: StorageContents, joints, topic: str) -> Optional[Refere
                      decoded.first_names, len(messages.raws))
 
 
+def _monitor_errors(contents: StorageContents, joints) -> Optional[MonitorErrors]:
+    """Return the monitor's per-joint errors in either form (JointState until 2026-12-18)."""
+    messages = contents.topics.get(JOINT_TRACKING_ERROR)
+    if messages is None or not messages.raws:
+        return None
+    if messages.msgtype == JOINT_STATE_TYPE:        # position = sigma - y, velocity = theta - y
+        decoded = bag_cdr.decode_joint_states(messages.raws, joints)
+        usable = decoded.status == Status.USED
+        return MonitorErrors('sensor_msgs/JointState (position = sigma - y, velocity = theta '
+                             '- y; before 2026-12-18)', decoded.stamps[usable],
+                             decoded.position[usable], decoded.velocity[usable],
+                             len(messages.raws))
+    e, eta = bag_cdr.decode_joint_errors(messages.raws, joints)
+    usable = np.isfinite(e).all(axis=1)
+    stamps = np.asarray(messages.log_times, dtype=np.int64)
+    return MonitorErrors(f'{FLOAT64_ARRAY_TYPE} (labelled layout)', stamps[usable], e[usable],
+                         eta[usable], len(messages.raws))
+
+
 def _window(selection: Selection, t: np.ndarray, t0: int):
     """Return the window on the run's time base (s from its first state), and its states."""
     shift = t0 / 1e9 if selection.time_base == 'stamp' else 0.0
@@ -387,8 +421,7 @@ def read_run(path, selection: Selection = Selection(),
     """
     path = Path(path)
     topic = selection.topic
-    wanted = {topic: JOINT_STATE_TYPE, selection.reference_topic: JOINT_STATE_TYPE,
-              COMMANDS: FLOAT64_ARRAY_TYPE, CONTROLLER_SETTINGS: STRING_TYPE}
+    wanted = {**OPTIONAL, topic: JOINT_STATE_TYPE, selection.reference_topic: JOINT_STATE_TYPE}
     metadata, contents = read_contents(path, wanted, progress)
     settings, problems = parse_settings(metadata.custom if metadata else {})
     damage = contents.damage + problems
@@ -451,7 +484,8 @@ def read_run(path, selection: Selection = Selection(),
     return Run(path, topic, tuple(joints), joints_source, stamps, t0, t, q, qd, effort,
                _reference(contents, joints, selection.reference_topic), torques,
                dict(contents.counts), storage, settings, tuple(found), tuple(notes),
-               tuple(damage), (start, end), versions, selection.reference_topic)
+               tuple(damage), (start, end), versions, selection.reference_topic,
+               _monitor_errors(contents, joints))
 
 
 # -- ros2 bag info -------------------------------------------------------------------

@@ -3,6 +3,7 @@
 from typing import NamedTuple, Optional, Sequence
 
 from builtin_interfaces.msg import Time
+from flma_ros.ros.topics import JOINT_ERROR_QUANTITIES
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -258,6 +259,24 @@ def command_array(msg: Float64MultiArray, n_joints: int) -> EffortCommand:
     if len(msg.layout.dim) == 1:
         answers, acts = _label_stamps(msg.layout.dim[0].label)
     return EffortCommand(values, answers, acts)
+
+
+def joint_errors(joint_names: Sequence[str], e, eta) -> Float64MultiArray:
+    """
+    Return /flma/joint_tracking_error: the errors per joint, labelled (topics.py says how).
+
+    Rows ``JOINT_ERROR_QUANTITIES``: e = sigma - y, eta = theta - y and the
+    joint's share of the norm, sqrt(e_i^2 + eta_i^2); one column per joint.
+    """
+    e, eta = np.asarray(e, dtype=float), np.asarray(eta, dtype=float)
+    n = len(joint_names)
+    msg = Float64MultiArray()
+    msg.data = np.concatenate([e, eta, np.hypot(e, eta)]).tolist()
+    rows = len(JOINT_ERROR_QUANTITIES)
+    msg.layout.dim = [MultiArrayDimension(label=','.join(JOINT_ERROR_QUANTITIES), size=rows,
+                                          stride=rows * n),
+                      MultiArrayDimension(label=','.join(joint_names), size=n, stride=n)]
+    return msg
 
 
 def float_array(values, labels: Sequence[str] = ()) -> Float64MultiArray:

@@ -11,9 +11,13 @@ CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 REFERENCE = '/flma/reference'
 TRACKING_ERROR = '/flma/tracking_error'
-#: the same errors per joint by name (sensor_msgs/JointState: position = sigma - y,
-#: velocity = theta - y), for PlotJuggler and Foxglove
+#: the same errors per joint by name: std_msgs/Float64MultiArray of 2 x n_joints, row-major;
+#: dim[0] is the quantities (label JOINT_ERROR_QUANTITIES joined by commas), dim[1] the joints
+#: (label: their names joined by commas). Until 2026-12-18 a sensor_msgs/JointState
+#: (position = sigma - y, velocity = theta - y), which JointState tools took for a robot.
 JOINT_TRACKING_ERROR = '/flma/joint_tracking_error'
+#: the rows of /flma/joint_tracking_error: sigma - y, theta - y, the joint's share of the norm
+JOINT_ERROR_QUANTITIES = ('e', 'eta', 'norm_share')
 #: what the controller runs (std_msgs/String, JSON), latched (transient local)
 CONTROLLER_SETTINGS = '/flma/controller_settings'
 #: the stamp of the newest state the monitor has received (std_msgs/Header), every
@@ -35,6 +39,6 @@ TYPES = {
     DIAGNOSTICS: DIAGNOSTIC_ARRAY_TYPE,
     REFERENCE: JOINT_STATE_TYPE,
     TRACKING_ERROR: FLOAT64_ARRAY_TYPE,
-    JOINT_TRACKING_ERROR: JOINT_STATE_TYPE,
+    JOINT_TRACKING_ERROR: FLOAT64_ARRAY_TYPE,
     CONTROLLER_SETTINGS: STRING_TYPE,
 }

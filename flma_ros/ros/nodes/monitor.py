@@ -7,8 +7,8 @@ Subscribes /joint_states, /flma/reference, /effort_controller/commands,
 reference it pairs the state with the same stamp and publishes
 /flma/tracking_error (std_msgs/Float64MultiArray labelled e_i = sigma_i -
 y_i, eta_i = theta_i - y_i, norm, radius) and /flma/joint_tracking_error
-(sensor_msgs/JointState by joint name: position = sigma - y, velocity =
-theta - y, effort = the joint's share of the norm, sqrt(e_i^2 + eta_i^2)),
+(std_msgs/Float64MultiArray, 3 x joints, its layout naming the rows e, eta,
+norm_share = sqrt(e_i^2 + eta_i^2) and the joints: ``messages.joint_errors``),
 and periodically /diagnostics. The attractor's radius and
 Theorem 1's verdict are those the controller publishes for what it runs, so
 a parameter change on the controller reaches them.
@@ -40,8 +40,8 @@ from flma_ros.arm.limits import VelocityWatch
 from flma_ros.bag.writer import BagRecorder, NoRecording
 from flma_ros.params import MonitorNodeSettings
 from flma_ros.ros.diagnostics import plant_ended, plant_published
-from flma_ros.ros.messages import (command_array, float_array, joint_arrays, joint_state, stamp_ns,
-                                   tracking_error_labels)
+from flma_ros.ros.messages import (command_array, float_array, joint_arrays, joint_errors,
+                                   stamp_ns, tracking_error_labels)
 from flma_ros.ros.node import ConfigurationError, FlmaNode
 from flma_ros.ros.qos import (CLOCK_QOS, CONTROL_INPUT_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS,
                               STATUS_QOS)
@@ -113,7 +113,8 @@ class MonitorNode(FlmaNode):
         for topic in list(inputs) + list(PUBLISHED):
             self.recorder.add_topic(topic, TYPES[topic])
         self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, LOOP_QOS)
-        self.joint_error_pub = self.create_publisher(JointState, JOINT_TRACKING_ERROR, LOOP_QOS)
+        self.joint_error_pub = self.create_publisher(Float64MultiArray, JOINT_TRACKING_ERROR,
+                                                     LOOP_QOS)
         # before the subscriptions: a plant that sees this monitor's reader sees it too
         self.progress_pub = self.create_publisher(Header, MONITOR_PROGRESS, CONTROL_INPUT_QOS)
         self._progress = Header()
@@ -301,9 +302,8 @@ class MonitorNode(FlmaNode):
         self._publish(self.error_pub, TRACKING_ERROR, stamp,
                       float_array(np.concatenate([e, eta, [norm, self.radius]]),
                                   tracking_error_labels(len(e))))
-        # every array filled: tools (rosbags, older PlotJuggler) trip on empty ones
         self._publish(self.joint_error_pub, JOINT_TRACKING_ERROR, stamp,
-                      joint_state(stamp, self.config.joint_names, e, eta, np.hypot(e, eta)))
+                      joint_errors(self.config.joint_names, e, eta))
 
     def _judge(self, stamp: int, norm: float):
         """Note the entry into the attractor, and whether the error grows before it."""

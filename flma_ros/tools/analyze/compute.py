@@ -20,7 +20,7 @@ from typing import Dict, NamedTuple, Optional, Tuple, Union
 from flma_ros import metrics
 from flma_ros.bag.reader import BagError, Run
 from flma_ros.control import reference_from_mapping
-from flma_ros.ros.topics import REFERENCE
+from flma_ros.ros.topics import JOINT_TRACKING_ERROR, REFERENCE
 from flma_ros.tools.analyze import segments
 import numpy as np
 
@@ -114,6 +114,8 @@ class Analysis:
     series: Series = field(repr=False)
     #: one analysis per controller settings version when they changed (``segments``)
     segments: Tuple['Analysis', ...] = ()
+    #: the monitor's recorded per-joint errors against these (``monitor_agreement``), or None
+    monitor: Optional[dict] = None
 
     def as_dict(self) -> dict:
         """Return the JSON document's entry: numbers rounded to what the data supports."""
@@ -164,6 +166,8 @@ class Analysis:
             'notes': list(self.notes),
             'damage': list(self.damage),
             'label': self.label,
+            'monitor_errors': None if self.monitor is None else dict(
+                self.monitor, max_difference=_sig(self.monitor['max_difference'])),
             'segments': [dict(index=n + 1, start=_time(s.series.t[0]), end=_time(s.series.t[-1]),
                               **s.as_dict()) for n, s in enumerate(self.segments)],
         }
@@ -333,6 +337,30 @@ def _theory(run: Run) -> dict:
             'conditions_met': run.settings.get('conditions_met')}
 
 
+def monitor_agreement(run: Run, stamps: np.ndarray, e: np.ndarray, eta: np.ndarray):
+    """
+    Return how the monitor's recorded /flma/joint_tracking_error agrees with these errors.
+
+    Either form (the labelled Float64MultiArray, or the JointState of old) is
+    paired with the states by stamp; ``max_difference`` is the largest
+    |difference| of sigma - y and theta - y over the paired states.
+    """
+    errors = run.monitor_errors
+    if errors is None:
+        return None
+    at = np.searchsorted(stamps, errors.stamps)
+    inside = at < stamps.size
+    paired = np.zeros(errors.stamps.size, dtype=bool)
+    paired[inside] = stamps[at[inside]] == errors.stamps[inside]
+    difference = None
+    if paired.any():
+        rows = at[paired]
+        difference = float(max(np.max(np.abs(errors.e[paired] - e[rows])),
+                               np.max(np.abs(errors.eta[paired] - eta[rows]))))
+    return {'topic': JOINT_TRACKING_ERROR, 'form': errors.form, 'messages': errors.messages,
+            'paired': int(paired.sum()), 'max_difference': difference}
+
+
 def _label(path: Path, settings) -> str:
     name = bag_name(path)
     if settings.get('method'):
@@ -384,6 +412,28 @@ def analyze_run(run: Run, options: Options = Options()) -> Analysis:
         notes=whole.notes + tuple(notes))
 
 
+def _joint_metrics(names, t, error):
+    """Return (JointMetrics per joint, the transient's end, the fitted rates)."""
+    settling = metrics.settling_time(t, error, hold=SETTLING_HOLD)
+    transient_end = float(np.nanmax(settling)) if np.isfinite(settling).any() else float(t[-1])
+    rates = metrics.fitted_rate(t, error)
+    iae, ise = metrics.integral_abs_error(t, error), metrics.integral_square_error(t, error)
+    joints = []
+    for j, name in enumerate(names):
+        after = t >= (settling[j] if math.isfinite(settling[j]) else t[-1])
+        why = {}
+        if not math.isfinite(settling[j]):
+            why['settling_time'] = ('the error does not stay within the band (2 % of its '
+                                    'initial value) for the last 10 % of the window')
+        if not math.isfinite(rates[j]):
+            why['rate_fit'] = ('no exponential decay to fit (fewer than 3 samples after the '
+                               'error halved, above its residual level)')
+        joints.append(JointMetrics(name, float(abs(error[-1, j])), float(iae[j]), float(ise[j]),
+                                   float(np.max(np.abs(error[after, j]))),
+                                   _number(settling[j]), _number(rates[j]), why))
+    return tuple(joints), transient_end, rates
+
+
 def _analyze(run: Run, options: Options) -> Analysis:
     """Return the analysis of one run, or of one segment of it, as one settings version."""
     output, output_source = choose_output(run, options.output)
@@ -401,23 +451,7 @@ def _analyze(run: Run, options: Options) -> Analysis:
         norm = metrics.error_norm(error, eta)
     else:
         error, norm = eta, metrics.position_norm(eta)
-    settling = metrics.settling_time(t, error, hold=SETTLING_HOLD)
-    transient_end = float(np.nanmax(settling)) if np.isfinite(settling).any() else float(t[-1])
-    rates = metrics.fitted_rate(t, error)
-    iae, ise = metrics.integral_abs_error(t, error), metrics.integral_square_error(t, error)
-    joints = []
-    for j, name in enumerate(run.joint_names):
-        after = t >= (settling[j] if math.isfinite(settling[j]) else t[-1])
-        why = {}
-        if not math.isfinite(settling[j]):
-            why['settling_time'] = ('the error does not stay within the band (2 % of its '
-                                    'initial value) for the last 10 % of the window')
-        if not math.isfinite(rates[j]):
-            why['rate_fit'] = ('no exponential decay to fit (fewer than 3 samples after the '
-                               'error halved, above its residual level)')
-        joints.append(JointMetrics(name, float(abs(error[-1, j])), float(iae[j]), float(ise[j]),
-                                   float(np.max(np.abs(error[after, j]))),
-                                   _number(settling[j]), _number(rates[j]), why))
+    joints, transient_end, rates = _joint_metrics(run.joint_names, t, error)
     torques = run.torques
     if torques is not None:
         torque, torque_t, values = torques.per_state[keep], torques.t, torques.values
@@ -429,7 +463,7 @@ def _analyze(run: Run, options: Options) -> Analysis:
         path=run.path, label=_label(run.path, run.settings), topic=run.topic,
         joints_source=run.joints_source, output=output, output_source=output_source,
         reference_source=ref.source, t0=run.t0, duration=float(t[-1] - t[0]),
-        joints=tuple(joints), attractor=_attractor(run, options, t, norm),
+        joints=joints, attractor=_attractor(run, options, t, norm),
         torque_source=None if torques is None else torques.source,
         torque_pairing=None if torques is None else torques.pairing,
         torque_peak=float(np.max(np.abs(values))) if values.size else None,
@@ -441,4 +475,5 @@ def _analyze(run: Run, options: Options) -> Analysis:
                   'ultimate_bound_from': middle},
         messages=dict(run.messages), settings=dict(run.settings.values), window=run.window,
         gaps=run.gaps, notes=run.notes, damage=run.damage + ref.damage,
-        series=Series(t, q, qd, y, error, eta, norm, torque, torque_t, values))
+        series=Series(t, q, qd, y, error, eta, norm, torque, torque_t, values),
+        monitor=monitor_agreement(run, run.stamps[keep], metrics.output_error(q, qd, y), eta))

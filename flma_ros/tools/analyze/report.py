@@ -70,6 +70,12 @@ def print_table(results: List[Analysis], out=None):
             print(f"  theory: error rate {th['error_rate']:.4g} 1/s (J rate {th['rate']:.4g}),"
                   f" radius {radius} (conditions met: {th['conditions_met']}); {measured}",
                   file=out)
+        if r.monitor is not None:
+            m = r.monitor
+            agree = 'none paired with these states' if m['max_difference'] is None else \
+                f"largest difference from these errors {m['max_difference']:.3g}"
+            print(f"  the monitor's {m['topic']} ({m['form']}): {m['paired']} of "
+                  f"{m['messages']} paired by stamp, {agree}", file=out)
         if r.segments:
             _print_segments(r, out)
         for note in r.notes:
