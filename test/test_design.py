@@ -222,3 +222,55 @@ def test_cli_rate_and_the_unstable_gain(tmp_path):
         assert len(result.stderr.strip().splitlines()) == 1
     with pytest.raises(DesignError, match='Step 6: rate must be a positive number of Hz'):
         design({**load_spec(EXAMPLES / 'example2.yaml'), 'rate': 'fast'})
+
+
+PENDULUM = {'states': ['q', 'qd'], 'f': ['qd', '-9.81*sin(qq)'], 'g': [[0, 1]],
+            'outputs': ['q'], 'alpha': [[1.0, 2.0]]}
+
+
+@pytest.mark.parametrize('change, message', [
+    # a symbol that is no state: refused with the nearest known name (was a law in qq)
+    ({}, "SPEC: f[1] uses 'qq', which is no state, parameter or t (did you mean 'q'?)"),
+    ({'f': ['qd', '-g0*sin(q)']}, "SPEC: f[1] uses 'g0', which is no state, parameter or t"),
+    ({'f': ['qd', '-sin(q)'], 'outputs': ['q + foo(q)']},
+     "SPEC: outputs[0] uses the function 'foo', which sympy does not know"),
+    ({'f': ['qd', '-sin(q)'], 'j_non': {'expression': 'etta1**2'}, 'eta': []},
+     "SPEC: j_non expression uses 'etta1', which is no eta_k (no eta given)"),
+    ({'f': ['qd', '-sin(q)'], 'extra_key': 1},
+     "SPEC: unknown key 'extra_key' (the keys are states, f, g, outputs"),
+    ({'f': ['qd', '-sin(q)'], 'alhpa': [[1.0, 2.0]]},
+     "SPEC: unknown key 'alhpa' (did you mean 'alpha'?)"),
+    ({'f': ['qd', '-sin(q)'], 'j_non': {'omega_1': 1}},
+     "SPEC: unknown j_non key 'omega_1' (did you mean 'omega1'?)"),
+])
+def test_a_symbol_or_key_design_cannot_use_is_refused_with_the_nearest_name(change, message):
+    with pytest.raises(DesignError) as raised:
+        design(dict(PENDULUM, **change))
+    assert str(raised.value).startswith(message)
+    assert '\n' not in str(raised.value)
+
+
+def test_declared_parameters_are_substituted_and_the_law_runs():
+    spec = dict(PENDULUM, f=['qd', '-g0*sin(q) - c*qd'], parameters={'g0': 9.81, 'c': 0.5})
+    result = design(spec)
+    # u = qd' + alpha terms: with y = 0, sigma = q, the law cancels -g0 sin q - c qd exactly
+    x = np.array([0.3, -0.2])
+    u = float(np.ravel(result.control(0.0, x))[0])
+    # Step 6 by hand (eq. 245): u = -f2 - alpha1 x2 / eps - alpha2 x1 / eps^2 ... checked
+    # against the same law written with the numbers
+    numeric = design(dict(PENDULUM, f=['qd', '-9.81*sin(q) - 0.5*qd']))
+    assert u == pytest.approx(float(np.ravel(numeric.control(0.0, x))[0]), rel=1e-12)
+    bad = dict(spec, parameters={'g0': 'heavy', 'c': 0.5})
+    with pytest.raises(DesignError, match="SPEC: parameter 'g0' must be a finite number"):
+        design(bad)
+
+
+def test_cli_refuses_an_unknown_symbol_with_one_line_and_exit_1(tmp_path):
+    path = tmp_path / 'pendulum.yaml'
+    path.write_text('states: [q, qd]\nf: [qd, -9.81*sin(qq)]\ng: [[0, 1]]\noutputs: [q]\n'
+                    'alpha: [[1.0, 2.0]]\n')
+    result = subprocess.run([sys.executable, '-m', 'flma_ros', 'design', str(path)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1
+    assert result.stderr.strip() == ("design: SPEC: f[1] uses 'qq', which is no state, "
+                                     "parameter or t (did you mean 'q'?)")

@@ -36,6 +36,7 @@ from pathlib import Path
 import runpy
 from typing import Callable, List, NamedTuple, Optional, Tuple
 
+from flma_ros.params.spec import suggestion
 from flma_ros.theory.theorem1 import lyapunov_matrix, LyapunovConstants, theorem1
 import numpy as np
 
@@ -127,8 +128,53 @@ class _System(NamedTuple):
     eta: list
 
 
+#: the keys of a SPEC (docs/design.md describes each), and of its j_non mapping
+KEYS = ('states', 'f', 'g', 'outputs', 'reference', 'disturbance', 'disturbance_bound', 'eps',
+        'alpha', 'k_gain', 'eta', 'j_non', 'rate', 'parameters')
+J_NON_KEYS = ('omega1', 'omega2', 'omega3', 'alpha_x', 'm_non', 'expression')
+
+
+def _check_keys(mapping, known, what: str) -> None:
+    """Refuse a key design does not use, with the nearest known one (or the list)."""
+    for key in mapping:
+        if key not in known:
+            hint = suggestion(str(key), known) or f" (the keys are {', '.join(known)})"
+            raise DesignError(f'SPEC: unknown {what}key {key!r}{hint}')
+
+
+def _parameters(spec: dict, sp, taken) -> dict:
+    """Return the SPEC's ``parameters`` as {name: sympy number}, checked."""
+    parameters = spec.get('parameters') or {}
+    if not isinstance(parameters, dict):
+        raise DesignError('SPEC: parameters must be a mapping of names to numbers')
+    out = {}
+    for name, value in parameters.items():
+        if not (isinstance(name, str) and name.isidentifier()) or name in taken:
+            raise DesignError(f'SPEC: parameter {name!r} must be a name that is no state or t')
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not math.isfinite(value):
+            raise DesignError(f'SPEC: parameter {name!r} must be a finite number, got '
+                              f'{value!r}')
+        out[name] = sp.Float(value)
+    return out
+
+
+def _unknown_symbols(sp, e, known: dict, what: str, kind: str) -> None:
+    """Refuse an expression with a symbol (or function) that is none of ``known``."""
+    functions = sorted(str(f.func) for f in e.atoms(sp.core.function.AppliedUndef))
+    if functions:
+        raise DesignError(f'SPEC: {what} uses the function {functions[0]!r}, which sympy does '
+                          'not know')
+    unknown = sorted(str(s) for s in e.free_symbols if str(s) not in known)
+    if unknown:
+        raise DesignError(f'SPEC: {what} uses {unknown[0]!r}, which is no {kind}'
+                          f'{suggestion(unknown[0], known)}')
+
+
 def _parse(spec: dict) -> _System:
     sp = _sympy()
+    _check_keys(spec, KEYS, '')
+    _check_keys(spec.get('j_non') or {}, J_NON_KEYS, 'j_non ')
     for key in ('states', 'f', 'g', 'outputs'):
         if key not in spec:
             raise DesignError(f'SPEC: missing {key!r}')
@@ -138,19 +184,21 @@ def _parse(spec: dict) -> _System:
     t = sp.Symbol('t')
     names = {str(s): s for s in states}
     names['t'] = t
+    names.update(_parameters(spec, sp, names))    # declared parameters: their numbers
 
     def expr(value, what):
-        if isinstance(value, sp.Basic):
-            return value
         try:
-            return sp.sympify(value, locals=names)
+            e = value if isinstance(value, sp.Basic) else sp.sympify(value, locals=names)
         except (sp.SympifyError, TypeError, SyntaxError) as exc:
             raise DesignError(f'SPEC: cannot parse {what} {value!r}: {exc}') from None
+        if isinstance(e, sp.Basic):
+            _unknown_symbols(sp, e, names, what, 'state, parameter or t')
+        return e
 
     def vector(values, what):
         if len(values) != len(states):
             raise DesignError(f'SPEC: {what} has {len(values)} entries for {len(states)} states')
-        return sp.Matrix([expr(v, what) for v in values])
+        return sp.Matrix([expr(v, f'{what}[{i}]') for i, v in enumerate(values)])
 
     n = len(states)
     f = vector(spec['f'], 'f')
@@ -159,12 +207,16 @@ def _parse(spec: dict) -> _System:
     if len(g) != len(outputs):
         raise DesignError(f'SPEC: {len(g)} inputs for {len(outputs)} outputs: the decoupling '
                           'matrix must be square')
-    references = [expr(v, 'reference') for v in spec.get('reference', [0] * len(outputs))]
+    references = [expr(v, f'reference[{i}]') for i, v in
+                  enumerate(spec.get('reference', [0] * len(outputs)))]
     if len(references) != len(outputs):
         raise DesignError('SPEC: one reference per output')
     disturbance = [vector(q, f'disturbance[{j}]') for j, q in
                    enumerate(spec.get('disturbance', []))]
-    eta = [expr(v, 'eta') for v in spec.get('eta', [])]
+    eta = [expr(v, f'eta[{i}]') for i, v in enumerate(spec.get('eta', []))]
+    expression = (spec.get('j_non') or {}).get('expression')
+    if expression:                          # checked even where Step 4 has nothing to check
+        _j_non_expression(sp, expression, sp.symbols(f'eta1:{len(eta) + 1}'))
     for e in [*f, *outputs, *eta] + [x for col in g for x in col]:
         if t in e.free_symbols:
             raise DesignError('SPEC: f, g, outputs and eta must not depend on t')
@@ -472,12 +524,24 @@ def _controller(sp, states, t, f, a_matrix, chains, degrees, references, alpha, 
     return control, law, u_b, u_v
 
 
+def _j_non_expression(sp, expression, etas):
+    """Return J_non parsed in eta1..etaN; refuse any other symbol with the nearest."""
+    names = {str(e): e for e in etas}
+    try:
+        j = sp.sympify(expression, locals=names)
+    except (sp.SympifyError, TypeError, SyntaxError) as exc:
+        raise DesignError(f'SPEC: cannot parse the j_non expression {expression!r}: '
+                          f'{exc}') from None
+    _unknown_symbols(sp, j, names, 'j_non expression',
+                     f"eta_k ({', '.join(names) or 'no eta given'})")
+    return j
+
+
 def _check_j_non(spec, sp, states, f, g, chains, eta, references, t, constants, rng):
     """Check eqs. (242)-(244) on sampled eta for J_non = sum eta_k^2 or a given expression."""
     etas = sp.symbols(f'eta1:{len(eta) + 1}')
     expression = (spec.get('j_non') or {}).get('expression')
-    j = sp.sympify(expression, locals={str(e): e for e in etas}) if expression \
-        else sum(e ** 2 for e in etas)
+    j = _j_non_expression(sp, expression, etas) if expression else sum(e ** 2 for e in etas)
     grad = [sp.diff(j, e) for e in etas]
     # rho_non(t, eta, 0): the drift of eta on the states where every xi equals its
     # reference (e = 0, eq. 184), at t = 0; such states are found by least squares
