@@ -223,10 +223,12 @@ def _envelope_rate(t, e, floor: float) -> float:
     r = float(fit.x[2])
     excess = envelope[keep] - r
     use = excess > 3.0 * r
-    if r > 0.0 and use.sum() >= 3:
-        weight = np.minimum(1.0, excess[use] / (1000.0 * r))
-        return -float(np.polyfit(tt[use], np.log(excess[use]), 1, w=weight)[0])
-    return float(fit.x[1])
+    if r <= 0.0:
+        return float(fit.x[1])
+    if use.sum() < 3:                   # no decay stands out of the residual: none to fit
+        return math.nan
+    weight = np.minimum(1.0, excess[use] / (1000.0 * r))
+    return -float(np.polyfit(tt[use], np.log(excess[use]), 1, w=weight)[0])
 
 
 #: Chattering measures: the torque's content above this frequency [Hz] (see ``chattering``).
