@@ -319,3 +319,38 @@ def test_the_monitors_joint_errors_are_read_in_the_old_and_the_new_form(tmp_path
     assert monitor['form'].startswith('std_msgs/msg/Float64MultiArray' if form == 'labelled'
                                       else 'sensor_msgs/JointState')
     assert monitor['max_difference'] == pytest.approx(3e-6, rel=1e-3)
+
+
+def test_a_trajectory_controllers_points_are_interpolated_at_the_states(tmp_path, capsys):
+    """trajectory_msgs/JointTrajectory: x_d = 0.1 t in points every 0.1 s, then replaced."""
+    Trajectory = TS.types['trajectory_msgs/msg/JointTrajectory']
+    Point = TS.types['trajectory_msgs/msg/JointTrajectoryPoint']
+    Duration = TS.types['builtin_interfaces/msg/Duration']
+    TR = Trajectory.__msgtype__
+
+    def trajectory(start_ns, slope, offset):
+        points = [Point(positions=np.array([offset + slope * k / 10] * 2),
+                        velocities=np.zeros(0), accelerations=np.zeros(0), effort=np.zeros(0),
+                        time_from_start=Duration(sec=k // 10, nanosec=(k % 10) * 10**8))
+                  for k in range(31)]
+        return TS.serialize_cdr(Trajectory(header=Header(stamp=Time(
+            sec=start_ns // 10**9, nanosec=start_ns % 10**9), frame_id=''),
+            joint_names=['joint1', 'joint2'], points=points), TR)
+
+    bag = tmp_path / 'jtc'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection('/joint_states', JS, typestore=TS)
+        cmd = writer.add_connection('/arm_controller/joint_trajectory', TR, typestore=TS)
+        writer.write(cmd, 0, trajectory(0, 0.1, 0.0))                  # x_d = 0.1 t
+        writer.write(cmd, 2 * 10**9, trajectory(2 * 10**9, -0.1, 0.2))  # from 2 s: 0.2 - 0.1 t'
+        for k in range(3001):
+            ns, t = k * 10**6, k / 1000.0
+            xd = 0.1 * t if t < 2.0 else 0.2 - 0.1 * (t - 2.0)
+            q = xd + 0.2 * math.exp(-2.0 * t)
+            writer.write(js, ns, _state(ns, NAMES + ['gripper'], [q, q, 0.04], [0.0] * 3))
+    doc = _doc(capsys, bag, '--reference-topic', '/arm_controller/joint_trajectory')
+    assert doc['joint_names'] == NAMES
+    assert 'interpolated' in doc['reference_source']
+    assert doc['states'] == 3001
+    for joint in doc['joints']:
+        assert joint['output_error_final'] == pytest.approx(0.2 * math.exp(-6.0), rel=1e-5)

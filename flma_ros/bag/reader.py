@@ -24,6 +24,8 @@ from flma_ros.bag.errors import BagError
 from flma_ros.bag.metadata import (BagSettings, Metadata, MetadataError, parse_settings,
                                    read_metadata, TopicInfo)
 from flma_ros.bag.storage import read_storage, storage_files, storage_kind
+from flma_ros.bag.trajectory import trajectory_points, TRAJECTORY_TYPE
+from flma_ros.bag.typestore import TYPESTORE
 from flma_ros.ros.topics import (COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
                                  JOINT_STATE_TYPE, JOINT_STATES, JOINT_TRACKING_ERROR,
                                  REFERENCE, STRING_TYPE)
@@ -73,6 +75,7 @@ class Reference(NamedTuple):
     velocity: np.ndarray
     names: List[str]            # the first message's names
     messages: int
+    interpolate: bool = False   # trajectory points: interpolated at the states, not paired
 
 
 class MonitorErrors(NamedTuple):
@@ -317,6 +320,13 @@ def _reference(contents: StorageContents, joints, topic: str) -> Optional[Refere
     messages = contents.topics.get(topic)
     if messages is None or not messages.raws:
         return None
+    if messages.msgtype == TRAJECTORY_TYPE:
+        points = trajectory_points(messages.raws, messages.log_times, joints)
+        if points is None:
+            return Reference(np.zeros(0, np.int64), np.zeros((0, len(joints))),
+                             np.zeros((0, len(joints))), [], len(messages.raws), True)
+        return Reference(points.stamps, points.position, np.full(points.position.shape, np.nan),
+                         points.names, points.messages, True)
     decoded = bag_cdr.decode_joint_states(messages.raws, joints)
     usable = (decoded.status == Status.USED) & np.isfinite(decoded.position).all(axis=1)
     return Reference(decoded.stamps[usable], decoded.position[usable], decoded.velocity[usable],
@@ -390,7 +400,9 @@ def _joints_asked(selection: Selection, contents: StorageContents, states: Topic
         return None, ''
     # a reference topic of the user's: its joints are the ones it gives a reference for, in
     # the states' order
-    named = set(bag_cdr.decode_joint_states(desired.raws[:1]).first_names)
+    named = set(TYPESTORE.deserialize_cdr(desired.raws[0], TRAJECTORY_TYPE).joint_names
+                if desired.msgtype == TRAJECTORY_TYPE
+                else bag_cdr.decode_joint_states(desired.raws[:1]).first_names)
     first = bag_cdr.decode_joint_states(states.raws[:1]).first_names
     joints = tuple(n for n in first if n in named) or tuple(sorted(named))
     return (joints, f'the first {selection.reference_topic} message') if joints else (None, '')
@@ -421,7 +433,8 @@ def read_run(path, selection: Selection = Selection(),
     """
     path = Path(path)
     topic = selection.topic
-    wanted = {**OPTIONAL, topic: JOINT_STATE_TYPE, selection.reference_topic: JOINT_STATE_TYPE}
+    wanted = {**OPTIONAL, selection.reference_topic: (JOINT_STATE_TYPE, TRAJECTORY_TYPE),
+              topic: JOINT_STATE_TYPE}
     metadata, contents = read_contents(path, wanted, progress)
     settings, problems = parse_settings(metadata.custom if metadata else {})
     damage = contents.damage + problems

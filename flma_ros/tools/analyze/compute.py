@@ -262,6 +262,8 @@ def reference_for(run: Run, reference, topic: Optional[str] = None) -> _Referenc
         if not ref.stamps.size:
             raise BagError(f'bag {run.path}: {name} names {ref.names} do not match the '
                            f'joints {list(run.joint_names)}')
+        if ref.interpolate:
+            return _interpolated(run, ref, name)
         order = np.argsort(ref.stamps, kind='stable')
         stamps = ref.stamps[order]
         at = np.minimum(np.searchsorted(stamps, run.stamps), stamps.size - 1)
@@ -288,6 +290,20 @@ def reference_for(run: Run, reference, topic: Optional[str] = None) -> _Referenc
                           'stamps)', everything, ())
     raise BagError(f'bag {run.path} has no {REFERENCE} and no flma_ros reference settings: '
                    'give --reference or --reference-topic')
+
+
+def _interpolated(run: Run, ref, name: str) -> _Reference:
+    """Return trajectory points interpolated linearly at the states within their span."""
+    origin = int(ref.stamps[0])
+    at, points = (run.stamps - origin).astype(float), (ref.stamps - origin).astype(float)
+    y = np.column_stack([np.interp(at, points, ref.position[:, j])
+                         for j in range(ref.position.shape[1])])
+    y_dot = np.gradient(y, run.t, axis=0) if run.t.size > 1 else np.zeros_like(y)
+    paired = (run.stamps >= ref.stamps[0]) & (run.stamps <= ref.stamps[-1])
+    damage = () if paired.all() else (f'{int((~paired).sum())} states outside the span of '
+                                      f'the {name} points were left out',)
+    return _Reference(y, y_dot, f'{name} (trajectory points, interpolated linearly)', paired,
+                      damage)
 
 
 def _attractor(run: Run, options: Options, t, norm) -> Attractor:
