@@ -12,6 +12,8 @@ the messages decoded by ``flma_ros.bag.cdr``.
 
 from dataclasses import dataclass, field
 from datetime import datetime
+import json
+import math
 from pathlib import Path
 from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
@@ -21,11 +23,18 @@ from flma_ros.bag.contents import ProgressCallback, StorageContents, StorageErro
 from flma_ros.bag.errors import BagError
 from flma_ros.bag.metadata import (BagSettings, Metadata, MetadataError, parse_settings,
                                    read_metadata, TopicInfo)
+from flma_ros.bag.repeats import drop_repeats
 from flma_ros.bag.storage import read_storage, storage_files, storage_kind
-from flma_ros.ros.topics import (COMMANDS, FLOAT64_ARRAY_TYPE, JOINT_STATE_TYPE, JOINT_STATES,
-                                 REFERENCE)
+from flma_ros.bag.trajectory import trajectory_points, TRAJECTORY_TYPE
+from flma_ros.bag.typestore import TYPESTORE
+from flma_ros.ros.topics import (COMMANDS, CONTROLLER_SETTINGS, FLOAT64_ARRAY_TYPE,
+                                 JOINT_STATE_TYPE, JOINT_STATES, JOINT_TRACKING_ERROR,
+                                 REFERENCE, STRING_TYPE)
 import numpy as np
 
+#: the topics read beside the states and the reference when the bag has them
+OPTIONAL = {COMMANDS: FLOAT64_ARRAY_TYPE, CONTROLLER_SETTINGS: STRING_TYPE,
+            JOINT_TRACKING_ERROR: (FLOAT64_ARRAY_TYPE, JOINT_STATE_TYPE)}
 #: a gap is a step between states longer than this many median periods
 GAP_FACTOR = 5.0
 
@@ -36,8 +45,20 @@ class Selection:
 
     topic: str = JOINT_STATES
     joints: Optional[Tuple[str, ...]] = None     # default: the metadata's, else the first state's
-    start: Optional[float] = None                # s from the run's first state
+    start: Optional[float] = None                # s on ``time_base``
     end: Optional[float] = None
+    #: 'first': s from the run's first state; 'stamp': the bag's own stamps (s since the epoch,
+    #: or since the simulation's start for a bag of simulation time)
+    time_base: str = 'first'
+    #: the topic of the desired positions (sensor_msgs/JointState), paired by stamp
+    reference_topic: str = REFERENCE
+
+
+class SettingsVersion(NamedTuple):
+    """One /flma/controller_settings message of the bag: what the controller ran from ``t``."""
+
+    t: float                    # [s] the first state after it was recorded (0: from the start)
+    settings: dict              # the JSON object as published
 
 
 class Gap(NamedTuple):
@@ -54,6 +75,17 @@ class Reference(NamedTuple):
     position: np.ndarray
     velocity: np.ndarray
     names: List[str]            # the first message's names
+    messages: int
+    interpolate: bool = False   # trajectory points: interpolated at the states, not paired
+
+
+class MonitorErrors(NamedTuple):
+    """What the monitor published on /flma/joint_tracking_error, for the run's joints."""
+
+    form: str                   # the message type: the current one, or the JointState of old
+    stamps: np.ndarray          # int64 ns: JointState's stamps, else the log times (the
+    e: np.ndarray               # monitor logs them at the state's stamp); e = sigma - y
+    eta: np.ndarray             # theta - y
     messages: int
 
 
@@ -90,6 +122,10 @@ class Run:
     notes: Tuple[str, ...] = ()             # normal facts worth saying (other joints, ...)
     damage: Tuple[str, ...] = ()            # what was wrong with the bag, and what was done
     window: Tuple[float, float] = (0.0, 0.0)
+    #: every version of /flma/controller_settings recorded, in order (empty: none)
+    settings_versions: Tuple[SettingsVersion, ...] = ()
+    reference_topic: str = REFERENCE
+    monitor_errors: Optional[MonitorErrors] = None
 
 
 # -- reading the storage -----------------------------------------------------------
@@ -281,46 +317,107 @@ def _torques(contents: StorageContents, joints, settings, t, state_log, effort):
     return None, notes, damage
 
 
-def _reference(contents: StorageContents, joints) -> Optional[Reference]:
-    messages = contents.topics.get(REFERENCE)
+def _reference(contents: StorageContents, joints, topic: str) -> Optional[Reference]:
+    messages = contents.topics.get(topic)
     if messages is None or not messages.raws:
         return None
+    if messages.msgtype == TRAJECTORY_TYPE:
+        points = trajectory_points(messages.raws, messages.log_times, joints)
+        if points is None:
+            return Reference(np.zeros(0, np.int64), np.zeros((0, len(joints))),
+                             np.zeros((0, len(joints))), [], len(messages.raws), True)
+        return Reference(points.stamps, points.position, np.full(points.position.shape, np.nan),
+                         points.names, points.messages, True)
     decoded = bag_cdr.decode_joint_states(messages.raws, joints)
     usable = (decoded.status == Status.USED) & np.isfinite(decoded.position).all(axis=1)
     return Reference(decoded.stamps[usable], decoded.position[usable], decoded.velocity[usable],
                      decoded.first_names, len(messages.raws))
 
 
-def _drop_repeats(arrays, notes: list, damage: list):
-    """
-    Return (stamps, log, q, qd, effort) without the states that repeat the stamp before.
-
-    One equal to the first of its stamp is a lockstep plant's resend (a note);
-    one with other values is damage. The first of each stamp is kept.
-    """
-    stamps = arrays[0]
-    keep = np.concatenate([[True], np.diff(stamps) != 0]) if stamps.size else np.zeros(0, bool)
-    if keep.all():
-        return arrays
-    first = np.nonzero(keep)[0][np.cumsum(keep) - 1]
-    same = np.ones(keep.size, bool)
-    for values in arrays[2:]:
-        same &= ((values == values[first]) | (np.isnan(values) & np.isnan(values[first]))) \
-            .all(axis=1)
-    resent, other = int((~keep & same).sum()), int((~keep & ~same).sum())
-    if resent:
-        notes.append(f'{resent} states repeat the one before, stamp and values (a lockstep '
-                     "plant's resend): dropped")
-    if other:
-        damage.append(f'{other} states repeat the stamp of the one before with other values: '
-                      'kept the first')
-    return tuple(values[keep] for values in arrays)
+def _monitor_errors(contents: StorageContents, joints) -> Optional[MonitorErrors]:
+    """Return the monitor's per-joint errors in either form (JointState until 2026-12-18)."""
+    messages = contents.topics.get(JOINT_TRACKING_ERROR)
+    if messages is None or not messages.raws:
+        return None
+    if messages.msgtype == JOINT_STATE_TYPE:        # position = sigma - y, velocity = theta - y
+        decoded = bag_cdr.decode_joint_states(messages.raws, joints)
+        usable = decoded.status == Status.USED
+        return MonitorErrors('sensor_msgs/JointState (position = sigma - y, velocity = theta '
+                             '- y; before 2026-12-18)', decoded.stamps[usable],
+                             decoded.position[usable], decoded.velocity[usable],
+                             len(messages.raws))
+    e, eta = bag_cdr.decode_joint_errors(messages.raws, joints)
+    usable = np.isfinite(e).all(axis=1)
+    stamps = np.asarray(messages.log_times, dtype=np.int64)
+    return MonitorErrors(f'{FLOAT64_ARRAY_TYPE} (labelled layout)', stamps[usable], e[usable],
+                         eta[usable], len(messages.raws))
 
 
-def _window(selection: Selection, t: np.ndarray):
-    start = 0.0 if selection.start is None else selection.start
-    end = float(t[-1]) if selection.end is None else selection.end
+def _window(selection: Selection, t: np.ndarray, t0: int):
+    """Return the window on the run's time base (s from its first state), and its states."""
+    shift = t0 / 1e9 if selection.time_base == 'stamp' else 0.0
+    start = 0.0 if selection.start is None else selection.start - shift
+    end = float(t[-1]) if selection.end is None else selection.end - shift
     return start, end, (t >= start) & (t <= end)
+
+
+def _window_text(selection: Selection, start: float, end: float, t0: int) -> str:
+    if selection.time_base == 'stamp':
+        return (f'the window [{selection.start if selection.start is not None else "-"}, '
+                f'{selection.end if selection.end is not None else "-"}] s of the stamps '
+                f'(the first state is stamped {t0 / 1e9:.9f} s)')
+    return (f'the window [{start:g}, {end:g}] s from the first state (give --time-base '
+            'stamp for times in the stamps)')
+
+
+def _settings_versions(contents: StorageContents, t: np.ndarray, log: np.ndarray):
+    """Return the controller's settings versions, each from the first state recorded after."""
+    messages = contents.topics.get(CONTROLLER_SETTINGS)
+    if messages is None:
+        return (), []
+    versions, damage = [], []
+    order = np.argsort(messages.log_times, kind='stable')
+    for n, i in enumerate(order):
+        try:
+            settings = json.loads(bag_cdr.decode_string(messages.raws[i]))
+        except (ValueError, BagError):
+            damage.append(f'a {CONTROLLER_SETTINGS} message is not a JSON object: skipped')
+            continue
+        if not isinstance(settings, dict):
+            damage.append(f'a {CONTROLLER_SETTINGS} message is not a JSON object: skipped')
+            continue
+        after = np.nonzero(log > messages.log_times[i])[0]
+        start = 0.0 if not versions else (float(t[after[0]]) if after.size else math.inf)
+        versions.append(SettingsVersion(start, settings))
+    return tuple(versions), damage
+
+
+def _joints_asked(selection: Selection, contents: StorageContents, states: TopicMessages):
+    """Return (joints, source) of --joints or of the user's reference topic, else (None, '')."""
+    if selection.joints is not None:
+        return selection.joints, '--joints'
+    desired = contents.topics.get(selection.reference_topic)
+    if selection.reference_topic == REFERENCE or not desired or not desired.raws:
+        return None, ''
+    # a reference topic of the user's: its joints are the ones it gives a reference for, in
+    # the states' order
+    named = set(TYPESTORE.deserialize_cdr(desired.raws[0], TRAJECTORY_TYPE).joint_names
+                if desired.msgtype == TRAJECTORY_TYPE
+                else bag_cdr.decode_joint_states(desired.raws[:1]).first_names)
+    first = bag_cdr.decode_joint_states(states.raws[:1]).first_names
+    joints = tuple(n for n in first if n in named) or tuple(sorted(named))
+    return (joints, f'the first {selection.reference_topic} message') if joints else (None, '')
+
+
+def _no_states(path: Path, topic: str, contents: StorageContents, damage) -> BagError:
+    """Return the error of a bag without states on ``topic``, naming its JointState topics."""
+    why = f' ({"; ".join(damage)})' if damage else ''
+    kind = contents.types.get(topic)
+    if kind and kind != JOINT_STATE_TYPE:
+        return BagError(f'bag {path}: {topic} is {kind}, not {JOINT_STATE_TYPE}')
+    others = sorted(name for name, kind in contents.types.items() if kind == JOINT_STATE_TYPE)
+    hint = f'; its {JOINT_STATE_TYPE} topics: {", ".join(others)} (--topic)' if others else ''
+    return BagError(f'bag {path} has no {topic} ({JOINT_STATE_TYPE}) messages{why}{hint}')
 
 
 def read_run(path, selection: Selection = Selection(),
@@ -337,20 +434,17 @@ def read_run(path, selection: Selection = Selection(),
     """
     path = Path(path)
     topic = selection.topic
-    wanted = {topic: JOINT_STATE_TYPE, REFERENCE: JOINT_STATE_TYPE, COMMANDS: FLOAT64_ARRAY_TYPE}
+    wanted = {**OPTIONAL, selection.reference_topic: (JOINT_STATE_TYPE, TRAJECTORY_TYPE),
+              topic: JOINT_STATE_TYPE}
     metadata, contents = read_contents(path, wanted, progress)
     settings, problems = parse_settings(metadata.custom if metadata else {})
     damage = contents.damage + problems
     states = contents.topics.get(topic)
     if states is None or not states.raws:
-        why = f' ({"; ".join(damage)})' if damage else ''
-        kind = contents.types.get(topic)
-        if kind and kind != JOINT_STATE_TYPE:
-            raise BagError(f'bag {path}: {topic} is {kind}, not {JOINT_STATE_TYPE}')
-        others = sorted(name for name, kind in contents.types.items() if kind == JOINT_STATE_TYPE)
-        hint = f'; its {JOINT_STATE_TYPE} topics: {", ".join(others)} (--topic)' if others else ''
-        raise BagError(f'bag {path} has no {topic} ({JOINT_STATE_TYPE}) messages{why}{hint}')
-    decoded, joints_source, more = _decode_states(path, topic, states, selection.joints, settings)
+        raise _no_states(path, topic, contents, damage)
+    joints, joints_source = _joints_asked(selection, contents, states)
+    decoded, source, more = _decode_states(path, topic, states, joints, settings)
+    joints_source = joints_source or source
     damage += more
     joints = decoded.joints
     finite = np.isfinite(decoded.position).all(axis=1)
@@ -370,7 +464,7 @@ def read_run(path, selection: Selection = Selection(),
                       'by stamp')
         order = np.argsort(stamps, kind='stable')
         stamps, log, q, qd, effort = stamps[order], log[order], q[order], qd[order], effort[order]
-    stamps, log, q, qd, effort = _drop_repeats((stamps, log, q, qd, effort), notes, damage)
+    stamps, log, q, qd, effort = drop_repeats((stamps, log, q, qd, effort), notes, damage)
     if stamps.size < 2:
         raise BagError(f'bag {path}: fewer than 2 usable {topic} states'
                        + (f' ({"; ".join(damage)})' if damage else ''))
@@ -379,9 +473,11 @@ def read_run(path, selection: Selection = Selection(),
     torques, more_notes, more = _torques(contents, joints, settings, t, log, effort)
     notes += more_notes
     damage += more
-    start, end, inside = _window(selection, t)
+    versions, more = _settings_versions(contents, t, log)
+    damage += more
+    start, end, inside = _window(selection, t, t0)
     if inside.sum() < 2:
-        raise BagError(f'bag {path}: the window [{start:g}, {end:g}] s holds '
+        raise BagError(f'bag {path}: {_window_text(selection, start, end, t0)} holds '
                        f'{int(inside.sum())} states (the run lasts {t[-1]:.6g} s)')
     if not inside.all():
         stamps, t, q, qd, effort = stamps[inside], t[inside], q[inside], qd[inside], \
@@ -396,8 +492,10 @@ def read_run(path, selection: Selection = Selection(),
         damage.append(f'{len(found) - 10} more gaps in {topic}')
     storage = metadata.storage if metadata else storage_kind(storage_files(path))
     return Run(path, topic, tuple(joints), joints_source, stamps, t0, t, q, qd, effort,
-               _reference(contents, joints), torques, dict(contents.counts), storage, settings,
-               tuple(found), tuple(notes), tuple(damage), (start, end))
+               _reference(contents, joints, selection.reference_topic), torques,
+               dict(contents.counts), storage, settings, tuple(found), tuple(notes),
+               tuple(damage), (start, end), versions, selection.reference_topic,
+               _monitor_errors(contents, joints))
 
 
 # -- ros2 bag info -------------------------------------------------------------------

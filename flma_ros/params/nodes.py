@@ -67,8 +67,10 @@ class PlantSettings(Group):
 class MonitorSettings(Group):
     """The monitor: what it records and how it judges the errors."""
 
-    bag_path: str = param('str', 'bag folder (empty: runs/<UTC time>/bag); an existing path is '
-                          'never overwritten (_1, _2, ... is appended)', read_only=True)
+    bag_path: str = param('str', 'bag folder ({utc} is replaced by the start time, '
+                          '20261217T233046Z); an existing path is never overwritten (_1, _2, '
+                          '... is appended); empty: record nothing (the monitor still judges '
+                          'and publishes)', read_only=True)
     storage: str = param('str', 'bag storage', choices=('mcap', 'sqlite3'), read_only=True)
     stale_timeout: float = param('float', 'no joint state for this long: ERROR on /diagnostics',
                                  's', minimum=0.0, exclusive_minimum=True)
@@ -157,6 +159,22 @@ def is_ros_parameter(name: str) -> bool:
     return name in ROS_PARAMETERS or name.startswith(ROS_PARAMETER_PREFIXES)
 
 
+def unknown_parameter(node: str, name: str) -> str:
+    """
+    Return why ``node`` has no parameter ``name``, with the nearest known name.
+
+    ``unknown parameter 'controller.esp' (did you mean 'controller.eps'?)``, or
+    ``parameter 'bag_path' is the monitor's, not the controller's`` for a name
+    that only other nodes of the package have.
+    """
+    owners = [other for other, settings in NODES.items()
+              if other != node and name in settings.specs()]
+    if owners:
+        return f"parameter {name!r} is the {' and the '.join(owners)}'s, not the {node}'s"
+    hint = suggestion(name, NODES[node].specs()) or suggestion(name, known_parameters())
+    return f'unknown parameter {name!r}{hint}'
+
+
 def check_names(node: str, names) -> None:
     """
     Refuse a parameter no node of the package has; accept other nodes' silently.
@@ -167,10 +185,8 @@ def check_names(node: str, names) -> None:
         ``unknown parameter 'controller.esp' (did you mean 'controller.eps'?)``.
 
     """
-    own = NODES[node].specs()
     known = known_parameters()
     for name in names:
         if name in known or is_ros_parameter(name):
             continue
-        hint = suggestion(name, own) or suggestion(name, known)
-        raise SettingsError(f'unknown parameter {name!r}{hint}')
+        raise SettingsError(unknown_parameter(node, name))

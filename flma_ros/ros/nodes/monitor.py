@@ -8,8 +8,8 @@ trajectory events, recorded), every node's /diagnostics and, with
 reference it pairs the state with the same stamp and publishes
 /flma/tracking_error (std_msgs/Float64MultiArray labelled e_i = sigma_i -
 y_i, eta_i = theta_i - y_i, norm, radius) and /flma/joint_tracking_error
-(sensor_msgs/JointState by joint name: position = sigma - y, velocity =
-theta - y, effort = the joint's share of the norm, sqrt(e_i^2 + eta_i^2)),
+(std_msgs/Float64MultiArray, 3 x joints, its layout naming the rows e, eta,
+norm_share = sqrt(e_i^2 + eta_i^2) and the joints: ``messages.joint_errors``),
 and periodically /diagnostics. The attractor's radius and
 Theorem 1's verdict are those the controller publishes for what it runs, so
 a parameter change on the controller reaches them.
@@ -21,7 +21,8 @@ ERROR when inputs stop while the plant runs, are invalid, or the recording
 failed. A joint faster than the URDF's ``<limit velocity>`` is counted and
 reported (WARN, ``flma_ros.arm.limits.VelocityWatch``). The bag (mcap or
 sqlite3) is closed, with a valid metadata.yaml, on shutdown, SIGINT or
-SIGTERM; its log time is the messages' stamp (simulation time; ``bag_time:
+SIGTERM (``bag_path`` empty: no bag, the rest as ever); its log time is the
+messages' stamp (simulation time; ``bag_time:
 receive`` for the arrival time), and its
 custom data ``flma_ros`` (JSON) holds the controller's settings as last
 published.
@@ -48,11 +49,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros import metrics
 from flma_ros.arm import arm_description
 from flma_ros.arm.limits import VelocityWatch
-from flma_ros.bag.writer import BagRecorder
+from flma_ros.bag.writer import BagRecorder, NoRecording
 from flma_ros.params import MonitorNodeSettings
 from flma_ros.ros.diagnostics import plant_ended, plant_published
-from flma_ros.ros.messages import (command_array, float_array, joint_arrays, joint_state, stamp_ns,
-                                   tracking_error_labels)
+from flma_ros.ros.messages import (command_array, float_array, joint_arrays, joint_errors,
+                                   stamp_ns, tracking_error_labels)
 from flma_ros.ros.node import ConfigurationError, FlmaNode
 from flma_ros.ros.qos import (CLOCK_QOS, CONTROL_INPUT_QOS, EVENTS_QOS, LATCHED_QOS, LOOP_DEPTH,
                               LOOP_QOS, STATUS_QOS)
@@ -78,9 +79,9 @@ LOOP_TOPICS = (JOINT_STATES, REFERENCE, COMMANDS)
 PUBLISHED = (TRACKING_ERROR, JOINT_TRACKING_ERROR)
 
 
-def default_bag_path() -> str:
-    """Return ``runs/<UTC time>/bag``."""
-    return f'runs/{datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")}/bag'
+def bag_path(setting: str) -> str:
+    """Return the ``bag_path`` setting, ``{utc}`` replaced by the UTC time (20261217T233046Z)."""
+    return setting.replace('{utc}', datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ'))
 
 
 class MonitorConfig(NamedTuple):
@@ -141,7 +142,8 @@ class MonitorNode(FlmaNode):
         super().__init__(**kwargs)
         monitor = self.settings.monitor
         try:
-            self.recorder = BagRecorder(monitor.bag_path or default_bag_path(), monitor.storage)
+            self.recorder = BagRecorder(bag_path(monitor.bag_path), monitor.storage) \
+                if monitor.bag_path else NoRecording()
         except (ValueError, OSError) as err:
             raise ConfigurationError(f'cannot create the bag: {err}') from err
         # recording is less urgent than control: on a busy machine the loop gets the CPU
@@ -152,7 +154,8 @@ class MonitorNode(FlmaNode):
         for topic in list(inputs) + list(PUBLISHED):
             self.recorder.add_topic(topic, TYPES[topic])
         self.error_pub = self.create_publisher(Float64MultiArray, TRACKING_ERROR, LOOP_QOS)
-        self.joint_error_pub = self.create_publisher(JointState, JOINT_TRACKING_ERROR, LOOP_QOS)
+        self.joint_error_pub = self.create_publisher(Float64MultiArray, JOINT_TRACKING_ERROR,
+                                                     LOOP_QOS)
         # before the subscriptions: a plant that sees this monitor's reader sees it too
         self.progress_pub = self.create_publisher(Header, MONITOR_PROGRESS, CONTROL_INPUT_QOS)
         self._progress = Header()
@@ -181,8 +184,9 @@ class MonitorNode(FlmaNode):
         self.plant_published = None     # states that plant published in all
         self._last_input = None          # monotonic time of the last state
         self._received_at = time.monotonic()
-        self.get_logger().info(f'recording to {self.recorder.path} ({monitor.storage}, log time '
-                               f'{monitor.bag_time}); it judges by what the controller publishes')
+        recording = f'recording to {self.recorder.path} ({monitor.storage}, log time ' \
+            f'{monitor.bag_time})' if monitor.bag_path else 'recording nothing (bag_path empty)'
+        self.get_logger().info(f'{recording}; it judges by what the controller publishes')
 
     def build(self, settings: MonitorNodeSettings) -> MonitorConfig:
         """Return the joints and the membership tolerance."""
@@ -357,9 +361,8 @@ class MonitorNode(FlmaNode):
         self._publish(self.error_pub, TRACKING_ERROR, stamp,
                       float_array(np.concatenate([e, eta, [norm, self.radius]]),
                                   tracking_error_labels(len(e))))
-        # every array filled: tools (rosbags, older PlotJuggler) trip on empty ones
         self._publish(self.joint_error_pub, JOINT_TRACKING_ERROR, stamp,
-                      joint_state(stamp, self.config.joint_names, e, eta, np.hypot(e, eta)))
+                      joint_errors(self.config.joint_names, e, eta))
 
     def _judge(self, stamp: int, norm: float):
         """Note the entry into the attractor, and whether the error grows before it."""
@@ -438,7 +441,10 @@ class MonitorNode(FlmaNode):
     def summary(self) -> dict:
         """Return final errors, attractor entry time, message counts and the bag path."""
         radius = self.radius
-        out = {'bag': str(self.recorder.path), 'messages': dict(self.recorder.counts),
+        path = self.recorder.path
+        out = {'bag': None if path is None else str(path),
+               'recording': 'on' if path is not None else 'off (bag_path empty)',
+               'messages': dict(self.recorder.counts),
                'not_written': dict(self.recorder.not_written),
                'recording_failure': self.recorder.failure,
                'radius': None if math.isnan(radius) else radius,

@@ -11,30 +11,35 @@ All metrics are ``flma_ros.metrics``, the same functions the monitor and
 ``reproduce`` use. ``Analysis.as_dict`` rounds to what the data supports.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
-from typing import Dict, NamedTuple, Optional, Tuple
+from typing import Dict, NamedTuple, Optional, Tuple, Union
 
 from flma_ros import metrics
 from flma_ros.bag.reader import BagError, Run
 from flma_ros.control import reference_from_mapping
-from flma_ros.ros.topics import REFERENCE
+from flma_ros.ros.topics import JOINT_TRACKING_ERROR, REFERENCE
+from flma_ros.tools.analyze import segments
 import numpy as np
 
 OUTPUT_NAMES = {'sigma': 'sigma = theta + theta_dot', 'position': 'theta'}
 SIGNIFICANT = 6             # digits of measured quantities in the JSON document
 RATE_SIGNIFICANT = 4        # digits of fitted and theoretical rates
+#: settled means inside the band for at least this fraction of the window, up to its end
+SETTLING_HOLD = 0.1
 
 
 @dataclass(frozen=True)
 class Options:
     """What the command line overrides; None: from the bag."""
 
-    reference: Optional[np.ndarray] = None
+    reference: Union[None, np.ndarray, Dict[str, float]] = None   # values, or by joint name
     output: Optional[str] = None
     radius: Optional[float] = None
     tolerance: Optional[float] = None
+    reference_topic: Optional[str] = None       # given on the command line: it must be there
 
 
 class Series(NamedTuple):
@@ -107,6 +112,10 @@ class Analysis:
     notes: Tuple[str, ...]
     damage: Tuple[str, ...]
     series: Series = field(repr=False)
+    #: one analysis per controller settings version when they changed (``segments``)
+    segments: Tuple['Analysis', ...] = ()
+    #: the monitor's recorded per-joint errors against these (``monitor_agreement``), or None
+    monitor: Optional[dict] = None
 
     def as_dict(self) -> dict:
         """Return the JSON document's entry: numbers rounded to what the data supports."""
@@ -156,6 +165,11 @@ class Analysis:
             'gaps': [{'after': _time(g.after), 'length': _time(g.length)} for g in self.gaps],
             'notes': list(self.notes),
             'damage': list(self.damage),
+            'label': self.label,
+            'monitor_errors': None if self.monitor is None else dict(
+                self.monitor, max_difference=_sig(self.monitor['max_difference'])),
+            'segments': [dict(index=n + 1, start=_time(s.series.t[0]), end=_time(s.series.t[-1]),
+                              **s.as_dict()) for n, s in enumerate(self.segments)],
         }
 
 
@@ -212,22 +226,44 @@ class _Reference(NamedTuple):
     damage: Tuple[str, ...]
 
 
-def reference_for(run: Run, reference: Optional[np.ndarray]) -> _Reference:
-    """Return the reference at the states: --reference, else /flma/reference, else settings."""
+def _constant(run: Run, reference) -> np.ndarray:
+    """Return ``--reference`` per joint of the run: broadcast, in order, or by name."""
+    joints = len(run.joint_names)
+    if isinstance(reference, dict):
+        missing = [name for name in run.joint_names if name not in reference]
+        if missing:
+            raise BagError(f'--reference names no value for the joints {", ".join(missing)}')
+        return np.array([reference[name] for name in run.joint_names])
+    if reference.size not in (1, joints):
+        raise BagError(f'--reference has {reference.size} values for {joints} joints '
+                       f'({", ".join(run.joint_names)}): give --joints with {reference.size} '
+                       'names, or joint=value pairs')
+    return np.broadcast_to(reference, (joints,))
+
+
+def reference_for(run: Run, reference, topic: Optional[str] = None) -> _Reference:
+    """
+    Return the reference at the states: --reference, else the reference topic, else settings.
+
+    ``topic``: the reference topic the user named (it must be in the bag).
+    """
     n, joints = run.t.size, len(run.joint_names)
     everything = np.ones(n, dtype=bool)
+    name = run.reference_topic
     if reference is not None:
-        if reference.size not in (1, joints):
-            raise BagError(f'--reference has {reference.size} values for {joints} joints')
-        values = np.broadcast_to(reference, (joints,))
-        note = f" (the bag's {REFERENCE} is not used)" if run.reference is not None else ''
+        values = _constant(run, reference)
+        note = f" (the bag's {name} is not used)" if run.reference is not None else ''
         return _Reference(np.tile(values, (n, 1)), np.zeros((n, joints)),
                           '--reference (command line)' + note, everything, ())
+    if run.reference is None and topic is not None:
+        raise BagError(f'bag {run.path} has no {topic} messages (--reference-topic)')
     if run.reference is not None:
         ref = run.reference
         if not ref.stamps.size:
-            raise BagError(f'bag {run.path}: {REFERENCE} names {ref.names} do not match the '
+            raise BagError(f'bag {run.path}: {name} names {ref.names} do not match the '
                            f'joints {list(run.joint_names)}')
+        if ref.interpolate:
+            return _interpolated(run, ref, name)
         order = np.argsort(ref.stamps, kind='stable')
         stamps = ref.stamps[order]
         at = np.minimum(np.searchsorted(stamps, run.stamps), stamps.size - 1)
@@ -235,10 +271,10 @@ def reference_for(run: Run, reference: Optional[np.ndarray]) -> _Reference:
         rows = order[at]
         damage = ()
         if not paired.all():
-            damage = (f'{int((~paired).sum())} states without a {REFERENCE} of the same stamp '
+            damage = (f'{int((~paired).sum())} states without a {name} of the same stamp '
                       'were left out',)
         return _Reference(ref.position[rows], ref.velocity[rows],
-                          f'{REFERENCE} (paired by stamp)', paired, damage)
+                          f'{name} (paired by stamp)', paired, damage)
     settings = run.settings.get('reference')
     if settings:
         try:
@@ -253,7 +289,21 @@ def reference_for(run: Run, reference: Optional[np.ndarray]) -> _Reference:
                           "the bag's flma_ros metadata (reference settings at the state "
                           'stamps)', everything, ())
     raise BagError(f'bag {run.path} has no {REFERENCE} and no flma_ros reference settings: '
-                   'give --reference')
+                   'give --reference or --reference-topic')
+
+
+def _interpolated(run: Run, ref, name: str) -> _Reference:
+    """Return trajectory points interpolated linearly at the states within their span."""
+    origin = int(ref.stamps[0])
+    at, points = (run.stamps - origin).astype(float), (ref.stamps - origin).astype(float)
+    y = np.column_stack([np.interp(at, points, ref.position[:, j])
+                         for j in range(ref.position.shape[1])])
+    y_dot = np.gradient(y, run.t, axis=0) if run.t.size > 1 else np.zeros_like(y)
+    paired = (run.stamps >= ref.stamps[0]) & (run.stamps <= ref.stamps[-1])
+    damage = () if paired.all() else (f'{int((~paired).sum())} states outside the span of '
+                                      f'the {name} points were left out',)
+    return _Reference(y, y_dot, f'{name} (trajectory points, interpolated linearly)', paired,
+                      damage)
 
 
 def _attractor(run: Run, options: Options, t, norm) -> Attractor:
@@ -303,6 +353,30 @@ def _theory(run: Run) -> dict:
             'conditions_met': run.settings.get('conditions_met')}
 
 
+def monitor_agreement(run: Run, stamps: np.ndarray, e: np.ndarray, eta: np.ndarray):
+    """
+    Return how the monitor's recorded /flma/joint_tracking_error agrees with these errors.
+
+    Either form (the labelled Float64MultiArray, or the JointState of old) is
+    paired with the states by stamp; ``max_difference`` is the largest
+    |difference| of sigma - y and theta - y over the paired states.
+    """
+    errors = run.monitor_errors
+    if errors is None:
+        return None
+    at = np.searchsorted(stamps, errors.stamps)
+    inside = at < stamps.size
+    paired = np.zeros(errors.stamps.size, dtype=bool)
+    paired[inside] = stamps[at[inside]] == errors.stamps[inside]
+    difference = None
+    if paired.any():
+        rows = at[paired]
+        difference = float(max(np.max(np.abs(errors.e[paired] - e[rows])),
+                               np.max(np.abs(errors.eta[paired] - eta[rows]))))
+    return {'topic': JOINT_TRACKING_ERROR, 'form': errors.form, 'messages': errors.messages,
+            'paired': int(paired.sum()), 'max_difference': difference}
+
+
 def _label(path: Path, settings) -> str:
     name = bag_name(path)
     if settings.get('method'):
@@ -322,9 +396,64 @@ def bag_name(path: Path) -> str:
 
 
 def analyze_run(run: Run, options: Options = Options()) -> Analysis:
-    """Return the analysis of one run (the run is not changed)."""
+    """
+    Return the analysis of one run (the run is not changed).
+
+    When the controller's settings changed during the run (more than one
+    version of /flma/controller_settings in the bag), each version's part is
+    analysed on its own (``segments``) and the run as a whole gets no label,
+    theorem or attractor of one version: it is never reported as one run.
+    """
+    whole = _analyze(run, options)
+    if len(run.settings_versions) < 2:
+        return whole
+    parts, notes = segments.split(run)
+    analysed = []
+    for part in parts:
+        try:
+            analysed.append(_analyze(part, options))
+        except BagError as exc:
+            notes.append(f'a segment from t = {part.t[0]:.3f} s is not analysed: {exc}')
+    changes = len(run.settings_versions) - 1
+    why = f'the controller settings changed {changes} time(s): judged per segment'
+    methods = ', '.join(dict.fromkeys(str(v.settings.get('method')) for v in
+                                      run.settings_versions))
+    attractor = Attractor(None, 'none', whole.attractor.tolerance,
+                          whole.attractor.tolerance_source, None, None, None, why)
+    return dataclasses.replace(
+        whole, label=f'{len(run.settings_versions)} controller settings versions: {methods} '
+                     f'({bag_name(run.path)})',
+        theory={'rate': None, 'error_rate': None, 'radius': None, 'conditions_met': None,
+                'why': why}, attractor=attractor, segments=tuple(analysed),
+        notes=whole.notes + tuple(notes))
+
+
+def _joint_metrics(names, t, error):
+    """Return (JointMetrics per joint, the transient's end, the fitted rates)."""
+    settling = metrics.settling_time(t, error, hold=SETTLING_HOLD)
+    transient_end = float(np.nanmax(settling)) if np.isfinite(settling).any() else float(t[-1])
+    rates = metrics.fitted_rate(t, error)
+    iae, ise = metrics.integral_abs_error(t, error), metrics.integral_square_error(t, error)
+    joints = []
+    for j, name in enumerate(names):
+        after = t >= (settling[j] if math.isfinite(settling[j]) else t[-1])
+        why = {}
+        if not math.isfinite(settling[j]):
+            why['settling_time'] = ('the error does not stay within the band (2 % of its '
+                                    'initial value) for the last 10 % of the window')
+        if not math.isfinite(rates[j]):
+            why['rate_fit'] = ('no exponential decay to fit (fewer than 3 samples after the '
+                               'error halved, above its residual level)')
+        joints.append(JointMetrics(name, float(abs(error[-1, j])), float(iae[j]), float(ise[j]),
+                                   float(np.max(np.abs(error[after, j]))),
+                                   _number(settling[j]), _number(rates[j]), why))
+    return tuple(joints), transient_end, rates
+
+
+def _analyze(run: Run, options: Options) -> Analysis:
+    """Return the analysis of one run, or of one segment of it, as one settings version."""
     output, output_source = choose_output(run, options.output)
-    ref = reference_for(run, options.reference)
+    ref = reference_for(run, options.reference, options.reference_topic)
     keep = ref.paired
     t, q, qd, y = run.t[keep], run.q[keep], run.qd[keep], ref.y[keep]
     if t.size < 2:
@@ -338,22 +467,7 @@ def analyze_run(run: Run, options: Options = Options()) -> Analysis:
         norm = metrics.error_norm(error, eta)
     else:
         error, norm = eta, metrics.position_norm(eta)
-    settling = metrics.settling_time(t, error)
-    transient_end = float(np.nanmax(settling)) if np.isfinite(settling).any() else float(t[-1])
-    rates = metrics.fitted_rate(t, error)
-    iae, ise = metrics.integral_abs_error(t, error), metrics.integral_square_error(t, error)
-    joints = []
-    for j, name in enumerate(run.joint_names):
-        after = t >= (settling[j] if math.isfinite(settling[j]) else t[-1])
-        why = {}
-        if not math.isfinite(settling[j]):
-            why['settling_time'] = 'the error is not within 2 % of its initial value at the end'
-        if not math.isfinite(rates[j]):
-            why['rate_fit'] = ('no exponential decay to fit (fewer than 3 samples between half '
-                               'the initial error and 10 times the final one)')
-        joints.append(JointMetrics(name, float(abs(error[-1, j])), float(iae[j]), float(ise[j]),
-                                   float(np.max(np.abs(error[after, j]))),
-                                   _number(settling[j]), _number(rates[j]), why))
+    joints, transient_end, rates = _joint_metrics(run.joint_names, t, error)
     torques = run.torques
     if torques is not None:
         torque, torque_t, values = torques.per_state[keep], torques.t, torques.values
@@ -365,7 +479,7 @@ def analyze_run(run: Run, options: Options = Options()) -> Analysis:
         path=run.path, label=_label(run.path, run.settings), topic=run.topic,
         joints_source=run.joints_source, output=output, output_source=output_source,
         reference_source=ref.source, t0=run.t0, duration=float(t[-1] - t[0]),
-        joints=tuple(joints), attractor=_attractor(run, options, t, norm),
+        joints=joints, attractor=_attractor(run, options, t, norm),
         torque_source=None if torques is None else torques.source,
         torque_pairing=None if torques is None else torques.pairing,
         torque_peak=float(np.max(np.abs(values))) if values.size else None,
@@ -377,4 +491,5 @@ def analyze_run(run: Run, options: Options = Options()) -> Analysis:
                   'ultimate_bound_from': middle},
         messages=dict(run.messages), settings=dict(run.settings.values), window=run.window,
         gaps=run.gaps, notes=run.notes, damage=run.damage + ref.damage,
-        series=Series(t, q, qd, y, error, eta, norm, torque, torque_t, values))
+        series=Series(t, q, qd, y, error, eta, norm, torque, torque_t, values),
+        monitor=monitor_agreement(run, run.stamps[keep], metrics.output_error(q, qd, y), eta))

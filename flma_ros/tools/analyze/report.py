@@ -3,12 +3,14 @@ What ``analyze`` prints and writes as text: the metrics table and the CSV time s
 
 ``print_table`` is the report without ``--json`` (the per-joint metrics, and
 where every input came from), ``attractor_line`` its one-line attractor
-verdict, ``write_csv`` the ``--csv`` files; ``file_stems`` names each run's
+verdict, ``write_csv`` the ``--csv`` files (each with a ``.columns.json``
+sidecar naming every column, its meaning and unit); ``file_stems`` names each run's
 files, here and in ``plots``. The JSON document is ``Analysis.as_dict``
 (``compute``).
 """
 
 import csv
+import json
 from pathlib import Path
 import sys
 from typing import List
@@ -68,10 +70,35 @@ def print_table(results: List[Analysis], out=None):
             print(f"  theory: error rate {th['error_rate']:.4g} 1/s (J rate {th['rate']:.4g}),"
                   f" radius {radius} (conditions met: {th['conditions_met']}); {measured}",
                   file=out)
+        if r.monitor is not None:
+            m = r.monitor
+            agree = 'none paired with these states' if m['max_difference'] is None else \
+                f"largest difference from these errors {m['max_difference']:.3g}"
+            print(f"  the monitor's {m['topic']} ({m['form']}): {m['paired']} of "
+                  f"{m['messages']} paired by stamp, {agree}", file=out)
+        if r.segments:
+            _print_segments(r, out)
         for note in r.notes:
             print(f'  note: {note}', file=out)
         for note in r.damage:
             print(f'  damage: {note}', file=out)
+
+
+def _print_segments(r: Analysis, out):
+    """Print one row per segment of a run whose controller settings changed."""
+    print('  segments: one per controller settings version, each judged on its own', file=out)
+    width = max(len(s.label) for s in r.segments)
+    print(f"  {'#':<3}{'from s':>9} {'to s':>9}  {'label':<{width}}  {'final norm':>10}  "
+          f"{'entered s':>9}  {'rate 1/s':>8}  theorem (J rate, conditions met)", file=out)
+    for n, s in enumerate(r.segments):
+        entry = s.attractor.entry_time
+        entered = 'n/a' if entry is None else f'{entry:.3f}'
+        rate = s.measured['rate']
+        fitted = 'n/a' if rate is None else f'{rate:.4g}'
+        theory = 'n/a' if s.theory['rate'] is None else \
+            f"{s.theory['rate']:.4g}, {s.theory['conditions_met']}"
+        print(f'  {n + 1:<3}{s.series.t[0]:9.3f} {s.series.t[-1]:9.3f}  {s.label:<{width}}  '
+              f'{s.series.norm[-1]:10.3e}  {entered:>9}  {fitted:>8}  {theory}', file=out)
 
 
 def attractor_line(a: Attractor) -> str:
@@ -116,5 +143,32 @@ def write_csv(results: List[Analysis], folder: Path) -> List[Path]:
             writer = csv.writer(handle)
             writer.writerow(header)
             writer.writerows(np.column_stack(columns).tolist())
-        files.append(path)
+        legend = folder / f'{stem}.columns.json'
+        legend.write_text(json.dumps(_legend(r, header, path.name), indent=2) + '\n')
+        files += [path, legend]
     return files
+
+
+#: what each CSV column group holds: (meaning, unit); sigma's unit is a sum (eq. 113)
+COLUMNS = {'t': ('time from the first state (message stamps)', 's'),
+           'q': ('theta, the joint position', 'rad'),
+           'qd': ('theta_dot, the joint velocity', 'rad/s'),
+           'y': ('y, the reference position', 'rad'),
+           'e': ('sigma - y, sigma = theta + theta_dot: the tracked output error (eqs. 113-116)',
+                 'rad + rad/s'),
+           'eta': ('eta = theta - y, the position error (eqs. 135-138)', 'rad'),
+           'tau': ('the torque answering the state (nan: none did)', 'N m')}
+
+
+def _legend(r: Analysis, header: List[str], file: str) -> dict:
+    """Return the sidecar of a CSV file: each column's meaning and unit, in order."""
+    norm = ('||[e; eta]||, the distance to the attractor centre (eq. A.23)', 'rad + rad/s') \
+        if r.output == 'sigma' else ('||theta - y||', 'rad')
+    columns = {}
+    for name in header:
+        group, _, joint = name.partition('_')
+        meaning, unit = norm if name == 'norm' else COLUMNS[group]
+        columns[name] = {'meaning': meaning + (f', joint {joint}' if joint else ''),
+                         'unit': unit}
+    return {'file': file, 'bag': str(r.path), 'output': r.output,
+            'columns': columns}
