@@ -27,9 +27,16 @@ class ControlSetup(NamedTuple):
 
 
 def part(settings, cls):
-    """Return the settings of the node class ``cls`` that ``settings`` hold."""
+    """
+    Return the settings of the node class ``cls`` that ``settings`` hold.
+
+    What control_node does not declare (the controller node's trajectories and its
+    lifecycle) keeps the packaged defaults.
+    """
     specs = cls.specs()
-    return cls.from_flat({name: v for name, v in settings.flat().items() if name in specs})
+    values = cls.default().flat()
+    values.update((name, v) for name, v in settings.flat().items() if name in specs)
+    return cls.from_flat(values)
 
 
 def control_setup(settings: ControlNodeSettings,
