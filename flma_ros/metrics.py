@@ -139,25 +139,27 @@ def membership_report(radius: float, tolerance: float, entry_time=None) -> str:
             + (f'entered at t = {entry_time:.3f} s' if entered else 'never entered'))
 
 
-def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
+def fitted_rate(t, error, floor: float = 1e-9, robust: bool = False) -> np.ndarray:
     """
-    Return, per joint, the exponential rate lambda of |e| ~ c exp(-lambda t), fitted robustly.
+    Return, per joint, the exponential rate lambda of |e| ~ c exp(-lambda t).
 
-    From the first time |e| falls below half its initial value:
+    From the first time |e| falls below half its initial value, a least-squares
+    line through log |e| up to the last time |e| is above ``max(floor, 10 *
+    final |e|)`` (to the end of the record if the error is still decreasing
+    there and that level is not below 5 % of the initial error): what
+    ``reproduce`` reports.
 
-    - |e| non-increasing from there (a clean decay): a least-squares line
-      through log |e| (to the end of the record if the error is still
-      decreasing there and 10 times its final value is not below 5 % of the
-      initial one, else up to the last time |e| is above ``max(floor, 10 *
-      final |e|)``);
-    - otherwise (a decay with an oscillation or a residual that does not
-      decay): the upper envelope E(t) = max |e(s)| over s >= t (non-increasing,
-      it touches the peaks) is fitted with c exp(-lambda t) + r, r >= 0 the
-      residual level, by least squares on log E (each decade weighs the same)
-      over the samples with E > ``floor``, then refined by a weighted line
-      through log(E - r) where E > 4 r. A 2 mrad oscillation on a 0.5
-      exp(-1.5 t) decay moves the rate by less than 4 % (tested; a line
-      through log |e| gave 0.36-0.51 there).
+    ``robust`` (what ``analyze`` reports): where |e| is not non-increasing from
+    there (a decay with an oscillation or a residual that does not decay), the
+    upper envelope E(t) = max |e(s)| over s >= t (non-increasing, it touches
+    the peaks) is fitted with c exp(-lambda t) + r, r >= 0 the residual level,
+    by least squares on log E (each decade weighs the same) over the samples
+    with E > ``floor``, then refined by a weighted line through log(E - r)
+    where E > 4 r. A 2 mrad oscillation on a 0.5 exp(-1.5 t) decay moves the
+    rate by less than 4 % (tested; the line gave 0.36-0.51 there). A residual
+    that is slow beside the decay (the paper's sin t disturbance on eta) is not
+    a residual level: there the envelope fit is poor (0.07 against the line's
+    1.00 on Fig. 2's disturbed eta), and the line is the better estimate.
 
     nan where fewer than 3 samples qualify. No sample of value 0 reaches a
     logarithm.
@@ -172,17 +174,18 @@ def fitted_rate(t, error, floor: float = 1e-9) -> np.ndarray:
         start = int(np.argmax(e <= 0.5 * e[0]))
         if e[start] > 0.5 * e[0]:
             continue
-        if np.all(np.diff(e[start:]) <= 0.0):
-            rates[j] = _line_rate(t, e, start, floor)
-        else:
+        monotone = bool(np.all(np.diff(e[start:]) <= 0.0))
+        if robust and not monotone:
             rates[j] = _envelope_rate(t[start:], e[start:], floor)
+        else:
+            rates[j] = _line_rate(t, e, start, floor, monotone)
     return rates
 
 
-def _line_rate(t, e, start: int, floor: float) -> float:
-    """Return the rate of a line through log |e| (fitted_rate's clean decay)."""
+def _line_rate(t, e, start: int, floor: float, monotone: bool) -> float:
+    """Return the rate of a line through log |e| (fitted_rate's line)."""
     level = max(floor, 10.0 * e[-1])
-    if level >= 0.05 * e[0]:
+    if level >= 0.05 * e[0] and monotone:
         stop = e.size                          # still decaying at the end: fit to the end
     else:
         above = np.nonzero(e > level)[0]
@@ -227,7 +230,8 @@ def _envelope_rate(t, e, floor: float) -> float:
         return float(fit.x[1])
     if use.sum() < 3:                   # no decay stands out of the residual: none to fit
         return math.nan
-    weight = np.minimum(1.0, excess[use] / (1000.0 * r))
+    with np.errstate(over='ignore'):              # r may be as small as a float goes
+        weight = np.minimum(1.0, excess[use] / (1000.0 * r))
     return -float(np.polyfit(tt[use], np.log(excess[use]), 1, w=weight)[0])
 
 

@@ -3,7 +3,9 @@ Launch the loop on one URDF: control_node (or plant, controller), monitor, robot
 
 ``loop:=single`` (the default) runs control_node, the plant and the
 controller in one cycle; ``loop:=distributed`` runs them as the plant and
-the controller nodes, over DDS. ``rsp:=false`` leaves robot_state_publisher
+the controller nodes, over DDS; ``start_state:=unconfigured`` starts that
+controller as a managed node waiting for ``ros2 lifecycle set /controller
+configure`` and ``activate``. ``rsp:=false`` leaves robot_state_publisher
 out. The node that publishes the states starts once its readers are there
 (the monitor, the controller, robot_state_publisher). When any node ends
 (a finished ``duration``, a failure, a bad parameter), the launch shuts
@@ -46,7 +48,8 @@ def _nodes(context):
                                        {**plant, 'wait_for_subscribers': 1 + rsp}])]
     else:                                       # and the controller
         loop = [_node('plant', [params_file, arm, {**plant, 'wait_for_subscribers': 2 + rsp}]),
-                _node('controller', [params_file, arm])]
+                _node('controller', [params_file, arm,
+                                     {'start_state': LaunchConfiguration('start_state')}])]
     nodes = loop + [_node('monitor', [params_file, arm,
                                       {'bag_path': LaunchConfiguration('bag_path')}])]
     if rsp:
@@ -77,6 +80,10 @@ def generate_launch_description():
         DeclareLaunchArgument('loop', default_value='single', choices=['single', 'distributed'],
                               description='single: control_node (plant and controller in one '
                                           'cycle); distributed: the plant and controller nodes'),
+        DeclareLaunchArgument('start_state', default_value='active',
+                              choices=['active', 'unconfigured'],
+                              description='the controller of loop:=distributed: active, or a '
+                                          'managed node waiting for configure and activate'),
         DeclareLaunchArgument('rsp', default_value='true', choices=['true', 'false'],
                               description='run robot_state_publisher'),
         DeclareLaunchArgument('mode', default_value='realtime', choices=['realtime', 'lockstep'],

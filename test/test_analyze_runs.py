@@ -114,8 +114,10 @@ def test_the_rate_of_a_decay_with_a_residual_oscillation():
     t = np.arange(0, 10001) / 1000.0
     for frequency in (1.0, 3.0, 7.0):
         error = 0.5 * np.exp(-1.5 * t) + 0.002 * np.sin(2 * math.pi * frequency * t)
-        rate = metrics.fitted_rate(t, error[:, None])[0]
+        rate = metrics.fitted_rate(t, error[:, None], robust=True)[0]
         assert rate == pytest.approx(1.5, rel=0.10), frequency
+        # the line through log |e| (reproduce's fit, the default) is what misled analyze
+        assert abs(metrics.fitted_rate(t, error[:, None])[0] - 1.5) > 0.3, frequency
 
 
 def test_settling_is_na_when_the_error_is_outside_the_band_near_the_window_end():

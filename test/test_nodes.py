@@ -7,7 +7,8 @@ import os
 from pathlib import Path
 import signal
 
-from conftest import wait_until_the_monitor_hears_the_controller
+from conftest import (wait_until_the_monitor_has_the_end,
+                      wait_until_the_monitor_hears_the_controller)
 from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros.executables import EXECUTABLES
 from flma_ros.ros.messages import tracking_error_labels
@@ -20,13 +21,14 @@ REPO = Path(__file__).resolve().parent.parent
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
-def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
+def test_realtime_loop_of_three_processes_converges(processes, peer, tmp_path):
     bag = tmp_path / 'bag'
     controller = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}', 'controller.eps:=1.0')
     plant = processes.start('plant', 'duration:=6.0', 'wait_for_subscribers:=2')
     plant_out, plant_err = plant.communicate(timeout=60)
     assert plant.returncode == 0, plant_err
+    wait_until_the_monitor_has_the_end(peer)        # a monitor short of CPU reads it late
     code, _, err = processes.stop(controller)
     assert code == 0, err
     code, monitor_out, err = processes.stop(monitor)
@@ -34,7 +36,15 @@ def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
     messages, custom = read_bag(bag)
     states = {stamp(m): m for _, m in messages['/joint_states']}
     references = {stamp(m): m for _, m in messages['/flma/reference']}
-    late = [s for s in states if s >= 5_000_000_000 and s in references]
+    # on a busy machine the plant brakes for a period whose command is older than the law
+    # tolerates (docs/reliability.md): that state's velocities are 0 and sigma - y jumps to
+    # theta - y, which the loop removes at alpha / eps = 50 1/s; every other state of the
+    # last second is converged
+    stats = last_json(plant_out)['plant']
+    braked = [s for s in states if s > 0 and not np.any(states[s].velocity)]
+    assert len(braked) <= stats['periods_braked']
+    late = [s for s in states if s >= 5_000_000_000 and s in references
+            and not any(0 <= s - b < 100_000_000 for b in braked)]
     assert len(late) > 500
     for s in late:
         q, qd = np.array(states[s].position), np.array(states[s].velocity)
@@ -43,7 +53,7 @@ def test_realtime_loop_of_three_processes_converges(processes, tmp_path):
     assert json.loads(custom['flma_ros'])['eps'] == 1.0
     # realtime does not wait for the monitor (nice 5): on a busy machine it can lose states,
     # and then counts every one (README, Reliability); lockstep tests check a complete bag
-    published = last_json(plant_out)['plant']['states_published']
+    published = stats['states_published']
     summary = last_json(monitor_out)['monitor']
     assert published == 6001 and summary['plant_published'] == published
     assert summary['states_lost'] == published - len(messages['/joint_states'])
@@ -263,8 +273,10 @@ def test_launch_file_references_what_exists():
                  for call in calls('DeclareLaunchArgument')}
     assert arguments['loop'] == {'default_value': 'single', 'choices': ['single', 'distributed']}
     assert arguments['rsp'] == {'default_value': 'true', 'choices': ['true', 'false']}
+    assert arguments['start_state'] == {'default_value': 'active',
+                                        'choices': ['active', 'unconfigured']}
     assert set(arguments) == {'params_file', 'urdf_path', 'loop', 'rsp', 'mode', 'engine',
-                              'bag_path'}
+                              'bag_path', 'start_state'}
     for rel in ('config/flma.yaml', 'urdf/flma.urdf'):
         assert f"'{rel.split('/')[0]}', '{rel.split('/')[1]}'" in source
         assert (REPO / rel).is_file()

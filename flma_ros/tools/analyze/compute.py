@@ -432,7 +432,7 @@ def _joint_metrics(names, t, error):
     """Return (JointMetrics per joint, the transient's end, the fitted rates)."""
     settling = metrics.settling_time(t, error, hold=SETTLING_HOLD)
     transient_end = float(np.nanmax(settling)) if np.isfinite(settling).any() else float(t[-1])
-    rates = metrics.fitted_rate(t, error)
+    rates = metrics.fitted_rate(t, error, robust=True)
     iae, ise = metrics.integral_abs_error(t, error), metrics.integral_square_error(t, error)
     joints = []
     for j, name in enumerate(names):
