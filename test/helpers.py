@@ -175,3 +175,14 @@ def check_safe_realtime_run(plant: dict, eps: float, rate: float = 1000.0, state
     for msg in states or ():
         assert np.isfinite(msg.position).all() and np.isfinite(msg.velocity).all()
         assert np.abs(msg.effort).max() <= 50000.0
+
+
+def run_analyze(capsys, *args):
+    """Run analyze in this process; return (exit code, stdout, stderr)."""
+    from flma_ros.tools import analyze
+    try:
+        code = analyze.main([str(a) for a in args])
+    except SystemExit as exc:           # argparse's errors
+        code = exc.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err

@@ -20,6 +20,7 @@ from flma_ros.bag.reader import read_contents, read_run, Selection
 from flma_ros.bag.writer import BagRecorder, RESERVE_NAME
 from flma_ros.tools import analyze as analysis
 from flma_ros.tools.analyze import analyze_run, Options, Progress
+from helpers import run_analyze
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
@@ -139,18 +140,8 @@ def _analyze(*args, process=False):
     return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
-def _main(capsys, *args):
-    """Run analyze in this process; return (exit code, stdout, stderr)."""
-    try:
-        code = analysis.main([str(a) for a in args])
-    except SystemExit as exc:
-        code = exc.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
 def _doc(capsys, *args):
-    code, out, err = _main(capsys, *args, '--json')
+    code, out, err = run_analyze(capsys, *args, '--json')
     assert code == 0, err
     return json.loads(out)['bags']
 
@@ -237,7 +228,7 @@ def test_output_defaults_to_position_without_package_metadata(tmp_path, capsys):
     tracked = write_bag(tmp_path / 'tracked',
                         custom={'flma_ros': json.dumps({'output': 'position'})})
     assert _doc(capsys, tracked)[0]['output'] == 'position'
-    code, out, _ = _main(capsys, plain)
+    code, out, _ = run_analyze(capsys, plain)
     assert code == 0
     assert 'output position: theta (from the default for a bag without flma_ros metadata)' in out
 
@@ -250,7 +241,7 @@ def test_command_line_reference_wins_over_the_bags(tmp_path, capsys):
     for j, joint in enumerate(doc['joints']):
         expected = abs(Y + A[j] * math.exp(-LAMBDA * T_END) - 0.6)
         assert joint['output_error_final'] == pytest.approx(expected, rel=JSON_REL)
-    code, out, _ = _main(capsys, bag, '--reference', '0.6')
+    code, out, _ = run_analyze(capsys, bag, '--reference', '0.6')
     assert 'reference from --reference (command line)' in out
 
 
@@ -451,8 +442,8 @@ def test_trajectory_panel_for_two_joints(tmp_path, monkeypatch):
 
 def test_table_is_aligned_and_every_na_has_its_reason(tmp_path, capsys):
     bag = write_robot_bag(tmp_path / 'ur')
-    code, out, err = _main(capsys, bag, '--joints', f'{ROBOT[0]},{ROBOT[3]}', '--reference',
-                           str(ROBOT_Y))
+    code, out, err = run_analyze(capsys, bag, '--joints', f'{ROBOT[0]},{ROBOT[3]}',
+                                 '--reference', str(ROBOT_Y))
     assert code == 0, err
     rows = [line for line in out.splitlines() if line.startswith('  joint ')
             or any(line.startswith(f'  {name} ') for name in ROBOT)]
@@ -463,7 +454,7 @@ def test_table_is_aligned_and_every_na_has_its_reason(tmp_path, capsys):
             end = header.index(column) + len(column)
             assert row[end - 1] != ' ' and (end == len(row) or row[end] == ' ')
     # a joint without a fit, and a run without a radius: each n/a says why
-    code, out, err = _main(capsys, bag, '--joints', ','.join(GRIPPER), '--reference', '0.04')
+    code, out, err = run_analyze(capsys, bag, '--joints', ','.join(GRIPPER), '--reference', '0.04')
     assert code == 0, err
     for line in out.splitlines():
         for match in re.finditer(r'n/a(\S*)', line):
@@ -509,7 +500,7 @@ def test_radius_zero_counts_inside_within_the_tolerance(tmp_path, capsys):
     assert attractor['radius'] == 0.0 and attractor['membership_radius'] == 1e-3
     assert attractor['entry_time'] == pytest.approx(entry, abs=1e-3)
     assert 'the radius is 0 without disturbance (T1 = 0)' in attractor['why']
-    code, out, _ = _main(capsys, bag)
+    code, out, _ = run_analyze(capsys, bag)
     line = re.search(r'attractor: radius 0, inside within 0.001 \(the tolerance\): entered at '
                      r"t = (\S+) s; inside [\d.]+ % of the time; radius from the bag's flma_ros "
                      r'metadata, theorem', out)
@@ -521,11 +512,11 @@ def test_radius_zero_counts_inside_within_the_tolerance(tmp_path, capsys):
 
 
 def test_no_radius_is_na_with_the_reason(tmp_path, capsys):
-    code, out, _ = _main(capsys, write_robot_bag(tmp_path / 'ur'), '--reference', '0.2')
+    code, out, _ = run_analyze(capsys, write_robot_bag(tmp_path / 'ur'), '--reference', '0.2')
     assert 'attractor: n/a (no radius: the bag has no flma_ros radius; give --radius)' in out
     custom = {'flma_ros': json.dumps({'output': 'sigma', 'radius': None, 'method': 'pd',
                                       'radius_source': 'not applicable to method pd'})}
-    code, out, _ = _main(capsys, write_bag(tmp_path / 'pd', custom=custom))
+    code, out, _ = run_analyze(capsys, write_bag(tmp_path / 'pd', custom=custom))
     assert 'attractor: n/a (no radius (not applicable to method pd): give --radius)' in out
 
 
@@ -541,7 +532,7 @@ def test_theory_rate_and_ultimate_bound_are_reported(tmp_path, capsys):
     assert doc['measured']['ultimate_bound'] == pytest.approx(bound, rel=JSON_REL)
     assert doc['measured']['ultimate_bound_from'] == T_END / 2
     assert doc['measured']['rate'] == pytest.approx(LAMBDA, rel=1e-3)
-    code, out, _ = _main(capsys, bag)
+    code, out, _ = run_analyze(capsys, bag)
     assert 'theory: error rate 0.75 1/s (J rate 1.5), radius 0.2 (conditions met: True); ' \
            f'measured: error rate 2 1/s, ultimate bound {bound:.4g}' in out
 
@@ -621,8 +612,8 @@ def test_a_command_logged_at_its_state_s_stamp_answers_that_state(tmp_path, stor
 def test_csv_is_named_after_the_bag_with_torques_and_no_duplicate_columns(tmp_path, capsys):
     first = write_bag(tmp_path / 'a', custom=PACKAGE)
     second = write_bag(tmp_path / 'b', 'sqlite3', custom=PACKAGE)
-    code, out, err = _main(capsys, first, second, '--csv', tmp_path / 'csv', '--plots',
-                           tmp_path / 'plots')
+    code, out, err = run_analyze(capsys, first, second, '--csv', tmp_path / 'csv',
+                                 '--plots', tmp_path / 'plots')
     assert code == 0, err
     rows = (tmp_path / 'csv' / 'a.csv').read_text().splitlines()
     header = rows[0].split(',')

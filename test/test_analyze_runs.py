@@ -12,6 +12,7 @@ import warnings
 from flma_ros import metrics
 from flma_ros.bag.reader import read_run
 from flma_ros.tools import analyze as analysis
+from helpers import run_analyze
 import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -34,17 +35,8 @@ def _state(ns, names, position, velocity):
         velocity=np.asarray(velocity, float), effort=np.zeros(0)), JS)
 
 
-def _main(capsys, *args):
-    try:
-        code = analysis.main([str(a) for a in args])
-    except SystemExit as exc:
-        code = exc.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
 def _doc(capsys, *args):
-    code, out, err = _main(capsys, *args, '--json')
+    code, out, err = run_analyze(capsys, *args, '--json')
     assert code == 0, err
     return json.loads(out)['bags'][0]
 
@@ -97,7 +89,7 @@ def test_a_switched_run_is_split_into_segments_with_their_own_label_and_theorem(
     assert doc['theory']['rate'] is None and 'segment' in doc['theory']['why']
     assert doc['attractor']['entry_time'] is None and 'segment' in doc['attractor']['why']
     assert '3 controller settings versions' in doc['label']
-    code, out, _ = _main(capsys, bag)
+    code, out, _ = run_analyze(capsys, bag)
     assert code == 0
     rows = [line for line in out.splitlines() if line.lstrip().startswith(('1 ', '2 ', '3 '))]
     assert len(rows) == 3 and 'pd (switched)' in rows[1] and 'False' in rows[2]
@@ -161,7 +153,7 @@ def test_the_window_in_the_bags_own_stamps(tmp_path, capsys):
     doc = _doc(capsys, bag, '--time-base', 'stamp', '--start', repr(start), '--end', repr(end))
     assert doc['window'] == pytest.approx([1.0, 3.0], abs=1e-6)
     assert doc['states'] == 2001
-    code, _, err = _main(capsys, bag, '--start', repr(start))
+    code, _, err = run_analyze(capsys, bag, '--start', repr(start))
     assert code == 1 and 'holds 0 states' in err and '--time-base stamp' in err
 
 
@@ -176,7 +168,7 @@ def test_no_numpy_warning_reaches_the_output(tmp_path, capsys):
             writer.write(js, ns, _state(ns, NAMES, [q, 0.0], [0.0, 0.0]))
     with warnings.catch_warnings():
         warnings.simplefilter('error')              # any warning fails the run
-        code, out, err = _main(capsys, bag, '--reference', '0', '--json')
+        code, out, err = run_analyze(capsys, bag, '--reference', '0', '--json')
     assert code == 0, err
     assert 'Warning' not in err and 'Warning' not in out
 
@@ -206,7 +198,7 @@ def test_a_trajectory_bag_is_judged_against_its_reference_topic(tmp_path, capsys
     for joint in doc['joints']:
         assert joint['output_error_final'] == pytest.approx(0.2 * math.exp(-6.0), rel=1e-5)
         assert joint['rate_fit'] == pytest.approx(2.0, rel=1e-3)
-    code, _, err = _main(capsys, bag, '--reference-topic', '/arm/nothing')
+    code, _, err = run_analyze(capsys, bag, '--reference-topic', '/arm/nothing')
     assert code == 1 and '/arm/nothing' in err
 
 
@@ -222,7 +214,7 @@ def test_a_reference_with_fewer_values_than_the_topic_is_matched_by_name(tmp_pat
     doc = _doc(capsys, bag, '--reference', 'joint1=0.2,joint2=0.1')
     assert doc['joint_names'] == ['joint1', 'joint2']
     assert doc['joints'][0]['output_error_final'] == pytest.approx(abs(final - 0.2), rel=1e-5)
-    code, _, err = _main(capsys, bag, '--reference', '0.1,0.2')
+    code, _, err = run_analyze(capsys, bag, '--reference', '0.1,0.2')
     assert code == 1 and '2 values for 3 joints' in err and '--joints' in err
 
 
@@ -276,7 +268,7 @@ def test_figures_one_panel_per_joint_torque_on_symlog_and_sigmas_unit(tmp_path, 
 
 def test_every_csv_column_is_named_with_its_unit_in_a_sidecar(tmp_path, capsys):
     bag = write_spike_bag(tmp_path / 'spike')
-    code, _, err = _main(capsys, bag, '--reference', '0', '--csv', tmp_path / 'csv')
+    code, _, err = run_analyze(capsys, bag, '--reference', '0', '--csv', tmp_path / 'csv')
     assert code == 0, err
     header = (tmp_path / 'csv' / 'spike.csv').read_text().splitlines()[0].split(',')
     legend = json.loads((tmp_path / 'csv' / 'spike.columns.json').read_text())
