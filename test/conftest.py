@@ -44,7 +44,8 @@ def pytest_collection_modifyitems(config, items):
     """Mark tests by what they need: ``dds``, ``network``, ``realtime``, ``slow``."""
     for item in items:
         module = item.module.__name__
-        if 'ros_env' in getattr(item, 'fixturenames', ()) or module == 'test_network':
+        fixtures = getattr(item, 'fixturenames', ())
+        if any(name in fixtures for name in DDS_FIXTURES) or module == 'test_network':
             item.add_marker(pytest.mark.dds)
         if module == 'test_network':
             item.add_marker(pytest.mark.network)
@@ -52,6 +53,10 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.realtime)
         if module in SLOW_MODULES or any(name in item.nodeid for name in SLOW_TESTS):
             item.add_marker(pytest.mark.slow)
+
+
+#: fixtures whose tests talk DDS (a module-scoped run claims its domain with ``module_env``)
+DDS_FIXTURES = ('ros_env', 'module_env')
 
 
 def claim_domain():
@@ -87,6 +92,75 @@ def ros_env():
     env.pop('ROS_STATIC_PEERS', None)
     yield env
     lock.close()
+
+
+@pytest.fixture(scope='module')
+def module_env():
+    """
+    Return ros_env's environment for a whole module: one run that serves several tests.
+
+    Its domain is claimed for the module's lifetime (tests that use it share that run's
+    nodes, and nothing else meets them there).
+    """
+    domain, lock = claim_domain()
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    yield env
+    lock.close()
+
+
+class InProcess:
+    """Call an executable's ``main`` in the test process; return (exit code, stdout, stderr)."""
+
+    def __init__(self, capfd):
+        self.capfd = capfd
+
+    def run(self, exe, *parameters, params_file=CONFIG):
+        """Run ``exe`` as Processes.start starts it: the packaged parameters, ``-p`` for each."""
+        args = ['--params-file', str(params_file)] if params_file is not None else []
+        for parameter in parameters:
+            args += ['-p', parameter]
+        return self.run_raw(exe, '--ros-args', *args)
+
+    def run_raw(self, exe, *args):
+        """Run ``python -m flma_ros exe args`` as a call (argparse's exit is its code)."""
+        from flma_ros.__main__ import main
+        self.capfd.readouterr()
+        try:
+            code = main([exe, *args])
+        except SystemExit as exit_:
+            code = exit_.code
+        out, err = self.capfd.readouterr()
+        return code, out, err
+
+
+@pytest.fixture
+def in_process(monkeypatch, capfd):
+    """
+    Return an InProcess caller on a domain of its own, the process restored afterwards.
+
+    For refusals at start-up ("exit code 2, one line"): rclpy initialises and shuts down
+    in this process, and a node may be created (on the claimed domain) before its
+    settings are refused. Tests that start the real process keep one per executable.
+    """
+    from flma_ros.ros import node as base
+    domain, lock = claim_domain()
+    environ = dict(os.environ)
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setattr(sys, 'argv', list(sys.argv))
+    command_line = list(base.COMMAND_LINE)
+    affinity, nice = os.sched_getaffinity(0), os.nice(0)
+    scheduler = os.sched_getscheduler(0)
+    yield InProcess(capfd)
+    base.COMMAND_LINE[:] = command_line
+    os.environ.clear()
+    os.environ.update(environ)
+    lock.close()
+    # an executable refused in-process must not have changed how this process is scheduled
+    assert (os.sched_getaffinity(0), os.nice(0), os.sched_getscheduler(0)) == \
+        (affinity, nice, scheduler)
 
 
 class Processes:

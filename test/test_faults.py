@@ -667,7 +667,7 @@ def test_a_bag_on_a_disk_another_filled_closes_in_the_reserve_s_room(small_disk,
 
 # -- 7. bad command lines ------------------------------------------------------------------
 
-@pytest.mark.parametrize('exe, args, message', [
+BAD_COMMAND_LINES = [
     ('plant', ['-p', 'foo'], "Couldn't parse parameter override rule: '-p foo'"),
     ('plant', ['-p', ':=1'], "Couldn't parse parameter override rule: '-p :=1'"),
     ('plant', ['--params-file'], "Couldn't parse trailing --params-file flag"),
@@ -686,8 +686,22 @@ def test_a_bag_on_a_disk_another_filled_closes_in_the_reserve_s_room(small_disk,
     ('controller', ['-p', 'safe_torque:=abc'], 'safe_torque must be a list of numbers'),
     ('controller', ['-p', 'controller.delay:=2'], "unknown parameter 'controller.delay'"),
     ('controller', ['-p', 'delay:=2'], 'exact sigma gain'),
-])
-def test_a_bad_command_line_gets_one_line_and_exit_2(processes, exe, args, message):
+]
+
+
+@pytest.mark.parametrize('exe, args, message', BAD_COMMAND_LINES)
+def test_a_bad_command_line_gets_one_line_and_exit_2(in_process, exe, args, message):
+    code, _, err = in_process.run_raw(exe, '--ros-args', *args)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f'{exe}: ') and message in err
+
+
+@pytest.mark.parametrize('exe, args, message', [
+    next(case for case in BAD_COMMAND_LINES if case[0] == exe)
+    for exe in ('plant', 'monitor', 'controller')])
+def test_the_process_of_a_bad_command_line_exits_2_with_one_line(processes, exe, args, message):
+    # the real process, one per executable: its exit code and its stderr
     proc = processes.start_raw(exe, '--ros-args', *args)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2, err
@@ -696,23 +710,21 @@ def test_a_bad_command_line_gets_one_line_and_exit_2(processes, exe, args, messa
 
 
 @pytest.mark.parametrize('exe', ['plant', 'controller'])
-def test_a_joint_without_an_effort_limit_is_refused_in_one_line(processes, tmp_path, exe):
+def test_a_joint_without_an_effort_limit_is_refused_in_one_line(in_process, tmp_path, exe):
     urdf = tmp_path / 'arm.urdf'
     urdf.write_text((HERE.parent / 'urdf' / 'flma.urdf').read_text().replace(
         'effort="50000"', 'effort="0"', 1))
-    proc = processes.start(exe, f'urdf_path:={urdf}')
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2, err
+    code, _, err = in_process.run(exe, f'urdf_path:={urdf}')
+    assert code == 2, err
     assert err.strip() == (f'{exe}: joint joint1 of {urdf} has no effort limit (<limit effort> '
                            'absent or 0): give effort_limit for it [N m], or set '
                            'unlimited_effort: true')
 
 
-def test_a_bad_monitor_parameter_leaves_no_bag(processes, tmp_path):
+def test_a_bad_monitor_parameter_leaves_no_bag(in_process, tmp_path):
     bag = tmp_path / 'bag'
-    proc = processes.start('monitor', f'bag_path:={bag}', 'nice:=abc')
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and "nice must be a whole number, got 'abc'" in err
+    code, _, err = in_process.run('monitor', f'bag_path:={bag}', 'nice:=abc')
+    assert code == 2 and "nice must be a whole number, got 'abc'" in err
     assert not bag.exists()
 
 
