@@ -24,14 +24,18 @@ _DOMAINS = itertools.count(os.getpid() % 50)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
-#: modules whose every test takes minutes (colcon builds, the reproduction re-run)
-SLOW_MODULES = ('test_package', 'test_reproduce')
+#: modules whose every test takes minutes (the reproduction re-run)
+SLOW_MODULES = ('test_reproduce',)
 #: single tests of other modules that take more than ~5 s of CPU on this kind of machine
-SLOW_TESTS = ('test_design.py::test_flma_spec', 'test_n_joints.py::test_lqr_linearization_of_arm7',
+#: (test_package's colcon builds and its run of every installed console script)
+SLOW_TESTS = ('test_package.py::test_colcon', 'test_package.py::test_ros2_run',
+              'test_package.py::test_installed_', 'test_package.py::test_console_script',
+              'test_package.py::test_the_installed_console_scripts',
+              'test_design.py::test_flma_', 'test_n_joints.py::test_lqr_linearization_of_arm7',
               'test_control.py::test_computed_torque_tracks_a_sinusoid',
               'test_control.py::test_fuzzy_without_gravity_compensation',
               'test_control.py::test_baselines_reach_the_set_point[fuzzy]',
-              'test_design.py::test_cli_', 'test_n_joints.py::test_computed_torque_pd_on_arm7',
+              'test_n_joints.py::test_computed_torque_pd_on_arm7',
               'test_engines.py::test_mujoco_disturbance_injection_is_second_order',
               'test_analysis.py::test_csv_is_named_after_the_bag',
               'test_analysis.py::test_every_output_is_on_the_time_base',

@@ -79,11 +79,10 @@ def test_a_seven_joint_arm_with_a_gripper_tracks_a_sinusoid_on_mujoco(processes,
      '<joint name="j" type="revolute"><parent link="w"/><child link="a"/><axis xyz="0 0 1"/>'
      '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>', 'inertial'),
 ])
-def test_a_bad_robot_description_is_one_line_and_exit_2(processes, urdf, message):
+def test_a_bad_robot_description_is_one_line_and_exit_2(in_process, urdf, message):
     for exe in ('plant', 'controller', 'monitor'):
-        proc = processes.start(exe, f'robot_description:={urdf}')
-        _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 2, err
+        code, _, err = in_process.run(exe, f'robot_description:={urdf}')
+        assert code == 2, err
         assert len(err.strip().splitlines()) == 1 and message in err, err
 
 
@@ -106,10 +105,9 @@ def test_a_bad_robot_description_is_one_line_and_exit_2(processes, urdf, message
     ('plant', ['engine:=mujoco', 'arm.masses:=[2.0,1.0,1.0,1.0]'],
      'engine mujoco simulates urdf/flma.urdf, not the arm.* parameters'),
 ])
-def test_bad_arm_parameters_are_one_line_and_exit_2(processes, exe, parameters, message):
-    proc = processes.start(exe, *parameters)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2, err
+def test_bad_arm_parameters_are_one_line_and_exit_2(in_process, exe, parameters, message):
+    code, _, err = in_process.run(exe, *parameters)
+    assert code == 2, err
     assert len(err.strip().splitlines()) == 1 and message in err, err
 
 

@@ -91,22 +91,19 @@ def test_failures_name_the_step(spec, message):
         design(spec)
 
 
-def test_cli_json_and_errors(tmp_path):
-    result = subprocess.run([sys.executable, '-m', 'flma_ros', 'design',
-                             str(EXAMPLES / 'example2.yaml'), '--json'],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0, result.stderr
-    doc = json.loads(result.stdout)
+def test_cli_json_and_errors(in_process, tmp_path):
+    code, out, err = in_process.run_raw('design', str(EXAMPLES / 'example2.yaml'), '--json')
+    assert code == 0, err
+    doc = json.loads(out)
     assert doc['step1']['relative_degrees'] == [2]
     assert doc['step5']['conditions_met'] is False and 'verdict' in doc['step5']
     bad = tmp_path / 'bad.yaml'
     bad.write_text('states: [x1\n')
     for path, message in ((bad, 'is not valid YAML'), (tmp_path / 'none.yaml', 'no such file')):
-        result = subprocess.run([sys.executable, '-m', 'flma_ros', 'design', str(path)],
-                                capture_output=True, text=True, timeout=60)
-        assert result.returncode == 1
-        assert message in result.stderr and 'Traceback' not in result.stderr
-        assert len(result.stderr.strip().splitlines()) == 1
+        code, _, err = in_process.run_raw('design', str(path))
+        assert code == 1
+        assert message in err and 'Traceback' not in err
+        assert len(err.strip().splitlines()) == 1
 
 
 def test_flma_report_summarizes_long_expressions_and_writes_them_out(flma, tmp_path):
@@ -206,20 +203,17 @@ def test_sampled_gains_of_repeated_poles(alpha, period):
     np.testing.assert_allclose(np.poly(held - np.eye(order)), expected, rtol=1e-9)
 
 
-def test_cli_rate_and_the_unstable_gain(tmp_path):
-    result = subprocess.run([sys.executable, '-m', 'flma_ros', 'design',
-                             str(EXAMPLES / 'example2.yaml'), '--rate', '20'],
-                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert result.returncode == 0, result.stderr
-    assert 'sampled every T = 0.05 s (20 Hz, --rate)' in result.stdout
-    assert 'are UNSTABLE at this rate' in result.stdout
+def test_cli_rate_and_the_unstable_gain(in_process, monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = in_process.run_raw('design', str(EXAMPLES / 'example2.yaml'), '--rate', '20')
+    assert code == 0, err
+    assert 'sampled every T = 0.05 s (20 Hz, --rate)' in out
+    assert 'are UNSTABLE at this rate' in out
     for args, message in ((['--rate', 'abc'], 'expected a number of Hz'),
                           (['--rate', '-5'], 'expected a positive number of Hz')):
-        result = subprocess.run([sys.executable, '-m', 'flma_ros', 'design',
-                                 str(EXAMPLES / 'example2.yaml'), *args],
-                                capture_output=True, text=True, timeout=120)
-        assert result.returncode == 2 and message in result.stderr
-        assert len(result.stderr.strip().splitlines()) == 1
+        code, _, err = in_process.run_raw('design', str(EXAMPLES / 'example2.yaml'), *args)
+        assert code == 2 and message in err
+        assert len(err.strip().splitlines()) == 1
     with pytest.raises(DesignError, match='Step 6: rate must be a positive number of Hz'):
         design({**load_spec(EXAMPLES / 'example2.yaml'), 'rate': 'fast'})
 
@@ -266,6 +260,7 @@ def test_declared_parameters_are_substituted_and_the_law_runs():
 
 
 def test_cli_refuses_an_unknown_symbol_with_one_line_and_exit_1(tmp_path):
+    # the real process (design's one): its exit code and its stderr
     path = tmp_path / 'pendulum.yaml'
     path.write_text('states: [q, qd]\nf: [qd, -9.81*sin(qq)]\ng: [[0, 1]]\noutputs: [q]\n'
                     'alpha: [[1.0, 2.0]]\n')

@@ -132,10 +132,9 @@ def test_signal_to_the_monitor_leaves_a_complete_bag(processes, tmp_path, sig):
     processes.stop(controller)
 
 
-def test_bad_parameter_ends_the_node_with_one_line(processes):
-    proc = processes.start('controller', 'controller.eps:=-1.0')
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2
+def test_bad_parameter_ends_the_node_with_one_line(in_process):
+    code, _, err = in_process.run('controller', 'controller.eps:=-1.0')
+    assert code == 2
     assert err.splitlines() == ['controller: controller.eps must be > 0, got -1']
 
 

@@ -110,10 +110,12 @@ def test_the_installed_console_scripts_are_the_executables():
 
 
 @pytest.mark.parametrize('exe', README_EXECUTABLES)
-def test_every_executable_is_reachable_with_python_m(exe):
-    result = _run([sys.executable, '-m', 'flma_ros', exe, '--help'])
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith(f'usage: {exe} ')
+def test_every_executable_is_reachable_with_python_m(in_process, exe):
+    # python -m flma_ros's dispatch, called in this process (the installed console scripts
+    # above and the colcon install run each executable as its own process)
+    code, out, err = in_process.run_raw(exe, '--help')
+    assert code == 0, err
+    assert out.startswith(f'usage: {exe} ')
 
 
 def test_console_script_in_the_environment():
@@ -128,12 +130,20 @@ def test_console_script_in_the_environment():
     (['model_demo', '--duration', 'soon'], "invalid float value: 'soon'"),
     (['model_demo', '--params-file', '/nonexistent.yaml'], 'cannot read parameter file'),
 ])
-def test_bad_arguments_get_one_clear_line(args, message):
-    result = _run([sys.executable, '-m', 'flma_ros', *args])
+def test_bad_arguments_get_one_clear_line(in_process, args, message):
+    code, _, err = in_process.run_raw(*args)
+    assert code == 2
+    assert message in err
+    assert 'Traceback' not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_python_m_runs_the_executable_in_its_own_process():
+    # the one real process of the dispatch: its exit code and its one line
+    result = _run([sys.executable, '-m', 'flma_ros', 'model_demo', '--duration', '-1'])
     assert result.returncode == 2
-    assert message in result.stderr
-    assert 'Traceback' not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+    assert result.stderr.strip().splitlines() == [result.stderr.strip()]
+    assert '--duration must be a positive number' in result.stderr
 
 
 def _requirements(name):

@@ -116,10 +116,9 @@ def test_a_controller_that_assumes_the_delay_is_not_warned_about(processes, peer
     (['realtime_priority:=-1'], 'realtime_priority must be >= 0, got -1'),
     (['command_deadline:=-0.1'], 'command_deadline must be >= 0, got -0.1'),
 ])
-def test_bad_scheduling_is_one_line_and_exit_2(processes, parameters, message):
-    proc = processes.start('plant', *parameters)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and message in err
+def test_bad_scheduling_is_one_line_and_exit_2(in_process, parameters, message):
+    code, _, err = in_process.run('plant', *parameters)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and message in err
 
 
 def test_predicted_commands_that_arrive_before_their_period_equal_the_delay_free_loop(

@@ -367,10 +367,9 @@ def test_plant_divergence_stops_cleanly(processes, peer):
     ('controller.reference.type:=ramp', 'controller.reference.type must be one of constant'),
     ('controller.discretization:=continuous', 'is unstable at T = 0.001 s'),
 ])
-def test_bad_startup_parameter_exits_2_with_one_line(processes, arg, message):
-    proc = processes.start('controller', arg)
-    out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2
+def test_bad_startup_parameter_exits_2_with_one_line(in_process, arg, message):
+    code, out, err = in_process.run('controller', arg)
+    assert code == 2
     assert message in err and 'Traceback' not in err
     assert len(err.strip().splitlines()) == 1
 

@@ -109,24 +109,20 @@ def test_a_parameter_file_overrides_the_defaults(tmp_path: Path):
     assert node_settings('plant', mine).plant == node_defaults('plant').plant
 
 
-def test_help_lists_the_parameters_with_defaults_and_units(processes):
-    import subprocess
-    import sys
-    out = subprocess.run([sys.executable, '-m', 'flma_ros', 'plant', '--help'],
-                         capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    assert 'rate (float, default 1000.0) [Hz] read-only' in out.stdout
-    assert 'initial_position (floats, default [1.0]) [rad] read-only' in out.stdout
-    assert 'controller.eps' not in out.stdout         # the plant does not use it
-    out = subprocess.run([sys.executable, '-m', 'flma_ros', 'bringup', '--help'],
-                         capture_output=True, text=True, timeout=60)
-    assert 'controller.eps (float, default 0.01)' in out.stdout and 'bag_path' in out.stdout
+def test_help_lists_the_parameters_with_defaults_and_units(in_process):
+    code, out, err = in_process.run_raw('plant', '--help')
+    assert code == 0, err
+    assert 'rate (float, default 1000.0) [Hz] read-only' in out
+    assert 'initial_position (floats, default [1.0]) [rad] read-only' in out
+    assert 'controller.eps' not in out         # the plant does not use it
+    code, out, err = in_process.run_raw('bringup', '--help')
+    assert code == 0, err
+    assert 'controller.eps (float, default 0.01)' in out and 'bag_path' in out
 
 
-def test_a_typo_at_start_up_exits_2_with_the_suggestion(processes):
-    proc = processes.start('controller', 'controller.esp:=0.1')
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2
+def test_a_typo_at_start_up_exits_2_with_the_suggestion(in_process):
+    code, _, err = in_process.run('controller', 'controller.esp:=0.1')
+    assert code == 2
     assert err.strip() == ("controller: unknown parameter 'controller.esp' "
                            "(did you mean 'controller.eps'?)")
 
