@@ -274,6 +274,22 @@ def peer(ros_env):
     p.close()
 
 
+@pytest.fixture(scope='module')
+def module_processes(module_env):
+    """Return Processes on the module's domain: started once, stopped after the module."""
+    procs = Processes(module_env)
+    yield procs
+    procs.close()
+
+
+@pytest.fixture(scope='module')
+def module_peer(module_env):
+    """Return a Peer on the module's domain, for the tests that share a module's run."""
+    p = Peer(module_env)
+    yield p
+    p.close()
+
+
 def controller_and_states(processes, peer, *params):
     """
     Start a controller; return it and a /joint_states publisher, matched both ways.

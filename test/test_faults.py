@@ -320,17 +320,42 @@ def test_a_stalled_lockstep_run_exits_non_zero(processes, peer):
     ('plant', 'substeps', 0, 'out of range'),
 ])
 def test_a_parameter_call_of_any_type_is_refused_with_the_reason(
-        processes, peer, node, name, value, reason):
-    proc = processes.start(node, 'wait_for_subscribers:=5')
+        refusing, module_peer, node, name, value, reason):
+    # one controller and one plant (started on first use) receive every call of this table
+    proc = refusing.node(node)
     request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-    result = peer.call(SetParameters, f'/{node}/set_parameters', request, timeout=30).results[0]
+    result = module_peer.call(SetParameters, f'/{node}/set_parameters', request,
+                              timeout=30).results[0]
     assert not result.successful and reason in result.reason
-    got = peer.call(GetParameters, f'/{node}/get_parameters',
-                    GetParameters.Request(names=['rate']))
+    got = module_peer.call(GetParameters, f'/{node}/get_parameters',
+                           GetParameters.Request(names=['rate']))
     assert got.values[0].double_value == 1000.0            # alive and answering
     assert proc.poll() is None
-    code, _, err = processes.stop(proc)
+
+
+@pytest.mark.parametrize('node', ['controller', 'plant'])
+def test_a_node_that_refused_parameter_calls_stops_cleanly(refusing, node):
+    # after every refusal above (or none, run alone): exit 0, no traceback on its stderr
+    code, _, err = refusing.processes.stop(refusing.node(node))
     assert code == 0 and 'Traceback' not in err
+
+
+class _Refusing:
+    """The nodes the parameter calls go to: one per executable, started on first use."""
+
+    def __init__(self, processes):
+        self.processes = processes
+        self.started = {}
+
+    def node(self, exe):
+        if exe not in self.started:
+            self.started[exe] = self.processes.start(exe, 'wait_for_subscribers:=5')
+        return self.started[exe]
+
+
+@pytest.fixture(scope='module')
+def refusing(module_processes):
+    return _Refusing(module_processes)
 
 
 # -- 4. doubled and restarted controllers -----------------------------------------------------
