@@ -83,7 +83,7 @@ def test_the_urdf_terms_are_pinocchios_rnea_plus_b_qd_plus_coulomb_by_hand():
 
 
 def test_the_closed_form_flma_takes_the_same_terms_as_pinocchio():
-    friction = JointFriction([0.5, 0.4, 0.3, 0.2], [0.1, 0.2, 0.3, 0.4], 0.05)
+    friction = JointFriction([0.5, 0.4, 0.3, 0.2], [0.1, 0.2, 0.3, 0.4], 4, 0.05)
     closed = ArmModel(ArmModel.paper().params, friction)
     urdf = PinocchioModel(ArmDescription.load(), 9.8, friction=friction)
     plain = ArmModel.paper()

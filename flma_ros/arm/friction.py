@@ -47,14 +47,14 @@ class JointFriction:
     ----------
     damping, coulomb : float or sequence of n float
         B [N m s/rad] and F_c [N m], >= 0.
+    n_joints : int
+        Number of controlled joints (no default: the arm's, as from_description gives).
     smoothing : float
         v_s > 0 [rad/s].
-    n_joints : int
-        Number of controlled joints.
 
     """
 
-    def __init__(self, damping, coulomb, smoothing: float = SMOOTHING, n_joints: int = 4):
+    def __init__(self, damping, coulomb, n_joints: int, smoothing: float = SMOOTHING):
         self.n_joints = int(n_joints)
         self.damping = per_joint('joint damping', damping, n_joints=self.n_joints, minimum=0.0)
         self.coulomb = per_joint('joint friction', coulomb, n_joints=self.n_joints, minimum=0.0)
@@ -84,7 +84,7 @@ class JointFriction:
             f[index[joint.mimic]] += abs(m) * (joint.friction or 0.0) if friction else 0.0
         if not (b.any() or f.any()):
             return None
-        return cls(b, f, smoothing, description.n_joints)
+        return cls(b, f, description.n_joints, smoothing)
 
     def torque(self, qd, smoothing=None) -> np.ndarray:
         """

@@ -198,9 +198,12 @@ def _mapping(value, where: str) -> dict:
     return value
 
 
-def box_states(count: int, seed: int, position=(-math.pi, math.pi), velocity=(-5.0, 5.0),
-               n_joints: int = 4):
-    """Return ``count`` uniform states (q0, qd0) of a box; the first m of n are a draw of m."""
+def box_states(count: int, seed: int, position, velocity, n_joints: int):
+    """
+    Return ``count`` uniform states (q0, qd0) of a box; the first m of n are a draw of m.
+
+    ``position`` and ``velocity`` are [low, high] for every joint of the ``n_joints``.
+    """
     rng = np.random.default_rng(seed)
     low = np.array([position[0]] * n_joints + [velocity[0]] * n_joints, dtype=float)
     high = np.array([position[1]] * n_joints + [velocity[1]] * n_joints, dtype=float)
