@@ -2,13 +2,14 @@
 #   make demo   create .venv (if missing), install, run the main job
 #   make test   create .venv (if missing), install, run every test
 #   make check  the fast part of the tests: the core and in-process ones (no DDS, no
-#               network namespaces, no colcon build or reproduction re-run)
+#               network namespaces, no colcon build or reproduction re-run, no linters)
+#   make lint   the linters (flake8, pep257) alone
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.flma_ros-installed
 
-.PHONY: demo test check bench soak reproduce clean
+.PHONY: demo test check lint bench soak reproduce clean
 
 $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py setup.cfg \
 		flma_ros/executables.py
@@ -34,6 +35,9 @@ test: $(STAMP)
 
 check: $(STAMP)
 	$(BIN)/python -m pytest -m 'not dds and not slow'
+
+lint: $(STAMP)
+	$(BIN)/python -m pytest -m linter
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_model.py

@@ -41,7 +41,21 @@ SLOW_TESTS = ('test_package.py::test_colcon', 'test_package.py::test_ros2_run',
               'test_analysis.py::test_every_output_is_on_the_time_base',
               'test_sweep.py::test_a_study_killed_half_way',
               'test_sweep.py::test_a_local_cluster_runs_the_study',
-              'test_sweep.py::test_scheduler_sends')
+              'test_sweep.py::test_scheduler_sends',
+              # more than 5 s in make check on the loaded machine (issue 20), and the linters
+              # (make lint runs them alone)
+              'test_control.py::test_closed_loop_drives_sigma_to_the_reference',
+              'test_control.py::test_baselines_reach_the_set_point[lqr]',
+              'test_control.py::test_baselines_reach_the_set_point[pd]',
+              'test_control.py::test_sliding_mode_reaches_in_finite_time',
+              'test_prediction.py::test_an_inexact_model_is_corrected_by_the_innovation',
+              'test_prediction.py::test_predicting_over_the_transport_delay_equals_the_delay_'
+              'free_loop[12]',
+              'test_simulation.py::test_continuous_loop_under_the_disturbance',
+              'test_simulation.py::test_model_uncertainty_and_effort_limit',
+              'test_analysis.py::test_info_prints_what_ros2_bag_info_would',
+              'test_layout.py::test_no_module_below_ros_imports_rclpy',
+              'test_flake8.py::', 'test_pep257.py::')
 
 
 def pytest_collection_modifyitems(config, items):
