@@ -1,6 +1,7 @@
 """Shared fixtures: an isolated DDS domain per test, and processes that are always stopped."""
 
 import fcntl
+import gc
 import itertools
 import os
 from pathlib import Path
@@ -145,6 +146,9 @@ class InProcess:
     def run_raw(self, exe, *args):
         """Run ``python -m flma_ros exe args`` as a call (argparse's exit is its code)."""
         from flma_ros.__main__ import main
+        # a node refused earlier in this process is freed first: rcl warns of a second node
+        # of the same name ('Publisher already registered') while the first is alive
+        gc.collect()
         self.capfd.readouterr()
         try:
             code = main([exe, *args])
