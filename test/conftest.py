@@ -1,6 +1,7 @@
 """Shared fixtures: an isolated DDS domain per test, and processes that are always stopped."""
 
 import fcntl
+import gc
 import itertools
 import os
 from pathlib import Path
@@ -24,27 +25,46 @@ _DOMAINS = itertools.count(os.getpid() % 50)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
-#: modules whose every test takes minutes (colcon builds, the reproduction re-run)
-SLOW_MODULES = ('test_package', 'test_reproduce')
+#: modules whose every test takes minutes (the reproduction re-run)
+SLOW_MODULES = ('test_reproduce',)
 #: single tests of other modules that take more than ~5 s of CPU on this kind of machine
-SLOW_TESTS = ('test_design.py::test_flma_spec', 'test_n_joints.py::test_lqr_linearization_of_arm7',
+#: (test_package's colcon builds and its run of every installed console script)
+SLOW_TESTS = ('test_package.py::test_colcon', 'test_package.py::test_ros2_run',
+              'test_package.py::test_installed_', 'test_package.py::test_console_script',
+              'test_package.py::test_the_installed_console_scripts',
+              'test_design.py::test_flma_', 'test_n_joints.py::test_lqr_linearization_of_arm7',
               'test_control.py::test_computed_torque_tracks_a_sinusoid',
               'test_control.py::test_fuzzy_without_gravity_compensation',
               'test_control.py::test_baselines_reach_the_set_point[fuzzy]',
-              'test_design.py::test_cli_', 'test_n_joints.py::test_computed_torque_pd_on_arm7',
+              'test_n_joints.py::test_computed_torque_pd_on_arm7',
               'test_engines.py::test_mujoco_disturbance_injection_is_second_order',
               'test_analysis.py::test_csv_is_named_after_the_bag',
               'test_analysis.py::test_every_output_is_on_the_time_base',
               'test_sweep.py::test_a_study_killed_half_way',
               'test_sweep.py::test_a_local_cluster_runs_the_study',
-              'test_sweep.py::test_scheduler_sends')
+              'test_sweep.py::test_scheduler_sends',
+              # more than 5 s in make check on the loaded machine (issue 20), and the linters
+              # (make lint runs them alone)
+              'test_control.py::test_closed_loop_drives_sigma_to_the_reference',
+              'test_control.py::test_baselines_reach_the_set_point[lqr]',
+              'test_control.py::test_baselines_reach_the_set_point[pd]',
+              'test_control.py::test_sliding_mode_reaches_in_finite_time',
+              'test_prediction.py::test_an_inexact_model_is_corrected_by_the_innovation',
+              'test_prediction.py::test_predicting_over_the_transport_delay_equals_the_delay_'
+              'free_loop[12]',
+              'test_simulation.py::test_continuous_loop_under_the_disturbance',
+              'test_simulation.py::test_model_uncertainty_and_effort_limit',
+              'test_analysis.py::test_info_prints_what_ros2_bag_info_would',
+              'test_layout.py::test_no_module_below_ros_imports_rclpy',
+              'test_flake8.py::', 'test_pep257.py::')
 
 
 def pytest_collection_modifyitems(config, items):
     """Mark tests by what they need: ``dds``, ``network``, ``realtime``, ``slow``."""
     for item in items:
         module = item.module.__name__
-        if 'ros_env' in getattr(item, 'fixturenames', ()) or module == 'test_network':
+        fixtures = getattr(item, 'fixturenames', ())
+        if any(name in fixtures for name in DDS_FIXTURES) or module == 'test_network':
             item.add_marker(pytest.mark.dds)
         if module == 'test_network':
             item.add_marker(pytest.mark.network)
@@ -52,6 +72,10 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.realtime)
         if module in SLOW_MODULES or any(name in item.nodeid for name in SLOW_TESTS):
             item.add_marker(pytest.mark.slow)
+
+
+#: fixtures whose tests talk DDS (a module-scoped run claims its domain with ``module_env``)
+DDS_FIXTURES = ('ros_env', 'module_env')
 
 
 def claim_domain():
@@ -87,6 +111,78 @@ def ros_env():
     env.pop('ROS_STATIC_PEERS', None)
     yield env
     lock.close()
+
+
+@pytest.fixture(scope='module')
+def module_env():
+    """
+    Return ros_env's environment for a whole module: one run that serves several tests.
+
+    Its domain is claimed for the module's lifetime (tests that use it share that run's
+    nodes, and nothing else meets them there).
+    """
+    domain, lock = claim_domain()
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    yield env
+    lock.close()
+
+
+class InProcess:
+    """Call an executable's ``main`` in the test process; return (exit code, stdout, stderr)."""
+
+    def __init__(self, capfd):
+        self.capfd = capfd
+
+    def run(self, exe, *parameters, params_file=CONFIG):
+        """Run ``exe`` as Processes.start starts it: the packaged parameters, ``-p`` for each."""
+        args = ['--params-file', str(params_file)] if params_file is not None else []
+        for parameter in parameters:
+            args += ['-p', parameter]
+        return self.run_raw(exe, '--ros-args', *args)
+
+    def run_raw(self, exe, *args):
+        """Run ``python -m flma_ros exe args`` as a call (argparse's exit is its code)."""
+        from flma_ros.__main__ import main
+        # a node refused earlier in this process is freed first: rcl warns of a second node
+        # of the same name ('Publisher already registered') while the first is alive
+        gc.collect()
+        self.capfd.readouterr()
+        try:
+            code = main([exe, *args])
+        except SystemExit as exit_:
+            code = exit_.code
+        out, err = self.capfd.readouterr()
+        return code, out, err
+
+
+@pytest.fixture
+def in_process(monkeypatch, capfd):
+    """
+    Return an InProcess caller on a domain of its own, the process restored afterwards.
+
+    For refusals at start-up ("exit code 2, one line"): rclpy initialises and shuts down
+    in this process, and a node may be created (on the claimed domain) before its
+    settings are refused. Tests that start the real process keep one per executable.
+    """
+    from flma_ros.ros import node as base
+    domain, lock = claim_domain()
+    environ = dict(os.environ)
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setattr(sys, 'argv', list(sys.argv))
+    command_line = list(base.COMMAND_LINE)
+    affinity, nice = os.sched_getaffinity(0), os.nice(0)
+    scheduler = os.sched_getscheduler(0)
+    yield InProcess(capfd)
+    base.COMMAND_LINE[:] = command_line
+    os.environ.clear()
+    os.environ.update(environ)
+    lock.close()
+    # an executable refused in-process must not have changed how this process is scheduled
+    assert (os.sched_getaffinity(0), os.nice(0), os.sched_getscheduler(0)) == \
+        (affinity, nice, scheduler)
 
 
 class Processes:
@@ -192,6 +288,22 @@ class Peer:
 @pytest.fixture
 def peer(ros_env):
     p = Peer(ros_env)
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope='module')
+def module_processes(module_env):
+    """Return Processes on the module's domain: started once, stopped after the module."""
+    procs = Processes(module_env)
+    yield procs
+    procs.close()
+
+
+@pytest.fixture(scope='module')
+def module_peer(module_env):
+    """Return a Peer on the module's domain, for the tests that share a module's run."""
+    p = Peer(module_env)
     yield p
     p.close()
 

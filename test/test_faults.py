@@ -320,17 +320,42 @@ def test_a_stalled_lockstep_run_exits_non_zero(processes, peer):
     ('plant', 'substeps', 0, 'out of range'),
 ])
 def test_a_parameter_call_of_any_type_is_refused_with_the_reason(
-        processes, peer, node, name, value, reason):
-    proc = processes.start(node, 'wait_for_subscribers:=5')
+        refusing, module_peer, node, name, value, reason):
+    # one controller and one plant (started on first use) receive every call of this table
+    proc = refusing.node(node)
     request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-    result = peer.call(SetParameters, f'/{node}/set_parameters', request, timeout=30).results[0]
+    result = module_peer.call(SetParameters, f'/{node}/set_parameters', request,
+                              timeout=30).results[0]
     assert not result.successful and reason in result.reason
-    got = peer.call(GetParameters, f'/{node}/get_parameters',
-                    GetParameters.Request(names=['rate']))
+    got = module_peer.call(GetParameters, f'/{node}/get_parameters',
+                           GetParameters.Request(names=['rate']))
     assert got.values[0].double_value == 1000.0            # alive and answering
     assert proc.poll() is None
-    code, _, err = processes.stop(proc)
+
+
+@pytest.mark.parametrize('node', ['controller', 'plant'])
+def test_a_node_that_refused_parameter_calls_stops_cleanly(refusing, node):
+    # after every refusal above (or none, run alone): exit 0, no traceback on its stderr
+    code, _, err = refusing.processes.stop(refusing.node(node))
     assert code == 0 and 'Traceback' not in err
+
+
+class _Refusing:
+    """The nodes the parameter calls go to: one per executable, started on first use."""
+
+    def __init__(self, processes):
+        self.processes = processes
+        self.started = {}
+
+    def node(self, exe):
+        if exe not in self.started:
+            self.started[exe] = self.processes.start(exe, 'wait_for_subscribers:=5')
+        return self.started[exe]
+
+
+@pytest.fixture(scope='module')
+def refusing(module_processes):
+    return _Refusing(module_processes)
 
 
 # -- 4. doubled and restarted controllers -----------------------------------------------------
@@ -667,7 +692,7 @@ def test_a_bag_on_a_disk_another_filled_closes_in_the_reserve_s_room(small_disk,
 
 # -- 7. bad command lines ------------------------------------------------------------------
 
-@pytest.mark.parametrize('exe, args, message', [
+BAD_COMMAND_LINES = [
     ('plant', ['-p', 'foo'], "Couldn't parse parameter override rule: '-p foo'"),
     ('plant', ['-p', ':=1'], "Couldn't parse parameter override rule: '-p :=1'"),
     ('plant', ['--params-file'], "Couldn't parse trailing --params-file flag"),
@@ -686,8 +711,22 @@ def test_a_bag_on_a_disk_another_filled_closes_in_the_reserve_s_room(small_disk,
     ('controller', ['-p', 'safe_torque:=abc'], 'safe_torque must be a list of numbers'),
     ('controller', ['-p', 'controller.delay:=2'], "unknown parameter 'controller.delay'"),
     ('controller', ['-p', 'delay:=2'], 'exact sigma gain'),
-])
-def test_a_bad_command_line_gets_one_line_and_exit_2(processes, exe, args, message):
+]
+
+
+@pytest.mark.parametrize('exe, args, message', BAD_COMMAND_LINES)
+def test_a_bad_command_line_gets_one_line_and_exit_2(in_process, exe, args, message):
+    code, _, err = in_process.run_raw(exe, '--ros-args', *args)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith(f'{exe}: ') and message in err
+
+
+@pytest.mark.parametrize('exe, args, message', [
+    next(case for case in BAD_COMMAND_LINES if case[0] == exe)
+    for exe in ('plant', 'monitor', 'controller')])
+def test_the_process_of_a_bad_command_line_exits_2_with_one_line(processes, exe, args, message):
+    # the real process, one per executable: its exit code and its stderr
     proc = processes.start_raw(exe, '--ros-args', *args)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2, err
@@ -696,23 +735,21 @@ def test_a_bad_command_line_gets_one_line_and_exit_2(processes, exe, args, messa
 
 
 @pytest.mark.parametrize('exe', ['plant', 'controller'])
-def test_a_joint_without_an_effort_limit_is_refused_in_one_line(processes, tmp_path, exe):
+def test_a_joint_without_an_effort_limit_is_refused_in_one_line(in_process, tmp_path, exe):
     urdf = tmp_path / 'arm.urdf'
     urdf.write_text((HERE.parent / 'urdf' / 'flma.urdf').read_text().replace(
         'effort="50000"', 'effort="0"', 1))
-    proc = processes.start(exe, f'urdf_path:={urdf}')
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2, err
+    code, _, err = in_process.run(exe, f'urdf_path:={urdf}')
+    assert code == 2, err
     assert err.strip() == (f'{exe}: joint joint1 of {urdf} has no effort limit (<limit effort> '
                            'absent or 0): give effort_limit for it [N m], or set '
                            'unlimited_effort: true')
 
 
-def test_a_bad_monitor_parameter_leaves_no_bag(processes, tmp_path):
+def test_a_bad_monitor_parameter_leaves_no_bag(in_process, tmp_path):
     bag = tmp_path / 'bag'
-    proc = processes.start('monitor', f'bag_path:={bag}', 'nice:=abc')
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and "nice must be a whole number, got 'abc'" in err
+    code, _, err = in_process.run('monitor', f'bag_path:={bag}', 'nice:=abc')
+    assert code == 2 and "nice must be a whole number, got 'abc'" in err
     assert not bag.exists()
 
 
