@@ -26,6 +26,14 @@ The package, module by module:
   the rate of eq. (260), the Monte Carlo box, the printed gain under zero-order hold and
   Example 2 with its eps family.
 - ``build``: runs everything into the JSON document, with its provenance (the git commit).
+- ``robustness``: every controller with one period of delay, velocity noise and an equal
+  torque limit; the delay stability boundary per eps (theory and measured); the baselines'
+  gain sweeps (results.json's ``robustness``).
+- ``guarantees``: what Theorem 1 guarantees apart from what the runs show: the noise terms
+  of its bounds over eps, the ceiling T T2 <= 2, the bounds as functions of time, the ISS
+  runs of Definition 2 (i) (results.json's ``guarantees``).
+- ``claims_audit``: the verdict table with observed and guaranteed apart, and the rows of
+  issue 26; ``report_audit``: their sections of REPORT.md.
 - ``claims``: the verdict rows (claim, paper, measured, verdict), one function per claim
   group, and the number formats they use.
 - ``report``: REPORT.md and the README's results block, from the JSON document only.

@@ -8,7 +8,10 @@ differed from it; ``build`` runs every scenario and check of the other modules.
 from flma_ros.theory.theorem1 import (ACCELERATION_CHANNELS, channel_matrix,
                                       flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4)
 from flma_ros.tools.provenance import git_state, versions
+from flma_ros.tools.reproduce.guarantees import (bound_curves, iss_runs, noise_terms,
+                                                 rate_ceiling)
 from flma_ros.tools.reproduce.jobs import Jobs
+from flma_ros.tools.reproduce.robustness import robustness_block, robustness_jobs
 from flma_ros.tools.reproduce.scenarios import (_integrator, DURATION, MASS_FACTORS,
                                                 scenario_jobs, scenario_summaries, SCENARIOS,
                                                 Setup, uncertainty_jobs, uncertainty_summaries)
@@ -41,6 +44,8 @@ def _jobs(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int) -> Job
     jobs.add('sampled_data', sampled_data_check, setup, cost=2.0)
     mujoco_jobs(setup, jobs)
     arm7_jobs(setup, jobs)
+    robustness_jobs(setup, jobs, DURATION)
+    jobs.add('iss', iss_runs, setup, cost=3.0)
     return jobs
 
 
@@ -88,6 +93,15 @@ def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20,
         'disturbed': {block: doc['scenarios']['fig2_disturbed'][block]
                       for block in ('continuous', 'sampled')}}
     doc['convergence'] = convergence(doc)
+    doc['robustness'] = robustness_block(setup, runs)
+    doc['guarantees'] = {
+        'noise_terms': noise_terms(setup.alpha, setup.k_gain),
+        'rate_ceiling': rate_ceiling(setup.alpha),
+        'iss': runs['iss'],
+        'bound_curves': {name: {block: bound_curves(scenarios[name][0][block],
+                                                    doc['bounds'][name][block], setup)
+                                for block in ('continuous', 'sampled')}
+                         for name in ('fig2', 'fig2_disturbed')}}
     mujoco_flma = {plant: runs['mujoco', plant] for plant in MUJOCO_PLANTS}
     arm7 = arm7_summary(setup, runs)
     doc['mujoco'] = mujoco_block(setup, mujoco_flma, arm7, run_offset_term(setup))

@@ -397,8 +397,9 @@ def _claim_globally(doc: dict) -> list:
         "continuous loop gives e' = -(alpha/eps) e and eta' = -eta + e at every state (D(q) is "
         'nonsingular everywhere), so it converges from every state; model error, torque limits '
         'and sampling are outside that argument',
-        ('every sampled state in the box converged' if mc['converged_fraction'] == 1.0
-         and mcc['converged_fraction'] == 1.0 else 'not every sampled state converged')
+        'the nominal continuous loop: global (proven, see guaranteed); the sampled loop: '
+        + ('every sampled state in the box converged' if mc['converged_fraction'] == 1.0
+           and mcc['converged_fraction'] == 1.0 else 'not every sampled state converged')
         + ' (a box, not "global")')]
 
 

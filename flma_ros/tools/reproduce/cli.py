@@ -6,7 +6,7 @@ import sys
 
 from flma_ros.tools.cli import ArgumentParser
 from flma_ros.tools.reproduce.build import build
-from flma_ros.tools.reproduce.claims import claims
+from flma_ros.tools.reproduce.claims_audit import verdict_rows
 from flma_ros.tools.reproduce.figures import write_figures
 from flma_ros.tools.reproduce.report import (README_BEGIN, README_END, update_readme,
                                              write_report)
@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(doc, indent=2))
     else:
-        for claim, _, measured, verdict in claims(doc):
+        for claim, *_, verdict in verdict_rows(doc):
             print(f'- {claim}: {verdict}')
         print(f'report: {out / "REPORT.md"}')
     return 0

@@ -95,11 +95,14 @@ def _figure_attractor(plt, save, scenarios, doc, radius_name):
     phases = ((res.t < enter, f'before entering (t < {enter:.2f} s)', 'tab:red'),
               ((res.t >= enter) & (res.t < enter + 0.5), 'on entering (next 0.5 s)',
                'tab:orange'),
-              (res.t >= enter + 0.5, 'after entering', 'tab:blue'))
+              (res.t >= enter + 0.5, 'after first entering: the run leaves the ball again '
+               f"(inside {100 * s['inside_attractor_fraction_after_5s']:.0f} % of t > 5 s)",
+               'tab:blue'))
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.8))
     for ax, log in zip(axes, (False, True)):
         x = np.geomspace(1e-6, 1.0, 400) if log else np.linspace(0.0, 1.0, 400)
-        for radius, label, ls in ((r262, f'ball of eq. (262), r = {r262:.3f}', '--'),
+        for radius, label, ls in ((r262, f'ball of eq. (262), r = sqrt(T1 / (T T2)) = {r262:.3f}'
+                                         ' (printed T = 2, T2 = 1)', '--'),
                                   (r26, 'ball of eq. (A.26), r sqrt(Dmax/Dmin) = '
                                         f'{r26:.3f}', ':')):
             ax.plot(radius * x, radius * np.sqrt(1.0 - x * x), 'k', ls=ls, label=label)
@@ -160,29 +163,36 @@ def _figure_attractor_norm(plt, save, scenarios, doc, radius_name):
 
 def _figures_error_outputs(plt, save, scenarios):
     """Write Figs. 11-14: the output tracking error of each output, every controller."""
-    compare = [('fig2', 'continuous', 'proposed (eq. 163), continuous', 'k', '-', 1.2),
+    compare = [('sliding_mode', 'sampled', 'sliding mode, 1 kHz (drawn first, translucent)',
+                'tab:cyan', '-', 0.6),
+               ('fig2', 'continuous', 'proposed (eq. 163), continuous', 'k', '-', 1.2),
                ('fig2', 'sampled', 'proposed (eq. 163), 1 kHz', 'tab:gray', '--', 1.5),
                ('fuzzy_paper', 'continuous', 'fuzzy, Section 5 (no g(q))', 'tab:red', '-', 1.5),
                ('fuzzy', 'continuous', 'fuzzy + g(q) (package)', 'tab:orange', '-.', 1.2),
                ('lqr', 'continuous', 'LQR (package)', 'tab:green', '-', 1.0),
-               ('pd', 'continuous', 'computed-torque PD (package)', 'tab:purple', ':', 1.2),
-               ('sliding_mode', 'sampled', 'sliding mode, 1 kHz', 'tab:cyan', '-', 0.6)]
-    compare = [c for c in compare if c[0] in scenarios]
+               ('pd', 'continuous', 'computed-torque PD (package)', 'tab:purple', ':', 1.2)]
     for j in range(4):
-        fig, ax = plt.subplots(figsize=(9, 4.5))
-        for name, block, label, color, ls, lw in compare:
-            res = scenarios[name][0][block]
-            err = np.abs(res.output[:, j] - res.reference_position[:, j])
-            ax.semilogy(res.t, np.maximum(err, 1e-17), color=color, ls=ls, lw=lw,
-                        label=label)
-        ax.set_ylim(1e-17, 10.0)
-        ax.set_xlabel('t [s]')
-        ax.set_ylabel(fr'$|\sigma_{j + 1} - y_{j + 1}|$ [rad + rad/s] (floor 1e-17)')
-        ax.set_title(f'Fig. {11 + j} reproduced: output tracking error of output {j + 1}, no '
-                     "disturbance\n(the continuous proposed loop reaches the integrator's "
-                     'noise floor, 1e-16 to 1e-12, within 10 ms)', fontsize=9)
-        ax.grid(alpha=0.3, which='both')
-        ax.legend(fontsize=7, loc='center left', bbox_to_anchor=(1.01, 0.5))
+        fig, axes = plt.subplots(1, 2, figsize=(15, 4.5), sharey=True)
+        for ax, suffix in zip(axes, ('', '_disturbed')):
+            for name, block, label, color, ls, lw in compare:
+                if name + suffix not in scenarios:
+                    continue
+                res = scenarios[name + suffix][0][block]
+                err = np.abs(res.output[:, j] - res.reference_position[:, j])
+                ax.semilogy(res.t, np.maximum(err, 1e-17), color=color, ls=ls, lw=lw,
+                            alpha=0.45 if name == 'sliding_mode' else 1.0, label=label,
+                            zorder=1 if name == 'sliding_mode' else 2)
+            ax.set_ylim(1e-17, 10.0)
+            ax.set_xlabel('t [s]')
+            ax.grid(alpha=0.3, which='both')
+            ax.set_title('no disturbance' if not suffix else "the paper's sin t on x1, x3 "
+                         '(eqs. 111-112; PD and LQR have no disturbed run)', fontsize=9)
+        axes[0].set_ylabel(fr'$|\sigma_{j + 1} - y_{j + 1}|$ [rad + rad/s] (floor 1e-17)')
+        fig.suptitle(f'Fig. {11 + j} reproduced: output tracking error of output {j + 1} (the '
+                     "continuous proposed loop reaches the integrator's noise floor, 1e-16 to "
+                     '1e-12, within 10 ms)', fontsize=9)
+        axes[1].legend(fontsize=7, loc='center left', bbox_to_anchor=(1.01, 0.5))
+        fig.tight_layout()
         save(fig, f'fig{11 + j}_error_output{j + 1}.png')
 
 
@@ -203,7 +213,7 @@ def _figure_chattering(plt, save, scenarios, doc):
     ax.set_xlabel('t - 5 s [ms]')
     ax.set_ylabel(r'$\tau_2$ [N m]')
     ax.set_title('joint-2 torque over 20 ms (no disturbance)', fontsize=9)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.16), ncol=2)
     ax.grid(alpha=0.3)
     names = [n for n in SCENARIOS if n in doc['scenarios']]
     x = np.arange(len(names))
@@ -261,34 +271,53 @@ def _figure_uncertainty(plt, save, scenarios, uncertainty):
     save(fig, 'uncertainty.png')
 
 
+#: bounds.png's panels: (measured, bound names, y label); one unit per panel
+BOUND_PANELS = (
+    ('pointwise', ('pointwise_A20',), r'$\max_i|\sigma_i - y_i|$ [rad + rad/s]'),
+    ('integral', ('integral_A5',), r'$\max_i\int(\sigma_i - y_i)^2 dt$ [(rad + rad/s)$^2$ s]'),
+    ('norm', ('norm_A26',), r'$\|[e;\ \eta]\|$ [rad, rad + rad/s]'),
+    ('J', ('lyapunov_A19', 'lyapunov_216'), r'$J_{lin+non}$ [(rad + rad/s)$^2$]'))
+
+
+def _bound_panels(res, c, alpha, disturbed: bool):
+    """Return {panel: (measured, {bound: curve})} of one run, each in its panel's unit."""
+    e = metrics.output_error(res.q, res.qd, res.reference_position)
+    eta = metrics.position_error(res.q, res.reference_position)
+    j = flma_lyapunov(e, eta, c.k, alpha)
+    norm = metrics.error_norm(e, eta)
+    noise = (res.t - 0.5 * np.sin(2.0 * res.t)) if disturbed else None   # int 2 sin^2
+    rhs = appendix_bounds(c, res.t, float(j[0]), float(norm[0] ** 2), noise)
+    rhs['norm_A26'] = np.sqrt(rhs['norm_A26'])                           # the norm, not its square
+    integral = np.concatenate([np.zeros((1, e.shape[1])), np.cumsum(
+        0.5 * (e[1:] ** 2 + e[:-1] ** 2) * np.diff(res.t)[:, None], axis=0)]).max(axis=1)
+    measured = {'pointwise': np.abs(e).max(axis=1), 'integral': integral, 'norm': norm, 'J': j}
+    return {panel: (measured[panel], {b: rhs[b] for b in names})
+            for panel, names, _ in BOUND_PANELS}
+
+
 def _figure_bounds(plt, save, scenarios, doc):
-    """Write the bounds figure: measured errors and J against the bounds of Theorem 1's proof."""
+    """Write the bounds figure: each of the five bounds of Theorem 1's proof against its run."""
     from flma_ros.theory.theorem1 import BoundConstants as _BC
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    for ax, name in zip(axes, ('fig2', 'fig2_disturbed')):
+    from flma_ros.tools.reproduce.claims import BOUND_LABELS
+    fig, axes = plt.subplots(2, 4, figsize=(18, 7.5))
+    for row, name in zip(axes, ('fig2', 'fig2_disturbed')):
         res = scenarios[name][0]['continuous']
-        entry = doc['bounds'][name]['continuous']
-        c = _BC(**entry['constants'])
-        e = metrics.output_error(res.q, res.qd, res.reference_position)
-        eta = metrics.position_error(res.q, res.reference_position)
-        j = flma_lyapunov(e, eta, c.k, doc['alpha'])
-        noise = (res.t - 0.5 * np.sin(2.0 * res.t)) if SCENARIOS[name][2] else None
-        rhs = appendix_bounds(c, res.t, float(j[0]),
-                              float(np.square(metrics.error_norm(e, eta))[0]), noise)
-        ax.semilogy(res.t, np.abs(e).max(axis=1), 'k',
-                    label=r'measured $\max_i|\sigma_i - y_i|$')
-        ax.semilogy(res.t, rhs['pointwise_A20'], 'k--', label='its bound (A.20)-(A.21)')
-        ax.semilogy(res.t, j, 'tab:blue', label=r'measured $J_{lin+non}$')
-        ax.semilogy(res.t, rhs['lyapunov_A19'], color='tab:blue', ls='--', label='(A.19)')
-        ax.semilogy(res.t, rhs['lyapunov_216'], color='tab:blue', ls=':',
-                    label='(216) integrated')
-        ax.set_xlabel('t [s]')
-        ax.set_ylabel('error [rad + rad/s]; J')
-        ax.set_ylim(1e-18, 100.0)
-        ax.grid(alpha=0.3, which='both')
-        ax.set_title(f'{SCENARIO_LABELS[name]}, continuous\nconstants: {c.source}',
-                     fontsize=9)
-    axes[1].legend(fontsize=7, loc='center left', bbox_to_anchor=(1.01, 0.5))
+        c = _BC(**doc['bounds'][name]['continuous']['constants'])
+        panels = _bound_panels(res, c, doc['alpha'], SCENARIOS[name][2])
+        for ax, (panel, _, ylabel) in zip(row, BOUND_PANELS):
+            measured, bounds = panels[panel]
+            ax.semilogy(res.t, np.maximum(measured, 1e-18), 'k', label='measured')
+            for (bound, curve), ls in zip(bounds.items(), ('--', ':')):
+                ax.semilogy(res.t, curve, color='tab:red', ls=ls, label=BOUND_LABELS[bound])
+            ax.set_xlabel('t [s]')
+            ax.set_ylabel(ylabel, fontsize=8)
+            ax.set_ylim(1e-18, 1e3)
+            ax.grid(alpha=0.3, which='both')
+            ax.legend(fontsize=7, loc='lower left')
+        row[0].set_title(f'{SCENARIO_LABELS[name]}, continuous; constants: {c.source}',
+                         fontsize=9, loc='left')
+    fig.suptitle("The five bounds of Theorem 1's proof as functions of time (eps = 0.01)",
+                 fontsize=10)
     fig.tight_layout()
     save(fig, 'bounds.png')
 
@@ -304,7 +333,8 @@ def _figure_example2(plt, save, ex2, ex2_family):
     axes[0].legend(fontsize=8)
     axes[0].grid(alpha=0.3)
     for eps, run in (ex2_family or {}).items():
-        axes[1].semilogy(run.t, np.maximum(np.abs(run.tracking_error), 1e-17),
+        later = run.t > 0.0            # x(0) = 0 = sin 0: the error is 0 at t = 0 only
+        axes[1].semilogy(run.t[later], np.abs(run.tracking_error[later]),
                          label=f'eps = {eps:g}' + (' (eq. 266)' if eps == 1.0 else ''))
     axes[1].set_xlabel('t [s]')
     axes[1].set_ylabel(r'$|x_1 - \sin t|$')

@@ -8,7 +8,9 @@ MuJoCo, bounds, Theorem 1), the scenario labels and the README block's markers.
 import math
 from pathlib import Path
 
-from flma_ros.tools.reproduce.claims import _e, _g, _ms, claims
+from flma_ros.tools.reproduce.claims import _e, _g, _ms
+from flma_ros.tools.reproduce.claims_audit import verdict_rows
+from flma_ros.tools.reproduce.report_audit import audit_sections
 from flma_ros.tools.reproduce.unknown_plants import MUJOCO_SCENARIOS
 
 
@@ -367,7 +369,8 @@ def write_report(out: Path, doc: dict, files: list):
              'diverges at this rate, see the sampled-data row). Every verdict below is computed '
              'from the numbers in results.json.', '',
              '## Verdicts', '']
-    lines += _table(('claim', 'paper', 'measured', 'verdict'), claims(doc))
+    lines += _table(('claim', 'paper', 'observed', 'guaranteed by Theorem 1', 'verdict'),
+                    verdict_rows(doc))
     lines += ['', '## What the package chooses where the paper is silent', '']
     lines += _table(('topic', 'choice'), CHOICES)
     lines += ['', '## Scenarios, continuous and sampled side by side', '']
@@ -390,6 +393,7 @@ def write_report(out: Path, doc: dict, files: list):
               'above 1 is a violation.', '',
               '## Theorem 1 from its formulas, for both k(eps)', '']
     lines += theorem_rows(doc)
+    lines += [''] + audit_sections(doc)
     sd = doc['sampled_data']
     ex2 = doc['example2']
     lines += ['', '## Sampled data', '',
@@ -420,9 +424,10 @@ README_END = '<!-- reproduce:end -->'
 
 def readme_table(doc: dict) -> str:
     """Return the README's results block: the verdict table, generated from ``doc``."""
-    rows = [(claim, measured, f'**{verdict}**') for claim, _, measured, verdict in claims(doc)]
-    return '\n'.join([README_BEGIN, *_table(('claim of the paper', 'measured', 'verdict'), rows),
-                      README_END])
+    rows = [(claim, measured, guaranteed, f'**{verdict}**')
+            for claim, _, measured, guaranteed, verdict in verdict_rows(doc)]
+    header = ('claim of the paper', 'observed', 'guaranteed by Theorem 1', 'verdict')
+    return '\n'.join([README_BEGIN, *_table(header, rows), README_END])
 
 
 def update_readme(path: Path, doc: dict) -> bool:

@@ -1,0 +1,138 @@
+"""
+REPORT.md's sections of the third audit (issue 26), from the JSON document only.
+
+Theorem 1's noise terms over eps, the bounds of its proof as functions of time, every
+controller with delay, sensor noise and the equal effort limit, the delay stability
+boundary per eps, the baselines' gain sweeps, and the open questions left.
+"""
+
+from flma_ros.tools.reproduce.claims import _e, _g
+from flma_ros.tools.reproduce.claims_audit import CONTROLLER_LABELS
+
+#: What this audit leaves open (issue 26, items 5 and 6 and parts of others).
+OPEN_QUESTIONS = (
+    "Item 5 (the printed model eqs. 26-96, typos included, as the controller's model against "
+    'the true arm): not done; docs/model.md lists the typos, but no run uses the printed '
+    'equations.',
+    'Item 6 (theta_un through the noise channels q_j* of eq. 139, beside the scaled masses): '
+    'not done; the uncertainty rows scale masses and inertias only.',
+    'Item 4 in part: the baselines are tuned over one gain each (documented ranges, the equal '
+    '100 N m limit, the nominal plant at 1 kHz); the proposed law is not retuned (eps and '
+    'alpha stay as in Section 4) and no joint-by-joint gains are tried.',
+    'The ISS row (Definition 2 (i)) is measured from one initial state over five amplitudes '
+    "of the paper's sin t: evidence of a class-K gain there, not a proof of ISS.",
+)
+
+
+def _table(header, rows) -> list:
+    from flma_ros.tools.reproduce.report import _table as table
+    return table(header, rows)
+
+
+def noise_term_rows(doc: dict) -> list:
+    """Return the table of Theorem 1's noise terms over eps."""
+    rows = [(f"{x['eps']:g}", f"{x['k']:.4g}", f"{x['T']:.4g}", f"{x['T2']:.4g}",
+             f"{x['delta_max']:.4g}", f"{x['T1']:.4g}", f"{x['pointwise_A20']:.3g}",
+             f"{x['integral_A5_factor']:.3g}", f"{x['radius_262']:.3g}",
+             f"{x['H11_disturbed']:.3g}") for x in doc['guarantees']['noise_terms']]
+    return _table(('eps', 'k', 'T', 'T2', 'Dmax', 'T1 (sin t)', 'A.20 noise term [rad]',
+                   'A.5 factor', 'radius (262)', 'H11 under sin t'), rows)
+
+
+def bound_curve_rows(doc: dict) -> list:
+    """Return the bounds of the proof against the measured errors at a few times."""
+    rows = []
+    for name, entry in doc['guarantees']['bound_curves'].items():
+        for block, c in entry.items():
+            if 't' not in c:
+                continue
+            for i, t in enumerate(c['t']):
+                rows.append((name if (block, i) == ('continuous', 0) else '',
+                             block if i == 0 else '', f'{t:g}',
+                             _e(c['pointwise_measured'][i]), _e(c['pointwise_bound'][i]),
+                             _e(c['norm_measured'][i]), _e(c['norm_bound'][i])))
+    return _table(('run', 'loop', 't [s]', 'max abs(sigma_i - y_i) [rad]', 'bound A.20-21 [rad]',
+                   '||[e; eta]||', 'bound sqrt(A.26)'), rows)
+
+
+def robustness_rows(doc: dict) -> list:
+    """Return every controller in every case of the robustness runs."""
+    rb = doc['robustness']
+    rows = []
+    for name, cases in rb['controllers'].items():
+        for i, (case, m) in enumerate(cases.items()):
+            rows.append((CONTROLLER_LABELS[name] if i == 0 else '', case,
+                         _e(m['output_error_peak_after_5s']), _e(m['eta_peak_after_5s']),
+                         f"{m['torque_peak']:.4g}", _e(m['hf_rms']),
+                         _g(m['reversals_per_s'], 4), 'yes' if m['diverged'] else 'no'))
+    return _table(('controller', 'case', 'abs(sigma - y) after 5 s', 'abs(theta - y) after 5 s',
+                   'peak torque [N m]', 'torque > 50 Hz [N m RMS]', 'reversals [1/s]',
+                   'diverged'), rows)
+
+
+def boundary_rows(doc: dict) -> list:
+    """Return the delay stability boundary per eps: theory and measured."""
+    rows = [(f"{x['eps']:g}", str(x['theory']),
+             str(x['measured']) if x['measured'] is not None else x['measured_note'],
+             ', '.join(f'd = {d}: {r:.5g}' for d, r in x['spectral_radius'].items()),
+             f"{x['tried'][0]}..{x['tried'][1]}") for x in doc['robustness']['delay_boundary']]
+    return _table(('eps', 'theory [periods]', 'measured [periods]',
+                   'spectral radius of z^(d+1) - z^d + K T', 'delays run'), rows)
+
+
+def tuning_rows(doc: dict) -> list:
+    """Return the baselines' gain sweeps under the equal effort limit."""
+    rows = []
+    for name, t in doc['robustness']['tuning'].items():
+        for i, r in enumerate(t['runs']):
+            n, d = r['effort_limit'], r['effort_limit_sin_t']
+            rows.append((CONTROLLER_LABELS[name] if i == 0 else '',
+                         t['setting'] if i == 0 else '', f"{r['value']:g}"
+                         + (' (best)' if r['value'] == t['best']['value'] else ''),
+                         _e(n['output_error_peak_after_5s']), _e(n['eta_peak_after_5s']),
+                         _e(d['output_error_peak_after_5s']), _e(d['eta_peak_after_5s']),
+                         f"{max(n['torque_peak'], d['torque_peak']):.4g}",
+                         'yes' if n['diverged'] or d['diverged'] else 'no'))
+    return _table(('baseline', 'setting', 'value', 'sigma after 5 s', 'theta after 5 s',
+                   'sigma, sin t', 'theta, sin t', 'peak torque [N m]', 'diverged'), rows)
+
+
+def audit_sections(doc: dict) -> list:
+    """Return the lines of the audit's sections of REPORT.md."""
+    rb = doc['robustness']
+    meanings = '; '.join(f"{CONTROLLER_LABELS[n]}: {t['setting']} ({t['meaning']})"
+                         for n, t in rb['tuning'].items())
+    return [
+        "## What Theorem 1 guarantees over eps (k = 20000 sqrt(eps), sin t's T1)", '',
+        *noise_term_rows(doc), '',
+        'T, T2, Dmax from the formulas without disturbance (the most the theorem can give: a '
+        'disturbance only lowers H11); T1 = (m + 1) / 22 sup ||theta||^2 of sin t. Below eps = '
+        '1e-4, k gamma / 2 < omega_1 = 1, so T2 = k gamma / 2 and Dmax = 1: the noise term grows'
+        ' as eps^(-1/2). Under sin t itself H11 < 0 and none of these is a guarantee.', '',
+        "## Bounds of Theorem 1's proof as functions of time (eps = 0.01)", '',
+        *bound_curve_rows(doc), '',
+        'The largest ratio over t > 0 (the bounds table above) is reached at the first sample, '
+        'so it depends on the grid; the values here are the bounds themselves. Constants as in '
+        'the bounds table (the formulas without disturbance, printed T = 2, T2 = 1 under sin '
+        't). Ratio at t = 0 of the pointwise bound: '
+        + ', '.join(f"{n} {b}: {_g(c['pointwise_ratio_t0'], 3)}"
+                    for n, e in doc['guarantees']['bound_curves'].items()
+                    for b, c in e.items() if 'pointwise_ratio_t0' in c) + '.', '',
+        '## Every controller with delay, sensor noise and an equal effort limit '
+        f"({1e-3 / rb['period']:g} kHz)", '',
+        *robustness_rows(doc), '',
+        'Cases: ideal; delay_1: one period between sampling and acting; velocity_noise: '
+        f"N(0, {rb['velocity_noise']:g}^2) rad/s on theta' as the controller sees it (seed "
+        f"{rb['noise_seed']}); effort_limit: torques clipped at {rb['effort_limit']:g} N m by "
+        "the loop; effort_limit_sin_t: the same with the paper's sin t. The batch simulator "
+        '(flma_ros.sim.batch), the model plant, x(0) of eq. (160), 10 s.', '',
+        '## Delay stability boundary of the proposed law', '', *boundary_rows(doc), '',
+        'Theory: control.sampling.sigma_loop_delay_limit (exact gain). Measured: the arm run '
+        'with every delay of the range for 3 s; a delay is unstable when max abs(sigma - y) over'
+        ' the last third exceeds 1.5 times that over the middle third (and 1e-9), or the run '
+        'diverges.', '',
+        f"## Baselines' gains at the equal effort limit ({rb['effort_limit']:g} N m)", '',
+        *tuning_rows(doc), '',
+        f'Ranges: {meanings}. Best: the smallest max abs(theta - y) after 5 s under sin t, '
+        'then without it, then sigma.', '',
+        '## Open questions', '', *[f'- {q}' for q in OPEN_QUESTIONS]]
