@@ -53,7 +53,7 @@ def report():
 
 @pytest.fixture(scope='module')
 def rows(report):
-    """Return {claim: (paper, measured, verdict)} from REPORT.md's verdict table."""
+    """Return {claim: (paper, observed, guaranteed, verdict)} from REPORT.md's verdict table."""
     table = report.split('## Verdicts', 1)[1].split('\n## ', 1)[0]
     out = {}
     for line in table.splitlines()[4:]:
@@ -65,7 +65,7 @@ def rows(report):
 
 def verdict(rows, start):
     (claim,) = [c for c in rows if c.startswith(start)]
-    return rows[claim][2]
+    return rows[claim][3]
 
 
 # -- docs/results is generated, current, and from a known commit -----------------------------
@@ -187,7 +187,11 @@ def test_every_verdict_row_is_checked_here(rows):
                'Unmodelled dynamics',
                'Proposed converges faster', 'Avoids torque chattering', '"Globally"',
                'eps = 0.01 with the printed gain', 'Example 2', 'Superior to the singular',
-               'Takes the place of LQR', 'Takes the place of the posture-energy')
+               'Takes the place of LQR', 'Takes the place of the posture-energy',
+               'The noise term of the bound', 'The convergence rate is adjustable',
+               'Avoids chattering with one period', 'Avoids chattering with sensor noise',
+               'Delay the proposed law tolerates', 'Superior at equal effort',
+               'Contribution (iii)', 'Contribution (iv)', 'Definition 2 (i)')
     assert len(rows) == len(checked)
     for claim in rows:
         assert sum(claim.startswith(c) for c in checked) == 1, claim
@@ -294,7 +298,7 @@ def test_almost_disturbance_decoupling_holds_for_sigma_not_theta(doc, rows):
         floor, rel=0.01)
     # the effect scales as eps^p: p = log(amplitude ratio) / log(eps ratio); for sigma
     # sqrt(K1^2 + 1) / sqrt(K2^2 + 1) with K = 50, 5000 gives p = 1.00
-    _, measured, result = rows[[c for c in rows if c.startswith('Almost disturbance')][0]]
+    _, measured, _, result = rows[[c for c in rows if c.startswith('Almost disturbance')][0]]
     p_sigma = math.log(math.hypot(50, 1) / math.hypot(5000, 1)) / math.log(0.01)
     assert f'eps^{p_sigma:.2f}' in measured and p_sigma == pytest.approx(1.0, abs=1e-3)
     assert result == 'holds for sigma, does not hold for theta'
@@ -435,7 +439,7 @@ def test_decoupling_survives_is_the_model_plant_measure(doc, rows):
         return math.log(runs['fig2_disturbed'][key] / runs['fig3_disturbed'][key]) / math.log(0.01)
 
     p_sigma, p_theta = p(ml, 'output_error_peak_after_5s'), p(ml, 'eta_peak_after_5s')
-    _, measured, result = rows[[c for c in rows if c.startswith('Unmodelled dynamics')][0]]
+    _, measured, _, result = rows[[c for c in rows if c.startswith('Unmodelled dynamics')][0]]
     assert f'eps^{p_sigma:.2f}' in measured and f'eps^{p_theta:.2f}' in measured
     assert f"eps^{p(model, 'output_error_peak_after_5s'):.2f}" in measured
     # sigma's amplitude shrinks with eps on MuJoCo (p > 0); theta's does not (1/sqrt(2) limit)
@@ -551,7 +555,10 @@ def test_globally_means_the_box(doc, rows):
     assert doc['monte_carlo_continuous']['n'] == 20
     assert doc['monte_carlo_continuous']['converged_fraction'] == 1.0
     assert verdict(rows, '"Globally"') == \
+        'the nominal continuous loop: global (proven, see guaranteed); the sampled loop: ' \
         'every sampled state in the box converged (a box, not "global")'
+    (claim,) = [c for c in rows if c.startswith('"Globally"')]
+    assert rows[claim][2].startswith('for the nominal continuous loop, global convergence')
 
 
 def test_printed_gain_under_zero_order_hold(doc, rows):
@@ -619,3 +626,198 @@ def test_the_offset_term_row_removes_what_the_paper_law_leaves(doc):
              'mujoco.offset_term.runs.0.01')
     assert block['rate'] == rerun['rate'] and doc['scenarios']['fig2']['settings'].get(
         'integral') is None                    # the paper's scenarios run without the term
+
+
+# -- issue 26: observed against guaranteed, delay, noise, equal effort, tuning ------------------
+
+def _row(rows, start):
+    (claim,) = [c for c in rows if c.startswith(start)]
+    return rows[claim]
+
+
+def test_noise_term_of_the_bound_does_not_vanish_with_eps(doc, rows):
+    # sin t on x1, x3: sup ||theta||^2 = 2, T1 = (m + 1) / 22 * 2 (eq. 255); gamma = P =
+    # 1 / (2 alpha) = 0.01 and k = 20000 sqrt(eps): k gamma / 2 = 100 sqrt(eps). For eps >= 1e-4
+    # Dmax = k gamma / 2, T2 = 1 and T = 2 (H11 = 16 alpha_x = 2, H22 = 1 / (eps gamma) large):
+    # the noise term sqrt(2 Dmax T1 / (k gamma T T2)) = sqrt(T1 / 2); below, Dmax = 1,
+    # T2 = k gamma / 2: sqrt(T1 / (20000 eps))
+    t1 = 5.0 / 22.0 * 2.0
+    for x in doc['guarantees']['noise_terms']:
+        eps = x['eps']
+        half_k_gamma = 100.0 * math.sqrt(eps)
+        t2, dmax = min(1.0, half_k_gamma), max(1.0, half_k_gamma)
+        expected = math.sqrt(2.0 * dmax * t1 / (2.0 * half_k_gamma * 2.0 * t2))
+        assert x['T1'] == pytest.approx(t1, rel=1e-12)
+        assert x['pointwise_A20'] == pytest.approx(expected, rel=1e-3), eps
+        assert x['radius_262'] == pytest.approx(math.sqrt(t1 / (2.0 * t2)), rel=1e-3)
+        assert x['integral_A5_factor'] == pytest.approx(5.0 / (22.0 * 2.0 * t2), rel=1e-3)
+        # phi_eta = [e1, e2] (eqs. 111-112, 135-138): H11 = 2 - (121/22) 4 ||phi_eta||^2 = -20
+        assert x['H11_disturbed'] == pytest.approx(-20.0) and not x['conditions_met_disturbed']
+    flat = [x['pointwise_A20'] for x in doc['guarantees']['noise_terms'] if x['eps'] >= 1e-4]
+    assert max(flat) == pytest.approx(math.sqrt(t1 / 2.0), rel=1e-3)     # 0.477
+    assert math.sqrt(t1 / 2.0) == pytest.approx(0.4767, abs=1e-4)
+    assert math.sqrt(t1 / (20000.0 * 1e-5)) == pytest.approx(1.5076, abs=1e-4)
+    _, observed, guaranteed, result = _row(rows, 'The noise term of the bound')
+    assert '0.477 for 1e-4 <= eps <= 1, 1.51 at 1e-5, 4.77 at 1e-6' in guaranteed
+    assert 'H11 = -20' in guaranteed
+    # the observed amplitude is e' = -(alpha/eps) e + sin t's, 1 / hypot(alpha/eps, 1)
+    assert f'{1.0 / math.hypot(5000.0, 1.0):.2e}' in observed
+    assert result.startswith('does not hold: the guaranteed noise term grows')
+    assert '0.477' in _row(rows, 'Almost disturbance')[2]
+
+
+def _lambda_min(a, b, c):
+    return 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
+
+
+def test_the_rate_product_is_at_most_2_for_every_eps_and_k(doc, rows):
+    rc = doc['guarantees']['rate_ceiling']
+    best = 0.0
+    for eps in rc['eps']:
+        for k_gain in rc['k_gain']:
+            k, gamma = k_gain * math.sqrt(eps), 0.01
+            # no disturbance: H11 = 16 alpha_x = 2, H12 = -omega3 M / sqrt(2 k omega1 gamma)
+            # (eq. 214), H22 = 1 / (eps gamma_max) (eq. 215 with phi_xi = 0)
+            big_t = _lambda_min(2.0, -2.0 / math.sqrt(2.0 * k * gamma), 1.0 / (eps * gamma))
+            product = big_t * min(1.0, 0.5 * k * gamma)
+            assert product <= 2.0 + 1e-12
+            best = max(best, product)
+    assert rc['max_TT2'] == pytest.approx(best, rel=1e-9) and rc['ceiling'] == 2.0
+    assert rc['max_rate_260'] <= 2.0
+    _, observed, guaranteed, result = _row(rows, 'The convergence rate is adjustable')
+    assert 'T T2 <= 2' in guaranteed
+    assert result.startswith('does not hold: T T2 cannot exceed 2')
+    assert observed.replace('\\|', '|').startswith(
+        'measured rate of ||[e; eta]||: 1 (eps = 0.01), 1 (eps = 1)')
+
+
+def test_one_period_of_delay_rings_at_the_root_of_z2_z_kt(doc, rows):
+    rb = doc['robustness']
+    kt = 1.0 - math.exp(-ALPHA * T / 0.01)                 # the exact gain times T
+    # z^2 - z + K T = 0 with K T > 1/4: |z| = sqrt(K T), cos(angle) = 1 / (2 sqrt(K T))
+    assert rb['ringing']['spectral_radius'] == pytest.approx(math.sqrt(kt), rel=1e-9)
+    freq = math.acos(0.5 / math.sqrt(kt)) / (2.0 * math.pi * T)
+    assert rb['ringing']['frequency_hz'] == pytest.approx(freq, rel=1e-9)
+    assert round(freq) == 166 and round(math.sqrt(kt), 4) == 0.9966
+    ctl = rb['controllers']
+    for name, cases in ctl.items():
+        assert set(cases) == set(rb['cases']), name
+        assert not any(c['diverged'] for c in cases.values()), name
+    prop, sm = ctl['proposed_eps0.01'], ctl['sliding_mode']
+    assert prop['delay_1']['hf_rms'] > sm['ideal']['hf_rms'] > 1e3 * prop['ideal']['hf_rms']
+    _, observed, _, result = _row(rows, 'Avoids chattering with one period')
+    assert f"proposed eps = 0.01 {prop['delay_1']['hf_rms']:.3g}" in observed
+    assert result.startswith('does not hold against the smooth baselines, holds against '
+                             'sliding mode')
+
+
+def test_velocity_noise_reaches_the_torque_through_the_sigma_gain(doc, rows):
+    # seen sigma = q + q' + n: the command changes by -K D(q) n, and the held period leaves
+    # e[k] = -K T n[k-1] + ...: tau_i ~ K sum_j D_ij (n_j[k] - n_j[k-1]) (K T = 1 - exp(-5)).
+    # Differenced white noise of variance 2 s^2 has the share
+    # int_50^500 sin^2(pi f T) df / int_0^500 sin^2(pi f T) df of its power above 50 Hz.
+    rb = doc['robustness']
+    s = rb['velocity_noise']
+    k = (1.0 - math.exp(-ALPHA * T / 0.01)) / T
+    d = MODEL.inertia(np.full(4, Y))
+    f = np.linspace(0.0, 500.0, 200001)
+    power = np.sin(np.pi * f * T) ** 2
+    share = power[f >= 50.0].sum() / power.sum()
+    expected = k * s * math.sqrt(2.0 * share) * np.sqrt((d ** 2).sum(axis=1)).max()
+    measured = rb['controllers']['proposed_eps0.01']['velocity_noise']['hf_rms']
+    assert measured == pytest.approx(expected, rel=0.15)
+    _, observed, _, result = _row(rows, 'Avoids chattering with sensor noise')
+    assert f'proposed eps = 0.01 {measured:.3g}' in observed
+    assert result.startswith('does not hold against the smooth baselines')
+
+
+def test_delay_boundary_theory_and_measured(doc, rows):
+    b = doc['robustness']['delay_boundary']
+    assert [x['eps'] for x in b] == [0.01, 0.03, 0.1, 0.3, 1.0]
+    for x in b:
+        kt = 1.0 - math.exp(-ALPHA * T / x['eps'])
+        # e[k+1] = e[k] - K T e[k-d] is stable iff K T < 2 sin(pi / (2 (2d + 1)))
+        d = 0
+        while kt < 2.0 * math.sin(math.pi / (2.0 * (2 * (d + 1) + 1))):
+            d += 1
+        assert x['theory'] == d and x['measured'] == d, x
+        # the arm diverges (or grows) at every delay above it that was run
+        assert x['unstable_delays'] == list(range(d + 1, x['tried'][1] + 1))
+    assert (b[0]['theory'], b[-1]['theory']) == (1, 31)
+    assert _row(rows, 'Delay the proposed law tolerates')[3] == \
+        'fact: theory and measurement agree'
+
+
+def test_equal_effort_and_the_baselines_best_tuning(doc, rows):
+    rb = doc['robustness']
+    lim = rb['effort_limit']
+    for name, cases in rb['controllers'].items():
+        for case in ('effort_limit', 'effort_limit_sin_t'):
+            assert cases[case]['torque_peak'] <= lim * (1 + 1e-12), (name, case)
+    for name, t in rb['tuning'].items():
+        assert [r['value'] for r in t['runs']] == t['values']
+
+        def score(r):
+            d, n = r['effort_limit_sin_t'], r['effort_limit']
+            return (d['diverged'] or n['diverged'], d['eta_peak_after_5s'],
+                    n['eta_peak_after_5s'])
+        assert t['best']['value'] == min(t['runs'], key=score)['value'], name
+        for r in t['runs']:
+            assert max(r['effort_limit']['torque_peak'],
+                       r['effort_limit_sin_t']['torque_peak']) <= lim * (1 + 1e-12)
+    # computed-torque PD under sin t on x1: e'' + kd e' + kp e = cos t + kd sin t, so the late
+    # amplitude of theta - y is sqrt(1 + kd^2) / |kp - 1 + j kd| (kd = 2 sqrt(kp)), where the
+    # limit no longer acts
+    for r in rb['tuning']['pd']['runs']:
+        kp = r['value']
+        kd = 2.0 * math.sqrt(kp)
+        if kp <= 6400.0:
+            assert r['effort_limit_sin_t']['eta_peak_after_5s'] == pytest.approx(
+                math.hypot(1.0, kd) / math.hypot(kp - 1.0, kd), rel=0.02), kp
+    prop = rb['controllers']['proposed_eps0.01']['effort_limit_sin_t']['eta_peak_after_5s']
+    beaten = [n for n, t in rb['tuning'].items()
+              if t['best']['effort_limit_sin_t']['eta_peak_after_5s'] < prop]
+    result = _row(rows, 'Superior at equal effort')[3]
+    assert ('PD' in result) == ('pd' in beaten) and result.startswith('does not hold') == \
+        bool(beaten)
+
+
+def test_contribution_rows_and_iss(doc, rows):
+    assert _row(rows, 'Contribution (iii)')[3] == \
+        'holds for "no HJ equation" (by construction); stability: see "Globally"'
+    assert _row(rows, 'Contribution (iv)')[3] == 'cannot be tested'
+    iss = doc['guarantees']['iss']['runs']
+    # eta' = -eta + e + a sin t on joints 1 and 2 with e -> 0: each a / sqrt(2) sin(t - pi/4)
+    # in phase, so ||[e; eta]|| peaks at a
+    for r in iss:
+        assert not r['diverged']
+        if r['amplitude'] > 0:
+            assert r['ultimate_bound_after_5s'] == pytest.approx(r['amplitude'], rel=0.01)
+    assert _row(rows, 'Definition 2 (i)')[3].startswith('holds on the tested amplitudes')
+
+
+def test_bounds_as_functions_of_time(doc):
+    c = doc['guarantees']['bound_curves']['fig2']['continuous']
+    # J0 = 4 E0^2 + k P 4 E0^2 / 2 with k = 2000, P = 0.01: 44 E0^2; the pointwise bound
+    # sqrt(2 J0 / (k gamma)) exp(-rate t / 2), rate = T T2 / Dmax = 2 / 10 (T1 = 0 here)
+    first = math.sqrt(2.0 * 44.0 * E0 ** 2 / 20.0)
+    for t, bound in zip(c['t'], c['pointwise_bound']):
+        assert bound == pytest.approx(first * math.exp(-0.1 * t), rel=1e-4), t
+    for key in ('pointwise', 'norm'):
+        assert all(m <= b for m, b in zip(c[f'{key}_measured'], c[f'{key}_bound']))
+    # the supremum of the ratio as t -> 0+: E0 over the bound's first term, 0.477
+    assert c['pointwise_ratio_t0'] == pytest.approx(E0 / first, rel=1e-6)
+    assert E0 / first == pytest.approx(0.477, abs=1e-3)
+
+
+def test_the_current_code_reproduces_the_audit_entries(doc):
+    from flma_ros.tools.reproduce import guarantees, robustness
+    setup = reproduce.Setup()
+    _compare(json.loads(json.dumps(guarantees.noise_terms(setup.alpha, setup.k_gain))),
+             doc['guarantees']['noise_terms'], 'guarantees.noise_terms')
+    _compare(json.loads(json.dumps(guarantees.rate_ceiling(setup.alpha))),
+             doc['guarantees']['rate_ceiling'], 'guarantees.rate_ceiling')
+    _compare(json.loads(json.dumps(robustness.delay_boundary(setup, 0.01))),
+             doc['robustness']['delay_boundary'][0], 'robustness.delay_boundary[0]')
+    _compare(json.loads(json.dumps(robustness.ringing(setup))), doc['robustness']['ringing'],
+             'robustness.ringing')
