@@ -191,7 +191,8 @@ def test_every_verdict_row_is_checked_here(rows):
                'The noise term of the bound', 'The convergence rate is adjustable',
                'Avoids chattering with one period', 'Avoids chattering with sensor noise',
                'Delay the proposed law tolerates', 'Superior at equal effort',
-               'Contribution (iii)', 'Contribution (iv)', 'Definition 2 (i)')
+               'Contribution (iii)', 'Contribution (iv)', 'Definition 2 (i)',
+               "Model uncertainty in the paper's own channel")
     assert len(rows) == len(checked)
     for claim in rows:
         assert sum(claim.startswith(c) for c in checked) == 1, claim
@@ -821,3 +822,20 @@ def test_the_current_code_reproduces_the_audit_entries(doc):
              doc['robustness']['delay_boundary'][0], 'robustness.delay_boundary[0]')
     _compare(json.loads(json.dumps(robustness.ringing(setup))), doc['robustness']['ringing'],
              'robustness.ringing')
+
+
+def test_uncertainty_in_the_papers_own_channel(doc, rows):
+    cu = doc['guarantees']['channel_uncertainty']
+    d = cu['theta_un']
+    # H11 = 2 - (121/22) omega3^2 ||phi_eta||^2 with phi_eta = [e1, e2] for q1*, q2* (x1, x3):
+    # -20 whatever the size of theta_un; 2 on the acceleration rows (phi_eta = 0)
+    assert all(h == pytest.approx(2.0 - 121.0 / 22.0 * 4.0) for h in cu['H11_by_size'].values())
+    assert cu['H11_acceleration_rows'] == pytest.approx(2.0)
+    for r in cu['runs']:
+        k = (1.0 - math.exp(-ALPHA * T / r['eps'])) / T        # the exact gain
+        # held period: e[k+1] = e[k] - K T e[k] + d T settles at d / K; eta' = -eta + e + d
+        assert r['gain'] == pytest.approx(k, rel=1e-12)
+        assert r['sigma_final'] == pytest.approx(d / k, rel=1e-3), r['eps']
+        assert r['eta_final'] == pytest.approx(d + d / k, rel=2e-3), r['eps']
+    result = _row(rows, "Model uncertainty in the paper's own channel")[3]
+    assert result == 'holds for sigma (offset proportional to 1 / K), not for theta (offset d)'

@@ -8,8 +8,8 @@ differed from it; ``build`` runs every scenario and check of the other modules.
 from flma_ros.theory.theorem1 import (ACCELERATION_CHANNELS, channel_matrix,
                                       flma_theorem_channels, K_GAIN_EQ_203, K_GAIN_SECTION_4)
 from flma_ros.tools.provenance import git_state, versions
-from flma_ros.tools.reproduce.guarantees import (bound_curves, iss_runs, noise_terms,
-                                                 rate_ceiling)
+from flma_ros.tools.reproduce.guarantees import (bound_curves, channel_uncertainty, iss_runs,
+                                                 noise_terms, rate_ceiling)
 from flma_ros.tools.reproduce.jobs import Jobs
 from flma_ros.tools.reproduce.robustness import robustness_block, robustness_jobs
 from flma_ros.tools.reproduce.scenarios import (_integrator, DURATION, MASS_FACTORS,
@@ -46,6 +46,7 @@ def _jobs(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int) -> Job
     arm7_jobs(setup, jobs)
     robustness_jobs(setup, jobs, DURATION)
     jobs.add('iss', iss_runs, setup, cost=3.0)
+    jobs.add('channel_uncertainty', channel_uncertainty, setup, cost=2.0)
     return jobs
 
 
@@ -98,6 +99,7 @@ def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20,
         'noise_terms': noise_terms(setup.alpha, setup.k_gain),
         'rate_ceiling': rate_ceiling(setup.alpha),
         'iss': runs['iss'],
+        'channel_uncertainty': runs['channel_uncertainty'],
         'bound_curves': {name: {block: bound_curves(scenarios[name][0][block],
                                                     doc['bounds'][name][block], setup)
                                 for block in ('continuous', 'sampled')}

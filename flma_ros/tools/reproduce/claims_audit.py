@@ -201,8 +201,27 @@ def _rows_contributions(doc) -> list:
          else 'does not hold on the tested amplitudes') + ': measured on one initial state')]
 
 
-AUDIT_GROUPS = (_row_noise_term, _row_rate, _row_delay_noise, _row_boundary, _row_effort,
-                _rows_contributions)
+def _row_channel_uncertainty(doc) -> tuple:
+    cu = doc['guarantees']['channel_uncertainty']
+    runs = {f"{r['eps']:g}": r for r in cu['runs']}
+    sizes = ', '.join(f'{k}: {v:.3g}' for k, v in cu['H11_by_size'].items())
+    bounded = not any(r['diverged'] for r in cu['runs'])
+    return ("Model uncertainty in the paper's own channel (theta_un on q1*, q2*, eq. 139)",
+            'tracking errors stay small', f"constant theta_un = {cu['theta_un']:g} rad/s on x1, "
+            f"x3 (1 kHz, 10 s): abs(sigma - y) = {_e(runs['0.01']['sigma_final'])} (eps = 0.01),"
+            f" {_e(runs['1']['sigma_final'])} (eps = 1), d / K with K the sigma gain; abs(theta -"
+            f" y) = {_g(runs['0.01']['eta_final'], 4)}, {_g(runs['1']['eta_final'], 4)}: eta' = "
+            "-eta + e + d leaves d; the package's scaled masses ('Robust to model uncertainty') "
+            'enter on the acceleration rows instead',
+            f'H11 by the size of theta_un: {sizes}: it depends on the channel, not the size '
+            f"(on the acceleration rows: {cu['H11_acceleration_rows']:g}), so the requirement "
+            "fails for every theta_un in the paper's own channel",
+            ('holds for sigma (offset proportional to 1 / K), not for theta (offset d)'
+             if bounded else 'does not hold: a run diverged'))
+
+
+AUDIT_GROUPS = (_row_channel_uncertainty, _row_noise_term, _row_rate, _row_delay_noise,
+                _row_boundary, _row_effort, _rows_contributions)
 
 
 def verdict_rows(doc: dict) -> list:

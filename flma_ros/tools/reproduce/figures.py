@@ -213,7 +213,7 @@ def _figure_chattering(plt, save, scenarios, doc):
     ax.set_xlabel('t - 5 s [ms]')
     ax.set_ylabel(r'$\tau_2$ [N m]')
     ax.set_title('joint-2 torque over 20 ms (no disturbance)', fontsize=9)
-    ax.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.16), ncol=2)
+    ax.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.3), ncol=2)
     ax.grid(alpha=0.3)
     names = [n for n in SCENARIOS if n in doc['scenarios']]
     x = np.arange(len(names))

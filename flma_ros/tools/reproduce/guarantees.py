@@ -5,7 +5,8 @@ The noise terms of the bounds (A.20 pointwise, A.5 integral, eq. 262 radius) ove
 with k = k_gain sqrt(eps) (eq. 203); the ceiling on the rate product T T2 over a grid
 of eps and k (T = gamma_min(H) <= H11 = 16 alpha_x, T2 <= omega_1); the bounds of the
 proof as functions of time for the committed runs (``bound_curves``); and the runs of
-Definition 2's ISS property (i): the ultimate error against the disturbance's size.
+Definition 2's ISS property (i): the ultimate error against the disturbance's size; and
+theta_un entering through the paper's own channel q_j* (eq. 139).
 Owns results.json's ``guarantees`` entry.
 """
 
@@ -13,9 +14,11 @@ import math
 
 from flma_ros import metrics
 from flma_ros.sim.batch import BatchRuns, simulate_batch
+from flma_ros.sim.batch_model import PerRunGains
 from flma_ros.sim.disturbance import Disturbance
 from flma_ros.sim.loop_effects import LoopEffects, run_keys
-from flma_ros.theory.theorem1 import flma_theorem, LyapunovConstants
+from flma_ros.theory.theorem1 import (channel_matrix, flma_theorem, flma_theorem_channels,
+                                      LyapunovConstants)
 import numpy as np
 
 #: eps of the noise-term table (Section 4's k = 20000 sqrt(eps) throughout).
@@ -135,3 +138,49 @@ def iss_runs(setup) -> dict:
         out.append({'amplitude': float(a), 'diverged': bool(r.diverged),
                     'ultimate_bound_after_5s': metrics.ultimate_bound(r.t, norm, 5.0)})
     return {'eps': 0.01, 'duration': ISS_DURATION, 'runs': out}
+
+
+#: theta_un in the paper's own channel (eq. 139): a constant model error of this size
+#: [rad/s] on the rows x1, x3 of q1*, q2* (the rows of eqs. 111-112), eps of the runs
+CHANNEL_UNCERTAINTY = 0.2
+CHANNEL_EPS = (0.01, 1.0)
+
+
+def channel_uncertainty(setup) -> dict:
+    """
+    Return theta_un entering through q1*, q2* (eq. 139): the theorem and the 1 kHz runs.
+
+    The paper lets theta_un share the noise channels; with a constant theta_un = d on x1,
+    x3, e' = -K e + d and eta' = -eta + e + d settle at e = d / K and eta = d + e. The
+    theorem's H11 = 16 alpha_x - (121/22) omega3^2 ||phi_eta||^2 / omega1 does not depend
+    on the size of theta_un, only on its channel: -20 here for any d, 2 on the
+    acceleration rows where the package's scaled masses enter.
+    """
+    d = CHANNEL_UNCERTAINTY
+    channel = Disturbance(d, 0.0, 0.5 * math.pi, (0, 2))        # d sin(pi/2): constant
+    theorem = {f'{size:g}': flma_theorem_channels(channel_matrix((0, 2)), size * math.sqrt(2.0),
+                                                  0.01, setup.alpha, setup.k_gain).H11
+               for size in (1e-6, d, 10.0)}
+    n = len(CHANNEL_EPS)
+    laws = [setup.controller_for('feedback_linearization', eps) for eps in CHANNEL_EPS]
+    runs = BatchRuns(np.tile(setup.q0, (n, 1)), np.tile(setup.qd0, (n, 1)),
+                     LoopEffects(run_keys(0, range(n)), setup.model.n_joints),
+                     disturbance_amplitude=np.full(n, d))
+    result = simulate_batch(PerRunGains.from_controllers(laws), setup.reference, setup.model,
+                            runs, ISS_DURATION, setup.period, setup.substeps, channel,
+                            metrics=('diverged',), record=True)
+    out = []
+    for i, (eps, law) in enumerate(zip(CHANNEL_EPS, laws)):
+        r = result.run(i)
+        y = r.reference_position
+        e = metrics.output_error(r.q, r.qd, y)
+        eta = metrics.position_error(r.q, y)
+        out.append({'eps': eps, 'gain': float(law.describe()['gain'][0]),
+                    'diverged': bool(r.diverged),
+                    'sigma_final': float(np.abs(e[-1]).max()),
+                    'eta_final': float(np.abs(eta[-1]).max()),
+                    'theta_un_sup': d * math.sqrt(2.0)})
+    return {'theta_un': d, 'channels': [0, 2], 'H11_by_size': theorem,
+            'H11_acceleration_rows': flma_theorem_channels(
+                channel_matrix((1, 3, 5, 7)), d, 0.01, setup.alpha, setup.k_gain).H11,
+            'runs': out}

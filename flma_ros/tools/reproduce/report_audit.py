@@ -14,8 +14,8 @@ OPEN_QUESTIONS = (
     "Item 5 (the printed model eqs. 26-96, typos included, as the controller's model against "
     'the true arm): not done; docs/model.md lists the typos, but no run uses the printed '
     'equations.',
-    'Item 6 (theta_un through the noise channels q_j* of eq. 139, beside the scaled masses): '
-    'not done; the uncertainty rows scale masses and inertias only.',
+    "Item 6 in part: theta_un in the paper's channel is one constant (0.2 rad/s on x1, x3); "
+    'no state-dependent theta_un on those channels is run.',
     'Item 4 in part: the baselines are tuned over one gain each (documented ranges, the equal '
     '100 N m limit, the nominal plant at 1 kHz); the proposed law is not retuned (eps and '
     'alpha stay as in Section 4) and no joint-by-joint gains are tried.',
