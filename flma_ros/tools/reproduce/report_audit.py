@@ -97,6 +97,14 @@ def tuning_rows(doc: dict) -> list:
                    'sigma, sin t', 'theta, sin t', 'peak torque [N m]', 'diverged'), rows)
 
 
+def _edges(tuning: dict) -> str:
+    """Return a sentence naming the baselines whose best gain is an end of its range."""
+    edge = [CONTROLLER_LABELS[n] for n, t in tuning.items()
+            if t['best']['value'] in (t['values'][0], t['values'][-1])]
+    return (f" At an end of its range (a wider range might do better): {', '.join(edge)}."
+            if edge else '')
+
+
 def audit_sections(doc: dict) -> list:
     """Return the lines of the audit's sections of REPORT.md."""
     rb = doc['robustness']
@@ -134,5 +142,5 @@ def audit_sections(doc: dict) -> list:
         f"## Baselines' gains at the equal effort limit ({rb['effort_limit']:g} N m)", '',
         *tuning_rows(doc), '',
         f'Ranges: {meanings}. Best: the smallest max abs(theta - y) after 5 s under sin t, '
-        'then without it, then sigma.', '',
+        'then without it, then sigma.' + _edges(rb['tuning']), '',
         '## Open questions', '', *[f'- {q}' for q in OPEN_QUESTIONS]]
