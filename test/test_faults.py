@@ -229,6 +229,9 @@ def test_a_late_answer_makes_the_plant_resend_and_the_bag_holds_every_state_once
     peer.node.create_subscription(JointState, '/joint_states', answer, LOOP_DEPTH)
     peer.listen('/diagnostics', DiagnosticArray)
     monitor = processes.start('monitor', f'bag_path:={bag}')
+    # the monitor's reader of the commands matched before any is sent (they are volatile)
+    peer.spin(60, lambda: commands.get_subscription_count() >= 1)
+    assert commands.get_subscription_count() >= 1
     plant = processes.start('plant', 'mode:=lockstep', f'duration:={(n - 1) * 1e-3}',
                             'wait_for_subscribers:=2', 'command_timeout:=0.2')
     peer.spin(180, lambda: plant.poll() is not None)
