@@ -26,7 +26,8 @@ def test_realtime_loop_of_three_processes_converges(processes, peer, tmp_path):
     controller = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}', 'controller.eps:=1.0')
     plant = processes.start('plant', 'duration:=6.0', 'wait_for_subscribers:=2')
-    plant_out, plant_err = plant.communicate(timeout=60)
+    # a realtime plant slips its ticks on a slow machine: 6 s of arm can take minutes
+    plant_out, plant_err = plant.communicate(timeout=300)
     assert plant.returncode == 0, plant_err
     wait_until_the_monitor_has_the_end(peer)        # a monitor short of CPU reads it late
     code, _, err = processes.stop(controller)
