@@ -11,6 +11,7 @@ from flma_ros.tools.provenance import git_state, versions
 from flma_ros.tools.reproduce.guarantees import (bound_curves, channel_uncertainty, iss_runs,
                                                  noise_terms, rate_ceiling)
 from flma_ros.tools.reproduce.jobs import Jobs
+from flma_ros.tools.reproduce.printed_model import printed_block, printed_jobs
 from flma_ros.tools.reproduce.robustness import robustness_block, robustness_jobs
 from flma_ros.tools.reproduce.scenarios import (_integrator, DURATION, MASS_FACTORS,
                                                 scenario_jobs, scenario_summaries, SCENARIOS,
@@ -47,6 +48,7 @@ def _jobs(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int) -> Job
     robustness_jobs(setup, jobs, DURATION)
     jobs.add('iss', iss_runs, setup, cost=3.0)
     jobs.add('channel_uncertainty', channel_uncertainty, setup, cost=2.0)
+    printed_jobs(setup, jobs, DURATION)
     return jobs
 
 
@@ -95,6 +97,7 @@ def build(setup: Setup, n_monte_carlo: int, seed: int, n_continuous: int = 20,
                       for block in ('continuous', 'sampled')}}
     doc['convergence'] = convergence(doc)
     doc['robustness'] = robustness_block(setup, runs)
+    doc['printed_model'] = printed_block(runs)
     doc['guarantees'] = {
         'noise_terms': noise_terms(setup.alpha, setup.k_gain),
         'rate_ceiling': rate_ceiling(setup.alpha),

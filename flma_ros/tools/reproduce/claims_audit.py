@@ -220,7 +220,42 @@ def _row_channel_uncertainty(doc) -> tuple:
              if bounded else 'does not hold: a run diverged'))
 
 
-AUDIT_GROUPS = (_row_channel_uncertainty, _row_noise_term, _row_rate, _row_delay_noise,
+def _row_printed_model(doc) -> tuple:
+    from flma_ros.tools.reproduce.printed_model import tracks, TYPO_EQUATIONS
+    pm = doc['printed_model']
+    whole = pm['whole']
+    n, d = whole['0.01']['nominal'], whole['0.01']['disturbed']
+    typos = pm['typos']
+    harmless = [TYPO_EQUATIONS[t] for t, k in typos.items()
+                if all(map(tracks, k['only'].values()))]
+    harmful = [t for t in typos if not all(map(tracks, typos[t]['only'].values()))]
+    rescue = ', '.join(TYPO_EQUATIONS[t] for t in pm['rescued_by_correcting'])
+    printed_tracks = all(tracks(m['printed']) for cases in whole.values()
+                         for m in cases.values())
+    return ("The model of eqs. (26)-(96) as printed",
+            "the FLMA's dynamics, the base of the design (eqs. 97-110)",
+            "the law (eq. 163) on the printed model, on the true arm (1 kHz): abs(sigma - y) "
+            f"after 5 s = {_g(n['printed']['output_error_peak_after_5s'])} rad (eps = 0.01), "
+            f"{_g(d['printed']['output_error_peak_after_5s'])} with sin t, against "
+            f"{_e(n['true']['output_error_peak_after_5s'])}, "
+            f"{_e(d['true']['output_error_peak_after_5s'])} on the true model; peak torque "
+            f"{_e(d['printed']['torque_peak'])} N m. The printed pitch block of D is indefinite"
+            f" on {100 * pm['definiteness']['pitch_not_positive_definite_fraction']:.1f} % of "
+            'configurations, where the joint-1 gain Delta1 (eq. 65) changes sign. Tracking '
+            f"kept with each alone: {', '.join(harmless) or 'none'}; "
+            + '; '.join(f"{TYPO_EQUATIONS[t]} alone: "
+                        f"{_g(typos[t]['only']['nominal']['output_error_peak_after_5s'])} rad, "
+                        + ('diverges' if typos[t]['only']['disturbed']['diverged'] else
+                           _g(typos[t]['only']['disturbed']['output_error_peak_after_5s']))
+                        + ' with sin t' for t in harmful)
+            + (f"; correcting {rescue} alone restores tracking" if rescue else ''),
+            NOT_THEOREM + ': it assumes the model is exact',
+            ('holds as printed' if printed_tracks else
+             'does not hold as printed: the controller built on it loses the arm')
+            + (f"; {rescue} is the typo that matters" if rescue else ''))
+
+
+AUDIT_GROUPS = (_row_printed_model, _row_channel_uncertainty, _row_noise_term, _row_rate, _row_delay_noise,
                 _row_boundary, _row_effort, _rows_contributions)
 
 

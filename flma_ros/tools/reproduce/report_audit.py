@@ -8,12 +8,10 @@ boundary per eps, the baselines' gain sweeps, and the open questions left.
 
 from flma_ros.tools.reproduce.claims import _e, _g
 from flma_ros.tools.reproduce.claims_audit import CONTROLLER_LABELS
+from flma_ros.tools.reproduce.printed_model import TYPO_EQUATIONS
 
 #: What this audit leaves open (issue 26, items 5 and 6 and parts of others).
 OPEN_QUESTIONS = (
-    "Item 5 (the printed model eqs. 26-96, typos included, as the controller's model against "
-    'the true arm): not done; docs/model.md lists the typos, but no run uses the printed '
-    'equations.',
     "Item 6 in part: theta_un in the paper's channel is one constant (0.2 rad/s on x1, x3); "
     'no state-dependent theta_un on those channels is run.',
     'Item 4 in part: the baselines are tuned over one gain each (documented ranges, the equal '
@@ -105,6 +103,57 @@ def _edges(tuning: dict) -> str:
             if edge else '')
 
 
+def _printed_row(label, eps, case, r) -> tuple:
+    first = r['printed_delta1_first_nonpositive_t']
+    return (label, f'{eps:g}', case, _e(r['output_error_peak_after_5s']),
+            _e(r['eta_peak_after_5s']), _e(r['torque_peak']), 'yes' if r['diverged'] else 'no',
+            f"{100 * r['printed_delta1_nonpositive_fraction']:.1f} %"
+            + (f' (from t = {first:.3g} s)' if first is not None else ''))
+
+
+def printed_model_rows(doc: dict) -> list:
+    """Return the law on the printed model against the true arm: whole, then typo by typo."""
+    pm = doc['printed_model']
+    rows = []
+    for eps, cases in pm['whole'].items():
+        for case, models in cases.items():
+            for model, r in models.items():
+                rows.append(_printed_row(f'{model} model', float(eps), case, r))
+    for typo, kinds in pm['typos'].items():
+        for kind, label in (('only', 'only {} printed'), ('corrected', 'all but {}')):
+            for case, r in kinds[kind].items():
+                rows.append(_printed_row(label.format(TYPO_EQUATIONS[typo]), pm['typo_eps'],
+                                         case, r))
+    return _table(("controller's model", 'eps', 'case', 'abs(sigma - y) after 5 s',
+                   'abs(theta - y) after 5 s', 'peak torque [N m]', 'diverged',
+                   'printed Delta1 <= 0 on the run'), rows)
+
+
+def printed_model_section(doc: dict) -> list:
+    """Return REPORT.md's section on the printed model as the controller's model."""
+    pm = doc['printed_model']
+    d = pm['definiteness']
+    rescue = ', '.join(TYPO_EQUATIONS[t] for t in pm['rescued_by_correcting']) or 'none'
+    return [
+        "## The printed model (eqs. 35-96, typos included) as the controller's model", '',
+        *printed_model_rows(doc), '',
+        'The proposed law (eq. 163, exact sampled gain, 1 kHz, x(0) of eq. (160), 10 s) built on '
+        'flma_ros.arm.flma_printed.PrintedArmModel (the equations as printed) drives the true '
+        'arm (the derived model, verified against Pinocchio). The printed chain reaches the '
+        'state-space form (eqs. 100-110) through D^-1 (eq. 63), so joint 1 is driven with the '
+        'gain 1 / I11 = Delta1 of eq. (65) and a constant 1 N m from D_g1 = I11 (eq. 88); D11 of '
+        'eq. (36) enters only where eq. (65) is corrected. "only X printed": X as printed, every '
+        'other typo corrected; "all but X": X corrected, the others as printed. The printed '
+        'pitch block of D (eq. 37 with eqs. 38-42) is not positive definite on '
+        f"{100 * d['pitch_not_positive_definite_fraction']:.1f} % of {d['configurations']} "
+        'configurations drawn uniformly from [-pi, pi)^4 (seed '
+        f"{d['seed']}; smallest eigenvalue {d['smallest_eigenvalue']:.3g}), and there Delta1 "
+        '<= 0 turns the joint-1 gain negative. The last column: the fraction of the run at '
+        'configurations where the printed Delta1 <= 0. A single correction that makes every '
+        f"run track (abs(sigma - y) < {pm['tracking']:g} after 5 s, with and without sin t): "
+        f'{rescue}.', '']
+
+
 def audit_sections(doc: dict) -> list:
     """Return the lines of the audit's sections of REPORT.md."""
     rb = doc['robustness']
@@ -143,4 +192,5 @@ def audit_sections(doc: dict) -> list:
         *tuning_rows(doc), '',
         f'Ranges: {meanings}. Best: the smallest max abs(theta - y) after 5 s under sin t, '
         'then without it, then sigma.' + _edges(rb['tuning']), '',
+        *printed_model_section(doc),
         '## Open questions', '', *[f'- {q}' for q in OPEN_QUESTIONS]]
