@@ -192,7 +192,7 @@ def test_every_verdict_row_is_checked_here(rows):
                'Avoids chattering with one period', 'Avoids chattering with sensor noise',
                'Delay the proposed law tolerates', 'Superior at equal effort',
                'Contribution (iii)', 'Contribution (iv)', 'Definition 2 (i)',
-               "Model uncertainty in the paper's own channel")
+               "Model uncertainty in the paper's own channel", 'The model of eqs. (26)-(96)')
     assert len(rows) == len(checked)
     for claim in rows:
         assert sum(claim.startswith(c) for c in checked) == 1, claim
@@ -839,3 +839,41 @@ def test_uncertainty_in_the_papers_own_channel(doc, rows):
         assert r['eta_final'] == pytest.approx(d + d / k, rel=2e-3), r['eps']
     result = _row(rows, "Model uncertainty in the paper's own channel")[3]
     assert result == 'holds for sigma (offset proportional to 1 / K), not for theta (offset d)'
+
+
+def test_the_printed_model_as_the_controllers_model(doc, rows):
+    from flma_ros.tools.reproduce.printed_model import printed_run
+    pm = doc['printed_model']
+    d = pm['definiteness']
+    # the printed pitch block, written here: eq. (37)'s D22 is the derived one with m2 r3^2 for
+    # m3 r3^2 and m4 c1^2 (l2 s2 + l3 s23 + r4 s234)^2 for the planar arm's m4 terms (all
+    # parameters 1 and 0.25); eqs. (38)-(42) are the derived ones
+    q = np.random.default_rng(d['seed']).uniform(-math.pi, math.pi, (d['configurations'], 4))
+    q1, q2, q3, q4 = q.T
+    block = MODEL.inertia(q)[:, 1:, 1:]
+    planar_m4 = 2.0625 + 2 * (np.cos(q3) + 0.25 * np.cos(q3 + q4) + 0.25 * np.cos(q4))
+    printed_m4 = np.cos(q1)**2 * (np.sin(q2) + np.sin(q2 + q3) + 0.25 * np.sin(q2 + q3 + q4))**2
+    block[:, 0, 0] += printed_m4 - planar_m4
+    fraction = np.mean(np.linalg.eigvalsh(block)[:, 0] <= 0.0)
+    assert d['pitch_not_positive_definite_fraction'] == pytest.approx(fraction, abs=1e-4)
+    assert d['delta1_nonpositive_fraction'] == pytest.approx(np.mean(np.linalg.det(block) <= 0),
+                                                             abs=1e-4)
+    # only D_g1 printed: the law adds 1 N m on joint 1, so sigma_1 - y_1 holds at
+    # 1 / (K D11(q)) with K the exact gain, and 4 <= D11 <= 4 + 0.0625 + 1.5625 + 5.0625
+    k = (1.0 - math.exp(-ALPHA * T / 0.01)) / T
+    offset = pm['typos']['Dg1']['only']['nominal']['output_error_peak_after_5s']
+    assert 1.0 / (k * 10.6875) <= offset <= 1.0 / (k * 4.0) * 1.01
+    # the whole printed model loses the arm in every case; the true one tracks
+    for eps, cases in pm['whole'].items():
+        for case, m in cases.items():
+            assert m['printed']['output_error_peak_after_5s'] > 1.0, (eps, case)
+            assert m['true']['output_error_peak_after_5s'] < 0.05, (eps, case)
+    assert pm['rescued_by_correcting'] == ['D22']
+    assert _row(rows, 'The model of eqs. (26)-(96)')[3] == (
+        'does not hold as printed: the controller built on it loses the arm; eq. (37) is the '
+        'typo that matters')
+    setup = reproduce.Setup()
+    for key, corrected in ((('corrected', 'D22'), ('D22',)),
+                           (('only', 'Dg1'), ('D11', 'D22', 'C', 'I11'))):
+        new = json.loads(json.dumps(printed_run(setup, corrected, 0.01, False, 10.0)))
+        _compare(new, pm['typos'][key[1]][key[0]]['nominal'], f'printed_model.{key}')

@@ -65,8 +65,8 @@ class PrintedArmModel(ArmDynamics):
         corrected = tuple(corrected)
         unknown = sorted(set(corrected) - set(TYPOS))
         if unknown:
-            raise ValueError(f"unknown typo {unknown[0]!r}: the printed typos are "
-                             f"{', '.join(TYPOS)}")
+            raise ValueError(f'unknown typo {unknown[0]!r}: the printed typos are '
+                             + ', '.join(TYPOS))
         self.true_model = ArmModel(params)
         self.params = params
         self.corrected = frozenset(corrected)
@@ -85,20 +85,29 @@ class PrintedArmModel(ArmDynamics):
     def _printed(self, q, qd, batch) -> _Printed:
         """Evaluate eqs. (36)-(62) as printed at the joint columns ``q``, ``qd``."""
         xp = math if batch is None else np
+        q1, q2, q3, q4 = q
+        trig = {'s1': xp.sin(q1), 'c1': xp.cos(q1), 's2': xp.sin(q2), 'c2': xp.cos(q2),
+                's3': xp.sin(q3), 'c3': xp.cos(q3), 'c4': xp.cos(q4),
+                's23': xp.sin(q2 + q3), 'c23': xp.cos(q2 + q3),
+                's34': xp.sin(q3 + q4), 'c34': xp.cos(q3 + q4),
+                's234': xp.sin(q2 + q3 + q4), 'c234': xp.cos(q2 + q3 + q4)}
+        d11, pitch = self._printed_inertia(trig)
+        return _Printed(d11, pitch, self._printed_coriolis(xp.sin, q, qd, trig),
+                        self._printed_gravity(trig))
+
+    def _constants(self):
         p = self.params
         _, l2, l3, _ = p.link_lengths
         _, r2, r3, r4 = p.com_distances
         _, m2, m3, m4 = p.masses
-        i1, i2, i3, i4 = p.inertias          # I_x = I_y = I_z = I_i (docs/model.md)
-        g = p.gravity
-        q1, q2, q3, q4 = q
-        w1, w2, w3, w4 = qd
-        s1, c1 = xp.sin(q1), xp.cos(q1)
-        s2, c2 = xp.sin(q2), xp.cos(q2)
-        s3, s4, c3, c4 = xp.sin(q3), xp.sin(q4), xp.cos(q3), xp.cos(q4)
-        s23, c23 = xp.sin(q2 + q3), xp.cos(q2 + q3)
-        s34, c34 = xp.sin(q3 + q4), xp.cos(q3 + q4)
-        s234, c234 = xp.sin(q2 + q3 + q4), xp.cos(q2 + q3 + q4)
+        return l2, l3, r2, r3, r4, m2, m3, m4
+
+    def _printed_inertia(self, t):
+        """Return D11 and the pitch block (D22, D23, D24, D33, D34, D44), eqs. (36)-(42)."""
+        l2, l3, r2, r3, r4, m2, m3, m4 = self._constants()
+        i1, i2, i3, i4 = self.params.inertias   # I_x = I_y = I_z = I_i (docs/model.md)
+        c1, s2, c2, c3, c4 = t['c1'], t['s2'], t['c2'], t['c3'], t['c4']
+        s23, c23, c34, s234, c234 = t['s23'], t['c23'], t['c34'], t['s234'], t['c234']
         cc1 = c1 * c1
         d11 = (i1 + i2 + i3 + i4 + m2 * r2**2 * c2**2 + m3 * l2**2 * c2**2         # eq. (36)
                + 2 * m3 * l2 * r3 * c2 * c23 + m3 * r3**2 * c23**2 + m4 * l2**2 * c2**2
@@ -115,7 +124,16 @@ class PrintedArmModel(ArmDynamics):
         d33 = i3 + i4 + m3 * r3**2 + m4 * l3**2 + 2 * m4 * l3 * r4 * c4 + m4 * r4**2  # (40)
         d34 = i4 + m4 * l3 * r4 * c4 + m4 * r4**2                                    # eq. (41)
         d44 = i4 + m4 * r4**2                                                        # eq. (42)
-        sin = xp.sin
+        return d11, (d22, d23, d24, d33, d34, d44)
+
+    def _printed_coriolis(self, sin, q, qd, t):
+        """Return C q' row by row, C of eqs. (43)-(57) as printed."""
+        l2, l3, r2, r3, r4, m2, m3, m4 = self._constants()
+        _, q2, q3, q4 = q
+        w1, w2, w3, w4 = qd
+        s1, c1, s2, c2, s3 = t['s1'], t['c1'], t['s2'], t['c2'], t['s3']
+        s23, c23, s34, s234, c234 = t['s23'], t['c23'], t['s34'], t['s234'], t['c234']
+        cc1 = c1 * c1
         c11 = ((m2 * r2**2 * sin(2 * q2) - m3 * l2**2 * sin(2 * q2)                  # eq. (44)
                 - 2 * m3 * l2 * r3 * sin(2 * q2 + q3) - m3 * r3**2 * sin(2 * q2 + 2 * q3)
                 - m4 * l2**2 * sin(2 * q2) - 2 * m4 * l2 * l3 * sin(2 * q2 + q3)
@@ -177,16 +195,21 @@ class PrintedArmModel(ArmDynamics):
                + (m4 * l3 * r4 * s34) * w3 + (-0.5 * m4 * l3 * r4 * s34) * w4)
         c44 = ((0.5 * m4 * l2 * r4 * s34 + 0.5 * m4 * l3 * r4 * s34) * w2             # eq. (57)
                + (0.5 * m4 * l3 * r4 * s34) * w3)
-        # C q' row by row (eq. 43: C13 = C14 = 0)
-        rows = (c11 * w1 + c12 * w2,
+        return (c11 * w1 + c12 * w2,                       # eq. (43): C13 = C14 = 0
                 c21 * w1 + c22 * w2 + c23_ * w3 + c24 * w4,
                 c31 * w1 + c32 * w2 + c33 * w3 + c34 * w4,
                 c41 * w1 + c42 * w2 + c43 * w3 + c44 * w4)
+
+    def _printed_gravity(self, t):
+        """Return g2, g3, g4 of eqs. (60)-(62) (g1 = 0, eq. 59)."""
+        l2, l3, r2, r3, r4, m2, m3, m4 = self._constants()
+        g = self.params.gravity
+        c2, c23, c234 = t['c2'], t['c23'], t['c234']
         g2 = g * (m2 * r2 * c2 + m3 * l2 * c2 + m3 * r3 * c23 + m4 * l2 * c2         # eq. (60)
                   + m4 * l3 * c23 + m4 * r4 * c234)
         g3 = g * (m3 * r3 * c23 + m4 * l3 * c23 + m4 * r4 * c234)                   # eq. (61)
         g4 = g * m4 * r4 * c234                                                      # eq. (62)
-        return _Printed(d11, (d22, d23, d24, d33, d34, d44), rows, (g2, g3, g4))
+        return g2, g3, g4
 
     def _entries(self, q, qd, batch) -> _Printed:
         """Return the printed entries with the ``corrected`` typos replaced by derived ones."""

@@ -220,6 +220,14 @@ def _row_channel_uncertainty(doc) -> tuple:
              if bounded else 'does not hold: a run diverged'))
 
 
+def _alone(typo: dict, equation: str) -> str:
+    """Return what one typo alone leaves: sigma after 5 s without, then with sin t."""
+    disturbed = typo['only']['disturbed']
+    return (f"{equation} alone: {_g(typo['only']['nominal']['output_error_peak_after_5s'])} rad, "
+            + ('diverges' if disturbed['diverged'] else
+               _g(disturbed['output_error_peak_after_5s'])) + ' with sin t')
+
+
 def _row_printed_model(doc) -> tuple:
     from flma_ros.tools.reproduce.printed_model import tracks, TYPO_EQUATIONS
     pm = doc['printed_model']
@@ -232,9 +240,9 @@ def _row_printed_model(doc) -> tuple:
     rescue = ', '.join(TYPO_EQUATIONS[t] for t in pm['rescued_by_correcting'])
     printed_tracks = all(tracks(m['printed']) for cases in whole.values()
                          for m in cases.values())
-    return ("The model of eqs. (26)-(96) as printed",
+    return ('The model of eqs. (26)-(96) as printed',
             "the FLMA's dynamics, the base of the design (eqs. 97-110)",
-            "the law (eq. 163) on the printed model, on the true arm (1 kHz): abs(sigma - y) "
+            'the law (eq. 163) on the printed model, on the true arm (1 kHz): abs(sigma - y) '
             f"after 5 s = {_g(n['printed']['output_error_peak_after_5s'])} rad (eps = 0.01), "
             f"{_g(d['printed']['output_error_peak_after_5s'])} with sin t, against "
             f"{_e(n['true']['output_error_peak_after_5s'])}, "
@@ -243,20 +251,16 @@ def _row_printed_model(doc) -> tuple:
             f" on {100 * pm['definiteness']['pitch_not_positive_definite_fraction']:.1f} % of "
             'configurations, where the joint-1 gain Delta1 (eq. 65) changes sign. Tracking '
             f"kept with each alone: {', '.join(harmless) or 'none'}; "
-            + '; '.join(f"{TYPO_EQUATIONS[t]} alone: "
-                        f"{_g(typos[t]['only']['nominal']['output_error_peak_after_5s'])} rad, "
-                        + ('diverges' if typos[t]['only']['disturbed']['diverged'] else
-                           _g(typos[t]['only']['disturbed']['output_error_peak_after_5s']))
-                        + ' with sin t' for t in harmful)
-            + (f"; correcting {rescue} alone restores tracking" if rescue else ''),
+            + '; '.join(_alone(typos[t], TYPO_EQUATIONS[t]) for t in harmful)
+            + (f'; correcting {rescue} alone restores tracking' if rescue else ''),
             NOT_THEOREM + ': it assumes the model is exact',
             ('holds as printed' if printed_tracks else
              'does not hold as printed: the controller built on it loses the arm')
-            + (f"; {rescue} is the typo that matters" if rescue else ''))
+            + (f'; {rescue} is the typo that matters' if rescue else ''))
 
 
-AUDIT_GROUPS = (_row_printed_model, _row_channel_uncertainty, _row_noise_term, _row_rate, _row_delay_noise,
-                _row_boundary, _row_effort, _rows_contributions)
+AUDIT_GROUPS = (_row_printed_model, _row_channel_uncertainty, _row_noise_term, _row_rate,
+                _row_delay_noise, _row_boundary, _row_effort, _rows_contributions)
 
 
 def verdict_rows(doc: dict) -> list:

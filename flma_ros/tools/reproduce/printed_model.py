@@ -41,7 +41,7 @@ def _number(value):
 
 
 def tracks(run: dict) -> bool:
-    """Return whether a run of the entry tracks (``TRACKING``)."""
+    """Return whether a run of the entry tracks: no divergence, sigma below ``TRACKING``."""
     sigma = run['output_error_peak_after_5s']
     return not run['diverged'] and sigma is not None and sigma < TRACKING
 
