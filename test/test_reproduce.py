@@ -775,9 +775,17 @@ def test_equal_effort_and_the_baselines_best_tuning(doc, rows):
         if kp <= 6400.0:
             assert r['effort_limit_sin_t']['eta_peak_after_5s'] == pytest.approx(
                 math.hypot(1.0, kd) / math.hypot(kp - 1.0, kd), rel=0.02), kp
-    prop = rb['controllers']['proposed_eps0.01']['effort_limit_sin_t']['eta_peak_after_5s']
-    beaten = [n for n, t in rb['tuning'].items()
-              if t['best']['effort_limit_sin_t']['eta_peak_after_5s'] < prop]
+    # the proposed law under sin t on x1: e' = -K e + sin t, eta' = -eta + e + sin t, so theta - y
+    # has the late amplitude |j + K + 1| / (|j + 1| |j + K|) whatever the torque limit did
+    # before (K the exact gain of eps); 1/sqrt(2) as K grows: eps cannot lower it
+    for r in rb['tuning']['proposed_eps0.01']['runs']:
+        k = (1.0 - math.exp(-ALPHA * T / r['value'])) / T
+        amplitude = abs(complex(k + 1.0, 1.0)) / (abs(complex(1.0, 1.0)) * abs(complex(k, 1.0)))
+        assert r['effort_limit_sin_t']['eta_peak_after_5s'] == pytest.approx(amplitude, rel=0.01)
+        assert amplitude >= 1.0 / math.sqrt(2.0)
+    prop = rb['tuning']['proposed_eps0.01']['best']['effort_limit_sin_t']['eta_peak_after_5s']
+    beaten = [n for n, t in rb['tuning'].items() if n != 'proposed_eps0.01'
+              and t['best']['effort_limit_sin_t']['eta_peak_after_5s'] < prop]
     result = _row(rows, 'Superior at equal effort')[3]
     assert ('PD' in result) == ('pd' in beaten) and result.startswith('does not hold') == \
         bool(beaten)

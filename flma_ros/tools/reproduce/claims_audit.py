@@ -16,7 +16,11 @@ CONTROLLER_LABELS = {'proposed_eps0.01': 'proposed eps = 0.01',
                      'proposed_eps1': 'proposed eps = 1',
                      'fuzzy_paper': 'fuzzy (Section 5)', 'fuzzy': 'fuzzy + g(q)', 'lqr': 'LQR',
                      'pd': 'PD', 'sliding_mode': 'sliding mode'}
+#: the gain sweeps as the report names them (the proposed law's sweep is over eps)
+SWEEP_LABELS = {**CONTROLLER_LABELS, 'proposed_eps0.01': 'proposed (alpha = 50)'}
 NOT_THEOREM = 'not a statement of Theorem 1'
+#: the proposed law's entry in the robustness runs and the gain sweeps
+PROPOSED = 'proposed_eps0.01'
 
 
 def _noise_row(doc, eps):
@@ -159,18 +163,19 @@ def _row_effort(doc) -> tuple:
                 f"{_e(block['eta_peak_after_5s'])}")
     cases = '; '.join(f"{CONTROLLER_LABELS[n]} {cell(ctl[n]['effort_limit'])}, sin t "
                       f"{cell(ctl[n]['effort_limit_sin_t'])}" for n in ctl)
-    best = '; '.join(f"{CONTROLLER_LABELS[n]}: {t['setting']} = {t['best']['value']:g} "
+    best = '; '.join(f"{SWEEP_LABELS[n]}: {t['setting']} = {t['best']['value']:g} "
                      f"({cell(t['best']['effort_limit'])}, sin t "
                      f"{cell(t['best']['effort_limit_sin_t'])})" for n, t in tun.items())
-    prop = ctl['proposed_eps0.01']['effort_limit_sin_t']['eta_peak_after_5s']
+    prop = tun[PROPOSED]['best']['effort_limit_sin_t']['eta_peak_after_5s']
     beaten = [CONTROLLER_LABELS[n] for n, t in tun.items()
-              if t['best']['effort_limit_sin_t']['eta_peak_after_5s'] < prop]
+              if n != PROPOSED and t['best']['effort_limit_sin_t']['eta_peak_after_5s'] < prop]
     return (f'Superior at equal effort ({lim:g} N m for every controller) and best tuning',
             'superior to the fuzzy approach', f'max abs(sigma - y) / abs(theta - y) after 5 s '
             f'at {lim:g} N m: {cases}. Best tuning over each documented range: {best}',
             NOT_THEOREM,
-            'does not hold on theta under sin t: ' + ', '.join(beaten) + ' do better'
-            if beaten else 'holds on theta under sin t against every tuned baseline')
+            'does not hold on theta under sin t: ' + ', '.join(beaten) + ' do better than the '
+            'proposed law at its best eps' if beaten else
+            'holds on theta under sin t against every tuned baseline')
 
 
 def _rows_contributions(doc) -> list:

@@ -7,16 +7,17 @@ boundary per eps, the baselines' gain sweeps, and the open questions left.
 """
 
 from flma_ros.tools.reproduce.claims import _e, _g
-from flma_ros.tools.reproduce.claims_audit import CONTROLLER_LABELS
+from flma_ros.tools.reproduce.claims_audit import CONTROLLER_LABELS, SWEEP_LABELS
 from flma_ros.tools.reproduce.printed_model import TYPO_EQUATIONS
 
 #: What this audit leaves open (issue 26, items 5 and 6 and parts of others).
 OPEN_QUESTIONS = (
     "Item 6 in part: theta_un in the paper's channel is one constant (0.2 rad/s on x1, x3); "
     'no state-dependent theta_un on those channels is run.',
-    'Item 4 in part: the baselines are tuned over one gain each (documented ranges, the equal '
-    '100 N m limit, the nominal plant at 1 kHz); the proposed law is not retuned (eps and '
-    'alpha stay as in Section 4) and no joint-by-joint gains are tried.',
+    'Item 4 in part: each controller is tuned over one gain (documented ranges, the equal '
+    '100 N m limit, the nominal plant at 1 kHz, the same gain on every joint); no '
+    'joint-by-joint gains and no second gain of a baseline (LQR R, PD kd apart from '
+    '2 sqrt(kp)) are tried.',
     'The ISS row (Definition 2 (i)) is measured from one initial state over five amplitudes '
     "of the paper's sin t: evidence of a class-K gain there, not a proof of ISS.",
 )
@@ -84,23 +85,35 @@ def tuning_rows(doc: dict) -> list:
     for name, t in doc['robustness']['tuning'].items():
         for i, r in enumerate(t['runs']):
             n, d = r['effort_limit'], r['effort_limit_sin_t']
-            rows.append((CONTROLLER_LABELS[name] if i == 0 else '',
+            rows.append((SWEEP_LABELS[name] if i == 0 else '',
                          t['setting'] if i == 0 else '', f"{r['value']:g}"
                          + (' (best)' if r['value'] == t['best']['value'] else ''),
                          _e(n['output_error_peak_after_5s']), _e(n['eta_peak_after_5s']),
                          _e(d['output_error_peak_after_5s']), _e(d['eta_peak_after_5s']),
                          f"{max(n['torque_peak'], d['torque_peak']):.4g}",
                          'yes' if n['diverged'] or d['diverged'] else 'no'))
-    return _table(('baseline', 'setting', 'value', 'sigma after 5 s', 'theta after 5 s',
+    return _table(('controller', 'setting', 'value', 'sigma after 5 s', 'theta after 5 s',
                    'sigma, sin t', 'theta, sin t', 'peak torque [N m]', 'diverged'), rows)
 
 
+#: A best gain at an end of its range is flagged when it beats its neighbour by more than this
+#: (relative, on theta - y under sin t): the trend goes on past the range.
+EDGE_MARGIN = 0.01
+
+
 def _edges(tuning: dict) -> str:
-    """Return a sentence naming the baselines whose best gain is an end of its range."""
-    edge = [CONTROLLER_LABELS[n] for n, t in tuning.items()
-            if t['best']['value'] in (t['values'][0], t['values'][-1])]
+    """Return a sentence naming the sweeps whose best gain is an end of a still-falling range."""
+    edge = []
+    for name, t in tuning.items():
+        runs = t['runs']
+        i = t['values'].index(t['best']['value'])
+        if i in (0, len(runs) - 1):
+            best = runs[i]['effort_limit_sin_t']['eta_peak_after_5s']
+            neighbour = runs[1 if i == 0 else -2]['effort_limit_sin_t']['eta_peak_after_5s']
+            if neighbour > best * (1.0 + EDGE_MARGIN):
+                edge.append(SWEEP_LABELS[name])
     return (f" At an end of its range (a wider range might do better): {', '.join(edge)}."
-            if edge else '')
+            if edge else ' No best gain is at an end of a range that still improves there.')
 
 
 def _printed_row(label, eps, case, r) -> tuple:
@@ -157,7 +170,7 @@ def printed_model_section(doc: dict) -> list:
 def audit_sections(doc: dict) -> list:
     """Return the lines of the audit's sections of REPORT.md."""
     rb = doc['robustness']
-    meanings = '; '.join(f"{CONTROLLER_LABELS[n]}: {t['setting']} ({t['meaning']})"
+    meanings = '; '.join(f"{SWEEP_LABELS[n]}: {t['setting']} ({t['meaning']})"
                          for n, t in rb['tuning'].items())
     return [
         "## What Theorem 1 guarantees over eps (k = 20000 sqrt(eps), sin t's T1)", '',
@@ -188,7 +201,7 @@ def audit_sections(doc: dict) -> list:
         'with every delay of the range for 3 s; a delay is unstable when max abs(sigma - y) over'
         ' the last third exceeds 1.5 times that over the middle third (and 1e-9), or the run '
         'diverges.', '',
-        f"## Baselines' gains at the equal effort limit ({rb['effort_limit']:g} N m)", '',
+        f"## Every controller's gain at the equal effort limit ({rb['effort_limit']:g} N m)", '',
         *tuning_rows(doc), '',
         f'Ranges: {meanings}. Best: the smallest max abs(theta - y) after 5 s under sin t, '
         'then without it, then sigma.' + _edges(rb['tuning']), '',

@@ -7,8 +7,9 @@ controllers, LQR, PD, sliding mode) runs on the model plant at the configured ra
 ``CASES``: the ideal loop, one period of delay, velocity noise on what the controller
 sees, and the same torque limit for every controller. The delay stability boundary of
 the proposed law is found per eps both from ``control.sampling`` (theory) and by
-running the arm with every delay of a range (measured). Each baseline's gain is swept
-over the documented range ``TUNING`` under the equal limit and its best run reported.
+running the arm with every delay of a range (measured). Each controller's gain (the
+proposed law's eps, one gain per baseline) is swept over the documented range ``TUNING``
+under the equal limit and its best run reported.
 Owns results.json's ``robustness`` entry.
 """
 
@@ -55,15 +56,19 @@ BOUNDARY_EPS = (0.01, 0.03, 0.1, 0.3, 1.0)
 #: diverges.
 BOUNDARY_DURATION = 3.0
 GROWTH = 1.5
-#: Baseline gains swept under the equal limit: (setting, values, what it means).
+#: Gains swept under the equal limit: (setting, values, what it means). The proposed law's
+#: only gain is alpha / eps (eq. 161), so its sweep is over eps at the configured alpha.
 TUNING = {
-    'lqr': ('lqr.position_weight', (1.0, 10.0, 100.0, 1e3, 1e4, 1e5),
+    'proposed_eps0.01': ('eps', (1e-4, 1e-3, 1e-2, 0.1, 1.0, 10.0),
+                         "u_v = y' - (alpha / eps)(sigma - y), alpha = 50: alpha / eps is the "
+                         "law's one gain"),
+    'lqr': ('lqr.position_weight', tuple(10.0 ** k for k in range(11)),
             'Q = diag(w I, 10 I), R = I'),
     'pd': ('pd.kp', (25.0, 100.0, 400.0, 1600.0, 6400.0, 25600.0),
            'kp, with kd = 2 sqrt(kp) (a double pole at -sqrt(kp))'),
     'sliding_mode': ('sliding_mode.gain', (1.0, 2.0, 5.0, 10.0, 20.0, 50.0),
                      "u_v = y' - g sign(sigma - y)"),
-    'fuzzy_paper': ('fuzzy.torque_scale', (30.0, 100.0, 300.0, 1000.0, 3000.0),
+    'fuzzy_paper': ('fuzzy.torque_scale', (30.0, 100.0, 300.0, 1000.0, 3000.0, 1e4, 3e4),
                     'the output scale u [N m] of Section 5 (no g(q))'),
 }
 
@@ -152,14 +157,17 @@ def ringing(setup, eps: float = 0.01, delay: int = 1) -> dict:
 
 
 def tuning_run(setup, name: str, value: float, duration: float) -> dict:
-    """Return {case: run summary} of one baseline gain under the equal limit (``TUNING_CASES``)."""
-    method, eps, overrides = CONTROLLERS[name]
+    """Return {case: run summary} of one gain under the equal limit (``TUNING_CASES``)."""
+    method, eps, changes = CONTROLLERS[name]
     setting = TUNING[name][0]
-    group, key = setting.split('.')
-    changes = {group: dict((overrides or {}).get(group, {}))}
-    changes[group][key] = value if key in ('position_weight',) else [value]
-    if name == 'pd':
-        changes[group]['kd'] = [2.0 * math.sqrt(value)]
+    if setting == 'eps':
+        eps = value
+    else:
+        group, key = setting.split('.')
+        changes = {group: dict((changes or {}).get(group, {}))}
+        changes[group][key] = value if key in ('position_weight',) else [value]
+        if name == 'pd':
+            changes[group]['kd'] = [2.0 * math.sqrt(value)]
     controller = setup.controller_for(method, eps, overrides=changes)
     results = _batch(setup, controller, [CASES[c] for c in TUNING_CASES], duration)
     return {case: run_summary(r) for case, r in zip(TUNING_CASES, results)}
