@@ -204,6 +204,9 @@ def audit_sections(doc: dict) -> list:
         f"## Every controller's gain at the equal effort limit ({rb['effort_limit']:g} N m)", '',
         *tuning_rows(doc), '',
         f'Ranges: {meanings}. Best: the smallest max abs(theta - y) after 5 s under sin t, '
-        'then without it, then sigma.' + _edges(rb['tuning']), '',
+        'then without it, then sigma.' + _edges(rb['tuning']) + ' No eps brings the proposed '
+        "law's theta - y under sin t below 1/sqrt(2): with sigma = theta + theta' its zero "
+        "dynamics eta' = -eta + e + sin t pass sin t with the amplitude |j + K + 1| / (|j + 1| "
+        '|j + K|) >= 0.707 (K the sigma gain), whatever the torque.', '',
         *printed_model_section(doc),
         '## Open questions', '', *[f'- {q}' for q in OPEN_QUESTIONS]]
