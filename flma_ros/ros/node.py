@@ -15,6 +15,7 @@ apply it.
 from array import array
 from copy import copy
 import sys
+import time
 from typing import Any, List
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -128,6 +129,7 @@ class FlmaNode(Node):
         kwargs.setdefault('allow_undeclared_parameters', True)
         super().__init__(self.NODE, **kwargs)
         self.clock_rejected = 0
+        self._ready_since = None
         problem = compat.check()
         if problem:
             self.get_logger().warning(problem)
@@ -151,6 +153,15 @@ class FlmaNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, STATUS_QOS)
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.apply(self.config)
+
+    def ready_for(self, ready: bool, seconds: float) -> bool:
+        """Return whether ``ready`` has held for ``seconds`` of steady time (reset when not)."""
+        if not ready:
+            self._ready_since = None
+            return False
+        now = time.monotonic()
+        self._ready_since = self._ready_since or now
+        return now - self._ready_since >= seconds
 
     def _refuse_clock(self, msg) -> bool:
         """Return whether a /clock message holds a time rclpy cannot take (and say so)."""

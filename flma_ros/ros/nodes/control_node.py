@@ -84,7 +84,6 @@ class ControlNode(FlmaNode):
             realtime_priority=0))
         self.started = False
         self.failed = False
-        self._ready_since = None
         self._announced = False
         self._changes = {}                  # counter -> (value, monotonic time it last grew)
         self.start_diagnostics(self.settings.status.diagnostics_period)
@@ -134,13 +133,9 @@ class ControlNode(FlmaNode):
             self.failed = True
             self.get_logger().error(self.process.problem or 'the cycle ended before its start')
             return
-        if state != READY or \
-                self.output.state_pub.get_subscription_count() < self.wait_for:
-            self._ready_since = None
-            return
-        now = time.monotonic()
-        self._ready_since = self._ready_since or now
-        if now - self._ready_since < self.settings.plant.start_delay:
+        ready = state == READY and \
+            self.output.state_pub.get_subscription_count() >= self.wait_for
+        if not self.ready_for(ready, self.settings.plant.start_delay):
             return
         self._start_timer.cancel()
         self.started = True

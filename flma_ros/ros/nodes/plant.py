@@ -138,7 +138,6 @@ class PlantNode(LockstepPlant, FlmaNode):
         self._published_ns = None
         self._sent = {}                   # stamp -> monotonic publication time, the latest ones
         self._started_ns = None
-        self._ready_since = None
         self._lock = threading.RLock()           # the cycle thread and the executor's callbacks
         self._first_answer = threading.Event()
         self._clock_start_ns = None
@@ -265,13 +264,8 @@ class PlantNode(LockstepPlant, FlmaNode):
     def _try_start(self):
         ready = self.state_pub.get_subscription_count() >= self.wait_for \
             and self._command_publishers() >= 1
-        if not ready:
-            self._ready_since = None
-            return
         # let the rest of the graph (controller -> monitor) match before state 0
-        now = time.monotonic()
-        self._ready_since = self._ready_since or now
-        if now - self._ready_since < self.settings.plant.start_delay:
+        if not self.ready_for(ready, self.settings.plant.start_delay):
             return
         self._start_timer.cancel()
         self.started = True
