@@ -84,24 +84,31 @@ def test_d22_of_eq_37_against_the_derived_one():
         np.testing.assert_allclose(printed[:, i, j], TRUE.inertia(q)[:, i, j], atol=1e-12)
 
 
-def test_joint_1_is_driven_through_delta1_and_a_constant_torque():
-    q, _ = _states()
+def test_joint_1_gets_d11_as_gain_and_its_bias_through_delta1():
+    q, qd = _states()
     printed = PrintedArmModel(PARAMS)
     d = printed.inertia(q)
-    # eq. (65): 1 / I11 = Delta1, the determinant of the pitch block (eq. 64)
-    np.testing.assert_allclose(d[:, 0, 0], np.linalg.det(d[:, 1:, 1:]), rtol=1e-10)
-    # eq. (88): D_g1 = I11, so the torque form's g_1 = D11_eff D_g1 = 1 N m
-    np.testing.assert_allclose(printed.gravity(q)[:, 0], 1.0, rtol=1e-12)
+    r4, m4 = _constants()[4], _constants()[7]
+    # eq. (164): the law's A^-1 is D, with D11 of eq. (36), which lacks m4 r4^2 c234^2
+    d11 = TRUE.inertia(q)[:, 0, 0] - m4 * r4**2 * _trig(q)['c234']**2
+    np.testing.assert_allclose(d[:, 0, 0], d11, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(PrintedArmModel(PARAMS, ['D11']).inertia(q)[:, 0, 0],
+                               TRUE.inertia(q)[:, 0, 0], rtol=0, atol=1e-12)
+    # u_b of eq. (100): D_g1 = I11 (eq. 88) with I11 = 1 / Delta1 (eq. 65), Delta1 the
+    # determinant of the pitch block (eq. 64): the law's joint-1 "gravity" is D11 / Delta1
+    delta1 = np.linalg.det(d[:, 1:, 1:])
+    np.testing.assert_allclose(printed.gravity(q)[:, 0], d11 / delta1, rtol=1e-9)
     np.testing.assert_allclose(printed.gravity(q)[:, 1:], TRUE.gravity(q)[:, 1:], atol=1e-12)
-    # only D_g1 printed: the derived model plus 1 N m on joint 1
+    # only D_g1 printed (I11 = 1 / D11): the derived model plus 1 N m on joint 1
     dg1 = PrintedArmModel(PARAMS, [t for t in TYPOS if t != 'Dg1'])
     np.testing.assert_allclose(dg1.gravity(q) - TRUE.gravity(q), [[1.0, 0, 0, 0]] * N,
                                atol=1e-12)
-    # eq. (36) lacks m4 r4^2 c234^2; it shows where eq. (65) is corrected (I11 = 1 / D11)
-    r4, m4 = _constants()[4], _constants()[7]
-    d11 = PrintedArmModel(PARAMS, ['I11']).inertia(q)[:, 0, 0]
-    np.testing.assert_allclose(d11, TRUE.inertia(q)[:, 0, 0] - m4 * r4**2 * _trig(q)['c234']**2,
-                               rtol=0, atol=1e-12)
+    # eq. (93) takes I11 = 1 / Delta1 where eq. (164) takes D11: the law's torque for the
+    # printed q'' is tau with joint 1 scaled by D11 / Delta1, the pitch joints unchanged
+    tau = RNG.uniform(-30.0, 30.0, (N, 4))
+    back = printed.inverse_dynamics(q, qd, printed.forward_dynamics(q, qd, tau))
+    np.testing.assert_allclose(back[:, 0], tau[:, 0] * d11 / delta1, rtol=1e-8)
+    np.testing.assert_allclose(back[:, 1:], tau[:, 1:], rtol=1e-8, atol=1e-8)
 
 
 def _row(model, q, qd, row):
@@ -112,7 +119,7 @@ def test_the_printed_coriolis_terms_against_dd11():
     q, _ = _states()
     t = _trig(q)
     l2, l3, r2, r3, r4, m2, m3, m4 = _constants()
-    printed = PrintedArmModel(PARAMS)
+    printed = PrintedArmModel(PARAMS, ['I11'])   # joint 1's row: C11 q1' + C12 q2' itself
     ones = np.ones(N)
     zero = np.zeros(N)
 
@@ -147,11 +154,15 @@ def test_the_printed_coriolis_terms_against_dd11():
 def test_single_states_match_the_batch_and_inverse_dynamics_inverts():
     q, qd = _states()
     tau = RNG.uniform(-30.0, 30.0, (N, 4))
-    printed = PrintedArmModel(PARAMS)
-    qdd = printed.forward_dynamics(q, qd, tau)
-    for i in range(5):
-        np.testing.assert_allclose(printed.forward_dynamics(q[i], qd[i], tau[i]), qdd[i],
-                                   rtol=1e-12, atol=1e-12)
+    for printed in (PrintedArmModel(PARAMS), PrintedArmModel(PARAMS, ['I11'])):
+        qdd = printed.forward_dynamics(q, qd, tau)
+        bias = printed.bias(q, qd)
+        for i in range(5):
+            np.testing.assert_allclose(printed.forward_dynamics(q[i], qd[i], tau[i]), qdd[i],
+                                       rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(printed.bias(q[i], qd[i]), bias[i], rtol=1e-12,
+                                       atol=1e-12)
+    # where eq. (65) is corrected the law's torque form inverts eqs. (93)-(96)
     np.testing.assert_allclose(printed.inverse_dynamics(q, qd, qdd), tau, rtol=1e-8, atol=1e-8)
 
 

@@ -874,7 +874,9 @@ def test_the_printed_model_as_the_controllers_model(doc, rows):
     # the whole printed model loses the arm in every case; the true one tracks
     for eps, cases in pm['whole'].items():
         for case, m in cases.items():
-            assert m['printed']['output_error_peak_after_5s'] > 1.0, (eps, case)
+            printed = m['printed']
+            assert printed['diverged'] or printed['output_error_peak_after_5s'] > 1.0, \
+                (eps, case)
             assert m['true']['output_error_peak_after_5s'] < 0.05, (eps, case)
     assert pm['rescued_by_correcting'] == ['D22']
     assert _row(rows, 'The model of eqs. (26)-(96)')[3] == (

@@ -15,13 +15,14 @@ derived value, so that each typo's cost can be measured alone:
 - ``I11``: eq. (65), I11 = 1 / Delta1 (the pitch block's determinant) for 1 / D11;
 - ``Dg1``: eq. (88), D_g1 = I11 for I11 g1 = 0.
 
-The printed chain reaches the state-space form (97)-(110) through D^-1 (eq. 63), never
-through D: joint 1's row of eqs. (93) and (107) uses I11 of eq. (65), so D11 of eq.
-(36) enters only where ``I11`` is corrected. ``inertia`` therefore returns the inverse
-of eq. (63) (diag(Delta1, pitch block of eqs. 37-42)), and ``dynamics_terms`` the
-torque form of eqs. (93)-(96): D q'' + C q' + g_eff = tau with g_eff = D D_g (joint
-1: Delta1 I11 = 1 N m as printed). A model-based law (eq. 163) built on these terms
-computes what eqs. (100)-(110) prescribe.
+The paper's law uses the printed model twice, and not consistently. Its
+u_b = L_f sigma comes from the state-space form (eqs. 100-106), which reaches f through
+D^-1 (eqs. 63-91) with I11 = 1 / Delta1 (eq. 65) and D_g1 = I11 (eq. 88); its A^-1
+(eq. 164) is D of eq. (35) itself, with D11 of eq. (36). So ``inertia`` returns D as
+printed and ``dynamics_terms`` the law's torque form: D (u_v - q') + D (D_c q' + D_g),
+whose joint-1 entries are D11 I11 (C11 q1' + C12 q2') and D11 D_g1 = D11 / Delta1
+(1 where eq. (65) is corrected). ``forward_dynamics`` is eqs. (93)-(96); it is the
+inverse of ``inverse_dynamics`` only where eq. (65) is corrected.
 """
 
 import math
@@ -262,9 +263,9 @@ class PrintedArmModel(ArmDynamics):
             return q_cols, (0.0,) * N_JOINTS if batch is None else [np.zeros(batch)] * 4, batch
         return q_cols, ArmModel._matching('q', batch, 'qd', qd), batch
 
-    def _inertia(self, i11, pitch, batch) -> np.ndarray:
+    def _inertia(self, d11, pitch, batch) -> np.ndarray:
         d22, d23, d24, d33, d34, d44 = pitch
-        rows = ((1.0 / i11, 0.0, 0.0, 0.0), (0.0, d22, d23, d24),
+        rows = ((d11, 0.0, 0.0, 0.0), (0.0, d22, d23, d24),
                 (0.0, d23, d33, d34), (0.0, d24, d34, d44))
         if batch is None:
             return np.array(rows, dtype=float)
@@ -275,24 +276,38 @@ class PrintedArmModel(ArmDynamics):
         return out
 
     def inertia(self, q) -> np.ndarray:
-        """Return the inverse of D^-1 of eq. (63): diag(1 / I11, pitch block of eqs. 37-42)."""
+        """Return D of eq. (35) as printed, the law's A^-1 (eq. 164)."""
         q_cols, qd_cols, batch = self._columns(q)
-        i11, e, _, _ = self._chain(q_cols, qd_cols, batch)
-        return self._inertia(i11, e.pitch, batch)
+        _, e, _, _ = self._chain(q_cols, qd_cols, batch)
+        return self._inertia(e.d11, e.pitch, batch)
+
+    def delta1(self, q) -> np.ndarray:
+        """Return Delta1 of eq. (64), the determinant of the pitch block, shape () or (N,)."""
+        q_cols, qd_cols, batch = self._columns(q)
+        _, _, delta1, _ = self._chain(q_cols, qd_cols, batch)
+        return np.asarray(delta1, dtype=float)
 
     def gravity(self, q) -> np.ndarray:
-        """Return g_eff = D D_g: (D_g1 / I11, g2, g3, g4), eqs. (59)-(62), (87)-(91)."""
+        """Return D D_g (eqs. 87-91, 164): (D11 D_g1, g2, g3, g4); D_g1 = I11 as printed."""
         q_cols, qd_cols, batch = self._columns(q)
-        i11, e, _, dg1 = self._chain(q_cols, qd_cols, batch)
-        return ArmModel._stack((dg1 / i11,) + tuple(e.g), batch)
+        _, e, _, dg1 = self._chain(q_cols, qd_cols, batch)
+        return ArmModel._stack((e.d11 * dg1,) + tuple(e.g), batch)
 
     def dynamics_terms(self, q, qd) -> DynamicsTerms:
-        """Return D (``inertia``), C q' (eqs. 44-57), g_eff (``gravity``) and no friction."""
+        """
+        Return D (eq. 164), D D_c q' and D D_g (eqs. 72-91), no friction.
+
+        The law of eqs. (163)-(164) computes D (u_v - u_b) with u_b from eqs. (100)-(106),
+        that is D (u_v - q') + D (D_c q' + D_g): these terms. In the pitch rows D D_c q' is
+        C q' of eqs. (46)-(57); in joint 1 it is D11 I11 (C11 q1' + C12 q2').
+        """
         q_cols, qd_cols, batch = self._columns(q, qd)
         i11, e, _, dg1 = self._chain(q_cols, qd_cols, batch)
+        h1, h2, h3, h4 = e.c_rows
         stack = ArmModel._stack
-        return DynamicsTerms(self._inertia(i11, e.pitch, batch), stack(e.c_rows, batch),
-                             stack((dg1 / i11,) + tuple(e.g), batch),
+        return DynamicsTerms(self._inertia(e.d11, e.pitch, batch),
+                             stack((e.d11 * i11 * h1, h2, h3, h4), batch),
+                             stack((e.d11 * dg1,) + tuple(e.g), batch),
                              np.zeros((N_JOINTS,) if batch is None else (batch, N_JOINTS)))
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
@@ -308,7 +323,12 @@ class PrintedArmModel(ArmDynamics):
         return ArmModel._stack((qdd1,) + pitch, batch)
 
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
-        """Return the tau for which ``forward_dynamics`` gives ``qdd``."""
+        """
+        Return D q'' + D D_c q' + D D_g, the torque the law (eq. 163) asks for ``qdd``.
+
+        It inverts ``forward_dynamics`` only where eq. (65) is corrected: as printed the law
+        takes D11 (eq. 164) for the joint-1 gain and eq. (93) I11 = 1 / Delta1.
+        """
         terms = self.dynamics_terms(q, qd)
         a = self.matching('q', np.shape(q), 'qdd', qdd)
         return np.einsum('...ij,...j->...i', terms.inertia, a) + terms.bias

@@ -227,17 +227,22 @@ def _row_channel_uncertainty(doc) -> tuple:
 
 def _alone(typo: dict, equation: str) -> str:
     """Return what one typo alone leaves: sigma after 5 s without, then with sin t."""
-    disturbed = typo['only']['disturbed']
-    return (f"{equation} alone: {_g(typo['only']['nominal']['output_error_peak_after_5s'])} rad, "
-            + ('diverges' if disturbed['diverged'] else
-               _g(disturbed['output_error_peak_after_5s'])) + ' with sin t')
+    return f"{equation} alone: {_sigma(typo['only'])}"
+
+
+def _sigma(cases: dict) -> str:
+    """Return max abs(sigma - y) after 5 s without sin t, then with it (or 'diverges')."""
+    def one(r):
+        return 'diverges' if r['diverged'] else f"{_g(r['output_error_peak_after_5s'])} rad"
+    return f"{one(cases['nominal'])}, {one(cases['disturbed'])} with sin t"
 
 
 def _row_printed_model(doc) -> tuple:
     from flma_ros.tools.reproduce.printed_model import tracks, TYPO_EQUATIONS
     pm = doc['printed_model']
     whole = pm['whole']
-    n, d = whole['0.01']['nominal'], whole['0.01']['disturbed']
+    printed = {case: m['printed'] for case, m in whole['0.01'].items()}
+    true = {case: m['true'] for case, m in whole['0.01'].items()}
     typos = pm['typos']
     harmless = [TYPO_EQUATIONS[t] for t, k in typos.items()
                 if all(map(tracks, k['only'].values()))]
@@ -247,15 +252,14 @@ def _row_printed_model(doc) -> tuple:
                          for m in cases.values())
     return ('The model of eqs. (26)-(96) as printed',
             "the FLMA's dynamics, the base of the design (eqs. 97-110)",
-            'the law (eq. 163) on the printed model, on the true arm (1 kHz): abs(sigma - y) '
-            f"after 5 s = {_g(n['printed']['output_error_peak_after_5s'])} rad (eps = 0.01), "
-            f"{_g(d['printed']['output_error_peak_after_5s'])} with sin t, against "
-            f"{_e(n['true']['output_error_peak_after_5s'])}, "
-            f"{_e(d['true']['output_error_peak_after_5s'])} on the true model; peak torque "
-            f"{_e(d['printed']['torque_peak'])} N m. The printed pitch block of D is indefinite"
-            f" on {100 * pm['definiteness']['pitch_not_positive_definite_fraction']:.1f} % of "
-            'configurations, where the joint-1 gain Delta1 (eq. 65) changes sign. Tracking '
-            f"kept with each alone: {', '.join(harmless) or 'none'}; "
+            'the law (eqs. 163-164) on the printed model, on the true arm (1 kHz): abs(sigma - '
+            f"y) after 5 s = {_sigma(printed)} (eps = 0.01), against {_sigma(true)} on the true "
+            f"model; peak torque {_e(max(r['torque_peak'] for r in printed.values()))} N m. "
+            'The printed pitch block of D is indefinite on '
+            f"{100 * pm['definiteness']['pitch_not_positive_definite_fraction']:.1f} % of "
+            'configurations: there Delta1 (eq. 64) changes sign, and with it the law\'s joint-1'
+            ' terms D11 / Delta1 (eqs. 65, 88, 164). Tracking kept with each alone: '
+            f"{', '.join(harmless) or 'none'}; "
             + '; '.join(_alone(typos[t], TYPO_EQUATIONS[t]) for t in harmful)
             + (f'; correcting {rescue} alone restores tracking' if rescue else ''),
             NOT_THEOREM + ': it assumes the model is exact',

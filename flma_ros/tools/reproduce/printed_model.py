@@ -7,8 +7,9 @@ built on the true model; then each typo alone (the others corrected) and each ty
 corrected alone (the others as printed), so that each one's cost and the rescue each
 correction brings are both measured. Also: on how much of the configuration space the
 printed pitch block of D (eq. 37 with eqs. 38-42) is not positive definite, so that
-Delta1 of eq. (64) and the joint-1 gain 1 / I11 = Delta1 of eq. (65) cross zero. Owns
-results.json's ``printed_model`` entry.
+Delta1 of eq. (64) crosses zero and the law's joint-1 terms D11 I11 = D11 / Delta1
+(eqs. 65, 88, 100, 164) grow without bound and change sign. Owns results.json's
+``printed_model`` entry.
 """
 
 import math
@@ -64,7 +65,7 @@ def printed_run(setup, corrected, eps: float, disturbed: bool, duration: float) 
     sigma = metrics.output_error(result.q, result.qd, y)
     eta = metrics.position_error(result.q, y)
     # Delta1 (eq. 64) of the printed pitch block along the run, whichever model the law uses
-    delta1 = PrintedArmModel(setup.model.params).inertia(result.q)[:, 0, 0]
+    delta1 = PrintedArmModel(setup.model.params).delta1(result.q)
     singular = delta1 <= 0.0
     return {'corrected': None if corrected is None else sorted(corrected),
             'eps': eps, 'disturbance': disturbed,
@@ -80,11 +81,11 @@ def printed_run(setup, corrected, eps: float, disturbed: bool, duration: float) 
 def definiteness(setup, n: int = CONFIGURATIONS, seed: int = SEED) -> dict:
     """Return how often the printed pitch block is not positive definite (uniform q)."""
     q = np.random.default_rng(seed).uniform(-np.pi, np.pi, (n, 4))
-    printed = PrintedArmModel(setup.model.params).inertia(q)
-    eig = np.linalg.eigvalsh(printed[:, 1:, 1:])
+    printed = PrintedArmModel(setup.model.params)
+    eig = np.linalg.eigvalsh(printed.inertia(q)[:, 1:, 1:])
     return {'configurations': n, 'seed': seed,
             'pitch_not_positive_definite_fraction': float(np.mean(eig[:, 0] <= 0.0)),
-            'delta1_nonpositive_fraction': float(np.mean(printed[:, 0, 0] <= 0.0)),
+            'delta1_nonpositive_fraction': float(np.mean(printed.delta1(q) <= 0.0)),
             'smallest_eigenvalue': float(eig[:, 0].min())}
 
 

@@ -150,18 +150,20 @@ def printed_model_section(doc: dict) -> list:
     return [
         "## The printed model (eqs. 35-96, typos included) as the controller's model", '',
         *printed_model_rows(doc), '',
-        'The proposed law (eq. 163, exact sampled gain, 1 kHz, x(0) of eq. (160), 10 s) built on '
-        'flma_ros.arm.flma_printed.PrintedArmModel (the equations as printed) drives the true '
-        'arm (the derived model, verified against Pinocchio). The printed chain reaches the '
-        'state-space form (eqs. 100-110) through D^-1 (eq. 63), so joint 1 is driven with the '
-        'gain 1 / I11 = Delta1 of eq. (65) and a constant 1 N m from D_g1 = I11 (eq. 88); D11 of '
-        'eq. (36) enters only where eq. (65) is corrected. "only X printed": X as printed, every '
-        'other typo corrected; "all but X": X corrected, the others as printed. The printed '
-        'pitch block of D (eq. 37 with eqs. 38-42) is not positive definite on '
+        'The proposed law (eqs. 163-165, exact sampled gain, 1 kHz, x(0) of eq. (160), 10 s) '
+        'built on flma_ros.arm.flma_printed.PrintedArmModel (the equations as printed) drives '
+        'the true arm (the derived model, verified against Pinocchio). As printed, the law '
+        'takes A^-1 = D of eq. (35) (eq. 164) and u_b from the state-space form (eqs. '
+        '100-106), which reaches f through D^-1 with I11 = 1 / Delta1 (eq. 65) and D_g1 = I11 '
+        '(eq. 88): joint 1 is driven with the gain D11 of eq. (36) and the bias D11 / Delta1 '
+        '(C11 theta1\' + C12 theta2\' + 1). "only X printed": X as printed, every other typo '
+        'corrected; "all but X": X corrected, the others as printed. The printed pitch block '
+        'of D (eq. 37 with eqs. 38-42) is not positive definite on '
         f"{100 * d['pitch_not_positive_definite_fraction']:.1f} % of {d['configurations']} "
         'configurations drawn uniformly from [-pi, pi)^4 (seed '
-        f"{d['seed']}; smallest eigenvalue {d['smallest_eigenvalue']:.3g}), and there Delta1 "
-        '<= 0 turns the joint-1 gain negative. The last column: the fraction of the run at '
+        f"{d['seed']}; smallest eigenvalue {d['smallest_eigenvalue']:.3g}): there Delta1 "
+        '<= 0, and D11 / Delta1 grows without bound as Delta1 crosses zero. The last column: '
+        'the fraction of the run at '
         'configurations where the printed Delta1 <= 0. A single correction that makes every '
         f"run track (abs(sigma - y) < {pm['tracking']:g} after 5 s, with and without sin t): "
         f'{rescue}.', '']
