@@ -253,11 +253,11 @@ def _row_printed_model(doc) -> tuple:
     return ('The model of eqs. (26)-(96) as printed',
             "the FLMA's dynamics, the base of the design (eqs. 97-110)",
             'the law (eqs. 163-164) on the printed model, on the true arm (1 kHz): abs(sigma - '
-            f"y) after 5 s = {_sigma(printed)} (eps = 0.01), against {_sigma(true)} on the true "
+            f'y) after 5 s = {_sigma(printed)} (eps = 0.01), against {_sigma(true)} on the true '
             f"model; peak torque {_e(max(r['torque_peak'] for r in printed.values()))} N m. "
             'The printed pitch block of D is indefinite on '
             f"{100 * pm['definiteness']['pitch_not_positive_definite_fraction']:.1f} % of "
-            'configurations: there Delta1 (eq. 64) changes sign, and with it the law\'s joint-1'
+            "configurations: there Delta1 (eq. 64) changes sign, and with it the law's joint-1"
             ' terms D11 / Delta1 (eqs. 65, 88, 164). Tracking kept with each alone: '
             f"{', '.join(harmless) or 'none'}; "
             + '; '.join(_alone(typos[t], TYPO_EQUATIONS[t]) for t in harmful)
