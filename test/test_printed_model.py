@@ -179,3 +179,23 @@ def test_bad_states_are_refused_like_the_derived_model():
         printed.inertia([0.0, math.nan, 0.0, 0.0])
     with pytest.raises(ValueError, match='qd must have the shape of q'):
         printed.dynamics_terms(np.zeros((3, 4)), np.zeros(4))
+
+
+def test_a_singular_printed_pitch_block_is_refused_not_divided_by():
+    printed = PrintedArmModel.paper()
+    # Delta1 changes sign between these two configurations (the arm stretched out: the m4
+    # terms of eq. 37 vanish with s2 = s23 = s234 = 0; folded back at q1 = pi/2: c1 = 0)
+    a, b = np.zeros(4), np.array([np.pi / 2, 0.0, np.pi, 0.0])
+    assert printed.delta1(a) < 0.0 < printed.delta1(b)
+    lo, hi = 0.0, 1.0                      # bisect q = b + s (a - b) to a float zero of Delta1
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if printed.delta1(b + mid * (a - b)) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    q = b + hi * (a - b)
+    if printed.delta1(q) != 0.0:
+        pytest.skip('no configuration with Delta1 exactly 0.0 on this segment')
+    with pytest.raises(ValueError, match='singular here'):
+        printed.forward_dynamics(q, np.zeros(4), np.zeros(4))

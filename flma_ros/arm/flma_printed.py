@@ -234,12 +234,19 @@ class PrintedArmModel(ArmDynamics):
         D_g1 = I11 (eq. 88) unless ``Dg1`` is corrected (then I11 g1 = 0).
         """
         e = self._entries(q, qd, batch)
-        d22, d23, d24, d33, d34, d44 = e.pitch
-        delta1 = (d22 * d33 * d44 - d22 * d34**2 - d23**2 * d44                      # eq. (64)
-                  + 2 * d23 * d24 * d34 - d24**2 * d33)
+        delta1 = self._delta1(e.pitch)
+        if np.any(np.asarray(delta1) == 0.0):
+            raise ValueError('the printed pitch block of D is singular here (Delta1 = 0, '
+                             'eq. 64): eqs. (65)-(71) divide by it')
         i11 = 1.0 / e.d11 if 'I11' in self.corrected else 1.0 / delta1               # eq. (65)
         dg1 = 0.0 * i11 if 'Dg1' in self.corrected else i11                          # eq. (88)
         return i11, e, delta1, dg1
+
+    @staticmethod
+    def _delta1(pitch):
+        d22, d23, d24, d33, d34, d44 = pitch
+        return (d22 * d33 * d44 - d22 * d34**2 - d23**2 * d44                         # eq. (64)
+                + 2 * d23 * d24 * d34 - d24**2 * d33)
 
     @staticmethod
     def _pitch_solve(pitch, delta1, r2, r3, r4):
@@ -284,8 +291,7 @@ class PrintedArmModel(ArmDynamics):
     def delta1(self, q) -> np.ndarray:
         """Return Delta1 of eq. (64), the determinant of the pitch block, shape () or (N,)."""
         q_cols, qd_cols, batch = self._columns(q)
-        _, _, delta1, _ = self._chain(q_cols, qd_cols, batch)
-        return np.asarray(delta1, dtype=float)
+        return np.asarray(self._delta1(self._entries(q_cols, qd_cols, batch).pitch), dtype=float)
 
     def gravity(self, q) -> np.ndarray:
         """Return D D_g (eqs. 87-91, 164): (D11 D_g1, g2, g3, g4); D_g1 = I11 as printed."""
