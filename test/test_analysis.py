@@ -5,14 +5,17 @@ Every expected value is computed here from the trajectory that was written
 (exponentials, sines), never by the code under test.
 """
 
+import atexit
 import contextlib
 import io
 import json
 import math
 from pathlib import Path
 import re
+import shutil
 import subprocess
 import sys
+import tempfile
 
 from flma_ros.bag import storage_sqlite3 as bag_sqlite
 from flma_ros.bag.cdr import decode_float_arrays, decode_joint_states, Status
@@ -60,6 +63,33 @@ def _plugin(storage):
     return StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
 
 
+#: bags already written in this run, by what was asked: {key: folder}; a test gets a copy of
+#: its own at the path it names (writing one costs ~0.6 s, copying it ~2 ms)
+_WRITTEN = {}
+
+
+def _cached(write):
+    """Make ``write(path, ...)`` write each distinct bag once and copy it to ``path``."""
+    def cached(path, *args, **kwargs):
+        # the storage file is named after the bag's folder: the key has that name
+        key = (write.__name__, Path(path).name, repr(args), repr(sorted(
+            (name, sorted(value) if isinstance(value, (set, frozenset)) else value)
+            for name, value in kwargs.items())))
+        if key not in _WRITTEN:
+            if not _WRITTEN:
+                cache = Path(tempfile.mkdtemp(prefix='flma_ros_test_bags_'))
+                atexit.register(shutil.rmtree, cache, ignore_errors=True)
+                _WRITTEN[None] = cache
+            folder = _WRITTEN[None] / str(len(_WRITTEN))
+            folder.mkdir()
+            _WRITTEN[key] = write(folder / Path(path).name, *args, **kwargs)
+        shutil.copytree(_WRITTEN[key], path)
+        return path
+    cached.__doc__ = write.__doc__
+    return cached
+
+
+@_cached
 def write_bag(path, storage='mcap', reference=True, commands=True, states=True, names=NAMES,
               reference_names=NAMES, custom=None, shuffle_names=False, skip=(),
               reversed_stamps=False, reference_skip=(), compression=None):
@@ -109,6 +139,7 @@ ROBOT_END = 4.0
 EPOCH_NS = 1_734_000_000_123_456_789
 
 
+@_cached
 def write_robot_bag(path, storage='mcap', topic='/joint_states', gripper=True):
     """theta_i = 0.2 + a_i exp(-2 t), effort_i = (i + 1) sin t; the gripper holds 0.04."""
     with Writer(path, version=9, storage_plugin=_plugin(storage)) as writer:
