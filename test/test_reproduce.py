@@ -594,19 +594,24 @@ def test_claims_out_of_reach_say_so(rows):
     assert verdict(rows, 'Takes the place of the posture-energy') == 'out of reach'
 
 
-@pytest.mark.parametrize('args, message', [
-    (['--monte-carlo', '0'], '--monte-carlo must be at least 1'),
-    (['--monte-carlo-continuous', '-1'], '--monte-carlo-continuous must be at least 0'),
-    (['--params-file', '/nonexistent.yaml'], 'cannot read parameter file'),
-    (['--readme', str(REPO / 'package.xml')], 'has no results block'),
-    (['--seed', 'x'], "invalid int value: 'x'"),
+@pytest.mark.parametrize('args, message, process', [
+    (['--monte-carlo', '0'], '--monte-carlo must be at least 1', True),
+    (['--monte-carlo-continuous', '-1'], '--monte-carlo-continuous must be at least 0', False),
+    (['--params-file', '/nonexistent.yaml'], 'cannot read parameter file', False),
+    (['--readme', str(REPO / 'package.xml')], 'has no results block', False),
+    (['--seed', 'x'], "invalid int value: 'x'", False),
 ])
-def test_bad_arguments_get_one_clear_line(args, message):
-    result = subprocess.run([sys.executable, '-m', 'flma_ros', 'reproduce', *args],
-                            capture_output=True, text=True, timeout=60)
-    assert result.returncode == 2
-    assert message in result.stderr and 'Traceback' not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+def test_bad_arguments_get_one_clear_line(in_process, args, message, process):
+    # one real process of the executable; the other refusals in this one (main([...]))
+    if process:
+        result = subprocess.run([sys.executable, '-m', 'flma_ros', 'reproduce', *args],
+                                capture_output=True, text=True, timeout=60)
+        code, err = result.returncode, result.stderr
+    else:
+        code, _, err = in_process.run_raw('reproduce', *args)
+    assert code == 2
+    assert message in err and 'Traceback' not in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_the_offset_term_row_removes_what_the_paper_law_leaves(doc):
