@@ -10,6 +10,7 @@ Mamdani inference written from the paper's Table 1, and linear ODEs integrated o
 their own.
 """
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -275,12 +276,17 @@ def test_smaller_eps_is_faster_for_sigma_only(doc, rows):
         'not a prediction'
 
 
+@functools.lru_cache(maxsize=None)
 def _disturbed_joint(gain, t_end=10.0):
     """Solve e' = -K e + sin t, eta' = -eta + e + sin t, e = eta = e0 at 0 (joints 1, 2)."""
+    # solved once per gain (~2 s) for the tests that use it: read-only arrays
     t = np.arange(0.0, t_end + 1e-12, 1e-4)
     sol = solve_ivp(lambda s, z: [-gain * z[0] + math.sin(s), -z[1] + z[0] + math.sin(s)],
                     (0.0, t_end), [E0, E0], method='Radau', rtol=1e-12, atol=1e-14, t_eval=t)
-    return t, sol.y[0], sol.y[1]
+    arrays = t, sol.y[0].copy(), sol.y[1].copy()
+    for array in arrays:
+        array.setflags(write=False)
+    return arrays
 
 
 def test_almost_disturbance_decoupling_holds_for_sigma_not_theta(doc, rows):
