@@ -55,7 +55,6 @@ SLOW_TESTS = ('test_package.py::test_colcon', 'test_package.py::test_ros2_run',
               'test_simulation.py::test_continuous_loop_under_the_disturbance',
               'test_simulation.py::test_model_uncertainty_and_effort_limit',
               'test_analysis.py::test_info_prints_what_ros2_bag_info_would',
-              'test_layout.py::test_no_module_below_ros_imports_rclpy',
               'test_flake8.py::', 'test_pep257.py::')
 
 

@@ -25,27 +25,27 @@ def _core_modules():
             if ROS not in p.parents and p.name != '__main__.py']
 
 
-def test_no_module_below_ros_imports_rclpy():
-    """Import every core module in a fresh interpreter: rclpy must not be loaded."""
+def test_every_module_imports_and_none_below_ros_imports_rclpy():
+    """
+    Import every module in a fresh interpreter: the core first, rclpy must not be loaded.
+
+    Then the ROS layer's modules: every module of the package imports without error (one
+    interpreter serves both checks; the core is imported before anything of the ROS layer).
+    """
+    core = _core_modules()
+    rest = [_dotted(p) for p in MODULES if p.name != '__main__.py' and _dotted(p) not in core]
     code = ('import importlib, sys\n'
-            f'for name in {_core_modules()!r}:\n'
+            f'for name in {core!r}:\n'
             '    importlib.import_module(name)\n'
             '    assert "rclpy" not in sys.modules, name\n'
-            'print("ok")\n')
-    run = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=600)
-    assert run.returncode == 0 and run.stdout.strip() == 'ok', run.stderr[-2000:]
-
-
-def test_every_module_imports():
-    """Every module of the package, the ROS layer's included, imports without error."""
-    code = ('import importlib\n'
-            f'for name in {[_dotted(p) for p in MODULES if p.name != "__main__.py"]!r}:\n'
+            f'for name in {rest!r}:\n'
             '    importlib.import_module(name)\n'
+            'assert "rclpy" in sys.modules\n'
             'print("ok")\n')
     run = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=600)
     assert run.returncode == 0 and run.stdout.strip() == 'ok', run.stderr[-2000:]
+    assert core and rest
 
 
 @pytest.mark.parametrize('path', MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
