@@ -49,7 +49,7 @@ def run(eps: float, delay: int, mode: str, duration: float) -> dict:
     model = ArmModel.paper()
     controller = FeedbackLinearization(model, eps, 50.0, 'exact', period=PERIOD)
     limit = controller.delay_limit(PERIOD)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=model.n_joints)
     auto = Horizon('auto', 1000)
     options = {'hold, no refusal': {'horizon': 0, 'limit': None},
                'hold, refusal': {'horizon': 0, 'limit': limit},

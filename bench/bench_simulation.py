@@ -29,7 +29,7 @@ def main(argv=None) -> int:
     settings = ControllerSettings.default()            # the paper's, from config/flma.yaml
     reference = make_reference(settings.reference)
     controller = make_controller(settings, model, 1e-3)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=model.n_joints)
 
     started = time.perf_counter()
     simulate(controller, reference, q0, qd0, 10.0, 1e-3)

@@ -42,7 +42,7 @@ def last_json(text: str) -> dict:
 def offline_fig2(duration: float, period: float = 1e-3, delay: int = 0, eps: float = 0.01):
     """Return the Fig. 2 scenario simulated offline (eps = 0.01, exact gain, x(0) of eq. 160)."""
     model = ArmModel.paper()
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=model.n_joints)
     controller = FeedbackLinearization(model, eps, 50.0, 'exact', period=period, delay=delay)
     return simulate(controller, ConstantReference(math.pi / 6), q0, qd0, duration, period,
                     delay=delay)

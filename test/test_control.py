@@ -48,7 +48,7 @@ def test_feedback_linearization_is_eq_163():
 
 def test_closed_loop_drives_sigma_to_the_reference_and_theta_at_rate_one():
     controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(controller, ConstantReference(PI_6), q0, qd0, 6.0, 1e-3)
     e, eta = _errors(result)
     after = result.t >= 0.1
@@ -65,7 +65,7 @@ def test_continuous_sigma_error_decays_at_alpha_over_eps():
     # Finely sampled, the continuous law shows the designed rate alpha / eps = 50:
     # e[k] = (1 - K T)^k e[0] under zero-order hold, close to exp(-K t).
     controller = FeedbackLinearization(MODEL, 1.0, 50.0, 'continuous', period=1e-4)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(controller, ConstantReference(PI_6), q0, qd0, 0.2, 1e-4)
     e, _ = _errors(result)
     k = np.searchsorted(result.t, 0.1)
@@ -78,7 +78,7 @@ def test_exact_discretization_converges_at_1khz_where_continuous_is_refused():
                                          r'or T < 0.0004 s, or eps > 0.025'):
         FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous', period=1e-3)
     exact = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(exact, ConstantReference(PI_6), q0, qd0, 1.0, 1e-3)
     e, _ = _errors(result)
     assert not result.diverged
@@ -89,7 +89,7 @@ def test_exact_discretization_converges_at_1khz_where_continuous_is_refused():
 
 def test_printed_continuous_gain_diverges_within_a_few_periods_at_1khz():
     naive = FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous')   # no period: not checked
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(naive, ConstantReference(PI_6), q0, qd0, 0.05, 1e-3)
     e, _ = _errors(result)
     grows = np.nonzero(np.abs(e).max(axis=1) > 100 * np.abs(e[0]).max())[0]
@@ -202,7 +202,7 @@ def test_the_delay_search_stops_at_most():
 def test_position_target_tracks_a_sinusoid_in_theta():
     reference = SinusoidReference(amplitude=0.3, frequency=1.0, phase=0.0, offset=0.5)
     controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3, target='position')
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(controller, reference, q0, qd0, 8.0, 1e-3)
     _, eta = _errors(result)
     assert np.abs(eta[result.t >= 7.0]).max() < 2e-3
@@ -253,7 +253,7 @@ def test_fuzzy_rejects_a_universe_that_misses_the_peaks():
     ComputedTorquePD(MODEL, 100.0, 20.0),
 ], ids=['fuzzy', 'lqr', 'pd'])
 def test_baselines_reach_the_set_point(controller):
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(controller, ConstantReference(PI_6), q0, qd0, 10.0, 1e-3)
     _, eta = _errors(result)
     assert not result.diverged
@@ -261,7 +261,7 @@ def test_baselines_reach_the_set_point(controller):
 
 
 def test_fuzzy_without_gravity_compensation_keeps_a_steady_error():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(Fuzzy(*FUZZY, None, 241), ConstantReference(PI_6), q0, qd0, 10.0, 1e-3)
     _, eta = _errors(result)
     assert np.abs(eta[-1]).max() > 0.05
@@ -287,7 +287,7 @@ def test_lqr_linearization_matches_the_full_model():
 
 def test_computed_torque_tracks_a_sinusoid_with_the_designed_poles():
     reference = SinusoidReference(amplitude=0.4, frequency=2.0, phase=0.0, offset=0.3)
-    q0, _ = initial_state()
+    q0, _ = initial_state(n_joints=MODEL.n_joints)
     ref0 = reference.sample(0.0)
     pd = ComputedTorquePD(MODEL, 100.0, 20.0)
     result = simulate(pd, reference, q0, ref0.velocity, 3.0, 1e-4)
@@ -398,7 +398,7 @@ def test_factory_builds_every_method_from_the_config():
 def test_sliding_mode_reaches_in_finite_time_and_then_chatters_in_a_band_k_t():
     from flma_ros.control.sliding_mode import SlidingMode
     controller = SlidingMode(MODEL, 5.0, 0.0)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     e0 = 1.0 - PI_6
     for period in (1e-3, 1e-4):
         result = simulate(controller, ConstantReference(PI_6), q0, qd0, 0.5, period)
@@ -418,7 +418,7 @@ def test_sliding_mode_with_a_boundary_layer_is_linear_inside_it():
     from flma_ros.control.sliding_mode import SlidingMode
     # inside |e| < phi: u_v = -(K / phi) e, so the sampled error contracts by 1 - K T / phi
     controller = SlidingMode(MODEL, 5.0, 0.05)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(controller, ConstantReference(PI_6), q0, qd0, 0.3, 1e-3)
     e, _ = _errors(result)
     for j in range(4):

@@ -51,7 +51,7 @@ def _fig2_controller():
 
 
 def test_model_engine_is_the_simulator_integrator():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     controller = FeedbackLinearization(FLMA, 0.01, 50.0, 'exact', period=PERIOD)
     run = simulate(controller, ConstantReference(math.pi / 6), q0, qd0, 1.0, PERIOD, substeps=2,
                    disturbance=Disturbance.paper())
@@ -65,7 +65,7 @@ def test_model_engine_is_the_simulator_integrator():
 def test_mujoco_equals_the_model_engine_over_the_fig2_scenario():
     # feedback linearization, eps = 0.01, exact gain at 1 kHz, x(0) = [1 0 1 0 1 0 1 0],
     # reference pi/6, 10 s, RK4, no extra effects: the two plants must be one arm.
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
     model_q, model_tau = _closed_loop(ModelEngine(FLMA, 1), controller, reference, q0, qd0,
                                       10000)
@@ -79,7 +79,7 @@ def test_mujoco_equals_the_model_engine_over_the_fig2_scenario():
 def test_mujoco_disturbance_injection_is_second_order():
     # eqs. (111)-(112) by Strang splitting: within 1e-6 rad of the model engine's RK4
     # over the 10 s scenario, and the difference falls by ~4 when the step halves.
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
     noise = Disturbance.paper()
     model_q, _ = _closed_loop(ModelEngine(FLMA, 1, noise), controller, reference, q0, qd0,
@@ -200,7 +200,7 @@ class _WithJointEffects(ArmDynamics):
 def test_mujoco_damping_and_armature_are_the_textbook_terms():
     damping, armature = np.array([0.5, 1.0, 0.2, 0.7]), np.array([0.05, 0.1, 0.02, 0.3])
     reference_model = _WithJointEffects(damping, armature)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     # open loop (no feedback to hide a difference): the arm falls for 2 s with zero torque
     controller, reference = (lambda t, q, qd, sample: np.zeros(4)), ConstantReference(0.0)
     expected, _ = _closed_loop(ModelEngine(reference_model, 1), controller, reference, q0, qd0,
@@ -244,7 +244,7 @@ def test_mujoco_uses_the_urdf_dynamics_unless_overridden():
 
 def test_uncertainty_scales_masses_as_the_closed_form():
     # open loop under a constant torque (free fall alone does not see a common mass scale)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     torque = np.array([3.0, 20.0, 8.0, 2.0])
     controller, reference = (lambda t, q, qd, sample: torque), ConstantReference(0.0)
     expected, _ = _closed_loop(ModelEngine(FLMA.scaled(0.2), 1), controller, reference, q0, qd0,
@@ -294,7 +294,7 @@ def test_position_limits_only_when_asked():
 
 
 def test_implicitfast_and_substeps():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
     rk4, _ = _closed_loop(_mujoco(substeps=4), controller, reference, q0, qd0, 1000)
     model, _ = _closed_loop(ModelEngine(FLMA, 4), controller, reference, q0, qd0, 1000)

@@ -203,7 +203,7 @@ def test_a_switched_plant_goes_on_from_the_state_it_reached():
     model = ArmModel.paper()
     controller = FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3)
     reference = ConstantReference(math.pi / 6)
-    first = simulate(controller, reference, *initial_state(), 0.05, 1e-3)
+    first = simulate(controller, reference, *initial_state(n_joints=model.n_joints), 0.05, 1e-3)
     rest = simulate(controller, reference, first.q[-1], first.qd[-1], 0.15, 1e-3,
                     plant=model.scaled(0.2), substeps=3)
     np.testing.assert_allclose(q, np.concatenate([first.q, rest.q[1:]]), rtol=0, atol=1e-9)

@@ -33,7 +33,7 @@ def _law(eps=0.01, reference=ConstantReference(math.pi / 6)):
 
 @pytest.mark.parametrize('delay', [2, 5, 12])
 def test_predicting_over_the_transport_delay_equals_the_delay_free_loop(delay):
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     reference = ConstantReference(math.pi / 6)
     free = simulate(_controller(0.01), reference, q0, qd0, 1.0, PERIOD, delay=0)
     run = run_delayed_loop(_controller(0.01), reference, q0, qd0, 1.0, PERIOD, lags=delay,
@@ -46,7 +46,7 @@ def test_predicting_over_the_transport_delay_equals_the_delay_free_loop(delay):
 
 
 def test_a_sinusoid_is_predicted_at_the_reference_of_the_period_the_command_acts_in():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     reference = SinusoidReference(0.5, 2.0, 0.0, 0.3, n_joints=4)
     free = simulate(_controller(0.01), reference, q0, qd0, 0.5, PERIOD, delay=0)
     run = run_delayed_loop(_controller(0.01), reference, q0, qd0, 0.5, PERIOD, lags=4,
@@ -56,7 +56,7 @@ def test_a_sinusoid_is_predicted_at_the_reference_of_the_period_the_command_acts
 
 @pytest.mark.parametrize('delay', [2, 3, 8])
 def test_the_same_delay_without_prediction_diverges_at_eps_0_01(delay):
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     reference = ConstantReference(math.pi / 6)
     # the classic delayed loop, and the realtime loop without the plant's refusal
     assert simulate(_controller(0.01), reference, q0, qd0, 1.0, PERIOD, delay=delay).diverged
@@ -66,7 +66,7 @@ def test_the_same_delay_without_prediction_diverges_at_eps_0_01(delay):
 
 
 def test_the_plants_refusal_brakes_instead_of_diverging():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     reference = ConstantReference(math.pi / 6)
     limit = sigma_loop_delay_limit(50.0, 0.01, PERIOD, 'exact')
     assert limit == 1
@@ -87,7 +87,7 @@ def test_the_plants_refusal_brakes_instead_of_diverging():
 def test_an_inexact_model_is_corrected_by_the_innovation():
     # the plant's masses and inertias 20 % off the controller's: predicted over 10 periods,
     # the loop at eps = 1 settles as the delay-free loop does (a bounded offset)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     reference = ConstantReference(math.pi / 6)
     plant = MODEL.scaled(0.2)
     free = simulate(_controller(1.0), reference, q0, qd0, 8.0, PERIOD, plant=plant)
@@ -109,7 +109,7 @@ def test_an_inexact_model_is_corrected_by_the_innovation():
 def test_the_first_state_is_answered_for_every_period_of_the_horizon():
     law = _law()
     predictor = Predictor(law, MODEL, PERIOD)
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     sent = predictor.answer(0, q0, qd0, 3)
     assert [period for period, _ in sent] == [0, 1, 2, 3]
     # each is the law at the state the model reaches under the commands before it
@@ -122,7 +122,7 @@ def test_the_first_state_is_answered_for_every_period_of_the_horizon():
 
 def test_each_later_state_costs_one_model_step_and_answers_one_period():
     predictor = Predictor(_law(), MODEL, PERIOD)
-    q, qd = initial_state()
+    q, qd = initial_state(n_joints=MODEL.n_joints)
     predictor.answer(0, q, qd, 4)
     steps = predictor.model_steps
     for k in range(1, 50):
@@ -134,7 +134,7 @@ def test_each_later_state_costs_one_model_step_and_answers_one_period():
 
 def test_a_growing_horizon_answers_the_new_periods_and_a_shrinking_one_the_last():
     predictor = Predictor(_law(), MODEL, PERIOD)
-    q, qd = initial_state()
+    q, qd = initial_state(n_joints=MODEL.n_joints)
     predictor.answer(0, q, qd, 2)
     assert [p for p, _ in predictor.answer(1, q, qd, 5)] == [3, 4, 5, 6]
     assert predictor.rebuilds == 1 and predictor.horizon == 5
@@ -146,7 +146,7 @@ def test_a_growing_horizon_answers_the_new_periods_and_a_shrinking_one_the_last(
 def test_lost_states_within_the_window_are_skipped_and_a_longer_gap_rebuilds():
     law = _law()
     every, skipping = Predictor(law, MODEL, PERIOD), Predictor(law, MODEL, PERIOD)
-    q, qd = initial_state()
+    q, qd = initial_state(n_joints=MODEL.n_joints)
     sent = dict(every.answer(0, q, qd, 4))
     skipping.answer(0, q, qd, 4)                               # window: periods 1-4
     for k in (1, 2, 3):                                        # states as predicted
@@ -166,7 +166,7 @@ def test_lost_states_within_the_window_are_skipped_and_a_longer_gap_rebuilds():
 def test_horizon_zero_is_the_law_itself():
     law = _law()
     predictor = Predictor(law, MODEL, PERIOD)
-    q, qd = initial_state()
+    q, qd = initial_state(n_joints=MODEL.n_joints)
     predictor.answer(0, q, qd, 2)
     predictor.answer(5, q, qd, 2)
     [(period, tau)] = predictor.answer(6, q, qd, 0)
@@ -178,7 +178,7 @@ def test_a_model_plant_is_predicted_exactly():
     # the predicted states are the plant's own when every command acts where it was meant
     law = _law()
     predictor = Predictor(law, MODEL, PERIOD)
-    q, qd = initial_state()
+    q, qd = initial_state(n_joints=MODEL.n_joints)
     applied = dict(predictor.answer(0, q, qd, 3))
     for k in range(1, 200):
         q, qd = integrate_period(MODEL, (k - 1) * PERIOD, q, qd, applied.pop(k - 1), PERIOD)
@@ -214,7 +214,7 @@ def test_an_unknown_mode_is_named():
 
 def test_the_predictor_tells_which_of_its_commands_the_plant_applied():
     predictor = Predictor(_law(), MODEL, PERIOD)
-    q, qd = initial_state()
+    q, qd = initial_state(n_joints=MODEL.n_joints)
     sent = dict(predictor.answer(0, q, qd, 2))
     for k in range(1, 6):
         sent.update(predictor.answer(k, q, qd, 2))
@@ -242,7 +242,7 @@ def test_a_lag_that_steps_up_by_one_period_more_than_the_horizon_does_not_diverg
     # alone (3), every command acts one period late until the next report, and the predicted
     # loop at eps = 0.01 diverges with a persistent residual delay of 1; the applied torques
     # raise the horizon at once
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     lags = np.r_[np.full(600, 2), np.full(1000, 4)]
     reference = ConstantReference(math.pi / 6)
     run = run_delayed_loop(_controller(eps), reference, q0, qd0, 1.5, PERIOD, lags=lags,

@@ -19,7 +19,7 @@ def _controller(**kwargs):
 
 
 def test_rk4_agrees_with_solve_ivp():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     fast = simulate(_controller(), REFERENCE, q0, qd0, 0.5, 1e-3, substeps=2)
     accurate = simulate(_controller(), REFERENCE, q0, qd0, 0.5, 1e-3,
                         integrator='solve_ivp')
@@ -39,7 +39,7 @@ def test_batch_equals_single_runs():
 
 
 def test_disturbance_enters_the_position_rates():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     d = Disturbance.paper()
     np.testing.assert_array_equal(d.q_star[[0, 2], [0, 1]], [1.0, 1.0])
     assert d.sup_norm() == pytest.approx(math.sqrt(2))
@@ -52,7 +52,7 @@ def test_disturbance_enters_the_position_rates():
 
 
 def test_delay_shifts_the_torque_by_whole_periods():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     # eps = 1: the exact gain is stable with two periods of delay (0.01 is not)
     prompt = simulate(_controller(eps=1.0), REFERENCE, q0, qd0, 0.01, 1e-3)
     late = simulate(_controller(eps=1.0, delay=2), REFERENCE, q0, qd0, 0.01, 1e-3, delay=2)
@@ -61,7 +61,7 @@ def test_delay_shifts_the_torque_by_whole_periods():
 
 
 def test_model_uncertainty_and_effort_limit():
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     plant = ArmModel(MODEL.params.scaled(0.2))
     result = simulate(_controller(), REFERENCE, q0, qd0, 10.0, 1e-3, plant=plant,
                       effort_limit=500.0)
@@ -101,7 +101,8 @@ def test_bad_simulation_arguments_are_named(kwargs, message):
     ({'amplitude': float('inf')}, 'amplitude must be finite'),
 ])
 def test_bad_disturbance_is_named(kwargs, message):
-    settings = {'amplitude': 1.0, 'frequency': 1.0, 'phase': 0.0, 'channels': (0, 2)}
+    settings = {'amplitude': 1.0, 'frequency': 1.0, 'phase': 0.0, 'channels': (0, 2),
+                'n_joints': MODEL.n_joints}
     settings.update(kwargs)
     with pytest.raises(ValueError, match=message):
         Disturbance(**settings)
@@ -115,7 +116,7 @@ K = 50.0 / 0.01                 # the printed gain alpha / eps
 
 def _continuous(**kwargs):
     controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous')   # no period
-    q0, qd0 = initial_state()
+    q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     return simulate_continuous(controller, REFERENCE, q0, qd0,
                                kwargs.pop('duration', 10.0), **kwargs)
 
@@ -180,7 +181,8 @@ def test_model_uncertainty_leaves_the_equilibrium_offset():
     run = _continuous(plant=plant, output_period=1e-2)
     np.testing.assert_allclose(run.output[-1] - y, offset(K), rtol=1e-3, atol=1e-8)
     exact = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
-    sampled = simulate(exact, REFERENCE, *initial_state(), 10.0, 1e-3, plant=plant)
+    sampled = simulate(exact, REFERENCE, *initial_state(n_joints=MODEL.n_joints), 10.0, 1e-3,
+                       plant=plant)
     np.testing.assert_allclose(sampled.output[-1] - y, offset(exact.gain[0]), rtol=1e-3,
                                atol=1e-8)
 

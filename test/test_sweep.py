@@ -66,9 +66,10 @@ def _single(study: Study, run_id: int):
     sensor, delays = single_run(effects)
     amplitude = float(values['disturbance.amplitude'])
     limit = float(values['loop.effort_limit'])
+    disturbance = Disturbance(amplitude, 1.0, 0.0, (0, 2), MODEL.n_joints) if amplitude else None
     return simulate(law, ConstantReference(Y), q0, qd0, study.duration, 1e-3, plant=plant,
-                    disturbance=Disturbance(amplitude, 1.0, 0.0, (0, 2)) if amplitude else None,
-                    effort_limit=limit or None, sensor=sensor, delays=delays)
+                    disturbance=disturbance, effort_limit=limit or None, sensor=sensor,
+                    delays=delays)
 
 
 def _expected(run, late: float, radius: float) -> dict:
@@ -114,7 +115,7 @@ def test_a_batch_equals_its_runs_simulated_alone(mixed):
             continue
         amplitude = rows['disturbance.amplitude'][i]
         radius, _ = attractor_radius(rows['controller.eps'][i], 50.0, 20000.0, Disturbance(
-            amplitude, 1.0, 0.0, (0, 2)) if amplitude else None)
+            amplitude, 1.0, 0.0, (0, 2), MODEL.n_joints) if amplitude else None)
         expected = _expected(run, study.late, metrics.membership_radius(radius, 1e-3))
         for name, value in expected.items():
             got = rows[name][i]

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import math
 from typing import Optional, Sequence
 
+from flma_ros.arm.flma import N_JOINTS as FLMA_JOINTS
 from flma_ros.params import DisturbanceSettings, SettingsError
 import numpy as np
 
@@ -21,14 +22,14 @@ class Disturbance:
     ``channels`` index the paper's state x = [th1, th1', th2, th2', ...] of
     an arm of ``n_joints`` joints; the paper (eqs. 111-112) adds sin t to x1'
     and x3' (indices 0 and 2): each channel j is the unit vector q_j* and
-    theta_noise_j the same sinusoid.
+    theta_noise_j the same sinusoid. ``n_joints`` has no default: the arm's own.
     """
 
     amplitude: float
     frequency: float
     phase: float
     channels: Sequence[int]
-    n_joints: int = 4
+    n_joints: int
 
     def __post_init__(self):
         """Validate the settings."""
@@ -47,7 +48,7 @@ class Disturbance:
 
     @classmethod
     def from_settings(cls, settings: DisturbanceSettings,
-                      n_joints: int = 4) -> Optional['Disturbance']:
+                      n_joints: int) -> Optional['Disturbance']:
         """Return the disturbance the settings describe; ``type: none`` gives None."""
         if settings.type == 'none':
             return None
@@ -58,8 +59,12 @@ class Disturbance:
             raise SettingsError(str(err)) from err
 
     @classmethod
-    def paper(cls, n_joints: int = 4) -> 'Disturbance':
-        """Return the paper's theta_noise (eqs. 111-112) with the amplitude of config/flma.yaml."""
+    def paper(cls, n_joints: int = FLMA_JOINTS) -> 'Disturbance':
+        """
+        Return the paper's theta_noise (eqs. 111-112) with the amplitude of config/flma.yaml.
+
+        The paper's disturbance is the FLMA's: its four joints unless told otherwise.
+        """
         return cls.from_settings(DisturbanceSettings.default().replace(type='paper'), n_joints)
 
     @property

@@ -271,8 +271,13 @@ def simulate(controller: Controller, reference, q0, qd0, duration: float,
                             settings)
 
 
-def initial_state(position=None, velocity=None, n_joints: int = 4):
-    """Return (q0, qd0) for n joints; by default the plant's x(0) of config/flma.yaml (eq. 160)."""
+def initial_state(position=None, velocity=None, *, n_joints: int):
+    """
+    Return (q0, qd0) for ``n_joints`` joints; by default the plant's x(0) of config/flma.yaml.
+
+    The packaged x(0) is eq. (160)'s, one value for every joint; ``n_joints`` has no
+    default (the arm's own count, ``model.n_joints``).
+    """
     plant = PlantSettings.default()
     position = plant.initial_position if position is None else position
     velocity = plant.initial_velocity if velocity is None else velocity

@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f'model_demo: {exc}', file=sys.stderr)
         return 2
-    q0, qd0 = initial_state()  # eq. (160)
+    q0, qd0 = initial_state(n_joints=model.n_joints)  # eq. (160)
     np.set_printoptions(precision=4, suppress=True)
     print('FLMA model at x(0) = [1 0 1 0 1 0 1 0] (eq. 160)')
     print('inertia D(q):\n', model.inertia(q0))

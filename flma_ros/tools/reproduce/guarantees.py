@@ -157,7 +157,7 @@ def channel_uncertainty(setup) -> dict:
     acceleration rows where the package's scaled masses enter.
     """
     d = CHANNEL_UNCERTAINTY
-    channel = Disturbance(d, 0.0, 0.5 * math.pi, (0, 2))        # d sin(pi/2): constant
+    channel = Disturbance(d, 0.0, 0.5 * math.pi, (0, 2), setup.model.n_joints)   # constant
     theorem = {f'{size:g}': flma_theorem_channels(channel_matrix((0, 2)), size * math.sqrt(2.0),
                                                   0.01, setup.alpha, setup.k_gain).H11
                for size in (1e-6, d, 10.0)}

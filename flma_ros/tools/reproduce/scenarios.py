@@ -67,7 +67,8 @@ class Setup:
         self.period = 1.0 / controller.loop.rate
         self.substeps = plant.plant.substeps
         self.q0, self.qd0 = initial_state(plant.plant.initial_position,
-                                          plant.plant.initial_velocity)
+                                          plant.plant.initial_velocity,
+                                          n_joints=self.model.n_joints)
         self.reference = make_reference(self.controller.reference)
         self.k_gain = self.controller.k_gain
         self.alpha = float(min(self.controller.alpha))
