@@ -1,6 +1,7 @@
 """Both install routes work: colcon (``ros2 run flma_ros <exe>``) and pip (the README's .venv)."""
 
 from importlib import metadata
+import json
 import os
 from pathlib import Path
 import re
@@ -66,13 +67,42 @@ def test_ros2_run_finds_every_executable(colcon_workspace):
     result = _in_workspace(colcon_workspace, f'{sys.executable} {script}')
     assert result.returncode == 0, result.stdout + result.stderr
     assert Path(result.stdout.strip()) == colcon_workspace / 'install' / 'flma_ros'
-    # and each one is that executable: it prints its own usage
+    # and each one is that executable: it prints its own usage. The first as a process of its
+    # own (the scripts' shebang, the same in each); all of them run as scripts in one
+    # interpreter of the workspace (test_the_installed_console_scripts_are_the_executables
+    # keeps a process per executable)
     lib = colcon_workspace / 'install' / 'flma_ros' / 'lib' / 'flma_ros'
     assert sorted(p.name for p in lib.iterdir()) == sorted(README_EXECUTABLES)
-    for exe in README_EXECUTABLES:
-        run = _in_workspace(colcon_workspace, f'{lib / exe} --help')
-        assert run.returncode == 0, (exe, run.stderr)
-        assert run.stdout.startswith(f'usage: {exe} '), (exe, run.stdout[:200])
+    first = README_EXECUTABLES[0]
+    run = _in_workspace(colcon_workspace, f'{lib / first} --help')
+    assert run.returncode == 0, (first, run.stderr)
+    assert run.stdout.startswith(f'usage: {first} '), (first, run.stdout[:200])
+    script = colcon_workspace / 'helps.py'
+    script.write_text(HELPS)
+    paths = ' '.join(str(lib / exe) for exe in README_EXECUTABLES)
+    run = _in_workspace(colcon_workspace, f'{sys.executable} {script} {paths}')
+    assert run.returncode == 0, run.stderr
+    helps = [json.loads(line) for line in run.stdout.splitlines()]
+    assert [Path(path).name for path, _, _ in helps] == list(README_EXECUTABLES)
+    for path, code, text in helps:
+        exe = Path(path).name
+        assert code == 0, (exe, text)
+        assert text.startswith(f'usage: {exe} '), (exe, text[:200])
+
+
+#: run each script given as ``script --help`` in this interpreter; print [path, exit code, stdout]
+HELPS = '\n'.join([
+    'import contextlib, io, json, runpy, sys',
+    'for path in sys.argv[1:]:',
+    '    out, code = io.StringIO(), 0',
+    '    sys.argv = [path, "--help"]',
+    '    with contextlib.redirect_stdout(out):',
+    '        try:',
+    '            runpy.run_path(path, run_name="__main__")',
+    '        except SystemExit as exit_:',
+    '            code = exit_.code or 0',
+    '    print(json.dumps([path, code, out.getvalue()]))',
+    ''])
 
 
 def test_installed_executable_runs_from_the_install(colcon_workspace):
