@@ -10,6 +10,7 @@ Mamdani inference written from the paper's Table 1, and linear ODEs integrated o
 their own.
 """
 
+import functools
 import json
 import math
 from pathlib import Path
@@ -275,12 +276,17 @@ def test_smaller_eps_is_faster_for_sigma_only(doc, rows):
         'not a prediction'
 
 
+@functools.lru_cache(maxsize=None)
 def _disturbed_joint(gain, t_end=10.0):
     """Solve e' = -K e + sin t, eta' = -eta + e + sin t, e = eta = e0 at 0 (joints 1, 2)."""
+    # solved once per gain (~2 s) for the tests that use it: read-only arrays
     t = np.arange(0.0, t_end + 1e-12, 1e-4)
     sol = solve_ivp(lambda s, z: [-gain * z[0] + math.sin(s), -z[1] + z[0] + math.sin(s)],
                     (0.0, t_end), [E0, E0], method='Radau', rtol=1e-12, atol=1e-14, t_eval=t)
-    return t, sol.y[0], sol.y[1]
+    arrays = t, sol.y[0].copy(), sol.y[1].copy()
+    for array in arrays:
+        array.setflags(write=False)
+    return arrays
 
 
 def test_almost_disturbance_decoupling_holds_for_sigma_not_theta(doc, rows):
@@ -594,19 +600,24 @@ def test_claims_out_of_reach_say_so(rows):
     assert verdict(rows, 'Takes the place of the posture-energy') == 'out of reach'
 
 
-@pytest.mark.parametrize('args, message', [
-    (['--monte-carlo', '0'], '--monte-carlo must be at least 1'),
-    (['--monte-carlo-continuous', '-1'], '--monte-carlo-continuous must be at least 0'),
-    (['--params-file', '/nonexistent.yaml'], 'cannot read parameter file'),
-    (['--readme', str(REPO / 'package.xml')], 'has no results block'),
-    (['--seed', 'x'], "invalid int value: 'x'"),
+@pytest.mark.parametrize('args, message, process', [
+    (['--monte-carlo', '0'], '--monte-carlo must be at least 1', True),
+    (['--monte-carlo-continuous', '-1'], '--monte-carlo-continuous must be at least 0', False),
+    (['--params-file', '/nonexistent.yaml'], 'cannot read parameter file', False),
+    (['--readme', str(REPO / 'package.xml')], 'has no results block', False),
+    (['--seed', 'x'], "invalid int value: 'x'", False),
 ])
-def test_bad_arguments_get_one_clear_line(args, message):
-    result = subprocess.run([sys.executable, '-m', 'flma_ros', 'reproduce', *args],
-                            capture_output=True, text=True, timeout=60)
-    assert result.returncode == 2
-    assert message in result.stderr and 'Traceback' not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+def test_bad_arguments_get_one_clear_line(in_process, args, message, process):
+    # one real process of the executable; the other refusals in this one (main([...]))
+    if process:
+        result = subprocess.run([sys.executable, '-m', 'flma_ros', 'reproduce', *args],
+                                capture_output=True, text=True, timeout=60)
+        code, err = result.returncode, result.stderr
+    else:
+        code, _, err = in_process.run_raw('reproduce', *args)
+    assert code == 2
+    assert message in err and 'Traceback' not in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_the_offset_term_row_removes_what_the_paper_law_leaves(doc):
