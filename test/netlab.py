@@ -25,7 +25,11 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
+import time
 import uuid
+
+from flma_ros.ros.nodes.monitor import PLANT_ENDED_LOG
 
 SUBNET = '10.213.0'
 REPO = Path(__file__).resolve().parent.parent
@@ -256,14 +260,43 @@ class LoopRun:
         self.env = env
         self.procs = {}
         self.outputs = {}                # host -> (returncode, stdout, stderr)
+        self._stderr = {}                # name -> the file its stderr goes to
 
     def start(self, host, exe, *parameters, name=None, remaps=()):
         """Start ``exe`` on ``host``, known as ``name`` (default: the host) in ``procs``."""
         name = name or host
+        # stderr goes to a file, which can be read while the node runs (``wait_for_log``)
+        self._stderr[name] = tempfile.TemporaryFile('w+')
         self.procs[name] = self.lab.popen(host, node_command(exe, *parameters, remaps=remaps),
                                           self.env, stdout=subprocess.PIPE,
-                                          stderr=subprocess.PIPE, text=True)
+                                          stderr=self._stderr[name], text=True)
         return self.procs[name]
+
+    def stderr(self, name) -> str:
+        """Return what the node ``name`` wrote to stderr so far."""
+        stream = self._stderr[name]
+        stream.seek(0)
+        return stream.read()
+
+    def wait_for_log(self, name, text, deadline=120.0) -> bool:
+        """Wait until node ``name`` logs ``text`` (or ends, or ``deadline`` passes)."""
+        end = time.monotonic() + deadline
+        while time.monotonic() < end and self.procs[name].poll() is None:
+            if text in self.stderr(name):
+                return True
+            time.sleep(0.2)
+        return text in self.stderr(name)
+
+    def finish(self, name, timeout):
+        """Wait for node ``name`` to end (killed after ``timeout`` s); keep its output."""
+        proc = self.procs[name]
+        try:
+            out, _ = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+        self.outputs[name] = (proc.returncode, out, self.stderr(name))
+        return self.outputs[name]
 
     def run(self, plant=(), controller=(), monitor=(), timeout=300.0):
         """
@@ -273,18 +306,16 @@ class LoopRun:
         seconds (then it is killed: returncode -9). The plant waits ``START_DELAY``
         after its readers and a command publisher appear: it cannot see whether the
         monitor has matched the controller yet (a fresh-clone run once recorded no
-        command of a 1.5 s run).
+        command of a 1.5 s run). The monitor is stopped once it has read the plant's
+        end: a monitor short of CPU, stopped before, cannot count the states it lost at
+        the end of the run (a loaded run once counted 1215 of 1754).
         """
         self.start('controller', 'controller', *controller)
         self.start('monitor', 'monitor', *monitor)
         self.start('plant', 'plant', 'wait_for_subscribers:=2', f'start_delay:={START_DELAY}',
                    *plant)
-        try:
-            out, err = self.procs['plant'].communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.procs['plant'].kill()
-            out, err = self.procs['plant'].communicate()
-        self.outputs['plant'] = (self.procs['plant'].returncode, out, err)
+        self.finish('plant', timeout)
+        self.wait_for_log('monitor', PLANT_ENDED_LOG)
         for host in ('controller', 'monitor'):
             self.stop(host)
         return self.outputs
@@ -294,13 +325,7 @@ class LoopRun:
         proc = self.procs[host]
         if proc.poll() is None:
             proc.send_signal(sig)
-        try:
-            out, err = proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, err = proc.communicate()
-        self.outputs[host] = (proc.returncode, out, err)
-        return self.outputs[host]
+        return self.finish(host, timeout)
 
     def close(self):
         """Kill every node still running (each by its own handle)."""
@@ -311,3 +336,5 @@ class LoopRun:
                 proc.communicate(timeout=10)
             except (subprocess.TimeoutExpired, ValueError):
                 pass
+        for stream in self._stderr.values():
+            stream.close()

@@ -264,8 +264,7 @@ def _stop_the_monitor_then_finish(run, seconds):
     run.procs['monitor'].send_signal(signal.SIGSTOP)
     time.sleep(seconds)
     run.procs['monitor'].send_signal(signal.SIGCONT)
-    out, err = run.procs['plant'].communicate(timeout=120)
-    run.outputs['plant'] = (run.procs['plant'].returncode, out, err)
+    run.finish('plant', 120)
     for exe in ('controller', 'monitor'):
         run.stop(exe)
 

@@ -75,6 +75,8 @@ INPUTS = {JOINT_STATES: (JointState, LOOP_QOS), REFERENCE: (JointState, LOOP_QOS
           DIAGNOSTICS: (DiagnosticArray, STATUS_QOS), CLOCK: (Clock, CLOCK_QOS)}
 #: the loop's own topics, at its rate
 LOOP_TOPICS = (JOINT_STATES, REFERENCE, COMMANDS)
+#: what the monitor logs when it reads the plant's announcement of the end of its run
+PLANT_ENDED_LOG = 'the plant ended its run'
 #: the topics the monitor publishes (and records as published)
 PUBLISHED = (TRACKING_ERROR, JOINT_TRACKING_ERROR)
 
@@ -293,7 +295,11 @@ class MonitorNode(FlmaNode):
 
     def _take_diagnostics(self, msg: DiagnosticArray):
         self.plant_ended = plant_ended(msg, self.plant_ended)
+        known = self.plant_published
         self.plant_published = plant_published(msg, self.plant_published)
+        if self.plant_published is not None and self.plant_published != known:
+            self.get_logger().info(f'{PLANT_ENDED_LOG}: {self.plant_published} states published, '
+                                   f'{self.lost} of them not received so far')
 
     def _count_gap(self, stamp: int):
         """Count a new state (or one received again); warn of those missing before it."""
