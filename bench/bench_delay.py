@@ -57,8 +57,8 @@ def run(eps: float, delay: int, mode: str, duration: float) -> dict:
                'prediction auto': {'horizon': auto, 'limit': limit},
                'auto, model 20 % off': {'horizon': auto, 'limit': limit,
                                         'plant': model.scaled(0.2)}}[mode]
-    result = run_delayed_loop(controller, ConstantReference(math.pi / 6), q0, qd0, duration,
-                              PERIOD, lags=delay, **options)
+    result = run_delayed_loop(controller, ConstantReference(math.pi / 6, n_joints=4), q0, qd0,
+                              duration, PERIOD, lags=delay, **options)
     run_, counts = result.result, result.counts
     error = np.abs(run_.output - run_.reference_position)
     tail = run_.t >= duration - 0.5

@@ -31,7 +31,7 @@ def main() -> int:
     flma = design(load_spec(EXAMPLES / 'flma_spec.py'))
     ex2 = design(load_spec(EXAMPLES / 'example2.yaml'))
     hand = FeedbackLinearization(ArmModel.paper(), 0.01, 50.0, 'continuous')
-    ref = ConstantReference(math.pi / 6).sample(0.0)
+    ref = ConstantReference(math.pi / 6, n_joints=4).sample(0.0)
     q, qd = np.full(4, 0.3), np.full(4, 0.1)
     x = np.empty(8)
     x[0::2], x[1::2] = q, qd

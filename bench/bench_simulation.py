@@ -27,7 +27,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     model = ArmModel.paper()
     settings = ControllerSettings.default()            # the paper's, from config/flma.yaml
-    reference = make_reference(settings.reference)
+    reference = make_reference(settings.reference, n_joints=4)
     controller = make_controller(settings, model, 1e-3)
     q0, qd0 = initial_state(n_joints=model.n_joints)
 

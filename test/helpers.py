@@ -44,8 +44,8 @@ def offline_fig2(duration: float, period: float = 1e-3, delay: int = 0, eps: flo
     model = ArmModel.paper()
     q0, qd0 = initial_state(n_joints=model.n_joints)
     controller = FeedbackLinearization(model, eps, 50.0, 'exact', period=period, delay=delay)
-    return simulate(controller, ConstantReference(math.pi / 6), q0, qd0, duration, period,
-                    delay=delay)
+    return simulate(controller, ConstantReference(math.pi / 6, n_joints=4), q0, qd0, duration,
+                    period, delay=delay)
 
 
 # -- independent references: Pinocchio on the packaged URDF, and a plain RK4 --------------

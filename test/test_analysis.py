@@ -140,9 +140,11 @@ EPOCH_NS = 1_734_000_000_123_456_789
 
 
 @_cached
-def write_robot_bag(path, storage='mcap', topic='/joint_states', gripper=True):
+def write_robot_bag(path, storage='mcap', topic='/joint_states', gripper=True, custom=None):
     """theta_i = 0.2 + a_i exp(-2 t), effort_i = (i + 1) sin t; the gripper holds 0.04."""
     with Writer(path, version=9, storage_plugin=_plugin(storage)) as writer:
+        for key, value in (custom or {}).items():
+            writer.set_custom_data(key, value)
         js = writer.add_connection(topic, JS, typestore=TS)
         for k in range(int(ROBOT_END * ROBOT_RATE) + 1):
             t = k / ROBOT_RATE
@@ -288,6 +290,17 @@ def test_reference_from_the_command_line_or_the_bag(tmp_path, capsys):
     assert doc['reference_source'].startswith("the bag's flma_ros metadata")
     assert doc['attractor']['radius'] == 0.2
     _closed_form_checks(doc)
+
+
+def test_a_six_joint_bag_takes_its_reference_from_its_metadata(tmp_path, capsys):
+    # one value for every joint, as a controller node records it: six joints, not the FLMA's 4
+    custom = {'flma_ros': json.dumps({'reference': {'type': 'constant', 'value': [ROBOT_Y]}})}
+    doc = _doc(capsys, write_robot_bag(tmp_path / 'ur', custom=custom))[0]
+    assert doc['reference_source'].startswith("the bag's flma_ros metadata")
+    assert doc['joint_names'] == ROBOT
+    for i, joint in enumerate(doc['joints']):
+        assert joint['output_error_final'] == pytest.approx(
+            abs(ROBOT_A[i]) * math.exp(-LAMBDA * ROBOT_END), rel=JSON_REL)
 
 
 def test_time_varying_reference_is_paired_by_stamp(tmp_path, capsys):

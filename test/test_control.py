@@ -33,7 +33,7 @@ def test_feedback_linearization_is_eq_163():
     # tau = A^-1 (-u_b + u_v) with A = D^-1 (eq. 164), u_b = f_odd + f_even (eq. 166).
     rng = np.random.default_rng(1)
     controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous')
-    ref = ConstantReference(PI_6).sample(0.0)
+    ref = ConstantReference(PI_6, n_joints=4).sample(0.0)
     for _ in range(20):
         q, qd = rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4)
         x = np.empty(8)
@@ -49,7 +49,7 @@ def test_feedback_linearization_is_eq_163():
 def test_closed_loop_drives_sigma_to_the_reference_and_theta_at_rate_one():
     controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    result = simulate(controller, ConstantReference(PI_6), q0, qd0, 6.0, 1e-3)
+    result = simulate(controller, ConstantReference(PI_6, n_joints=4), q0, qd0, 6.0, 1e-3)
     e, eta = _errors(result)
     after = result.t >= 0.1
     # sampled: a residual of order T times the change of the needed torque per period
@@ -66,7 +66,7 @@ def test_continuous_sigma_error_decays_at_alpha_over_eps():
     # e[k] = (1 - K T)^k e[0] under zero-order hold, close to exp(-K t).
     controller = FeedbackLinearization(MODEL, 1.0, 50.0, 'continuous', period=1e-4)
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    result = simulate(controller, ConstantReference(PI_6), q0, qd0, 0.2, 1e-4)
+    result = simulate(controller, ConstantReference(PI_6, n_joints=4), q0, qd0, 0.2, 1e-4)
     e, _ = _errors(result)
     k = np.searchsorted(result.t, 0.1)
     np.testing.assert_allclose(e[k] / e[0], (1.0 - 50.0 * 1e-4) ** k, rtol=2e-3)
@@ -79,7 +79,7 @@ def test_exact_discretization_converges_at_1khz_where_continuous_is_refused():
         FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous', period=1e-3)
     exact = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3)
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    result = simulate(exact, ConstantReference(PI_6), q0, qd0, 1.0, 1e-3)
+    result = simulate(exact, ConstantReference(PI_6, n_joints=4), q0, qd0, 1.0, 1e-3)
     e, _ = _errors(result)
     assert not result.diverged
     assert np.abs(e[-1]).max() < 1e-5
@@ -90,7 +90,7 @@ def test_exact_discretization_converges_at_1khz_where_continuous_is_refused():
 def test_printed_continuous_gain_diverges_within_a_few_periods_at_1khz():
     naive = FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous')   # no period: not checked
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    result = simulate(naive, ConstantReference(PI_6), q0, qd0, 0.05, 1e-3)
+    result = simulate(naive, ConstantReference(PI_6, n_joints=4), q0, qd0, 0.05, 1e-3)
     e, _ = _errors(result)
     grows = np.nonzero(np.abs(e).max(axis=1) > 100 * np.abs(e[0]).max())[0]
     assert grows.size and result.t[grows[0]] <= 0.006
@@ -200,7 +200,7 @@ def test_the_delay_search_stops_at_most():
 
 
 def test_position_target_tracks_a_sinusoid_in_theta():
-    reference = SinusoidReference(amplitude=0.3, frequency=1.0, phase=0.0, offset=0.5)
+    reference = SinusoidReference(amplitude=0.3, frequency=1.0, phase=0.0, offset=0.5, n_joints=4)
     controller = FeedbackLinearization(MODEL, 0.01, 50.0, 'exact', period=1e-3, target='position')
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     result = simulate(controller, reference, q0, qd0, 8.0, 1e-3)
@@ -254,7 +254,7 @@ def test_fuzzy_rejects_a_universe_that_misses_the_peaks():
 ], ids=['fuzzy', 'lqr', 'pd'])
 def test_baselines_reach_the_set_point(controller):
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    result = simulate(controller, ConstantReference(PI_6), q0, qd0, 10.0, 1e-3)
+    result = simulate(controller, ConstantReference(PI_6, n_joints=4), q0, qd0, 10.0, 1e-3)
     _, eta = _errors(result)
     assert not result.diverged
     assert np.abs(eta[-1]).max() < 1e-3
@@ -262,7 +262,8 @@ def test_baselines_reach_the_set_point(controller):
 
 def test_fuzzy_without_gravity_compensation_keeps_a_steady_error():
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    result = simulate(Fuzzy(*FUZZY, None, 241), ConstantReference(PI_6), q0, qd0, 10.0, 1e-3)
+    result = simulate(Fuzzy(*FUZZY, None, 241, n_joints=4), ConstantReference(PI_6, n_joints=4),
+                      q0, qd0, 10.0, 1e-3)
     _, eta = _errors(result)
     assert np.abs(eta[-1]).max() > 0.05
 
@@ -286,7 +287,7 @@ def test_lqr_linearization_matches_the_full_model():
 
 
 def test_computed_torque_tracks_a_sinusoid_with_the_designed_poles():
-    reference = SinusoidReference(amplitude=0.4, frequency=2.0, phase=0.0, offset=0.3)
+    reference = SinusoidReference(amplitude=0.4, frequency=2.0, phase=0.0, offset=0.3, n_joints=4)
     q0, _ = initial_state(n_joints=MODEL.n_joints)
     ref0 = reference.sample(0.0)
     pd = ComputedTorquePD(MODEL, 100.0, 20.0)
@@ -300,7 +301,7 @@ def test_computed_torque_tracks_a_sinusoid_with_the_designed_poles():
 def test_controllers_accept_batches():
     rng = np.random.default_rng(3)
     q, qd = rng.uniform(-2, 2, (5, 4)), rng.uniform(-2, 2, (5, 4))
-    ref = ConstantReference(PI_6).sample(0.0)
+    ref = ConstantReference(PI_6, n_joints=4).sample(0.0)
     for controller in (FeedbackLinearization(MODEL, 0.01, 50.0, 'continuous'),
                        Fuzzy(*FUZZY, MODEL, 241), LQR(MODEL, [PI_6] * 4, 100.0, 10.0, 1.0),
                        ComputedTorquePD(MODEL, 100.0, 20.0)):
@@ -313,7 +314,7 @@ def test_controllers_accept_batches():
 
 def test_sinusoid_reference_derivatives():
     reference = SinusoidReference(amplitude=[0.1, 0.2, 0.3, 0.4], frequency=[1, 2, 3, 4],
-                                  phase=0.3, offset=0.5)
+                                  phase=0.3, offset=0.5, n_joints=4)
     assert_reference_derivatives(reference, 0.7)
     assert reference.sample(np.zeros(3)).position.shape == (3, 4)
 
@@ -321,7 +322,7 @@ def test_sinusoid_reference_derivatives():
 def test_sampled_reference_interpolates_and_holds():
     times = [0.0, 1.0, 2.0, 3.0]
     positions = np.outer([0.0, 1.0, 0.5, 0.2], [1, 2, 3, 4])
-    reference = SampledReference(times, positions)
+    reference = SampledReference(times, positions, n_joints=4)
     np.testing.assert_allclose(reference.sample(2.0).position, positions[2])
     after = reference.sample(5.0)
     np.testing.assert_allclose(after.position, positions[-1])
@@ -340,7 +341,7 @@ def test_sampled_reference_interpolates_and_holds():
 ])
 def test_bad_reference_settings_are_named(settings, message):
     with pytest.raises(ValueError, match=message):
-        reference_from_mapping(settings)
+        reference_from_mapping(settings, n_joints=4)
 
 
 @pytest.mark.parametrize('settings, message', [
@@ -352,19 +353,20 @@ def test_bad_reference_settings_are_named(settings, message):
 ])
 def test_bad_reference_parameters_are_named(settings, message):
     with pytest.raises(ValueError, match=message):
-        make_reference(ReferenceSettings.from_mapping(settings))
+        make_reference(ReferenceSettings.from_mapping(settings), n_joints=4)
 
 
 def test_reference_parameters_build_each_type():
-    constant = make_reference(ReferenceSettings.from_mapping({'value': 0.5}))
+    constant = make_reference(ReferenceSettings.from_mapping({'value': 0.5}), n_joints=4)
     np.testing.assert_array_equal(constant.sample(3.0).position, [0.5] * 4)
     sinusoid = make_reference(ReferenceSettings.from_mapping(
         {'type': 'sinusoid', 'amplitude': [0.1, 0.2, 0.3, 0.4], 'frequency': 2.0,
-         'phase': 0.0, 'offset': 0.0}))
+         'phase': 0.0, 'offset': 0.0}), n_joints=4)
     np.testing.assert_allclose(sinusoid.sample(0.25).position,
                                np.array([0.1, 0.2, 0.3, 0.4]) * math.sin(0.5))
     sampled = make_reference(ReferenceSettings.from_mapping(
-        {'type': 'sampled', 'times': [0.0, 1.0], 'positions': [0, 0, 0, 0, 1, 2, 3, 4]}))
+        {'type': 'sampled', 'times': [0.0, 1.0], 'positions': [0, 0, 0, 0, 1, 2, 3, 4]}),
+        n_joints=4)
     np.testing.assert_allclose(sampled.sample(1.0).position, [1, 2, 3, 4])
 
 
@@ -401,7 +403,7 @@ def test_sliding_mode_reaches_in_finite_time_and_then_chatters_in_a_band_k_t():
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     e0 = 1.0 - PI_6
     for period in (1e-3, 1e-4):
-        result = simulate(controller, ConstantReference(PI_6), q0, qd0, 0.5, period)
+        result = simulate(controller, ConstantReference(PI_6, n_joints=4), q0, qd0, 0.5, period)
         e, _ = _errors(result)
         # e' = -K sign(e) on the exact model: e falls linearly and reaches 0 at e0 / K
         reach = result.t[np.argmax(np.abs(e[:, 0]) <= 5.0 * period)]
@@ -419,7 +421,7 @@ def test_sliding_mode_with_a_boundary_layer_is_linear_inside_it():
     # inside |e| < phi: u_v = -(K / phi) e, so the sampled error contracts by 1 - K T / phi
     controller = SlidingMode(MODEL, 5.0, 0.05)
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    result = simulate(controller, ConstantReference(PI_6), q0, qd0, 0.3, 1e-3)
+    result = simulate(controller, ConstantReference(PI_6, n_joints=4), q0, qd0, 0.3, 1e-3)
     e, _ = _errors(result)
     for j in range(4):
         # inside the layer with e still large; the held torque misses the drift of the state

@@ -32,7 +32,7 @@ def ex2():
 def test_flma_spec_gives_the_hand_written_controller(flma):
     assert flma.relative_degrees == [1, 1, 1, 1]
     controller = FeedbackLinearization(ArmModel.paper(), 0.01, 50.0, 'continuous')
-    reference = ConstantReference(math.pi / 6).sample(0.0)
+    reference = ConstantReference(math.pi / 6, n_joints=4).sample(0.0)
     rng = np.random.default_rng(7)
     for _ in range(30):
         q, qd = rng.uniform(-3, 3, 4), rng.uniform(-3, 3, 4)

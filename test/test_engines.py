@@ -53,11 +53,11 @@ def _fig2_controller():
 def test_model_engine_is_the_simulator_integrator():
     q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     controller = FeedbackLinearization(FLMA, 0.01, 50.0, 'exact', period=PERIOD)
-    run = simulate(controller, ConstantReference(math.pi / 6), q0, qd0, 1.0, PERIOD, substeps=2,
-                   disturbance=Disturbance.paper())
+    run = simulate(controller, ConstantReference(math.pi / 6, n_joints=4), q0, qd0, 1.0, PERIOD,
+                   substeps=2, disturbance=Disturbance.paper())
     positions, torques = _closed_loop(ModelEngine(FLMA, 2, Disturbance.paper()),
-                                      controller.torque, ConstantReference(math.pi / 6), q0,
-                                      qd0, 1000)
+                                      controller.torque,
+                                      ConstantReference(math.pi / 6, n_joints=4), q0, qd0, 1000)
     np.testing.assert_array_equal(positions, run.q)
     np.testing.assert_array_equal(torques, run.tau[:-1])
 
@@ -66,7 +66,7 @@ def test_mujoco_equals_the_model_engine_over_the_fig2_scenario():
     # feedback linearization, eps = 0.01, exact gain at 1 kHz, x(0) = [1 0 1 0 1 0 1 0],
     # reference pi/6, 10 s, RK4, no extra effects: the two plants must be one arm.
     q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
-    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
+    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6, n_joints=4)
     model_q, model_tau = _closed_loop(ModelEngine(FLMA, 1), controller, reference, q0, qd0,
                                       10000)
     mujoco_q, mujoco_tau = _closed_loop(_mujoco(), controller, reference, q0, qd0, 10000)
@@ -80,7 +80,7 @@ def test_mujoco_disturbance_injection_is_second_order():
     # eqs. (111)-(112) by Strang splitting: within 1e-6 rad of the model engine's RK4
     # over the 10 s scenario, and the difference falls by ~4 when the step halves.
     q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
-    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
+    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6, n_joints=4)
     noise = Disturbance.paper()
     model_q, _ = _closed_loop(ModelEngine(FLMA, 1, noise), controller, reference, q0, qd0,
                               10000)
@@ -158,10 +158,10 @@ def test_arm7_with_locked_fingers_on_mujoco_equals_the_pinocchio_model_engine():
 
     q0 = np.array([0.0, 0.1, 0.3, -0.2, 0.0, 0.2, 0.0])
     qd0 = np.array([0.5, 0.0, -0.5, 0.5, 1.0, -1.0, 2.0])
-    model_q, _ = _closed_loop(ModelEngine(model, 1), controller, ConstantReference(0.0), q0, qd0,
-                              2000)
+    hold = ConstantReference(0.0, n_joints=model.n_joints)
+    model_q, _ = _closed_loop(ModelEngine(model, 1), controller, hold, q0, qd0, 2000)
     engine = _mujoco(description, damping=0.0, friction=0.0, locked_positions=fingers)
-    mujoco_q, _ = _closed_loop(engine, controller, ConstantReference(0.0), q0, qd0, 2000)
+    mujoco_q, _ = _closed_loop(engine, controller, hold, q0, qd0, 2000)
     assert np.abs(mujoco_q - model_q).max() < 1e-6
     assert np.abs(model_q[-1] - target).max() < 0.05         # it did move to the target
 
@@ -202,7 +202,10 @@ def test_mujoco_damping_and_armature_are_the_textbook_terms():
     reference_model = _WithJointEffects(damping, armature)
     q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     # open loop (no feedback to hide a difference): the arm falls for 2 s with zero torque
-    controller, reference = (lambda t, q, qd, sample: np.zeros(4)), ConstantReference(0.0)
+
+    def controller(t, q, qd, sample):
+        return np.zeros(4)
+    reference = ConstantReference(0.0, n_joints=4)
     expected, _ = _closed_loop(ModelEngine(reference_model, 1), controller, reference, q0, qd0,
                                2000)
     got, _ = _closed_loop(_mujoco(damping=damping, armature=armature), controller, reference,
@@ -246,7 +249,7 @@ def test_uncertainty_scales_masses_as_the_closed_form():
     # open loop under a constant torque (free fall alone does not see a common mass scale)
     q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
     torque = np.array([3.0, 20.0, 8.0, 2.0])
-    controller, reference = (lambda t, q, qd, sample: torque), ConstantReference(0.0)
+    controller, reference = (lambda t, q, qd, sample: torque), ConstantReference(0.0, n_joints=4)
     expected, _ = _closed_loop(ModelEngine(FLMA.scaled(0.2), 1), controller, reference, q0, qd0,
                                1000)
     got, _ = _closed_loop(_mujoco(uncertainty=0.2), controller, reference, q0, qd0, 1000)
@@ -295,7 +298,7 @@ def test_position_limits_only_when_asked():
 
 def test_implicitfast_and_substeps():
     q0, qd0 = initial_state(n_joints=ArmModel.n_joints)
-    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6)
+    controller, reference = _fig2_controller(), ConstantReference(math.pi / 6, n_joints=4)
     rk4, _ = _closed_loop(_mujoco(substeps=4), controller, reference, q0, qd0, 1000)
     model, _ = _closed_loop(ModelEngine(FLMA, 4), controller, reference, q0, qd0, 1000)
     assert np.abs(rk4 - model).max() < 1e-12

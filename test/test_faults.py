@@ -210,7 +210,7 @@ def test_a_late_answer_makes_the_plant_resend_and_the_bag_holds_every_state_once
     """
     bag, n, late = tmp_path / 'bag', 301, 100_000_000
     law = make_controller(node_defaults('controller').controller, ArmModel.paper(), 1e-3)
-    reference = ConstantReference(math.pi / 6)
+    reference = ConstantReference(math.pi / 6, n_joints=4)
     commands = peer.node.create_publisher(Float64MultiArray, '/effort_controller/commands',
                                           LOOP_DEPTH)
     seen, published = [], [0]

@@ -202,7 +202,7 @@ def test_a_switched_plant_goes_on_from_the_state_it_reached():
     # heavier plant, 3 RK4 steps a period
     model = ArmModel.paper()
     controller = FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3)
-    reference = ConstantReference(math.pi / 6)
+    reference = ConstantReference(math.pi / 6, n_joints=4)
     first = simulate(controller, reference, *initial_state(n_joints=model.n_joints), 0.05, 1e-3)
     rest = simulate(controller, reference, first.q[-1], first.qd[-1], 0.15, 1e-3,
                     plant=model.scaled(0.2), substeps=3)

@@ -64,7 +64,7 @@ def test_flma_from_its_urdf_gives_the_closed_form_feedback_linearization_torque(
 def test_the_controller_on_the_urdf_model_gives_the_closed_form_torques(flma_models, states):
     closed_form, urdf_model = flma_models
     q, qd, _ = states
-    reference = SinusoidReference(0.3, 1.0, 0.0, 0.5).sample(0.7)
+    reference = SinusoidReference(0.3, 1.0, 0.0, 0.5, n_joints=4).sample(0.7)
     for target in ('sigma', 'position'):
         torques = [FeedbackLinearization(model, 0.01, 50.0, 'exact', period=1e-3,
                                          target=target).torque(0.7, q, qd, reference)

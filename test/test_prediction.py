@@ -20,7 +20,7 @@ def _controller(eps):
     return FeedbackLinearization(MODEL, eps, 50.0, 'exact', period=PERIOD)
 
 
-def _law(eps=0.01, reference=ConstantReference(math.pi / 6)):
+def _law(eps=0.01, reference=ConstantReference(math.pi / 6, n_joints=4)):
     controller = _controller(eps)
 
     def law(j, q, qd):
@@ -34,7 +34,7 @@ def _law(eps=0.01, reference=ConstantReference(math.pi / 6)):
 @pytest.mark.parametrize('delay', [2, 5, 12])
 def test_predicting_over_the_transport_delay_equals_the_delay_free_loop(delay):
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    reference = ConstantReference(math.pi / 6)
+    reference = ConstantReference(math.pi / 6, n_joints=4)
     free = simulate(_controller(0.01), reference, q0, qd0, 1.0, PERIOD, delay=0)
     run = run_delayed_loop(_controller(0.01), reference, q0, qd0, 1.0, PERIOD, lags=delay,
                            horizon=delay, limit=1)
@@ -57,7 +57,7 @@ def test_a_sinusoid_is_predicted_at_the_reference_of_the_period_the_command_acts
 @pytest.mark.parametrize('delay', [2, 3, 8])
 def test_the_same_delay_without_prediction_diverges_at_eps_0_01(delay):
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    reference = ConstantReference(math.pi / 6)
+    reference = ConstantReference(math.pi / 6, n_joints=4)
     # the classic delayed loop, and the realtime loop without the plant's refusal
     assert simulate(_controller(0.01), reference, q0, qd0, 1.0, PERIOD, delay=delay).diverged
     run = run_delayed_loop(_controller(0.01), reference, q0, qd0, 1.0, PERIOD, lags=delay)
@@ -67,7 +67,7 @@ def test_the_same_delay_without_prediction_diverges_at_eps_0_01(delay):
 
 def test_the_plants_refusal_brakes_instead_of_diverging():
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    reference = ConstantReference(math.pi / 6)
+    reference = ConstantReference(math.pi / 6, n_joints=4)
     limit = sigma_loop_delay_limit(50.0, 0.01, PERIOD, 'exact')
     assert limit == 1
     run = run_delayed_loop(_controller(0.01), reference, q0, qd0, 0.5, PERIOD, lags=3,
@@ -88,7 +88,7 @@ def test_an_inexact_model_is_corrected_by_the_innovation():
     # the plant's masses and inertias 20 % off the controller's: predicted over 10 periods,
     # the loop at eps = 1 settles as the delay-free loop does (a bounded offset)
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
-    reference = ConstantReference(math.pi / 6)
+    reference = ConstantReference(math.pi / 6, n_joints=4)
     plant = MODEL.scaled(0.2)
     free = simulate(_controller(1.0), reference, q0, qd0, 8.0, PERIOD, plant=plant)
     run = run_delayed_loop(_controller(1.0), reference, q0, qd0, 8.0, PERIOD, lags=10,
@@ -244,7 +244,7 @@ def test_a_lag_that_steps_up_by_one_period_more_than_the_horizon_does_not_diverg
     # raise the horizon at once
     q0, qd0 = initial_state(n_joints=MODEL.n_joints)
     lags = np.r_[np.full(600, 2), np.full(1000, 4)]
-    reference = ConstantReference(math.pi / 6)
+    reference = ConstantReference(math.pi / 6, n_joints=4)
     run = run_delayed_loop(_controller(eps), reference, q0, qd0, 1.5, PERIOD, lags=lags,
                            horizon=Horizon('auto', 50), limit=limit, report=200)
     assert not run.result.diverged

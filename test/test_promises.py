@@ -263,7 +263,8 @@ def test_plant_parameters_reach_the_plant_and_the_controller_runs_on_sim_time(
     # the whole run: the offline simulation of the same loop
     controller_law = make_controller(node_defaults('controller').controller, ArmModel.paper(),
                                      PERIOD)
-    offline = simulate(controller_law, ConstantReference(math.pi / 6), Q0, QD0, duration, PERIOD,
+    offline = simulate(controller_law, ConstantReference(math.pi / 6, n_joints=4), Q0, QD0,
+                       duration, PERIOD,
                        plant=ArmModel(ArmSettings.default().scaled(UNCERTAINTY)),
                        disturbance=Disturbance.paper(), substeps=SUBSTEPS, effort_limit=LIMIT)
     np.testing.assert_allclose(q, offline.q, rtol=0, atol=1e-9)

@@ -70,7 +70,8 @@ SHUFFLED_ORDER = ['joint3', 'finger', 'joint1', 'joint4', 'joint2']
 def _offline_torque(q, qd, t=0.0, limit=None):
     """Return the torque of an offline controller built from the packaged defaults."""
     controller = make_controller(node_defaults('controller').controller, ArmModel.paper(), 1e-3)
-    tau = controller.torque(t, np.array(q), np.array(qd), ConstantReference(math.pi / 6).sample(t))
+    sample = ConstantReference(math.pi / 6, n_joints=4).sample(t)
+    tau = controller.torque(t, np.array(q), np.array(qd), sample)
     return tau if limit is None else np.clip(tau, -limit, limit)
 
 

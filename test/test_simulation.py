@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 MODEL = ArmModel.paper()
-REFERENCE = ConstantReference(math.pi / 6)
+REFERENCE = ConstantReference(math.pi / 6, n_joints=4)
 
 
 def _controller(**kwargs):

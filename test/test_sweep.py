@@ -67,7 +67,8 @@ def _single(study: Study, run_id: int):
     amplitude = float(values['disturbance.amplitude'])
     limit = float(values['loop.effort_limit'])
     disturbance = Disturbance(amplitude, 1.0, 0.0, (0, 2), MODEL.n_joints) if amplitude else None
-    return simulate(law, ConstantReference(Y), q0, qd0, study.duration, 1e-3, plant=plant,
+    return simulate(law, ConstantReference(Y, n_joints=4), q0, qd0, study.duration, 1e-3,
+                    plant=plant,
                     disturbance=disturbance, effort_limit=limit or None, sensor=sensor,
                     delays=delays)
 
@@ -128,7 +129,7 @@ def test_the_law_takes_one_gain_per_run():
             for eps, alpha in ((0.01, 50.0), (0.2, 50.0), (1.0, 7.0))]
     rng = np.random.default_rng(4)
     q, qd = rng.uniform(-2, 2, (3, 4)), rng.uniform(-2, 2, (3, 4))
-    ref = ConstantReference(Y).sample(0.0)
+    ref = ConstantReference(Y, n_joints=4).sample(0.0)
     together = PerRunGains.from_controllers(laws).torque(0.0, q, qd, ref)
     for i, law in enumerate(laws):
         np.testing.assert_allclose(together[i], law.torque(0.0, q[i], qd[i], ref), rtol=1e-13)
@@ -148,8 +149,8 @@ def test_a_fixed_delay_without_jitter_is_simulates_delay():
     effects = LoopEffects(run_keys(1, [0]), 4, delay=2)
     q0, qd0 = np.ones(4), np.zeros(4)
     law = FeedbackLinearization(MODEL, 1.0, 50.0, 'exact', 1e-3)
-    old = simulate(law, ConstantReference(Y), q0, qd0, 0.05, 1e-3, delay=2)
-    new = simulate(law, ConstantReference(Y), q0, qd0, 0.05, 1e-3,
+    old = simulate(law, ConstantReference(Y, n_joints=4), q0, qd0, 0.05, 1e-3, delay=2)
+    new = simulate(law, ConstantReference(Y, n_joints=4), q0, qd0, 0.05, 1e-3,
                    delays=single_run(effects)[1])
     np.testing.assert_array_equal(old.q, new.q)
 

@@ -46,7 +46,7 @@ def assert_sample(ref, expected_y, expected_v, expected_a):
 
 def test_positions_and_velocities_are_cubic_hermite_segments():
     data = three_points(velocities=True)
-    ref = make_trajectory(data, NAMES, NOW, ConstantReference(Y0))
+    ref = make_trajectory(data, NAMES, NOW, ConstantReference(Y0, n_joints=4))
     t, y = knots(data)
     v = np.vstack([[0.0] * 4] + [list(p.velocities) for p in data.points])
     spline = CubicHermiteSpline(t, y, v, axis=0)
@@ -56,7 +56,7 @@ def test_positions_and_velocities_are_cubic_hermite_segments():
 
 def test_accelerations_make_quintic_segments():
     data = three_points(velocities=True, accelerations=True)
-    ref = make_trajectory(data, NAMES, NOW, ConstantReference(Y0))
+    ref = make_trajectory(data, NAMES, NOW, ConstantReference(Y0, n_joints=4))
     t, y = knots(data)
     v = np.vstack([[0.0] * 4] + [list(p.velocities) for p in data.points])
     a = np.vstack([[0.0] * 4] + [list(p.accelerations) for p in data.points])
@@ -68,7 +68,7 @@ def test_accelerations_make_quintic_segments():
 
 def test_positions_only_make_the_clamped_c2_cubic_spline():
     data = three_points()
-    ref = make_trajectory(data, NAMES, NOW, ConstantReference(Y0))
+    ref = make_trajectory(data, NAMES, NOW, ConstantReference(Y0, n_joints=4))
     t, y = knots(data)
     spline = CubicSpline(t, y, axis=0, bc_type='clamped')
     assert ref.interpolation == 'cubic_spline'
@@ -78,7 +78,7 @@ def test_positions_only_make_the_clamped_c2_cubic_spline():
 def test_the_last_point_is_held_and_before_the_start_the_current_reference_goes_on():
     data = three_points(velocities=True)
     data = data._replace(start=NOW + 0.25)
-    current = SinusoidReference(0.1, 2.0, 0.0, Y0)
+    current = SinusoidReference(0.1, 2.0, 0.0, Y0, n_joints=4)
     ref = make_trajectory(data, NAMES, NOW, current)
     late = ref.sample(np.array([NOW + 1.75 + 1e-6, 100.0]))
     np.testing.assert_array_equal(late.position, [data.points[-1].positions] * 2)
@@ -89,7 +89,8 @@ def test_the_last_point_is_held_and_before_the_start_the_current_reference_goes_
 
 
 def test_a_replacement_starts_at_the_current_sample_continuous_in_y_and_y_dot():
-    first = make_trajectory(three_points(velocities=True), NAMES, NOW, ConstantReference(Y0))
+    first = make_trajectory(three_points(velocities=True), NAMES, NOW,
+                            ConstantReference(Y0, n_joints=4))
     switch = NOW + 0.7
     second = make_trajectory(TrajectoryData(NAMES, [TrajectoryPoint(0.4, [0.0] * 4)],
                                             start=switch), NAMES, NOW + 0.5, first)
@@ -106,7 +107,7 @@ def test_a_replacement_starts_at_the_current_sample_continuous_in_y_and_y_dot():
 
 def test_a_subset_of_joints_holds_the_others_at_their_reference():
     data = three_points(velocities=True, names=('joint3', 'joint1'))
-    ref = make_trajectory(data, NAMES, NOW, ConstantReference([0.1, 0.2, 0.3, 0.4]))
+    ref = make_trajectory(data, NAMES, NOW, ConstantReference([0.1, 0.2, 0.3, 0.4], n_joints=4))
     end = ref.sample(NOW + 1.5)
     np.testing.assert_allclose(end.position, [0.3, 0.2, 0.7, 0.4])
     np.testing.assert_allclose(ref.sample(TIMES).position[:, [1, 3]],
@@ -153,19 +154,19 @@ GOOD = [0.1, 0.2, 0.3, 0.4]
 ])
 def test_a_bad_trajectory_is_refused_with_one_line_naming_the_problem(data, words):
     with pytest.raises(ValueError) as info:
-        make_trajectory(data, NAMES, NOW, ConstantReference(Y0), Limited(), 0.1)
+        make_trajectory(data, NAMES, NOW, ConstantReference(Y0, n_joints=4), Limited(), 0.1)
     message = str(info.value)
     assert words in message and '\n' not in message
 
 
 def test_a_start_slightly_in_the_past_starts_now():
     data = TrajectoryData(NAMES, [point(1.0, GOOD)], start=NOW - 0.05)
-    ref = make_trajectory(data, NAMES, NOW, ConstantReference(Y0), Limited(), 0.1)
+    ref = make_trajectory(data, NAMES, NOW, ConstantReference(Y0, n_joints=4), Limited(), 0.1)
     assert ref.start == NOW and ref.end == NOW + 1.0
 
 
 def test_the_trajectory_is_a_reference_the_laws_take():
-    ref = make_trajectory(three_points(), NAMES, NOW, ConstantReference(Y0))
+    ref = make_trajectory(three_points(), NAMES, NOW, ConstantReference(Y0, n_joints=4))
     assert isinstance(ref, TrajectoryReference)
     low, high = ref.position_range()
     dense = ref.sample(np.linspace(0.0, 5.0, 20001)).position
@@ -176,7 +177,7 @@ def test_the_trajectory_is_a_reference_the_laws_take():
 
 def watch(path=0.05, goal=0.01, goal_time=0.5):
     ref = make_trajectory(TrajectoryData(NAMES, [point(1.0, GOOD)]), NAMES, NOW,
-                          ConstantReference(Y0))
+                          ConstantReference(Y0, n_joints=4))
     return ref, GoalWatch(ref, Tolerances(np.full(4, path), np.full(4, goal), goal_time), NAMES)
 
 

@@ -98,7 +98,7 @@ class FeedbackLinearization(Controller):
                              f'{", ".join(SATURATIONS)}')
         self.saturation = saturation
         self.effort_limit = None if effort_limit is None else per_joint(
-            'effort_limit', effort_limit, True, self.model.n_joints, allow_inf=True)
+            'effort_limit', effort_limit, True, n_joints=self.model.n_joints, allow_inf=True)
         if self.effort_limit is not None and not np.isfinite(self.effort_limit).any():
             self.effort_limit = None
         self.limited_periods = 0            # torques the limits reduced (scaled or clipped)

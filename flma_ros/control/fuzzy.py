@@ -13,7 +13,7 @@ The crisp output in [-1, 1] is scaled to a torque.
 from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.control.base import Controller
 from flma_ros.control.reference import ReferenceSample
-from flma_ros.params.checks import N_JOINTS, per_joint
+from flma_ros.params.checks import per_joint
 import numpy as np
 
 LABELS = ('NB', 'NM', 'NS', 'ZE', 'PS', 'PM', 'PB')
@@ -102,7 +102,7 @@ class Fuzzy(Controller):
     resolution : int
         Samples of the output universe.
     n_joints : int, optional
-        Number of joints; the gravity model's, else 4 (the FLMA).
+        Number of joints; the gravity model's by default (required without one).
 
     """
 
@@ -113,13 +113,15 @@ class Fuzzy(Controller):
         if gravity_model is not None and not isinstance(gravity_model, ArmDynamics):
             raise ValueError('gravity_model must be an ArmDynamics or None')
         if n_joints is None:
-            n_joints = N_JOINTS if gravity_model is None else gravity_model.n_joints
+            if gravity_model is None:
+                raise ValueError('n_joints is needed without a gravity model')
+            n_joints = gravity_model.n_joints
         elif gravity_model is not None and n_joints != gravity_model.n_joints:
             raise ValueError(f'n_joints {n_joints} differs from the '
                              f'{gravity_model.n_joints} joints of the gravity model')
-        self.error_scale = per_joint('error_scale', error_scale, True, n_joints)
-        self.rate_scale = per_joint('rate_scale', rate_scale, True, n_joints)
-        self.torque_scale = per_joint('torque_scale', torque_scale, True, n_joints)
+        self.error_scale = per_joint('error_scale', error_scale, True, n_joints=n_joints)
+        self.rate_scale = per_joint('rate_scale', rate_scale, True, n_joints=n_joints)
+        self.torque_scale = per_joint('torque_scale', torque_scale, True, n_joints=n_joints)
         self.gravity_model = gravity_model
         self.inference = FuzzyInference(resolution)
 

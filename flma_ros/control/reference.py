@@ -9,7 +9,7 @@ batch of samples).
 from typing import Mapping, NamedTuple, Sequence
 
 from flma_ros.params import ReferenceSettings
-from flma_ros.params.checks import N_JOINTS, per_joint
+from flma_ros.params.checks import per_joint
 import numpy as np
 
 
@@ -36,7 +36,7 @@ class ConstantReference:
 
     kind = 'constant'
 
-    def __init__(self, value, n_joints: int = N_JOINTS):
+    def __init__(self, value, n_joints: int):
         self.value = per_joint('reference value', value, n_joints=n_joints)
         self.n_joints = n_joints
         zeros = np.zeros(n_joints)
@@ -77,7 +77,7 @@ class SinusoidReference:
 
     kind = 'sinusoid'
 
-    def __init__(self, amplitude, frequency, phase, offset, n_joints: int = N_JOINTS):
+    def __init__(self, amplitude, frequency, phase, offset, n_joints: int):
         self.n_joints = n_joints
         self.amplitude = per_joint('reference amplitude', amplitude, n_joints=n_joints)
         self.frequency = per_joint('reference frequency', frequency, n_joints=n_joints)
@@ -125,7 +125,7 @@ class SampledReference:
 
     kind = 'sampled'
 
-    def __init__(self, times: Sequence[float], positions, n_joints: int = N_JOINTS):
+    def __init__(self, times: Sequence[float], positions, n_joints: int):
         from scipy.interpolate import CubicSpline
         t = np.asarray(times, dtype=float)
         y = np.asarray(positions, dtype=float)
@@ -168,7 +168,7 @@ class SampledReference:
                 'positions': self.positions.tolist()}
 
 
-def make_reference(settings: ReferenceSettings, n_joints: int = N_JOINTS):
+def make_reference(settings: ReferenceSettings, n_joints: int):
     """
     Return the reference that ``settings`` (``controller.reference``) describes.
 
@@ -190,7 +190,7 @@ def make_reference(settings: ReferenceSettings, n_joints: int = N_JOINTS):
     return SampledReference(times, np.reshape(positions, (len(times), n_joints)), n_joints)
 
 
-def reference_from_mapping(settings: Mapping, n_joints: int = N_JOINTS):
+def reference_from_mapping(settings: Mapping, n_joints: int):
     """
     Rebuild a reference of ``n_joints`` joints from its ``describe()`` data (a bag's metadata).
 

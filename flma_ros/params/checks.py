@@ -12,8 +12,6 @@ from typing import Optional
 from flma_ros.params.spec import SettingsError
 import numpy as np
 
-N_JOINTS = 4
-
 
 def positive(name: str, value) -> float:
     """Return value as a positive finite float."""
@@ -37,7 +35,7 @@ def non_negative(name: str, value) -> float:
     return value
 
 
-def per_joint(name: str, value, require_positive: bool = False, n_joints: int = N_JOINTS,
+def per_joint(name: str, value, require_positive: bool = False, *, n_joints: int,
               allow_inf: bool = False, minimum: Optional[float] = None) -> np.ndarray:
     """
     Broadcast one number (or a list of one), or check ``n_joints`` numbers, to an array.

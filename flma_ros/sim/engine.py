@@ -26,7 +26,8 @@ def effort_limits(n_joints: int, override=None, urdf_limits: Optional[Sequence[f
     for that joint when ``urdf_limits`` has one, else no cap.
     """
     urdf = (np.full(n_joints, math.inf) if urdf_limits is None else
-            per_joint('URDF effort limits', urdf_limits, True, n_joints, allow_inf=True))
+            per_joint('URDF effort limits', urdf_limits, True, n_joints=n_joints,
+                      allow_inf=True))
     if override is None:
         return urdf
     given = per_joint('effort_limit', override, n_joints=n_joints, allow_inf=True, minimum=0.0)
@@ -78,8 +79,8 @@ class PlantEngine(ABC):
         self.n_joints = int(n_joints)
         self.joint_names = tuple(joint_names)
         self.effort_limit = (np.full(self.n_joints, math.inf) if effort_limit is None else
-                             per_joint('effort_limit', effort_limit, True, self.n_joints,
-                                       allow_inf=True))
+                             per_joint('effort_limit', effort_limit, True,
+                                       n_joints=self.n_joints, allow_inf=True))
         self._capped = bool(np.isfinite(self.effort_limit).any())
 
     def _vector(self, name: str, value) -> np.ndarray:

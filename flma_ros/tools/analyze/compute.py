@@ -278,7 +278,7 @@ def reference_for(run: Run, reference, topic: Optional[str] = None) -> _Referenc
     settings = run.settings.get('reference')
     if settings:
         try:
-            sample = reference_from_mapping(settings).sample(run.stamps / 1e9)
+            sample = reference_from_mapping(settings, joints).sample(run.stamps / 1e9)
         except ValueError as exc:
             raise BagError(f'bag {run.path}: the reference in its flma_ros metadata is '
                            f'unusable ({exc}): give --reference') from exc

@@ -69,7 +69,7 @@ class Setup:
         self.q0, self.qd0 = initial_state(plant.plant.initial_position,
                                           plant.plant.initial_velocity,
                                           n_joints=self.model.n_joints)
-        self.reference = make_reference(self.controller.reference)
+        self.reference = make_reference(self.controller.reference, self.model.n_joints)
         self.k_gain = self.controller.k_gain
         self.alpha = float(min(self.controller.alpha))
 
