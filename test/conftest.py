@@ -129,6 +129,15 @@ def module_env():
     lock.close()
 
 
+def ros_args(parameters, params_file=CONFIG) -> list:
+    """Return ``--ros-args``, the parameter file (unless None) and ``-p`` for each parameter."""
+    args = ['--ros-args'] + (['--params-file', str(params_file)] if params_file is not None
+                             else [])
+    for parameter in parameters:
+        args += ['-p', parameter]
+    return args
+
+
 class InProcess:
     """Call an executable's ``main`` in the test process; return (exit code, stdout, stderr)."""
 
@@ -137,10 +146,7 @@ class InProcess:
 
     def run(self, exe, *parameters, params_file=CONFIG):
         """Run ``exe`` as Processes.start starts it: the packaged parameters, ``-p`` for each."""
-        args = ['--params-file', str(params_file)] if params_file is not None else []
-        for parameter in parameters:
-            args += ['-p', parameter]
-        return self.run_raw(exe, '--ros-args', *args)
+        return self.run_raw(exe, *ros_args(parameters, params_file))
 
     def run_raw(self, exe, *args):
         """Run ``python -m flma_ros exe args`` as a call (argparse's exit is its code)."""
@@ -193,10 +199,7 @@ class Processes:
 
     def start(self, exe, *parameters, params_file=CONFIG):
         """Start ``exe`` with the packaged parameter file and ``-p`` for each parameter."""
-        args = ['--params-file', str(params_file)] if params_file is not None else []
-        for parameter in parameters:
-            args += ['-p', parameter]
-        return self.start_raw(exe, '--ros-args', *args)
+        return self.start_raw(exe, *ros_args(parameters, params_file))
 
     def start_raw(self, exe, *args):
         """Start ``exe`` (or a script path) with exactly these arguments."""
