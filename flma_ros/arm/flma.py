@@ -189,6 +189,7 @@ class ArmModel(ArmDynamics):
 
     @staticmethod
     def _inertia_array(t: _Terms, batch):
+        """Return D from its entries D11, D22, D23, D24, D33, D34, D44 (the first of ``t``)."""
         d11, d22, d23, d24, d33, d34, d44 = t[:7]
         if batch is None:
             return np.array((d11, 0.0, 0.0, 0.0, 0.0, d22, d23, d24,

@@ -270,23 +270,11 @@ class PrintedArmModel(ArmDynamics):
             return q_cols, (0.0,) * N_JOINTS if batch is None else [np.zeros(batch)] * 4, batch
         return q_cols, ArmModel._matching('q', batch, 'qd', qd), batch
 
-    def _inertia(self, d11, pitch, batch) -> np.ndarray:
-        d22, d23, d24, d33, d34, d44 = pitch
-        rows = ((d11, 0.0, 0.0, 0.0), (0.0, d22, d23, d24),
-                (0.0, d23, d33, d34), (0.0, d24, d34, d44))
-        if batch is None:
-            return np.array(rows, dtype=float)
-        out = np.zeros((batch, 4, 4))
-        for i, row in enumerate(rows):
-            for j, entry in enumerate(row):
-                out[:, i, j] = entry
-        return out
-
     def inertia(self, q) -> np.ndarray:
         """Return D of eq. (35) as printed, the law's A^-1 (eq. 164)."""
         q_cols, qd_cols, batch = self._columns(q)
         _, e, _, _ = self._chain(q_cols, qd_cols, batch)
-        return self._inertia(e.d11, e.pitch, batch)
+        return ArmModel._inertia_array((e.d11,) + tuple(e.pitch), batch)
 
     def delta1(self, q) -> np.ndarray:
         """Return Delta1 of eq. (64), the determinant of the pitch block, shape () or (N,)."""
@@ -311,7 +299,7 @@ class PrintedArmModel(ArmDynamics):
         i11, e, _, dg1 = self._chain(q_cols, qd_cols, batch)
         h1, h2, h3, h4 = e.c_rows
         stack = ArmModel._stack
-        return DynamicsTerms(self._inertia(e.d11, e.pitch, batch),
+        return DynamicsTerms(ArmModel._inertia_array((e.d11,) + tuple(e.pitch), batch),
                              stack((e.d11 * i11 * h1, h2, h3, h4), batch),
                              stack((e.d11 * dg1,) + tuple(e.g), batch),
                              np.zeros((N_JOINTS,) if batch is None else (batch, N_JOINTS)))
