@@ -58,11 +58,26 @@ SLOW_TESTS = ('test_package.py::test_colcon', 'test_package.py::test_ros2_run',
               'test_flake8.py::', 'test_pep257.py::')
 
 
+#: modules whose tests share one costly run or build (a module-scoped fixture, a cache of
+#: written bags): ``make test`` keeps each on one worker (``--dist loadgroup``), so that
+#: it is made once, not once per worker
+SHARED_RUN_MODULES = ('test_reproduce', 'test_design', 'test_package', 'test_analysis',
+                      'test_sweep', 'test_model', 'test_n_joints', 'test_pinocchio_model')
+#: fixtures shared by the tests of one module that use them (test_faults' refusing nodes)
+SHARED_RUN_FIXTURES = ('refusing', 'module_env')
+
+
 def pytest_collection_modifyitems(config, items):
-    """Mark tests by what they need: ``dds``, ``network``, ``realtime``, ``slow``."""
+    """
+    Mark tests by what they need: ``dds``, ``network``, ``realtime``, ``slow``.
+
+    Tests that share a module's run also get an ``xdist_group`` (the module's name).
+    """
     for item in items:
         module = item.module.__name__
         fixtures = getattr(item, 'fixturenames', ())
+        if module in SHARED_RUN_MODULES or any(name in fixtures for name in SHARED_RUN_FIXTURES):
+            item.add_marker(pytest.mark.xdist_group(module))
         if any(name in fixtures for name in DDS_FIXTURES) or module == 'test_network':
             item.add_marker(pytest.mark.dds)
         if module == 'test_network':
@@ -218,14 +233,24 @@ class Processes:
         return proc.returncode, out, err
 
     def close(self):
+        """
+        Kill every process still running; print the end of the stderr of those it killed.
+
+        pytest shows what a fixture's teardown printed with a failed test's report only:
+        the nodes a failed test left running say what they were doing.
+        """
         for proc in self.started:
-            if proc.poll() is None:
+            running = proc.poll() is None
+            if running:
                 proc.send_signal(signal.SIGCONT)
                 proc.kill()
             try:
-                proc.communicate(timeout=10)
-            except (subprocess.TimeoutExpired, ValueError):
-                pass
+                _, err = proc.communicate(timeout=10)
+            except (subprocess.TimeoutExpired, ValueError):     # its output was read already
+                continue
+            if running:
+                tail = '\n'.join((err or '').splitlines()[-12:])
+                print(f'--- killed at teardown: {" ".join(proc.args[2:])}\n{tail}')
 
 
 @pytest.fixture

@@ -314,6 +314,10 @@ class LoopRun:
         self.start('monitor', 'monitor', *monitor)
         self.start('plant', 'plant', 'wait_for_subscribers:=2', f'start_delay:={START_DELAY}',
                    *plant)
+        return self.end_of_run(timeout)
+
+    def end_of_run(self, timeout):
+        """Wait for the plant (``timeout`` s), then for the monitor to read its end; stop both."""
         self.finish('plant', timeout)
         self.wait_for_log('monitor', PLANT_ENDED_LOG)
         for host in ('controller', 'monitor'):

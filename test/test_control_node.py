@@ -20,6 +20,7 @@ import time
 from conftest import (wait_until_the_monitor_has_the_end,
                       wait_until_the_monitor_hears_the_controller)
 from diagnostic_msgs.msg import DiagnosticArray
+from flma_ros.ros import node as base
 from flma_ros.ros.nodes.control_node import main
 from flma_ros.ros.qos import LATCHED_QOS
 from helpers import (ERROR, last_json, level, offline_fig2, pinocchio_arm, pinocchio_fl_torque,
@@ -244,6 +245,8 @@ def test_bad_parameters_are_one_line_and_exit_2(ros_env, monkeypatch, capfd, par
     out, err = capfd.readouterr()
     assert err.splitlines() == [err.strip()] and err.startswith(f'control_node: {message}')
     assert out == ''
+    # the refused command line is not left for the next node built in this process
+    assert base.COMMAND_LINE == []
 
 
 def test_help_lists_the_parameters_of_the_plant_and_the_controller(capsys):

@@ -15,7 +15,8 @@ import signal
 import subprocess
 import time
 
-from conftest import (controller_and_states, Peer, wait_until_the_monitor_hears_the_controller,
+from conftest import (controller_and_states, Peer, wait_until_the_monitor_has_the_end,
+                      wait_until_the_monitor_hears_the_controller,
                       wait_until_the_plant_hears_the_monitor)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flma_ros.arm.flma import ArmModel
@@ -119,6 +120,7 @@ def test_a_monitor_that_falls_behind_counts_what_it_lost(processes, peer, tmp_pa
     out, err = plant.communicate(timeout=120)
     assert plant.returncode == 0, err
     published = last_json(out)['plant']['states_published']
+    wait_until_the_monitor_has_the_end(peer)          # it works off its backlog first
     code, monitor_out, err = processes.stop(monitor)
     assert code == 0, err
     summary = last_json(monitor_out)['monitor']
@@ -597,6 +599,7 @@ def test_a_full_disk_stops_recording_cleanly_and_the_loop_goes_on(processes, pee
     out, err = plant.communicate(timeout=60)
     assert plant.returncode == 0, err
     published = last_json(out)['plant']['states_published']
+    wait_until_the_monitor_has_the_end(peer)          # what it holds is counted by then
     code, monitor_out, err = processes.stop(monitor)
     assert code == 0, err
     assert 'recording stopped: writing the bag failed' in err and 'Traceback' not in err

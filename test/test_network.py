@@ -264,9 +264,7 @@ def _stop_the_monitor_then_finish(run, seconds):
     run.procs['monitor'].send_signal(signal.SIGSTOP)
     time.sleep(seconds)
     run.procs['monitor'].send_signal(signal.SIGCONT)
-    run.finish('plant', 120)
-    for exe in ('controller', 'monitor'):
-        run.stop(exe)
+    run.end_of_run(120)
 
 
 def test_on_one_host_the_nodes_keep_off_shared_memory_and_outlast_a_stopped_monitor(

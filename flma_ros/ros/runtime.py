@@ -189,6 +189,14 @@ def run(name: str, factories: List[Callable[[], object]], args: Optional[Sequenc
               '(see --help)', file=sys.stderr)
         return 2
     base.COMMAND_LINE[:] = base.command_line_parameters(argv)
+    try:
+        return _init_and_spin(name, factories, argv, until, linger, after)
+    finally:
+        base.COMMAND_LINE.clear()       # this main's rules: a later main in-process starts clean
+
+
+def _init_and_spin(name, factories, argv, until, linger, after) -> int:
+    """Run's body once the command line is read: init, build, spin, destroy, shut down."""
     set_process_defaults()
     problem = init(argv)
     if problem is not None:
