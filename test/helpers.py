@@ -177,6 +177,22 @@ def check_safe_realtime_run(plant: dict, eps: float, rate: float = 1000.0, state
         assert np.abs(msg.effort).max() <= 50000.0
 
 
+def converged_states(states: dict, references: dict, plant: dict, since_ns: int) -> list:
+    """
+    Return the stamps from ``since_ns`` on that have a reference and no braking before them.
+
+    On a busy machine a realtime plant brakes for a period whose command is older than
+    the law tolerates (docs/reliability.md): that state's velocities are 0 and sigma - y
+    jumps to theta - y, which the loop removes at alpha / eps = 50 1/s (eps = 1). The
+    states of the 100 ms after a braked one are left out; that no more states look braked
+    than the plant counted is checked here.
+    """
+    braked = [s for s in states if s > 0 and not np.any(states[s].velocity)]
+    assert len(braked) <= plant['periods_braked']
+    return [s for s in states if s >= since_ns and s in references
+            and not any(0 <= s - b < 100_000_000 for b in braked)]
+
+
 def run_analyze(capsys, *args):
     """Run analyze in this process; return (exit code, stdout, stderr)."""
     from flma_ros.tools import analyze

@@ -49,6 +49,15 @@ def _wait_for_states(peer, n, timeout=120.0):
     assert _monitor_states(peer) >= n, f'the loop did not reach {n} states'
 
 
+def _plant_time(peer) -> float:
+    return float(peer.status('flma_ros/plant')[1].get('t', 0))
+
+
+def _wait_for_plant_time(peer, t, timeout=120.0):
+    peer.spin(timeout, lambda: _plant_time(peer) >= t)
+    assert _plant_time(peer) >= t, f'the plant did not reach t = {t} s'
+
+
 def _unique_states(messages):
     """Return the states of a bag by stamp, once each (a lockstep plant may resend one)."""
     seen = {}
@@ -406,10 +415,11 @@ def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tm
     monitor = processes.start('monitor', f'bag_path:={bag}')
     wait_until_the_monitor_hears_the_controller(peer)
     plant = processes.start('plant', 'wait_for_subscribers:=2')       # until stopped
-    _wait_for_states(peer, 3000)
+    # the plant's time, not the monitor's count: a realtime monitor short of CPU loses states
+    _wait_for_plant_time(peer, 3.0)
     first.kill()
     first.wait(timeout=10)
-    restarted_at = _monitor_states(peer) * 1e-3
+    restarted_at = _plant_time(peer)
 
     def plant_message():
         status, _ = peer.status('flma_ros/plant')
@@ -422,7 +432,7 @@ def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tm
     second = processes.start('controller', 'controller.eps:=1.0')
     peer.spin(60, lambda: plant_message() != 'command timeout')
     assert plant_message() != 'command timeout', 'the restarted controller was never heard'
-    _wait_for_states(peer, _monitor_states(peer) + 3000)
+    _wait_for_plant_time(peer, _plant_time(peer) + 3.0)
     code, out, err = processes.stop(plant)
     assert code == 0, err
     assert not last_json(out)['plant']['diverged']

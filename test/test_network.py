@@ -28,7 +28,7 @@ import time
 import xml.etree.ElementTree as ElementTree
 
 from flma_ros.ros.qos import LOOP_DEPTH
-from helpers import check_safe_realtime_run, offline_fig2, read_bag, stamp
+from helpers import check_safe_realtime_run, converged_states, offline_fig2, read_bag, stamp
 import netlab
 import numpy as np
 import pytest
@@ -202,13 +202,14 @@ def test_realtime_across_three_hosts_converges(lab, loop, tmp_path):
     messages, _ = read_bag(bag)
     states = {stamp(m): m for _, m in messages['/joint_states']}
     references = {stamp(m): m for _, m in messages['/flma/reference']}
-    late = [s for s in states if s >= 4_000_000_000 and s in references]
+    plant = netlab.last_json(outputs['plant'][1])['plant']
+    monitor = netlab.last_json(outputs['monitor'][1])['monitor']
+    # the last second converged, but for the states just after a braked one (test_nodes.py)
+    late = converged_states(states, references, plant, 4_000_000_000)
     assert len(late) > 500
     for s in late:
         q, qd = np.array(states[s].position), np.array(states[s].velocity)
         assert np.abs(q + qd - np.array(references[s].position)).max() < 1e-3
-    plant = netlab.last_json(outputs['plant'][1])['plant']
-    monitor = netlab.last_json(outputs['monitor'][1])['monitor']
     assert plant['states_published'] == 5001 and not plant['diverged']
     # realtime does not wait for the monitor: whatever it missed, it counted
     assert monitor['states_lost'] == 5001 - len(states)

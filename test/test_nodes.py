@@ -12,7 +12,8 @@ from conftest import (wait_until_the_monitor_has_the_end,
 from diagnostic_msgs.msg import DiagnosticArray
 from flma_ros.executables import EXECUTABLES
 from flma_ros.ros.messages import tracking_error_labels
-from helpers import bag_statuses, last_json, level, offline_fig2, OK, read_bag, stamp
+from helpers import (bag_statuses, converged_states, last_json, level, offline_fig2, OK,
+                     read_bag, stamp)
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
@@ -37,15 +38,9 @@ def test_realtime_loop_of_three_processes_converges(processes, peer, tmp_path):
     messages, custom = read_bag(bag)
     states = {stamp(m): m for _, m in messages['/joint_states']}
     references = {stamp(m): m for _, m in messages['/flma/reference']}
-    # on a busy machine the plant brakes for a period whose command is older than the law
-    # tolerates (docs/reliability.md): that state's velocities are 0 and sigma - y jumps to
-    # theta - y, which the loop removes at alpha / eps = 50 1/s; every other state of the
-    # last second is converged
+    # every state of the last second is converged, but for those just after a braked one
     stats = last_json(plant_out)['plant']
-    braked = [s for s in states if s > 0 and not np.any(states[s].velocity)]
-    assert len(braked) <= stats['periods_braked']
-    late = [s for s in states if s >= 5_000_000_000 and s in references
-            and not any(0 <= s - b < 100_000_000 for b in braked)]
+    late = converged_states(states, references, stats, 5_000_000_000)
     assert len(late) > 500
     for s in late:
         q, qd = np.array(states[s].position), np.array(states[s].velocity)

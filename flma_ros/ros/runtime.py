@@ -196,7 +196,7 @@ def run(name: str, factories: List[Callable[[], object]], args: Optional[Sequenc
 
 
 def _init_and_spin(name, factories, argv, until, linger, after) -> int:
-    """Run's body once the command line is read: init, build, spin, destroy, shut down."""
+    """Init rclpy, build the nodes, spin them, destroy them and shut down (run's body)."""
     set_process_defaults()
     problem = init(argv)
     if problem is not None:
