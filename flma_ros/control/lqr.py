@@ -59,7 +59,7 @@ class LQR(Controller):
         a, b = linearize(model, self.operating_point)
         q = np.diag([self.weights[0]] * n + [self.weights[1]] * n)
         r = self.weights[2] * np.eye(n)
-        from scipy.linalg import solve_continuous_are  # here: every node imports this module
+        from scipy.linalg import solve_continuous_are  # here: every node imports lqr.py
         p = solve_continuous_are(a, b, q, r)
         self.gain = np.linalg.solve(r, b.T @ p)                         # (n, 2n)
         self.closed_loop_poles = np.linalg.eigvals(a - b @ self.gain)
