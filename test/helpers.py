@@ -179,7 +179,7 @@ def check_safe_realtime_run(plant: dict, eps: float, rate: float = 1000.0, state
 
 def converged_states(states: dict, references: dict, plant: dict, since_ns: int) -> list:
     """
-    Return the stamps from ``since_ns`` on that have a reference and no braking before them.
+    Return the stamps from ``since_ns`` on with a reference and no braked state 100 ms before.
 
     On a busy machine a realtime plant brakes for a period whose command is older than
     the law tolerates (docs/reliability.md): that state's velocities are 0 and sigma - y
