@@ -156,10 +156,12 @@ def _lockstep_loop(processes, peer, bag, duration):
 
 
 def test_lockstep_stops_waiting_for_a_dead_monitor(processes, peer, tmp_path):
-    controller, monitor, plant = _lockstep_loop(processes, peer, tmp_path / 'bag', 4.0)
-    # the plant must have a monitor's patience (500 states, 5 s) left to show it
+    # 10 s of arm: the plant's status is up to a second old, and lockstep runs seconds of
+    # arm in one (a 4 s run killed at a status of t < 2 s once ended first, in a fresh clone)
+    controller, monitor, plant = _lockstep_loop(processes, peer, tmp_path / 'bag', 10.0)
+    # the plant must have a monitor's lead (500 states) left after the kill to show it
     t = float(peer.status('flma_ros/plant')[1]['t'])
-    assert t < 2.0, f'the monitor would die at t = {t} s of a 4 s run: too late'
+    assert t < 2.0, f'the monitor would die at t = {t} s of a 10 s run: too late'
     monitor.kill()
     monitor.wait(timeout=10)
     out, err = plant.communicate(timeout=120)
