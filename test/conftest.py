@@ -250,7 +250,7 @@ class Processes:
                 continue
             if running:
                 tail = '\n'.join((err or '').splitlines()[-12:])
-                print(f'--- killed at teardown: {" ".join(proc.args[2:])}\n{tail}')
+                print(f'--- killed at teardown: {" ".join(proc.args[1:])}\n{tail}')
 
 
 @pytest.fixture
