@@ -205,21 +205,51 @@ def in_process(monkeypatch, capfd):
         (affinity, nice, scheduler)
 
 
+#: the DDS participant ids a restarted node takes, highest first (localhost discovery finds
+#: ids 0-31 only: rmw_fastrtps' maxInitialPeersRange); the first nodes of a test take 0, 1, ...
+RESTART_PARTICIPANT_IDS = (24, 31)
+PARTICIPANT_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>
+  <participant profile_name="restarted" is_default_profile="true">
+    <rtps><participantID>{participant_id}</participantID></rtps>
+  </participant>
+</profiles></dds>
+"""
+
+
 class Processes:
     """Start flma_ros executables; stop every one of them at teardown."""
 
     def __init__(self, env):
         self.env = env
         self.started = []
+        self._restart_ids = iter(range(RESTART_PARTICIPANT_IDS[1], RESTART_PARTICIPANT_IDS[0] - 1,
+                                       -1))
+        self._profiles = tempfile.TemporaryDirectory(prefix='flma_ros_test_participants_')
 
     def start(self, exe, *parameters, params_file=CONFIG):
         """Start ``exe`` with the packaged parameter file and ``-p`` for each parameter."""
         return self.start_raw(exe, *ros_args(parameters, params_file))
 
-    def start_raw(self, exe, *args):
+    def restart(self, exe, *parameters, params_file=CONFIG):
+        """
+        Start ``exe`` again after a kill, as its own DDS participant: an id no node had.
+
+        Fast DDS (2.14) gives a new participant the lowest free id, so a node started after
+        one was killed takes the killed one's shared-memory ports, and a peer that still holds
+        the old port (its check never marks a listener killed between two messages broken)
+        writes into a segment nobody reads: docs/reliability.md, A restarted node.
+        """
+        participant_id = next(self._restart_ids)
+        profile = Path(self._profiles.name) / f'participant_{participant_id}.xml'
+        profile.write_text(PARTICIPANT_PROFILE.format(participant_id=participant_id))
+        env = dict(self.env, FASTRTPS_DEFAULT_PROFILES_FILE=str(profile))
+        return self.start_raw(exe, *ros_args(parameters, params_file), env=env)
+
+    def start_raw(self, exe, *args, env=None):
         """Start ``exe`` (or a script path) with exactly these arguments."""
         cmd = [sys.executable] + ([exe] if exe.endswith('.py') else ['-m', 'flma_ros', exe])
-        proc = subprocess.Popen(cmd + list(args), env=self.env, stdout=subprocess.PIPE,
+        proc = subprocess.Popen(cmd + list(args), env=env or self.env, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         self.started.append(proc)
         return proc
@@ -251,6 +281,7 @@ class Processes:
             if running:
                 tail = '\n'.join((err or '').splitlines()[-12:])
                 print(f'--- killed at teardown: {" ".join(proc.args[1:])}\n{tail}')
+        self._profiles.cleanup()
 
 
 @pytest.fixture

@@ -194,7 +194,7 @@ def test_lockstep_resumes_with_a_restarted_controller_and_the_same_result(
     peer.spin(30, lambda: plant_level() == DiagnosticStatus.ERROR)
     status, values = peer.status('flma_ros/plant')
     assert status.level == DiagnosticStatus.ERROR and 'no command for the state' in status.message
-    second = processes.start('controller')
+    second = processes.restart('controller')
     out, err = plant.communicate(timeout=180)
     assert plant.returncode == 0, err
     assert 'no command answered the state of t =' in err and 'running again' in err
@@ -431,7 +431,7 @@ def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tm
     # the run goes on until 3 s of states after its commands are back
     peer.spin(30, lambda: plant_message() == 'command timeout')
     assert plant_message() == 'command timeout'
-    second = processes.start('controller', 'controller.eps:=1.0')
+    second = processes.restart('controller', 'controller.eps:=1.0')
     peer.spin(60, lambda: plant_message() != 'command timeout')
     assert plant_message() != 'command timeout', 'the restarted controller was never heard'
     _wait_for_plant_time(peer, _plant_time(peer) + 3.0)

@@ -59,3 +59,20 @@ def test_a_module_is_small_says_what_it_owns_and_has_small_functions(path):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
             and node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES]
     assert not long, f'{path.name}: functions over {MAX_FUNCTION_LINES} lines: {long}'
+
+
+def test_the_loop_nodes_start_without_the_libraries_only_some_laws_use():
+    """
+    A plant, controller or monitor process imports neither scipy.signal nor scipy.integrate.
+
+    Both come with LQR (the ZOH of its delay limit) or the solve_ivp integrator only, and
+    cost every node process that imported them at start-up 0.7-1.2 s of CPU.
+    """
+    code = ('import sys\n'
+            'import flma_ros.ros.nodes.plant, flma_ros.ros.nodes.controller\n'
+            'import flma_ros.ros.nodes.monitor, flma_ros.ros.nodes.control_node\n'
+            'print(sorted(m for m in ("scipy.signal", "scipy.integrate") if m in sys.modules))\n')
+    run = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.strip() == '[]'

@@ -127,7 +127,7 @@ def test_a_controller_killed_and_restarted_in_realtime_never_diverges(processes,
     first.wait(timeout=10)
     peer.spin(60, lambda: plant_message() == 'command timeout')
     assert plant_message() == 'command timeout'
-    second = processes.start('controller', f'controller.eps:={eps}')
+    second = processes.restart('controller', f'controller.eps:={eps}')
     peer.spin(120, lambda: plant_message() != 'command timeout')
     assert plant_message() != 'command timeout', 'the restarted controller was never heard'
     back = float(plant_value('t'))

@@ -6,8 +6,6 @@ from flma_ros.control.reference import ReferenceSample
 from flma_ros.control.sampling import max_stable_delay
 from flma_ros.params.checks import per_joint, positive
 import numpy as np
-from scipy.linalg import solve_continuous_are
-from scipy.signal import cont2discrete
 
 
 def linearize(model: ArmDynamics, q0, step: float = 1e-6):
@@ -61,6 +59,7 @@ class LQR(Controller):
         a, b = linearize(model, self.operating_point)
         q = np.diag([self.weights[0]] * n + [self.weights[1]] * n)
         r = self.weights[2] * np.eye(n)
+        from scipy.linalg import solve_continuous_are  # here: every node imports lqr.py
         p = solve_continuous_are(a, b, q, r)
         self.gain = np.linalg.solve(r, b.T @ p)                         # (n, 2n)
         self.closed_loop_poles = np.linalg.eigvals(a - b @ self.gain)
@@ -76,6 +75,7 @@ class LQR(Controller):
     def delay_limit(self, period: float):
         """Return the largest delay of the linearized loop under hold at ``period``, or None."""
         a, b = self._linear
+        from scipy.signal import cont2discrete         # 0.7-1 s to import: only LQR needs it
         phi, gamma, *_ = cont2discrete((a, b, np.eye(len(a)), 0.0), period, method='zoh')
         return max_stable_delay(phi, gamma, self.gain)
 

@@ -13,7 +13,6 @@ from flma_ros.arm.dynamics import ArmDynamics
 from flma_ros.sim.disturbance import Disturbance
 from flma_ros.sim.engine import EngineStep, PlantEngine
 import numpy as np
-from scipy.integrate import solve_ivp
 
 
 def _rk4(rhs, t, q, qd, h, steps):
@@ -52,6 +51,7 @@ def integrate_period(plant: ArmDynamics, t: float, q, qd, tau, period: float,
         return q_dot, qd_dot
 
     if integrator == 'solve_ivp':
+        from scipy.integrate import solve_ivp   # 0.5 s to import: not in every node's start
         sol = solve_ivp(lambda s, x: np.concatenate(rhs(s, x[:n], x[n:])), (t, t + period),
                         np.concatenate([q, qd]), method='DOP853', rtol=rtol, atol=rtol)
         return sol.y[:n, -1], sol.y[n:, -1]
