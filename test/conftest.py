@@ -65,18 +65,27 @@ SHARED_RUN_MODULES = ('test_reproduce', 'test_design', 'test_package', 'test_ana
                       'test_sweep', 'test_model', 'test_n_joints', 'test_pinocchio_model')
 #: fixtures shared by the tests of one module that use them (test_faults' refusing nodes)
 SHARED_RUN_FIXTURES = ('refusing', 'module_env')
+#: tests whose nodes run at SCHED_FIFO ``realtime_priority``: one at a time (one xdist group),
+#: since two such loops on a 2-core machine leave the other processes, theirs included, too
+#: little CPU (a plant that had ended its run did not exit in 120 s beside another)
+SCHED_FIFO_TESTS = ('test_realtime.py::', 'test_control_node.py::',
+                    'test_faults.py::test_a_monitor_that_falls_behind')
 
 
 def pytest_collection_modifyitems(config, items):
     """
     Mark tests by what they need: ``dds``, ``network``, ``realtime``, ``slow``.
 
-    Tests that share a module's run also get an ``xdist_group`` (the module's name).
+    Tests that share a module's run also get an ``xdist_group`` (the module's name); those
+    at SCHED_FIFO all get one group, ``sched_fifo``.
     """
     for item in items:
         module = item.module.__name__
         fixtures = getattr(item, 'fixturenames', ())
-        if module in SHARED_RUN_MODULES or any(name in fixtures for name in SHARED_RUN_FIXTURES):
+        if any(name in item.nodeid for name in SCHED_FIFO_TESTS):
+            item.add_marker(pytest.mark.xdist_group('sched_fifo'))
+        elif module in SHARED_RUN_MODULES or any(name in fixtures
+                                                 for name in SHARED_RUN_FIXTURES):
             item.add_marker(pytest.mark.xdist_group(module))
         if any(name in fixtures for name in DDS_FIXTURES) or module == 'test_network':
             item.add_marker(pytest.mark.dds)
