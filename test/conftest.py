@@ -214,9 +214,9 @@ def in_process(monkeypatch, capfd):
         (affinity, nice, scheduler)
 
 
-#: the DDS participant ids a restarted node takes, highest first (localhost discovery finds
-#: ids 0-31 only: rmw_fastrtps' maxInitialPeersRange); the first nodes of a test take 0, 1, ...
-RESTART_PARTICIPANT_IDS = (24, 31)
+#: the DDS participant ids restarted nodes take, in turn (localhost discovery finds ids 0-31
+#: only: rmw_fastrtps' maxInitialPeersRange); the first nodes of a test take 0, 1, ...
+RESTART_PARTICIPANT_IDS = range(31, 23, -1)
 PARTICIPANT_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>
   <participant profile_name="restarted" is_default_profile="true">
@@ -232,8 +232,7 @@ class Processes:
     def __init__(self, env):
         self.env = env
         self.started = []
-        self._restart_ids = iter(range(RESTART_PARTICIPANT_IDS[1], RESTART_PARTICIPANT_IDS[0] - 1,
-                                       -1))
+        self._restart_ids = iter(RESTART_PARTICIPANT_IDS)
         self._profiles = tempfile.TemporaryDirectory(prefix='flma_ros_test_participants_')
 
     def start(self, exe, *parameters, params_file=CONFIG):
@@ -247,7 +246,8 @@ class Processes:
         Fast DDS (2.14) gives a new participant the lowest free id, so a node started after
         one was killed takes the killed one's shared-memory ports, and a peer that still holds
         the old port (its check never marks a listener killed between two messages broken)
-        writes into a segment nobody reads: docs/reliability.md, A restarted node.
+        writes into a segment nobody reads: docs/reliability.md, A restarted node over
+        shared memory.
         """
         participant_id = next(self._restart_ids)
         profile = Path(self._profiles.name) / f'participant_{participant_id}.xml'

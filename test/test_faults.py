@@ -452,6 +452,23 @@ def test_a_restarted_controller_resumes_tracking_in_realtime(processes, peer, tm
     assert np.abs(e[-1]).max() < 1e-3          # and it tracks again
 
 
+def test_a_restarted_node_is_a_participant_of_an_id_no_node_had(processes, peer):
+    """
+    processes.restart's Fast DDS profile takes: the node listens on id 31's port.
+
+    Its user-traffic port is the RTPS one (spec 9.6.1.1: 7400 + 250 domain + 11 + 2 id) in
+    shared memory, mapped by the node: not id 0 or 1, the lowest free, as a plain start.
+    """
+    domain = int(processes.env['ROS_DOMAIN_ID'])
+    port = f'/dev/shm/fastrtps_port{7400 + 250 * domain + 11 + 2 * 31}'
+    controller = processes.restart('controller')
+    peer.spin(60, lambda: 'controller' in peer.node.get_node_names())
+    assert 'controller' in peer.node.get_node_names()
+    assert port in Path(f'/proc/{controller.pid}/maps').read_text()
+    code, _, err = processes.stop(controller)
+    assert code == 0, err
+
+
 # -- 5. hostile messages ---------------------------------------------------------------------
 
 def _state(names, position, velocity, stamp_ns=0):
