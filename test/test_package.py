@@ -1,5 +1,6 @@
 """Both install routes work: colcon (``ros2 run flma_ros <exe>``) and pip (the README's .venv)."""
 
+import importlib
 from importlib import metadata
 import json
 import os
@@ -9,6 +10,7 @@ import shutil
 import subprocess
 import sys
 
+from flma_ros.executables import EXECUTABLES
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
@@ -174,6 +176,27 @@ def test_python_m_runs_the_executable_in_its_own_process():
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [result.stderr.strip()]
     assert '--duration must be a positive number' in result.stderr
+
+
+def test_a_tool_whose_reader_closed_the_pipe_ends_quietly_with_exit_1():
+    # ``model_demo | head -1``, without the race: the pipe's read end is closed before the
+    # tool writes, so its first print fails with EPIPE (Python ignores SIGPIPE)
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        result = subprocess.run([sys.executable, '-m', 'flma_ros', 'model_demo',
+                                 '--duration', '0.1'], stdout=write_end,
+                                stderr=subprocess.PIPE, text=True, timeout=600)
+    finally:
+        os.close(write_end)
+    assert (result.returncode, result.stderr) == (1, '')
+
+
+@pytest.mark.parametrize('name', ['model_demo', 'reproduce', 'analyze', 'design', 'sweep'])
+def test_every_tool_ends_quietly_on_a_closed_pipe(name):
+    module, function = EXECUTABLES[name].split(':')
+    main = getattr(importlib.import_module(module), function)
+    assert main.__wrapped__.__qualname__ == 'main', f'{name} is not wrapped'
 
 
 def _requirements(name):

@@ -15,7 +15,7 @@ import sys
 from typing import List, Optional
 
 from flma_ros.theory.design import Design, design, DesignError, load_spec
-from flma_ros.tools.cli import ArgumentParser
+from flma_ros.tools.cli import ArgumentParser, quiet_on_a_closed_pipe
 
 DESCRIPTION = ("``design``: the paper's six-step algorithm (Theorem 1, eqs. 225-262) for any "
                'input-affine system.')
@@ -166,6 +166,7 @@ def _parser():
     return parser
 
 
+@quiet_on_a_closed_pipe
 def main(argv=None) -> int:
     """Run ``design``."""
     args = _parser().parse_args(argv)

@@ -12,7 +12,7 @@ from flma_ros.arm.flma import ArmModel
 from flma_ros.params import node_settings
 from flma_ros.params.files import default_config_path
 from flma_ros.sim.simulate import initial_state
-from flma_ros.tools.cli import ArgumentParser
+from flma_ros.tools.cli import ArgumentParser, quiet_on_a_closed_pipe
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -40,6 +40,7 @@ def _parser():
     return parser
 
 
+@quiet_on_a_closed_pipe
 def main(argv=None) -> int:
     """Run the model demo."""
     args = _parser().parse_args(argv)

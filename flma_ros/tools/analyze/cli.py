@@ -20,7 +20,7 @@ from flma_ros.ros.topics import JOINT_STATES, REFERENCE
 from flma_ros.tools.analyze.compute import analyze_run, Options
 from flma_ros.tools.analyze.plots import write_plots
 from flma_ros.tools.analyze.report import print_table, write_csv
-from flma_ros.tools.cli import ArgumentParser
+from flma_ros.tools.cli import ArgumentParser, quiet_on_a_closed_pipe
 import numpy as np
 
 DESCRIPTION = '``analyze``: metrics, figures and comparisons from recorded bags.'
@@ -140,6 +140,7 @@ def _parser():
     return parser
 
 
+@quiet_on_a_closed_pipe
 def main(argv=None) -> int:
     """Run ``analyze``."""
     parser = _parser()

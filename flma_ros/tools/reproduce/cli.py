@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 import sys
 
-from flma_ros.tools.cli import ArgumentParser
+from flma_ros.tools.cli import ArgumentParser, quiet_on_a_closed_pipe
 from flma_ros.tools.reproduce.build import build
 from flma_ros.tools.reproduce.claims_audit import verdict_rows
 from flma_ros.tools.reproduce.figures import write_figures
@@ -41,6 +41,7 @@ def _parser():
     return parser
 
 
+@quiet_on_a_closed_pipe
 def main(argv=None) -> int:
     """Run ``reproduce``."""
     args = _parser().parse_args(argv)

@@ -5,7 +5,7 @@ import math
 from pathlib import Path
 import sys
 
-from flma_ros.tools.cli import ArgumentParser
+from flma_ros.tools.cli import ArgumentParser, quiet_on_a_closed_pipe
 from flma_ros.tools.sweep.cluster import (cores, EFFICIENT_BY_ENGINE, execute, executor, PROBE,
                                           Progress)
 from flma_ros.tools.sweep.dataset import Dataset
@@ -104,6 +104,7 @@ def _run(study: Study, args, out: Path, plan) -> int:
     return 0
 
 
+@quiet_on_a_closed_pipe
 def main(argv=None) -> int:
     """Run ``sweep``."""
     args = _parser().parse_args(argv)
