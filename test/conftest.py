@@ -124,16 +124,19 @@ def claim_domain():
     raise RuntimeError('every ROS_DOMAIN_ID 1..100 is in use by a test run on this machine')
 
 
-@pytest.fixture
-def ros_env():
-    """Return an environment with a fresh ROS_DOMAIN_ID and localhost-only discovery."""
+def _domain_env():
+    """Yield this process's environment on a claimed ROS_DOMAIN_ID, localhost discovery only."""
     domain, lock = claim_domain()
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     env.pop('ROS_STATIC_PEERS', None)
     yield env
     lock.close()
+
+
+@pytest.fixture
+def ros_env():
+    """Return an environment with a fresh ROS_DOMAIN_ID and localhost-only discovery."""
+    yield from _domain_env()
 
 
 @pytest.fixture(scope='module')
@@ -144,13 +147,7 @@ def module_env():
     Its domain is claimed for the module's lifetime (tests that use it share that run's
     nodes, and nothing else meets them there).
     """
-    domain, lock = claim_domain()
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.pop('ROS_STATIC_PEERS', None)
-    yield env
-    lock.close()
+    yield from _domain_env()
 
 
 def ros_args(parameters, params_file=CONFIG) -> list:
