@@ -345,3 +345,23 @@ def test_the_monitor_gate_holds_resumes_and_gives_up_as_the_lockstep_plant():
     assert gate.abandoned == 1 and now[0] - start == pytest.approx(5.0, abs=0.002)
     gate.hold(3000 * 1_000_000)
     assert gate.waits == 2 and clock.now == 1_000_000_000
+
+
+def test_the_monitor_gate_gives_up_at_once_on_a_monitor_silent_and_behind():
+    # on a loaded machine the plant can take longer than the patience to get a lead ahead
+    # of a monitor that died: it is then given up (counted) at once, not silently passed
+    from flma_ros.loop.cycle import MonitorGate
+    now = [100.0]
+
+    def sleep(seconds):
+        now[0] += seconds
+    gate = MonitorGate(500, 5.0, 1_000_000, clock=lambda: now[0], sleep=sleep)
+    gate.progress(0)
+    now[0] += 5.5                               # silent for longer than the patience
+    gate.hold(400 * 1_000_000)                  # within the lead: nothing to wait for
+    assert (gate.waits, gate.abandoned) == (0, 0)
+    start = now[0]
+    gate.hold(501 * 1_000_000)                  # more than the lead behind, and silent
+    assert (gate.waits, gate.abandoned) == (0, 1) and now[0] == start
+    gate.hold(2000 * 1_000_000)                 # not waited for again
+    assert (gate.waits, gate.abandoned) == (0, 1)

@@ -213,8 +213,9 @@ class MonitorGate:
     While a monitor reports the newest state it has received (``progress``),
     ``hold`` waits before a state more than ``lead`` states ahead of it, and
     goes on when the monitor is within ``lead // 2``, or after ``patience``
-    seconds without progress (counted in ``abandoned``): a monitor that died
-    is then not waited for until it reports again. Before the first report
+    seconds without progress (counted in ``abandoned``, as is a monitor found
+    that far behind and silent that long, which is not held for): a monitor
+    that died is then not waited for until it reports again. Before the first report
     nothing is held. ``hold`` looks for progress every ``POLL`` seconds,
     calling ``refresh`` (which may read it from another process).
     """
@@ -248,6 +249,11 @@ class MonitorGate:
         """Wait before the state of ``stamp`` while the monitor is too far behind."""
         refresh()
         since = self._clock()
+        if self.stamp is not None and since - self.seen > self.patience and \
+                stamp - self.stamp > self.lead * self.period_ns:
+            self.abandoned += 1     # silent that long and that far behind: as a hold ran out
+            self.stamp = None
+            return
         if not self.behind(stamp, self.lead, since):
             return
         self.waits += 1

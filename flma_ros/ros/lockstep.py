@@ -86,7 +86,9 @@ class LockstepPlant:
             self.publish_diagnostics()           # the WARN of the stall ends now, not later
         if not self.integrate():
             return
-        if self._monitor_behind(MONITOR_LEAD):
+        if self._monitor_silent_and_behind(MONITOR_LEAD):
+            self._abandon_the_monitor()
+        elif self._monitor_behind(MONITOR_LEAD):
             self.counts['monitor_waits'] += 1
             self._held_since = time.monotonic()
             self._stalled_since = None           # nobody is to answer a state not yet sent
@@ -103,6 +105,18 @@ class LockstepPlant:
         return self.k * self.config.period_ns - self._monitor_stamp \
             > lead * self.config.period_ns
 
+    def _monitor_silent_and_behind(self, lead: int) -> bool:
+        """
+        Return whether a monitor is ``lead`` states behind and silent for MONITOR_PATIENCE.
+
+        It is not waited for from then on, as when a hold for it runs out: on a loaded
+        machine the plant can take longer than that to get ``lead`` states ahead of a
+        monitor that died.
+        """
+        return self._monitor_stamp is not None and \
+            time.monotonic() - self._monitor_seen > MONITOR_PATIENCE and \
+            self.k * self.config.period_ns - self._monitor_stamp > lead * self.config.period_ns
+
     def on_monitor_progress(self, msg: Header):
         """Note the newest state the monitor has received; send a held state once it caught up."""
         stamp = stamp_ns(msg.stamp)
@@ -118,12 +132,14 @@ class LockstepPlant:
             if self._held_since is None or self.finished:
                 return
             if time.monotonic() - max(self._held_since, self._monitor_seen) > MONITOR_PATIENCE:
-                behind = self.k - self._monitor_stamp // self.config.period_ns
-                self._refuse('monitor_waits_abandoned', f'the monitor made no progress for '
-                             f'{MONITOR_PATIENCE:g} s, {behind} states behind: not waiting '
-                             'for it')
-                self._monitor_stamp = None
+                self._abandon_the_monitor()
                 self._release()
+
+    def _abandon_the_monitor(self):
+        behind = self.k - self._monitor_stamp // self.config.period_ns
+        self._refuse('monitor_waits_abandoned', f'the monitor made no progress for '
+                     f'{MONITOR_PATIENCE:g} s, {behind} states behind: not waiting for it')
+        self._monitor_stamp = None
 
     def _release(self):
         self._held_since = None
