@@ -30,10 +30,10 @@ demo: $(STAMP)
 	$(BIN)/python -m flma_ros analyze $(RUN)/bag --plots $(RUN)/plots --csv $(RUN)/csv
 	@echo "figures: $(RUN)/plots"
 
-# make test spreads the tests over two processes (pytest-xdist; the tests that share one
-# module's run stay on one worker: conftest.py, SHARED_RUN_MODULES); TEST_WORKERS=0 runs them
-# in one. See docs/development.md, Tests.
-TEST_WORKERS ?= 2
+# make test runs the tests in one process; TEST_WORKERS=2 spreads them over two (pytest-xdist;
+# the tests that share one module's run stay on one worker: conftest.py, SHARED_RUN_MODULES),
+# in half the time, not yet as reliably. See docs/development.md, Tests.
+TEST_WORKERS ?= 0
 test: $(STAMP)
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
