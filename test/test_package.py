@@ -195,8 +195,8 @@ def test_a_tool_whose_reader_closed_the_pipe_ends_quietly_with_exit_1():
 @pytest.mark.parametrize('name', ['model_demo', 'reproduce', 'analyze', 'design', 'sweep'])
 def test_every_tool_ends_quietly_on_a_closed_pipe(name):
     module, function = EXECUTABLES[name].split(':')
-    main = getattr(importlib.import_module(module), function)
-    assert main.__wrapped__.__qualname__ == 'main', f'{name} is not wrapped'
+    wrapped = getattr(getattr(importlib.import_module(module), function), '__wrapped__', None)
+    assert wrapped is not None and wrapped.__qualname__ == 'main', f'{name} is not wrapped'
 
 
 def _requirements(name):

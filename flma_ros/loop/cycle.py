@@ -238,19 +238,20 @@ class MonitorGate:
             self.stamp = int(stamp)
             self.seen = self._clock() if seen is None else seen
 
+    def ahead(self, stamp: int, lead: int) -> bool:
+        """Return whether ``stamp`` is more than ``lead`` states ahead of a reporting monitor."""
+        return self.stamp is not None and stamp - self.stamp > lead * self.period_ns
+
     def behind(self, stamp: int, lead: int, now: float) -> bool:
         """Return whether a monitor that reports progress is more than ``lead`` states behind."""
-        if self.stamp is None or now - self.seen > self.patience:
-            return False
-        return stamp - self.stamp > lead * self.period_ns
+        return self.ahead(stamp, lead) and now - self.seen <= self.patience
 
     def hold(self, stamp: int, stopping: Callable[[], bool] = lambda: False,
              refresh: Callable[[], None] = lambda: None) -> None:
         """Wait before the state of ``stamp`` while the monitor is too far behind."""
         refresh()
         since = self._clock()
-        if self.stamp is not None and since - self.seen > self.patience and \
-                stamp - self.stamp > self.lead * self.period_ns:
+        if self.ahead(stamp, self.lead) and since - self.seen > self.patience:
             self.abandoned += 1     # silent that long and that far behind: as a hold ran out
             self.stamp = None
             return

@@ -86,7 +86,9 @@ class LockstepPlant:
             self.publish_diagnostics()           # the WARN of the stall ends now, not later
         if not self.integrate():
             return
-        if self._monitor_silent_and_behind(MONITOR_LEAD):
+        if self._monitor_ahead(MONITOR_LEAD) and self._monitor_silent():
+            # on a loaded machine the plant can take longer than MONITOR_PATIENCE to get that
+            # far ahead of a monitor that died: given up at once, as when a hold runs out
             self._abandon_the_monitor()
         elif self._monitor_behind(MONITOR_LEAD):
             self.counts['monitor_waits'] += 1
@@ -97,25 +99,18 @@ class LockstepPlant:
         self.publish_state()
         self.collector.tick()
 
+    def _monitor_ahead(self, lead: int) -> bool:
+        """Return whether the plant is more than ``lead`` states ahead of a reporting monitor."""
+        return self._monitor_stamp is not None and \
+            self.k * self.config.period_ns - self._monitor_stamp > lead * self.config.period_ns
+
+    def _monitor_silent(self) -> bool:
+        """Return whether the monitor has reported no progress for MONITOR_PATIENCE."""
+        return time.monotonic() - self._monitor_seen > MONITOR_PATIENCE
+
     def _monitor_behind(self, lead: int) -> bool:
         """Return whether a monitor that reports progress is more than ``lead`` states behind."""
-        if self._monitor_stamp is None or \
-                time.monotonic() - self._monitor_seen > MONITOR_PATIENCE:
-            return False
-        return self.k * self.config.period_ns - self._monitor_stamp \
-            > lead * self.config.period_ns
-
-    def _monitor_silent_and_behind(self, lead: int) -> bool:
-        """
-        Return whether a monitor is ``lead`` states behind and silent for MONITOR_PATIENCE.
-
-        It is not waited for from then on, as when a hold for it runs out: on a loaded
-        machine the plant can take longer than that to get ``lead`` states ahead of a
-        monitor that died.
-        """
-        return self._monitor_stamp is not None and \
-            time.monotonic() - self._monitor_seen > MONITOR_PATIENCE and \
-            self.k * self.config.period_ns - self._monitor_stamp > lead * self.config.period_ns
+        return self._monitor_ahead(lead) and not self._monitor_silent()
 
     def on_monitor_progress(self, msg: Header):
         """Note the newest state the monitor has received; send a held state once it caught up."""
