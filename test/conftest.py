@@ -127,7 +127,9 @@ def claim_domain():
 def _domain_env():
     """Yield this process's environment on a claimed ROS_DOMAIN_ID, localhost discovery only."""
     domain, lock = claim_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    # PYTHONFAULTHANDLER: a node that has to be aborted at teardown prints its threads' stacks
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONFAULTHANDLER='1')
     env.pop('ROS_STATIC_PEERS', None)
     yield env
     lock.close()
@@ -270,24 +272,35 @@ class Processes:
 
     def close(self):
         """
-        Kill every process still running; print the end of the stderr of those it killed.
+        Abort every process still running; print the end of its stderr and its stacks.
 
         pytest shows what a fixture's teardown printed with a failed test's report only:
-        the nodes a failed test left running say what they were doing.
+        the nodes a failed test left running say what they were doing, down to the line
+        each thread was in (SIGABRT makes Python's faulthandler print every thread's stack:
+        ``PYTHONFAULTHANDLER`` is set in the nodes' environment).
         """
         for proc in self.started:
             running = proc.poll() is None
             if running:
                 proc.send_signal(signal.SIGCONT)
-                proc.kill()
+                proc.send_signal(signal.SIGABRT)
             try:
                 _, err = proc.communicate(timeout=10)
-            except (subprocess.TimeoutExpired, ValueError):     # its output was read already
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                _, err = proc.communicate()
+            except ValueError:                                  # its output was read already
                 continue
             if running:
-                tail = '\n'.join((err or '').splitlines()[-12:])
-                print(f'--- killed at teardown: {" ".join(proc.args[1:])}\n{tail}')
+                print(f'--- aborted at teardown: {" ".join(proc.args[1:])}\n'
+                      f'{_last_lines_and_stacks(err or "")}')
         self._profiles.cleanup()
+
+
+def _last_lines_and_stacks(err: str, lines: int = 12) -> str:
+    """Return the last ``lines`` lines of a node's stderr before faulthandler's dump, and the dump."""
+    before, dump_mark, dump = err.partition('Fatal Python error: Aborted')
+    return '\n'.join(before.splitlines()[-lines:]) + ('\n' + dump_mark + dump if dump_mark else '')
 
 
 @pytest.fixture
