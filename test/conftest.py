@@ -298,7 +298,7 @@ class Processes:
 
 
 def _last_lines_and_stacks(err: str, lines: int = 12) -> str:
-    """Return the last ``lines`` lines of a node's stderr before faulthandler's dump, and the dump."""
+    """Return the last ``lines`` lines of a stderr before faulthandler's dump, and the dump."""
     before, dump_mark, dump = err.partition('Fatal Python error: Aborted')
     return '\n'.join(before.splitlines()[-lines:]) + ('\n' + dump_mark + dump if dump_mark else '')
 
