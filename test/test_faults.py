@@ -156,18 +156,26 @@ def _lockstep_loop(processes, peer, bag, duration):
 
 
 def test_lockstep_stops_waiting_for_a_dead_monitor(processes, peer, tmp_path):
-    # 10 s of arm: the plant's status is up to a second old, and lockstep runs seconds of
-    # arm in one (a 4 s run killed at a status of t < 2 s once ended first, in a fresh clone)
-    controller, monitor, plant = _lockstep_loop(processes, peer, tmp_path / 'bag', 10.0)
-    # the plant must have a monitor's lead (500 states) left after the kill to show it
-    t = float(peer.status('flma_ros/plant')[1]['t'])
-    assert t < 2.0, f'the monitor would die at t = {t} s of a 10 s run: too late'
+    # a run far longer than the test: the plant cannot end before it has to give the monitor
+    # up, however fast this machine runs lockstep (stopped once it has gone on without it)
+    controller, monitor, plant = _lockstep_loop(processes, peer, tmp_path / 'bag', 600.0)
     monitor.kill()
     monitor.wait(timeout=10)
-    out, err = plant.communicate(timeout=120)
-    assert plant.returncode == 0, err
+
+    def abandoned():
+        return int(peer.status('flma_ros/plant')[1].get('monitor_waits_abandoned', 0))
+
+    peer.spin(60, lambda: abandoned() >= 1)
+    assert abandoned() == 1, 'the plant did not give up the dead monitor'
+    given_up_at = _plant_time(peer)
+    # it went on without it: half a monitor's lead past the point where it gave it up (at
+    # first slowly: until the dead monitor's DDS lease ends, Fast DDS's writers stall on its
+    # shared-memory port; docs/reliability.md, A killed node over shared memory)
+    _wait_for_plant_time(peer, given_up_at + 0.25, timeout=60)
+    code, out, err = processes.stop(plant)
+    assert code == 0, err
     stats = last_json(out)['plant']
-    assert stats['finished'] and stats['monitor_waits_abandoned'] == 1
+    assert not stats['diverged'] and stats['monitor_waits_abandoned'] == 1
     assert 'the monitor made no progress for 5 s' in err
     processes.stop(controller)
 
@@ -622,7 +630,8 @@ def test_a_full_disk_stops_recording_cleanly_and_the_loop_goes_on(processes, pee
     peer.listen('/diagnostics', DiagnosticArray)
     controller = processes.start('controller')
     monitor = processes.start('monitor', f'bag_path:={bag}', f'storage:={storage}')
-    plant = processes.start('plant', 'mode:=lockstep', 'duration:=12.0',
+    # about 1 MB of bag per second of arm: the 1.5 MB the reserve leaves fill in about 1.5 s
+    plant = processes.start('plant', 'mode:=lockstep', 'duration:=4.0',
                             'wait_for_subscribers:=2')
     peer.spin(300, lambda: plant.poll() is not None)
     out, err = plant.communicate(timeout=60)
