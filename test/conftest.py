@@ -263,8 +263,16 @@ class Processes:
         return proc
 
     @staticmethod
-    def stop(proc, sig=signal.SIGINT, timeout=20.0):
-        """Signal a process and return (returncode, stdout, stderr)."""
+    def stop(proc, sig=signal.SIGINT, timeout=60.0):
+        """
+        Signal a process and return (returncode, stdout, stderr).
+
+        The bound is for a node that never stops, not for a slow stop: within a killed
+        peer's DDS lease a node's exit waits on Fast DDS (2 s per attempt at the dead
+        peer's shared-memory port; up to 6.6 s measured on an idle machine), the likeliest
+        cause of the two stops that took longer than 20 s on the loaded one
+        (docs/reliability.md, A killed node over shared memory).
+        """
         if proc.poll() is None:
             proc.send_signal(sig)
         out, err = proc.communicate(timeout=timeout)
