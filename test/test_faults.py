@@ -148,8 +148,10 @@ def _lockstep_loop(processes, peer, bag, duration):
     controller = processes.start('controller', 'controller.eps:=1.0')
     monitor = processes.start('monitor', f'bag_path:={bag}')
     wait_until_the_monitor_hears_the_controller(peer)
+    # a command timeout longer than Fast DDS's stalls after the kill (2 s at a time): a run
+    # stopped while it resent a state would exit 1 ("the run did not finish")
     plant = processes.start('plant', 'mode:=lockstep', f'duration:={duration}',
-                            'wait_for_subscribers:=2')
+                            'wait_for_subscribers:=2', 'command_timeout:=10.0')
     _wait_for_states(peer, 500)
     wait_until_the_plant_hears_the_monitor(peer)
     return controller, monitor, plant
