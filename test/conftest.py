@@ -1,10 +1,12 @@
 """Shared fixtures: an isolated DDS domain per test, and processes that are always stopped."""
 
+from contextlib import suppress
 import fcntl
 import gc
 import itertools
 import os
 from pathlib import Path
+import resource
 import signal
 import subprocess
 import sys
@@ -290,6 +292,8 @@ class Processes:
         for proc in self.started:
             running = proc.poll() is None
             if running:
+                with suppress(ProcessLookupError):          # no core file in the clone
+                    resource.prlimit(proc.pid, resource.RLIMIT_CORE, (0, 0))
                 proc.send_signal(signal.SIGCONT)
                 proc.send_signal(signal.SIGABRT)
             try:
