@@ -242,16 +242,20 @@ class MonitorGate:
         """Return whether ``stamp`` is more than ``lead`` states ahead of a reporting monitor."""
         return self.stamp is not None and stamp - self.stamp > lead * self.period_ns
 
+    def silent(self, now: float) -> bool:
+        """Return whether the monitor has reported no progress for longer than ``patience``."""
+        return now - self.seen > self.patience
+
     def behind(self, stamp: int, lead: int, now: float) -> bool:
         """Return whether a monitor that reports progress is more than ``lead`` states behind."""
-        return self.ahead(stamp, lead) and now - self.seen <= self.patience
+        return self.ahead(stamp, lead) and not self.silent(now)
 
     def hold(self, stamp: int, stopping: Callable[[], bool] = lambda: False,
              refresh: Callable[[], None] = lambda: None) -> None:
         """Wait before the state of ``stamp`` while the monitor is too far behind."""
         refresh()
         since = self._clock()
-        if self.ahead(stamp, self.lead) and since - self.seen > self.patience:
+        if self.ahead(stamp, self.lead) and self.silent(since):
             self.abandoned += 1     # silent that long and that far behind: as a hold ran out
             self.stamp = None
             return

@@ -3,8 +3,10 @@ The lockstep side of the plant: answers awaited, states resent, a monitor that f
 
 ``LockstepPlant`` is a mixin of ``flma_ros.ros.nodes.plant.PlantNode`` (it
 uses the node's state: ``k``, ``stamp``, ``settings``, ``integrate``,
-``publish_state``, ``counts``). Lockstep publishes state k, waits for the
-command that answers it, integrates period k, publishes state k + 1. Without
+``publish_state``, ``counts``, and ``monitor_gate``: the monitor's progress
+and the rule of its lead, ``flma_ros.loop.cycle.MonitorGate``, as in
+control_node). Lockstep publishes state k, waits for the command that answers
+it, integrates period k, publishes state k + 1. Without
 an answer for ``command_timeout`` it warns and sends state k again until one
 comes (an ERROR once that lasts ``STALL_ERROR`` timeouts). While a monitor
 reports the states it has received on /flma/monitor_progress, the plant
@@ -86,11 +88,12 @@ class LockstepPlant:
             self.publish_diagnostics()           # the WARN of the stall ends now, not later
         if not self.integrate():
             return
-        if self._monitor_ahead(MONITOR_LEAD) and self._monitor_silent():
+        if self.monitor_gate.ahead(self._state_k_stamp, MONITOR_LEAD) and \
+                self.monitor_gate.silent(time.monotonic()):
             # on a loaded machine the plant can take longer than MONITOR_PATIENCE to get that
             # far ahead of a monitor that died: given up at once, as when a hold runs out
             self._abandon_the_monitor()
-        elif self._monitor_behind(MONITOR_LEAD):
+        elif self.monitor_gate.behind(self._state_k_stamp, MONITOR_LEAD, time.monotonic()):
             self.counts['monitor_waits'] += 1
             self._held_since = time.monotonic()
             self._stalled_since = None           # nobody is to answer a state not yet sent
@@ -99,26 +102,17 @@ class LockstepPlant:
         self.publish_state()
         self.collector.tick()
 
-    def _monitor_ahead(self, lead: int) -> bool:
-        """Return whether the plant is more than ``lead`` states ahead of a reporting monitor."""
-        return self._monitor_stamp is not None and \
-            self.k * self.config.period_ns - self._monitor_stamp > lead * self.config.period_ns
-
-    def _monitor_silent(self) -> bool:
-        """Return whether the monitor has reported no progress for MONITOR_PATIENCE."""
-        return time.monotonic() - self._monitor_seen > MONITOR_PATIENCE
-
-    def _monitor_behind(self, lead: int) -> bool:
-        """Return whether a monitor that reports progress is more than ``lead`` states behind."""
-        return self._monitor_ahead(lead) and not self._monitor_silent()
+    @property
+    def _state_k_stamp(self) -> int:
+        """Return the stamp [ns] of state k, the one the monitor's lead is measured to."""
+        return self.k * self.config.period_ns
 
     def on_monitor_progress(self, msg: Header):
         """Note the newest state the monitor has received; send a held state once it caught up."""
-        stamp = stamp_ns(msg.stamp)
         with self._lock:
-            if self._monitor_stamp is None or stamp > self._monitor_stamp:
-                self._monitor_stamp, self._monitor_seen = stamp, time.monotonic()
-            if self._held_since is not None and not self._monitor_behind(MONITOR_LEAD // 2):
+            self.monitor_gate.progress(stamp_ns(msg.stamp))
+            if self._held_since is not None and not self.monitor_gate.behind(
+                    self._state_k_stamp, MONITOR_LEAD // 2, time.monotonic()):
                 self._release()
 
     def on_monitor_check(self):
@@ -126,15 +120,16 @@ class LockstepPlant:
         with self._lock:
             if self._held_since is None or self.finished:
                 return
-            if time.monotonic() - max(self._held_since, self._monitor_seen) > MONITOR_PATIENCE:
+            if time.monotonic() - max(self._held_since, self.monitor_gate.seen) > \
+                    MONITOR_PATIENCE:
                 self._abandon_the_monitor()
                 self._release()
 
     def _abandon_the_monitor(self):
-        behind = self.k - self._monitor_stamp // self.config.period_ns
+        behind = self.k - self.monitor_gate.stamp // self.config.period_ns
         self._refuse('monitor_waits_abandoned', f'the monitor made no progress for '
                      f'{MONITOR_PATIENCE:g} s, {behind} states behind: not waiting for it')
-        self._monitor_stamp = None
+        self.monitor_gate.stamp = None
 
     def _release(self):
         self._held_since = None

@@ -40,12 +40,13 @@ import threading
 import time
 from typing import NamedTuple, Optional
 
+from flma_ros.loop.cycle import MonitorGate
 from flma_ros.loop.plant_cycle import PlantCycle
 from flma_ros.loop.schedule import BRAKE, COMMAND
 from flma_ros.loop.timing import Histogram, Ticker
 from flma_ros.params import PlantNodeSettings
 from flma_ros.ros.diagnostics import PLANT_STATUS
-from flma_ros.ros.lockstep import LockstepPlant
+from flma_ros.ros.lockstep import LockstepPlant, MONITOR_LEAD, MONITOR_PATIENCE
 from flma_ros.ros.messages import command_array, to_stamp
 from flma_ros.ros.node import FlmaNode
 from flma_ros.ros.qos import CLOCK_QOS, LATCHED_QOS, LOOP_DEPTH, LOOP_QOS
@@ -132,8 +133,9 @@ class PlantNode(LockstepPlant, FlmaNode):
         self._timed_out = False
         self._stalled_since = None       # lockstep: monotonic time of the unanswered state
         self._stall_reported = None      # lockstep: the stall is an ERROR since then
-        self._monitor_stamp = None       # lockstep: newest stamp [ns] the monitor has received
-        self._monitor_seen = None        # monotonic time of the monitor's last progress
+        # lockstep: the monitor's progress and the rule of its lead, shared with control_node's
+        # cycle; holding, releasing and giving up are event-driven here (ros.lockstep)
+        self.monitor_gate = MonitorGate(MONITOR_LEAD, MONITOR_PATIENCE, self.config.period_ns)
         self._held_since = None          # lockstep: the next state waits for the monitor
         self._published_ns = None
         self._sent = {}                   # stamp -> monotonic publication time, the latest ones
@@ -540,8 +542,8 @@ class PlantNode(LockstepPlant, FlmaNode):
                     'timeout_ended_by': None if self.timeout_ended_by is None
                     else self.timeout_ended_by * 1e-9,
                     'command_publishers': self.command_publishers,
-                    'monitor_progress': None if self._monitor_stamp is None
-                    else self._monitor_stamp * 1e-9})
+                    'monitor_progress': None if self.monitor_gate.stamp is None
+                    else self.monitor_gate.stamp * 1e-9})
         out.update(self.latency.summary('latency'))
         out.update(self.lateness.summary('tick_lateness'))
         out['latency_ms_p99_per_minute'] = [self.latency.percentile(99, w)
